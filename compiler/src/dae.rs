@@ -1,0 +1,161 @@
+//! `DaeSystem`: the lean, index-1 system handed to the runtime.
+//!
+//! Contract with the runtime:
+//! - `variables` is the one variable table; every `Expr::Var(i)` / `Expr::Pre(i)` indexes it.
+//!   `Expr::Der(Var(i))` occurs only for `i` whose role is `State`.
+//! - IDA carries `unknowns` (y, with y' for the differential ones); `residuals` has the same length.
+//! - `assignments` compute `Observed` variables explicitly, in order, from t, y, y', parameters,
+//!   discrete values and held conditions; they are evaluated before the residuals.
+//! - `Expr::Cond(k)` is the held truth value of `conditions[k]`. It changes only at events.
+//! - `discrete_equations` define Boolean, Integer and discrete Real variables outside `when`,
+//!   sorted so each uses only values computed before it (or `pre` values).
+//! - No matching, BLT or graph data lives here; that goes in the structural report.
+
+use crate::expr::{Expr, Table, VarId};
+use crate::flat::{AnnotationValue, Assertion, Experiment, ScalarType, WhenClause};
+use hmcc_lang::Loc;
+use indexmap::IndexMap;
+
+/// What the runtime does with a variable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum VarRole {
+    /// In IDA's y, with its derivative in y' (id 1).
+    State,
+    /// In IDA's y without a derivative (id 0), solved with the residuals.
+    Algebraic,
+    /// Computed by an assignment.
+    Observed,
+    /// Changes only at events (Boolean, Integer, discrete Real).
+    Discrete,
+    /// Fixed during a run; its value is `start`.
+    Parameter,
+}
+
+/// One variable of the DAE.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DaeVariable {
+    /// Dotted name (`der(x)` for dummy derivatives).
+    pub name: String,
+    /// Role.
+    pub role: VarRole,
+    /// Scalar type.
+    pub ty: ScalarType,
+    /// Start value (a parameter's value).
+    pub start: f64,
+    /// Nominal magnitude, for tolerances and scaling.
+    pub nominal: f64,
+    /// Unit, if declared.
+    pub unit: Option<String>,
+}
+
+/// One entry of IDA's unknown vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Unknown {
+    /// The variable.
+    pub var: VarId,
+    /// True if its derivative appears (IDA id 1).
+    pub differential: bool,
+}
+
+/// A residual `expr = 0` with where it came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Residual {
+    /// Must be zero.
+    pub expr: Expr,
+    /// Human-readable equation, for error messages (`J1.J * der(J1.w) = ...`).
+    pub text: String,
+    /// Source location.
+    pub loc: Loc,
+}
+
+/// `var := expr`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Assignment {
+    /// Target.
+    pub var: VarId,
+    /// Value.
+    pub expr: Expr,
+}
+
+/// How a condition's changes are found.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ConditionKind {
+    /// A state event: the indicator crosses zero.
+    State,
+    /// A time event at the time given by the expression (parameters only).
+    Time(Expr),
+    /// `sample(start, interval)`: true at each instant `start + k*interval`.
+    Sample {
+        /// First instant.
+        start: Expr,
+        /// Period.
+        interval: Expr,
+    },
+}
+
+/// A relation outside `noEvent`, held constant between events.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Condition {
+    /// The relation, evaluated with current values at events (no `Cond` inside).
+    pub relation: Expr,
+    /// Zero-crossing function: changes sign exactly where the relation flips.
+    pub indicator: Expr,
+    /// State or time event.
+    pub kind: ConditionKind,
+    /// Text of the relation for messages (`clutch1.w_rel > 0`).
+    pub text: String,
+}
+
+/// `name = scale * var + offset` for an eliminated variable (`var = None`: a constant).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Alias {
+    /// Dotted name of the eliminated variable.
+    pub name: String,
+    /// The representative it follows.
+    pub var: Option<VarId>,
+    /// Factor (1 or -1 for aliases).
+    pub scale: f64,
+    /// Offset (the constant for `a = const`).
+    pub offset: f64,
+}
+
+/// The lowered system.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DaeSystem {
+    /// Model name.
+    pub name: String,
+    /// Variable table.
+    pub variables: Vec<DaeVariable>,
+    /// IDA's unknowns.
+    pub unknowns: Vec<Unknown>,
+    /// Residuals, one per unknown.
+    pub residuals: Vec<Residual>,
+    /// Explicit assignments of observed variables, in evaluation order.
+    pub assignments: Vec<Assignment>,
+    /// Event conditions.
+    pub conditions: Vec<Condition>,
+    /// Definitions of discrete variables outside `when`, in evaluation order.
+    pub discrete_equations: Vec<Assignment>,
+    /// `when` clauses (variable indices into `variables`).
+    pub when_clauses: Vec<WhenClause>,
+    /// Extra equations of the initial system (`initial equation`s and fixed start values),
+    /// residual form; with `residuals` they determine y and y' at the start.
+    pub initial_equations: Vec<Residual>,
+    /// Assertions checked after each step.
+    pub assertions: Vec<Assertion>,
+    /// Eliminated variables, for output.
+    pub aliases: Vec<Alias>,
+    /// Interpolation tables.
+    pub tables: Vec<Table>,
+    /// Simulation defaults.
+    pub experiment: Experiment,
+    /// The `__hmc(...)` vendor annotation of the model.
+    pub vendor_annotation: IndexMap<String, AnnotationValue>,
+}
+
+impl DaeSystem {
+    /// Index of a variable by name.
+    pub fn var_id(&self, name: &str) -> Option<VarId> {
+        self.variables.iter().position(|v| v.name == name)
+    }
+}

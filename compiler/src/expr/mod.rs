@@ -1,0 +1,370 @@
+//! The symbolic expression IR shared by the middle and the back end.
+//!
+//! Variables are referred to by index ([`VarId`]) into the variable table of the model that
+//! owns the expression (`FlatModel::variables` or `DaeSystem::variables`). Booleans are
+//! represented as reals 0/1 when evaluated.
+
+mod diff;
+mod display;
+mod simplify;
+
+pub use diff::{differentiate, time_derivative, DiffError};
+pub use display::ExprDisplay;
+pub use simplify::{simplify, solve_for};
+
+/// Index of a variable in its model's variable table.
+pub type VarId = usize;
+
+/// Binary operators.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum BinOp {
+    /// `a + b`
+    Add,
+    /// `a - b`
+    Sub,
+    /// `a * b`
+    Mul,
+    /// `a / b`
+    Div,
+    /// `a ^ b`
+    Pow,
+    /// `a and b`
+    And,
+    /// `a or b`
+    Or,
+    /// `a < b`
+    Lt,
+    /// `a <= b`
+    Le,
+    /// `a > b`
+    Gt,
+    /// `a >= b`
+    Ge,
+    /// `a == b`
+    Eq,
+    /// `a <> b`
+    Ne,
+}
+
+impl BinOp {
+    /// True for `< <= > >= == <>`.
+    pub fn is_relation(self) -> bool {
+        matches!(self, BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge | BinOp::Eq | BinOp::Ne)
+    }
+}
+
+/// Built-in scalar functions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Builtin {
+    /// sin
+    Sin,
+    /// cos
+    Cos,
+    /// tan
+    Tan,
+    /// asin
+    Asin,
+    /// acos
+    Acos,
+    /// atan
+    Atan,
+    /// atan2(y, x)
+    Atan2,
+    /// sinh
+    Sinh,
+    /// cosh
+    Cosh,
+    /// tanh
+    Tanh,
+    /// exp
+    Exp,
+    /// log (natural)
+    Log,
+    /// log10
+    Log10,
+    /// sqrt
+    Sqrt,
+    /// abs
+    Abs,
+    /// sign
+    Sign,
+    /// min(a, b)
+    Min,
+    /// max(a, b)
+    Max,
+    /// floor
+    Floor,
+    /// ceil
+    Ceil,
+    /// mod(a, b) = a - floor(a/b)*b
+    Mod,
+    /// rem(a, b) = a - div(a, b)*b
+    Rem,
+    /// div(a, b): truncated quotient
+    Div,
+    /// integer(x) = floor(x)
+    Integer,
+}
+
+impl Builtin {
+    /// Looks a built-in up by its Modelica name.
+    pub fn from_name(name: &str) -> Option<Builtin> {
+        use Builtin::*;
+        Some(match name {
+            "sin" => Sin,
+            "cos" => Cos,
+            "tan" => Tan,
+            "asin" => Asin,
+            "acos" => Acos,
+            "atan" => Atan,
+            "atan2" => Atan2,
+            "sinh" => Sinh,
+            "cosh" => Cosh,
+            "tanh" => Tanh,
+            "exp" => Exp,
+            "log" => Log,
+            "log10" => Log10,
+            "sqrt" => Sqrt,
+            "abs" => Abs,
+            "sign" => Sign,
+            "min" => Min,
+            "max" => Max,
+            "floor" => Floor,
+            "ceil" => Ceil,
+            "mod" => Mod,
+            "rem" => Rem,
+            "div" => Div,
+            "integer" => Integer,
+            _ => return None,
+        })
+    }
+
+    /// The Modelica name.
+    pub fn name(self) -> &'static str {
+        use Builtin::*;
+        match self {
+            Sin => "sin",
+            Cos => "cos",
+            Tan => "tan",
+            Asin => "asin",
+            Acos => "acos",
+            Atan => "atan",
+            Atan2 => "atan2",
+            Sinh => "sinh",
+            Cosh => "cosh",
+            Tanh => "tanh",
+            Exp => "exp",
+            Log => "log",
+            Log10 => "log10",
+            Sqrt => "sqrt",
+            Abs => "abs",
+            Sign => "sign",
+            Min => "min",
+            Max => "max",
+            Floor => "floor",
+            Ceil => "ceil",
+            Mod => "mod",
+            Rem => "rem",
+            Div => "div",
+            Integer => "integer",
+        }
+    }
+
+    /// Number of arguments.
+    pub fn arity(self) -> usize {
+        use Builtin::*;
+        match self {
+            Atan2 | Min | Max | Mod | Rem | Div => 2,
+            _ => 1,
+        }
+    }
+
+    /// True where the function is piecewise constant or has jumps (its relations generate events).
+    pub fn is_discontinuous(self) -> bool {
+        use Builtin::*;
+        matches!(self, Sign | Floor | Ceil | Mod | Rem | Div | Integer)
+    }
+}
+
+/// A parameter table used by the interpolation built-ins (rows of numbers).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    /// Name for display (the parameter it came from).
+    pub name: String,
+    /// Row-major data.
+    pub rows: Vec<Vec<f64>>,
+}
+
+/// A symbolic scalar expression.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Expr {
+    /// A number (also Booleans as 0/1 and Integers).
+    Const(f64),
+    /// The independent variable `time`.
+    Time,
+    /// A variable (state, algebraic, discrete or parameter).
+    Var(VarId),
+    /// `der(e)`; after expansion only `Der(Var(_))` remains.
+    Der(Box<Expr>),
+    /// `pre(v)`: the value of `v` before the current event.
+    Pre(VarId),
+    /// Unary minus.
+    Neg(Box<Expr>),
+    /// Logical not.
+    Not(Box<Expr>),
+    /// A binary operation.
+    Binary(BinOp, Box<Expr>, Box<Expr>),
+    /// A built-in function call.
+    Call(Builtin, Vec<Expr>),
+    /// `if c then a else b`.
+    If(Box<Expr>, Box<Expr>, Box<Expr>),
+    /// `noEvent(e)`: relations inside do not generate events.
+    NoEvent(Box<Expr>),
+    /// `smooth(n, e)`: e is n times continuously differentiable.
+    Smooth(u32, Box<Expr>),
+    /// `initial()`: true during initialization.
+    Initial,
+    /// `terminal()`: true at the end of a successful simulation.
+    Terminal,
+    /// `sample(start, interval)`: true at `start + k*interval`.
+    Sample(Box<Expr>, Box<Expr>),
+    /// Linear interpolation in column `column` (0-based) of table `table` against column 0.
+    Interp1 {
+        /// Index into the model's tables.
+        table: usize,
+        /// Output column, 0-based (at least 1).
+        column: usize,
+        /// Abscissa.
+        x: Box<Expr>,
+    },
+    /// Bilinear interpolation in a 2-D table: first row holds u2 breakpoints, first column u1.
+    Interp2 {
+        /// Index into the model's tables.
+        table: usize,
+        /// Row abscissa.
+        u1: Box<Expr>,
+        /// Column abscissa.
+        u2: Box<Expr>,
+    },
+    /// The held value of condition `k` of a `DaeSystem` (only after lowering).
+    Cond(usize),
+}
+
+impl Expr {
+    /// `a + b`
+    pub fn add(a: Expr, b: Expr) -> Expr {
+        Expr::Binary(BinOp::Add, Box::new(a), Box::new(b))
+    }
+    /// `a - b`
+    pub fn sub(a: Expr, b: Expr) -> Expr {
+        Expr::Binary(BinOp::Sub, Box::new(a), Box::new(b))
+    }
+    /// `a * b`
+    pub fn mul(a: Expr, b: Expr) -> Expr {
+        Expr::Binary(BinOp::Mul, Box::new(a), Box::new(b))
+    }
+    /// `a / b`
+    pub fn div(a: Expr, b: Expr) -> Expr {
+        Expr::Binary(BinOp::Div, Box::new(a), Box::new(b))
+    }
+    /// `a ^ b`
+    pub fn pow(a: Expr, b: Expr) -> Expr {
+        Expr::Binary(BinOp::Pow, Box::new(a), Box::new(b))
+    }
+    /// `-a`
+    pub fn neg(a: Expr) -> Expr {
+        Expr::Neg(Box::new(a))
+    }
+    /// `der(v)`
+    pub fn der_var(v: VarId) -> Expr {
+        Expr::Der(Box::new(Expr::Var(v)))
+    }
+
+    /// Calls `f` on every direct child.
+    pub fn for_each_child(&self, mut f: impl FnMut(&Expr)) {
+        match self {
+            Expr::Const(_) | Expr::Time | Expr::Var(_) | Expr::Pre(_) | Expr::Initial | Expr::Terminal | Expr::Cond(_) => {}
+            Expr::Der(a) | Expr::Neg(a) | Expr::Not(a) | Expr::NoEvent(a) | Expr::Smooth(_, a) => f(a),
+            Expr::Interp1 { x, .. } => f(x),
+            Expr::Binary(_, a, b) | Expr::Sample(a, b) | Expr::Interp2 { u1: a, u2: b, .. } => {
+                f(a);
+                f(b)
+            }
+            Expr::Call(_, args) => args.iter().for_each(f),
+            Expr::If(c, a, b) => {
+                f(c);
+                f(a);
+                f(b)
+            }
+        }
+    }
+
+    /// Rebuilds the expression bottom-up, replacing each node by `f(node)` after its children.
+    pub fn map(self, f: &mut impl FnMut(Expr) -> Expr) -> Expr {
+        let e = match self {
+            Expr::Der(a) => Expr::Der(Box::new(a.map(f))),
+            Expr::Neg(a) => Expr::Neg(Box::new(a.map(f))),
+            Expr::Not(a) => Expr::Not(Box::new(a.map(f))),
+            Expr::NoEvent(a) => Expr::NoEvent(Box::new(a.map(f))),
+            Expr::Smooth(n, a) => Expr::Smooth(n, Box::new(a.map(f))),
+            Expr::Interp1 { table, column, x } => Expr::Interp1 { table, column, x: Box::new(x.map(f)) },
+            Expr::Binary(op, a, b) => Expr::Binary(op, Box::new(a.map(f)), Box::new(b.map(f))),
+            Expr::Sample(a, b) => Expr::Sample(Box::new(a.map(f)), Box::new(b.map(f))),
+            Expr::Interp2 { table, u1, u2 } => Expr::Interp2 { table, u1: Box::new(u1.map(f)), u2: Box::new(u2.map(f)) },
+            Expr::Call(b, args) => Expr::Call(b, args.into_iter().map(|a| a.map(f)).collect()),
+            Expr::If(c, a, b) => Expr::If(Box::new(c.map(f)), Box::new(a.map(f)), Box::new(b.map(f))),
+            leaf => leaf,
+        };
+        f(e)
+    }
+
+    /// Visits every node, parents before children.
+    pub fn walk(&self, f: &mut impl FnMut(&Expr)) {
+        f(self);
+        self.for_each_child(|c| c.walk(f));
+    }
+
+    /// Variables that occur (outside `der` and `pre`), each once, in first-occurrence order.
+    pub fn vars(&self) -> Vec<VarId> {
+        fn go(e: &Expr, out: &mut Vec<VarId>) {
+            match e {
+                Expr::Var(v) if !out.contains(v) => out.push(*v),
+                Expr::Der(_) => {}
+                _ => e.for_each_child(|c| go(c, out)),
+            }
+        }
+        let mut out = Vec::new();
+        go(self, &mut out);
+        out
+    }
+
+    /// Variables whose derivative `der(v)` occurs, each once.
+    pub fn der_vars(&self) -> Vec<VarId> {
+        let mut out = Vec::new();
+        self.walk(&mut |e| {
+            if let Expr::Der(inner) = e {
+                if let Expr::Var(v) = **inner {
+                    if !out.contains(&v) {
+                        out.push(v);
+                    }
+                }
+            }
+        });
+        out
+    }
+
+    /// The constant value, if the expression is a constant.
+    pub fn as_const(&self) -> Option<f64> {
+        match self {
+            Expr::Const(c) => Some(*c),
+            _ => None,
+        }
+    }
+
+    /// True if `der(...)` occurs anywhere.
+    pub fn has_der(&self) -> bool {
+        let mut found = false;
+        self.walk(&mut |e| found |= matches!(e, Expr::Der(_)));
+        found
+    }
+}

@@ -1,0 +1,14 @@
+//! Front end of hmcc.
+//!
+//! Contract: `parse(SourceId, &str)` turns one `.hmc` text into an [`ast::File`] or a single
+//! [`ParseError`]. The AST is pure data; every node carries a byte [`Span`] into its source.
+//! This crate knows nothing about semantics and does no IO.
+
+pub mod ast;
+pub mod diagnostic;
+pub mod parser;
+pub mod source;
+
+pub use diagnostic::{render, Diagnostic, Label, Severity};
+pub use parser::{parse, ParseError};
+pub use source::{Loc, SourceId, SourceMap, Span};

@@ -1,0 +1,6 @@
+//! The back end of hmcc: runs a [`hmcc_compiler::dae::DaeSystem`] with SUNDIALS IDA.
+//!
+//! Only the `ida` module touches FFI. The runtime sees the `DaeSystem` and the expression IR,
+//! nothing of the compiler's stages.
+
+pub mod result;

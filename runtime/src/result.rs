@@ -1,0 +1,70 @@
+//! `SimResult`: the trajectories of one simulation, as written to result files.
+
+/// Whether a column varies in time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColumnKind {
+    /// A parameter or constant: the same in every row.
+    Parameter,
+    /// A time-varying variable (including aliases and discrete variables).
+    Variable,
+}
+
+/// One result column.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Column {
+    /// Dotted Modelica name.
+    pub name: String,
+    /// Unit, if declared.
+    pub unit: Option<String>,
+    /// Description string, if any.
+    pub description: Option<String>,
+    /// Parameter or variable.
+    pub kind: ColumnKind,
+}
+
+/// Solver statistics of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SimStats {
+    /// Internal IDA steps.
+    pub steps: u64,
+    /// Residual evaluations (IDA's count plus the runtime's own).
+    pub residual_evals: u64,
+    /// Jacobian evaluations.
+    pub jacobian_evals: u64,
+    /// Events handled (time and state).
+    pub events: u64,
+    /// Wall time of initialization, seconds.
+    pub init_seconds: f64,
+    /// Wall time of integration, seconds.
+    pub integration_seconds: f64,
+}
+
+/// Trajectories on the output grid, with two rows (before, after) at each event instant.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SimResult {
+    /// Model name.
+    pub model: String,
+    /// Columns (time excluded).
+    pub columns: Vec<Column>,
+    /// Time of each row, non-decreasing (event instants appear twice).
+    pub time: Vec<f64>,
+    /// `data[row][column]`.
+    pub data: Vec<Vec<f64>>,
+    /// Event instants.
+    pub event_times: Vec<f64>,
+    /// Statistics.
+    pub stats: SimStats,
+}
+
+impl SimResult {
+    /// Index of a column by name.
+    pub fn column(&self, name: &str) -> Option<usize> {
+        self.columns.iter().position(|c| c.name == name)
+    }
+
+    /// The trajectory of one column.
+    pub fn series(&self, name: &str) -> Option<Vec<f64>> {
+        let c = self.column(name)?;
+        Some(self.data.iter().map(|r| r[c]).collect())
+    }
+}
