@@ -4,3 +4,6 @@
 //! nothing of the compiler's stages.
 
 pub mod result;
+pub mod metrics;
+pub mod output;
+pub mod plot;

@@ -1,0 +1,315 @@
+//! Result files: CSV ([`csv`]) and the Dymola/OpenModelica MAT v4 trajectory format ([`mat`]).
+//!
+//! Contract: both writers take a [`SimResult`] and an optional list of glob patterns that pick
+//! columns ([`select_columns`]); the `time` column is always written first. A file is written
+//! to a temporary file in the destination directory and renamed into place, so the destination
+//! either holds the complete result or is left as it was ([`write_atomic`]). Every row of the
+//! result is written, including both rows (before and after) of an event instant.
+
+pub mod csv;
+pub mod mat;
+
+use crate::result::SimResult;
+use std::fs::{self, File};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Indices of the columns named by any of the glob `patterns`, in the result's column order,
+/// each index once.
+///
+/// A pattern supports `*` (any run of characters, dots included), `?` (one character) and
+/// character classes `[abc]`, `[a-z]`, `[!abc]`. A pattern that matches exactly `time` is
+/// accepted and selects nothing (time is always written). A pattern that matches no column is
+/// an error whose message lists the closest column names.
+pub fn select_columns(result: &SimResult, patterns: &[String]) -> Result<Vec<usize>, String> {
+    let mut selected = vec![false; result.columns.len()];
+    for raw in patterns {
+        let pattern = raw.trim();
+        if pattern.is_empty() {
+            return Err("empty variable pattern".to_string());
+        }
+        let glob = Glob::parse(pattern)?;
+        let mut hit = glob.matches("time");
+        for (i, c) in result.columns.iter().enumerate() {
+            if glob.matches(&c.name) {
+                selected[i] = true;
+                hit = true;
+            }
+        }
+        if !hit {
+            return Err(no_match_message(result, pattern));
+        }
+    }
+    Ok(selected
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &s)| s.then_some(i))
+        .collect())
+}
+
+/// The error text for a pattern that matched nothing: the pattern and up to five close names.
+fn no_match_message(result: &SimResult, pattern: &str) -> String {
+    let literal: String = pattern
+        .chars()
+        .filter(|c| !matches!(c, '*' | '?' | '[' | ']' | '!'))
+        .collect();
+    let mut ranked: Vec<(usize, &str)> = result
+        .columns
+        .iter()
+        .map(|c| (edit_distance(&literal, &c.name), c.name.as_str()))
+        .collect();
+    ranked.sort();
+    let close: Vec<&str> = ranked.iter().take(5).map(|&(_, n)| n).collect();
+    if close.is_empty() {
+        format!("no variable matches `{pattern}` (the result has no columns)")
+    } else {
+        format!(
+            "no variable matches `{pattern}`; close names: {}",
+            close.join(", ")
+        )
+    }
+}
+
+/// Levenshtein distance over characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = Vec::with_capacity(b.len() + 1);
+        cur.push(i + 1);
+        for (j, &cb) in b.iter().enumerate() {
+            let sub = prev[j] + usize::from(ca != cb);
+            cur.push(sub.min(prev[j + 1] + 1).min(cur[j] + 1));
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+/// One element of a parsed glob pattern.
+#[derive(Debug, Clone, PartialEq)]
+enum Token {
+    /// A literal character.
+    Char(char),
+    /// `?`.
+    Any,
+    /// `*`.
+    Star,
+    /// `[...]`: ranges (single characters are ranges of length one) and negation.
+    Class {
+        negated: bool,
+        ranges: Vec<(char, char)>,
+    },
+}
+
+/// A parsed glob pattern.
+#[derive(Debug, Clone, PartialEq)]
+struct Glob {
+    tokens: Vec<Token>,
+}
+
+impl Glob {
+    /// Parses a pattern; an unterminated `[` is an error.
+    fn parse(pattern: &str) -> Result<Glob, String> {
+        let mut tokens = Vec::new();
+        let mut chars = pattern.chars().peekable();
+        while let Some(c) = chars.next() {
+            match c {
+                '*' => tokens.push(Token::Star),
+                '?' => tokens.push(Token::Any),
+                '[' => {
+                    let negated = chars.next_if(|&c| c == '!' || c == '^').is_some();
+                    let mut ranges = Vec::new();
+                    let mut closed = false;
+                    let mut first = true;
+                    while let Some(c) = chars.next() {
+                        if c == ']' && !first {
+                            closed = true;
+                            break;
+                        }
+                        first = false;
+                        let hi = if chars.peek() == Some(&'-') {
+                            let mut look = chars.clone();
+                            look.next();
+                            match look.peek() {
+                                Some(&h) if h != ']' => {
+                                    chars.next();
+                                    chars.next();
+                                    h
+                                }
+                                _ => c,
+                            }
+                        } else {
+                            c
+                        };
+                        ranges.push((c, hi));
+                    }
+                    if !closed {
+                        return Err(format!("unterminated `[` in variable pattern `{pattern}`"));
+                    }
+                    tokens.push(Token::Class { negated, ranges });
+                }
+                c => tokens.push(Token::Char(c)),
+            }
+        }
+        Ok(Glob { tokens })
+    }
+
+    /// Whether the whole of `name` matches.
+    fn matches(&self, name: &str) -> bool {
+        let name: Vec<char> = name.chars().collect();
+        // Iterative matcher with single-star backtracking (linear memory, no recursion).
+        let (mut p, mut n) = (0usize, 0usize);
+        let mut star: Option<(usize, usize)> = None;
+        while n < name.len() {
+            match self.tokens.get(p) {
+                Some(Token::Star) => {
+                    star = Some((p, n));
+                    p += 1;
+                    continue;
+                }
+                Some(t) if t.matches_char(name[n]) => {
+                    p += 1;
+                    n += 1;
+                    continue;
+                }
+                _ => {}
+            }
+            match star {
+                Some((sp, sn)) => {
+                    p = sp + 1;
+                    n = sn + 1;
+                    star = Some((sp, sn + 1));
+                }
+                None => return false,
+            }
+        }
+        self.tokens[p..].iter().all(|t| *t == Token::Star)
+    }
+}
+
+impl Token {
+    /// Whether this non-star token matches one character.
+    fn matches_char(&self, c: char) -> bool {
+        match self {
+            Token::Char(l) => *l == c,
+            Token::Any => true,
+            Token::Star => false,
+            Token::Class { negated, ranges } => {
+                ranges.iter().any(|&(lo, hi)| lo <= c && c <= hi) != *negated
+            }
+        }
+    }
+}
+
+/// Column indices to write: the matches of `vars`, or every column accepted by `default`.
+pub(crate) fn resolve_columns(
+    result: &SimResult,
+    vars: Option<&[String]>,
+    default: impl Fn(usize) -> bool,
+) -> io::Result<Vec<usize>> {
+    match vars {
+        Some(patterns) => select_columns(result, patterns)
+            .map_err(|m| io::Error::new(io::ErrorKind::InvalidInput, m)),
+        None => Ok((0..result.columns.len()).filter(|&i| default(i)).collect()),
+    }
+}
+
+/// Checks that every row has one value per column, so writers can index without panicking.
+pub(crate) fn check_shape(result: &SimResult) -> io::Result<()> {
+    if result.time.len() != result.data.len() {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!(
+                "result has {} time values but {} data rows",
+                result.time.len(),
+                result.data.len()
+            ),
+        ));
+    }
+    let n = result.columns.len();
+    if let Some(r) = result.data.iter().position(|row| row.len() != n) {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!(
+                "result row {r} has {} values for {n} columns",
+                result.data[r].len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Writes a file through `write`, completely or not at all: the bytes go to a temporary file
+/// next to `path` (same directory, so the rename stays on one file system), which is flushed,
+/// synced and renamed over `path`. On any error the temporary file is removed and `path` is
+/// untouched.
+pub fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+) -> io::Result<()> {
+    let tmp = temp_path(path)?;
+    let outcome = (|| {
+        let mut w = BufWriter::new(File::create(&tmp)?);
+        write(&mut w)?;
+        w.flush()?;
+        w.get_ref().sync_all()?;
+        drop(w);
+        fs::rename(&tmp, path)
+    })();
+    if outcome.is_err() {
+        // Best effort: the temporary file may not exist if creating it failed.
+        let _ = fs::remove_file(&tmp);
+    }
+    outcome
+}
+
+/// `dir/.name.tmp-<pid>` for `dir/name`.
+fn temp_path(path: &Path) -> io::Result<PathBuf> {
+    let name = path.file_name().ok_or_else(|| {
+        io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("`{}` is not a file path", path.display()),
+        )
+    })?;
+    let mut tmp_name = std::ffi::OsString::from(".");
+    tmp_name.push(name);
+    tmp_name.push(format!(".tmp-{}", std::process::id()));
+    Ok(path.with_file_name(tmp_name))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn g(p: &str, n: &str) -> bool {
+        Glob::parse(p).unwrap().matches(n)
+    }
+
+    #[test]
+    fn glob_basics() {
+        assert!(g("J*.w", "J1.w"));
+        assert!(g("J*.w", "J12.w"));
+        assert!(!g("J*.w", "J1.phi"));
+        assert!(g("clutch?.mode", "clutch3.mode"));
+        assert!(!g("clutch?.mode", "clutch12.mode"));
+        assert!(g("*", "a.b.c"));
+        assert!(g("a*b*c", "axxbyyc"));
+        assert!(!g("a*b*c", "axxbyy"));
+        assert!(g("J[12].w", "J2.w"));
+        assert!(!g("J[12].w", "J3.w"));
+        assert!(g("J[!12].w", "J3.w"));
+        assert!(g("J[1-3].w", "J3.w"));
+        assert!(!g("J[1-3].w", "J4.w"));
+        assert!(g("[]]", "]"));
+        assert!(g("a[-]b", "a-b"));
+        assert!(Glob::parse("J[1").is_err());
+    }
+
+    #[test]
+    fn distance() {
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        assert_eq!(edit_distance("", "abc"), 3);
+        assert_eq!(edit_distance("J1.w", "J1.w"), 0);
+    }
+}
