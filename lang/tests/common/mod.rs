@@ -1,0 +1,326 @@
+//! Shared test helpers: a compact, deterministic dump of the AST used by the snapshot
+//! harness and a Modelica printer for expressions used by the property tests.
+//!
+//! The dump prints one line per class, element, section and equation with its byte span
+//! (`@start..end`); expressions are printed inline in prefix form (`(+ a (* b c))`) so the
+//! tree structure is visible without spans.
+
+#![allow(dead_code)] // each test binary uses a different part of this module
+
+use hmcc_lang::ast::*;
+use std::fmt::Write;
+
+/// Dumps a whole file.
+pub fn dump_file(f: &File) -> String {
+    let mut out = String::new();
+    if let Some(w) = &f.within {
+        let _ = writeln!(out, "within {}", name(w));
+    }
+    for c in &f.classes {
+        class(&mut out, c, 0);
+    }
+    out
+}
+
+fn pad(n: usize) -> String {
+    "  ".repeat(n)
+}
+
+fn sp(s: hmcc_lang::Span) -> String {
+    format!("@{}..{}", s.start, s.end)
+}
+
+fn name(n: &Name) -> String {
+    n.parts.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(".")
+}
+
+fn desc(d: &Option<StringLit>) -> String {
+    d.as_ref().map(|s| format!(" {:?}", s.value)).unwrap_or_default()
+}
+
+fn class(out: &mut String, c: &ClassDef, ind: usize) {
+    let mut head = String::new();
+    if c.encapsulated {
+        head.push_str("encapsulated ");
+    }
+    if c.partial {
+        head.push_str("partial ");
+    }
+    let _ = write!(head, "{:?} {}{}", c.kind, c.name.name, desc(&c.description));
+    match &c.body {
+        ClassBody::Short { prefixes, base, subscripts, modification, annotation } => {
+            let _ = writeln!(
+                out,
+                "{}{head} = {}{}{}{}{} {}",
+                pad(ind),
+                prefix_str(prefixes),
+                name(base),
+                subs(subscripts),
+                modification.as_ref().map(modif).unwrap_or_default(),
+                annotation.as_ref().map(annot).unwrap_or_default(),
+                sp(c.span)
+            );
+        }
+        ClassBody::Parts { elements, equations, annotation, end_name } => {
+            let _ = writeln!(out, "{}{head} {}", pad(ind), sp(c.span));
+            for e in elements {
+                element(out, e, ind + 1);
+            }
+            for s in equations {
+                let _ = writeln!(
+                    out,
+                    "{}{}equation {}",
+                    pad(ind + 1),
+                    if s.initial { "initial " } else { "" },
+                    sp(s.span)
+                );
+                for q in &s.equations {
+                    equation(out, q, ind + 2);
+                }
+            }
+            if let Some(a) = annotation {
+                let _ = writeln!(out, "{}class{}", pad(ind + 1), annot(a));
+            }
+            let _ = writeln!(out, "{}end {} {}", pad(ind), end_name.name, sp(end_name.span));
+        }
+    }
+}
+
+fn prefix_str(p: &Prefixes) -> String {
+    let mut s = String::new();
+    if p.final_ {
+        s.push_str("final ");
+    }
+    if p.flow {
+        s.push_str("flow ");
+    }
+    match p.variability {
+        Some(Variability::Constant) => s.push_str("constant "),
+        Some(Variability::Parameter) => s.push_str("parameter "),
+        Some(Variability::Discrete) => s.push_str("discrete "),
+        None => {}
+    }
+    match p.causality {
+        Some(Causality::Input) => s.push_str("input "),
+        Some(Causality::Output) => s.push_str("output "),
+        None => {}
+    }
+    s
+}
+
+fn element(out: &mut String, e: &Element, ind: usize) {
+    let vis = match e.visibility {
+        Visibility::Public => "",
+        Visibility::Protected => "protected ",
+    };
+    match &e.kind {
+        ElementKind::Class(c) => {
+            let _ = writeln!(out, "{}{vis}class {}", pad(ind), sp(e.span));
+            class(out, c, ind + 1);
+        }
+        ElementKind::Extends(x) => {
+            let _ = writeln!(
+                out,
+                "{}{vis}extends {}{}{} {}",
+                pad(ind),
+                name(&x.base),
+                x.modification.as_ref().map(modif).unwrap_or_default(),
+                x.annotation.as_ref().map(annot).unwrap_or_default(),
+                sp(e.span)
+            );
+        }
+        ElementKind::Import(i) => {
+            let what = match i {
+                Import::Qualified(n) => name(n),
+                Import::Unqualified(n) => format!("{}.*", name(n)),
+                Import::Renamed(a, n) => format!("{} = {}", a.name, name(n)),
+            };
+            let _ = writeln!(out, "{}{vis}import {what} {}", pad(ind), sp(e.span));
+        }
+        ElementKind::Component(c) => {
+            let _ = writeln!(
+                out,
+                "{}{vis}{}{}{} {}{}{}{}{}{} {}",
+                pad(ind),
+                prefix_str(&c.prefixes),
+                name(&c.type_name),
+                subs(&c.type_subscripts),
+                c.name.name,
+                subs(&c.subscripts),
+                c.modification.as_ref().map(modif).unwrap_or_default(),
+                c.condition.as_ref().map(|x| format!(" if {}", expr(x))).unwrap_or_default(),
+                desc(&c.description),
+                c.annotation.as_ref().map(annot).unwrap_or_default(),
+                sp(e.span)
+            );
+        }
+    }
+}
+
+fn annot(a: &Annotation) -> String {
+    format!(" annotation{}", modif(&a.modification))
+}
+
+fn modif(m: &Modification) -> String {
+    let mut s = String::new();
+    if !m.args.is_empty() || m.binding.is_none() {
+        let args: Vec<String> = m
+            .args
+            .iter()
+            .map(|a| {
+                format!(
+                    "{}{}{}{}{}",
+                    if a.each { "each " } else { "" },
+                    if a.final_ { "final " } else { "" },
+                    name(&a.name),
+                    a.modification.as_ref().map(modif).unwrap_or_default(),
+                    desc(&a.description)
+                )
+            })
+            .collect();
+        let _ = write!(s, "({})", args.join(", "));
+    }
+    if let Some(b) = &m.binding {
+        let _ = write!(s, " = {}", expr(b));
+    }
+    s
+}
+
+fn subs(s: &[Subscript]) -> String {
+    if s.is_empty() {
+        return String::new();
+    }
+    let items: Vec<String> = s
+        .iter()
+        .map(|x| match x {
+            Subscript::Colon(_) => ":".to_string(),
+            Subscript::Expr(e) => expr(e),
+        })
+        .collect();
+    format!("[{}]", items.join(", "))
+}
+
+fn cref(c: &ComponentRef) -> String {
+    c.parts.iter().map(|p| format!("{}{}", p.ident.name, subs(&p.subscripts))).collect::<Vec<_>>().join(".")
+}
+
+fn args(a: &[FunctionArg]) -> String {
+    a.iter()
+        .map(|x| match &x.name {
+            Some(n) => format!("{}={}", n.name, expr(&x.value)),
+            None => expr(&x.value),
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn equation(out: &mut String, q: &Equation, ind: usize) {
+    let d = desc(&q.description);
+    let s = sp(q.span);
+    match &q.kind {
+        EquationKind::Simple { lhs, rhs } => {
+            let _ = writeln!(out, "{}{} = {}{d} {s}", pad(ind), expr(lhs), expr(rhs));
+        }
+        EquationKind::Connect { a, b } => {
+            let _ = writeln!(out, "{}connect {} {}{d} {s}", pad(ind), cref(a), cref(b));
+        }
+        EquationKind::Call { name, args: a } => {
+            let _ = writeln!(out, "{}call {}({}){d} {s}", pad(ind), cref(name), args(a));
+        }
+        EquationKind::If { branches, else_branch } => {
+            for (i, (c, body)) in branches.iter().enumerate() {
+                let kw = if i == 0 { "if" } else { "elseif" };
+                let _ = writeln!(out, "{}{kw} {}{}", pad(ind), expr(c), if i == 0 { format!("{d} {s}") } else { String::new() });
+                for b in body {
+                    equation(out, b, ind + 1);
+                }
+            }
+            if !else_branch.is_empty() {
+                let _ = writeln!(out, "{}else", pad(ind));
+                for b in else_branch {
+                    equation(out, b, ind + 1);
+                }
+            }
+        }
+        EquationKind::When { branches } => {
+            for (i, (c, body)) in branches.iter().enumerate() {
+                let kw = if i == 0 { "when" } else { "elsewhen" };
+                let _ = writeln!(out, "{}{kw} {}{}", pad(ind), expr(c), if i == 0 { format!("{d} {s}") } else { String::new() });
+                for b in body {
+                    equation(out, b, ind + 1);
+                }
+            }
+        }
+        EquationKind::For { iterators, body } => {
+            let its: Vec<String> = iterators.iter().map(|i| format!("{} in {}", i.name.name, expr(&i.range))).collect();
+            let _ = writeln!(out, "{}for {}{d} {s}", pad(ind), its.join(", "));
+            for b in body {
+                equation(out, b, ind + 1);
+            }
+        }
+    }
+}
+
+/// Prefix-form dump of an expression: `(+ a (* b c))`, `(call f a b=c)`, `{a b}`, `[a b; c d]`.
+pub fn expr(e: &Expr) -> String {
+    match &e.kind {
+        ExprKind::Integer(i) => i.to_string(),
+        ExprKind::Real(r) => format!("{r:?}"),
+        ExprKind::String(s) => format!("{s:?}"),
+        ExprKind::Bool(b) => b.to_string(),
+        ExprKind::Ref(c) => cref(c),
+        ExprKind::Call { func, args: a } => {
+            if a.is_empty() {
+                format!("(call {})", cref(func))
+            } else {
+                format!("(call {} {})", cref(func), args(a))
+            }
+        }
+        ExprKind::Unary { op, operand } => {
+            let o = match op {
+                UnaryOp::Neg => "neg",
+                UnaryOp::Plus => "pos",
+                UnaryOp::Not => "not",
+            };
+            format!("({o} {})", expr(operand))
+        }
+        ExprKind::Binary { op, lhs, rhs } => format!("({} {} {})", binop(*op), expr(lhs), expr(rhs)),
+        ExprKind::If { branches, else_value } => {
+            let mut s = String::from("(if");
+            for (c, v) in branches {
+                let _ = write!(s, " {} {}", expr(c), expr(v));
+            }
+            let _ = write!(s, " else {})", expr(else_value));
+            s
+        }
+        ExprKind::Array(items) => format!("{{{}}}", items.iter().map(expr).collect::<Vec<_>>().join(" ")),
+        ExprKind::Matrix(rows) => format!(
+            "[{}]",
+            rows.iter().map(|r| r.iter().map(expr).collect::<Vec<_>>().join(" ")).collect::<Vec<_>>().join("; ")
+        ),
+        ExprKind::Range { start, step, stop } => match step {
+            Some(s) => format!("(range {} {} {})", expr(start), expr(s), expr(stop)),
+            None => format!("(range {} {})", expr(start), expr(stop)),
+        },
+        ExprKind::End => "end".to_string(),
+    }
+}
+
+/// Operator text as written in `.hmc`.
+pub fn binop(op: BinaryOp) -> &'static str {
+    match op {
+        BinaryOp::Add => "+",
+        BinaryOp::Sub => "-",
+        BinaryOp::Mul => "*",
+        BinaryOp::Div => "/",
+        BinaryOp::Pow => "^",
+        BinaryOp::And => "and",
+        BinaryOp::Or => "or",
+        BinaryOp::Lt => "<",
+        BinaryOp::Le => "<=",
+        BinaryOp::Gt => ">",
+        BinaryOp::Ge => ">=",
+        BinaryOp::Eq => "==",
+        BinaryOp::Ne => "<>",
+    }
+}
