@@ -126,6 +126,9 @@ pub struct DaeSystem {
     pub name: String,
     /// Variable table.
     pub variables: Vec<DaeVariable>,
+    /// Bindings of dependent parameters (`parameter Real tau0 = mu*fn;`), in evaluation order;
+    /// evaluated once before each run from the free parameters' values.
+    pub parameter_bindings: Vec<Assignment>,
     /// IDA's unknowns.
     pub unknowns: Vec<Unknown>,
     /// Residuals, one per unknown.

@@ -8,4 +8,9 @@
 pub mod dae;
 pub mod expr;
 pub mod flat;
+pub mod flatten;
+pub mod lower;
+pub mod pipeline;
+pub mod pretty;
+pub mod resolve;
 pub mod structure;

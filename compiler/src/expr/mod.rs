@@ -8,9 +8,19 @@ mod diff;
 mod display;
 mod simplify;
 
-pub use diff::{differentiate, time_derivative, DiffError};
-pub use display::ExprDisplay;
-pub use simplify::{simplify, solve_for};
+pub use diff::{partial, time_derivative, DiffError};
+pub use display::{fmt_number, ExprDisplay};
+pub use simplify::{contains, simplify, solve_for};
+
+/// Evaluates a binary operator on numbers (Booleans as 0/1).
+pub fn eval_binary(op: BinOp, a: f64, b: f64) -> f64 {
+    simplify::fold_binary(op, a, b)
+}
+
+/// Evaluates a built-in on numbers; `None` if the arity is wrong.
+pub fn eval_builtin(f: Builtin, args: &[f64]) -> Option<f64> {
+    simplify::fold_call(f, args)
+}
 
 /// Index of a variable in its model's variable table.
 pub type VarId = usize;
@@ -228,7 +238,9 @@ pub enum Expr {
     Terminal,
     /// `sample(start, interval)`: true at `start + k*interval`.
     Sample(Box<Expr>, Box<Expr>),
-    /// Linear interpolation in column `column` (0-based) of table `table` against column 0.
+    /// Linear interpolation in column `column` (0-based) of table `table` against column 0,
+    /// extrapolating linearly from the last two points (constant for a one-row table).
+    /// `deriv = 1` gives the slope d/dx instead of the value.
     Interp1 {
         /// Index into the model's tables.
         table: usize,
@@ -236,8 +248,11 @@ pub enum Expr {
         column: usize,
         /// Abscissa.
         x: Box<Expr>,
+        /// 0: value; 1: derivative with respect to `x`.
+        deriv: u8,
     },
-    /// Bilinear interpolation in a 2-D table: first row holds u2 breakpoints, first column u1.
+    /// Bilinear interpolation in a 2-D table: first row holds u2 breakpoints, first column u1;
+    /// clamped at the ends. `deriv` 1 or 2 gives the partial derivative with respect to u1 or u2.
     Interp2 {
         /// Index into the model's tables.
         table: usize,
@@ -245,6 +260,8 @@ pub enum Expr {
         u1: Box<Expr>,
         /// Column abscissa.
         u2: Box<Expr>,
+        /// 0: value; 1: d/du1; 2: d/du2.
+        deriv: u8,
     },
     /// The held value of condition `k` of a `DaeSystem` (only after lowering).
     Cond(usize),
@@ -307,10 +324,10 @@ impl Expr {
             Expr::Not(a) => Expr::Not(Box::new(a.map(f))),
             Expr::NoEvent(a) => Expr::NoEvent(Box::new(a.map(f))),
             Expr::Smooth(n, a) => Expr::Smooth(n, Box::new(a.map(f))),
-            Expr::Interp1 { table, column, x } => Expr::Interp1 { table, column, x: Box::new(x.map(f)) },
+            Expr::Interp1 { table, column, x, deriv } => Expr::Interp1 { table, column, x: Box::new(x.map(f)), deriv },
             Expr::Binary(op, a, b) => Expr::Binary(op, Box::new(a.map(f)), Box::new(b.map(f))),
             Expr::Sample(a, b) => Expr::Sample(Box::new(a.map(f)), Box::new(b.map(f))),
-            Expr::Interp2 { table, u1, u2 } => Expr::Interp2 { table, u1: Box::new(u1.map(f)), u2: Box::new(u2.map(f)) },
+            Expr::Interp2 { table, u1, u2, deriv } => Expr::Interp2 { table, u1: Box::new(u1.map(f)), u2: Box::new(u2.map(f)), deriv },
             Expr::Call(b, args) => Expr::Call(b, args.into_iter().map(|a| a.map(f)).collect()),
             Expr::If(c, a, b) => Expr::If(Box::new(c.map(f)), Box::new(a.map(f)), Box::new(b.map(f))),
             leaf => leaf,

@@ -1,0 +1,137 @@
+//! Canonical text of expressions, with Modelica syntax and minimal parentheses.
+
+use super::{BinOp, Expr, Table, VarId};
+use std::fmt;
+
+/// Displays an expression with variable names taken from `names` (indexed by [`VarId`]).
+pub struct ExprDisplay<'a> {
+    /// The expression.
+    pub expr: &'a Expr,
+    /// Variable names.
+    pub names: &'a dyn Fn(VarId) -> String,
+    /// Tables, for the names of interpolation calls.
+    pub tables: &'a [Table],
+}
+
+/// Formats a number canonically: integers without a fraction, others in shortest round-trip form.
+pub fn fmt_number(v: f64) -> String {
+    if v.is_finite() && v == v.trunc() && v.abs() < 1e15 {
+        format!("{}", v as i64)
+    } else {
+        format!("{v:?}")
+    }
+}
+
+fn prec(e: &Expr) -> u8 {
+    match e {
+        Expr::If(..) => 0,
+        Expr::Binary(op, ..) => match op {
+            BinOp::Or => 1,
+            BinOp::And => 2,
+            BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge | BinOp::Eq | BinOp::Ne => 4,
+            BinOp::Add | BinOp::Sub => 5,
+            BinOp::Mul | BinOp::Div => 6,
+            BinOp::Pow => 8,
+        },
+        Expr::Not(_) => 3,
+        Expr::Neg(_) => 5,
+        Expr::Const(c) if *c < 0.0 => 5,
+        _ => 9,
+    }
+}
+
+impl ExprDisplay<'_> {
+    fn sub<'b>(&'b self, e: &'b Expr) -> ExprDisplay<'b> {
+        ExprDisplay { expr: e, names: self.names, tables: self.tables }
+    }
+
+    fn child(&self, f: &mut fmt::Formatter<'_>, e: &Expr, min: u8) -> fmt::Result {
+        if prec(e) < min {
+            write!(f, "({})", self.sub(e))
+        } else {
+            write!(f, "{}", self.sub(e))
+        }
+    }
+
+    fn table_name(&self, t: usize) -> String {
+        self.tables.get(t).map(|t| t.name.clone()).unwrap_or_else(|| format!("table{t}"))
+    }
+}
+
+impl fmt::Display for ExprDisplay<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.expr {
+            Expr::Const(c) => write!(f, "{}", fmt_number(*c)),
+            Expr::Time => write!(f, "time"),
+            Expr::Var(v) => write!(f, "{}", (self.names)(*v)),
+            Expr::Der(a) => write!(f, "der({})", self.sub(a)),
+            Expr::Pre(v) => write!(f, "pre({})", (self.names)(*v)),
+            Expr::Neg(a) => {
+                write!(f, "-")?;
+                self.child(f, a, 6)
+            }
+            Expr::Not(a) => {
+                write!(f, "not ")?;
+                self.child(f, a, 4)
+            }
+            Expr::Binary(op, a, b) => {
+                let p = prec(self.expr);
+                let sym = match op {
+                    BinOp::Add => " + ",
+                    BinOp::Sub => " - ",
+                    BinOp::Mul => "*",
+                    BinOp::Div => "/",
+                    BinOp::Pow => "^",
+                    BinOp::And => " and ",
+                    BinOp::Or => " or ",
+                    BinOp::Lt => " < ",
+                    BinOp::Le => " <= ",
+                    BinOp::Gt => " > ",
+                    BinOp::Ge => " >= ",
+                    BinOp::Eq => " == ",
+                    BinOp::Ne => " <> ",
+                };
+                // left-associative: the right operand needs parentheses at equal precedence
+                let (lmin, rmin) = match op {
+                    BinOp::Pow => (p + 1, p + 1),
+                    _ if op.is_relation() => (p + 1, p + 1),
+                    _ => (p, p + 1),
+                };
+                self.child(f, a, lmin)?;
+                write!(f, "{sym}")?;
+                self.child(f, b, rmin)
+            }
+            Expr::Call(func, args) => {
+                write!(f, "{}(", func.name())?;
+                for (i, a) in args.iter().enumerate() {
+                    if i > 0 {
+                        write!(f, ", ")?;
+                    }
+                    write!(f, "{}", self.sub(a))?;
+                }
+                write!(f, ")")
+            }
+            Expr::If(c, a, b) => {
+                write!(f, "if {} then {} else {}", self.sub(c), self.sub(a), self.sub(b))
+            }
+            Expr::NoEvent(a) => write!(f, "noEvent({})", self.sub(a)),
+            Expr::Smooth(n, a) => write!(f, "smooth({n}, {})", self.sub(a)),
+            Expr::Initial => write!(f, "initial()"),
+            Expr::Terminal => write!(f, "terminal()"),
+            Expr::Sample(a, b) => write!(f, "sample({}, {})", self.sub(a), self.sub(b)),
+            Expr::Interp1 { table, column, x, deriv } => {
+                let name = if *deriv == 0 { "interpolate1D" } else { "interpolate1D_der" };
+                write!(f, "{name}({}, {}, {})", self.table_name(*table), self.sub(x), column + 1)
+            }
+            Expr::Interp2 { table, u1, u2, deriv } => {
+                let name = match deriv {
+                    0 => "interpolate2D",
+                    1 => "interpolate2D_du1",
+                    _ => "interpolate2D_du2",
+                };
+                write!(f, "{name}({}, {}, {})", self.table_name(*table), self.sub(u1), self.sub(u2))
+            }
+            Expr::Cond(k) => write!(f, "cond[{k}]"),
+        }
+    }
+}

@@ -1,0 +1,211 @@
+//! Connection sets: equal potentials, zero flow sums, unconnected flows set to zero.
+
+use super::eval::{EvalError, Resolved};
+use super::expr::ref_text;
+use super::tree::{ElemKind, Flattener, Scope};
+use crate::expr::Expr;
+use crate::flat::{EquationOrigin, FlatEquation};
+use crate::resolve::codes;
+use hmcc_lang::ast;
+use hmcc_lang::{Diagnostic, Loc};
+use std::collections::{BTreeMap, HashMap, HashSet};
+
+/// One `connect(a, b)` waiting to be expanded.
+#[derive(Debug, Clone)]
+pub(super) struct Connection {
+    pub a: ast::ComponentRef,
+    pub b: ast::ComponentRef,
+    pub scope: Scope,
+    pub iters: Vec<(String, f64)>,
+    pub loc: Loc,
+}
+
+/// A scalar member of a connector: relative name, flat variable, flow or not.
+struct Leaf {
+    rel: String,
+    var: usize,
+    flow: bool,
+}
+
+struct UnionFind {
+    parent: Vec<usize>,
+}
+
+impl UnionFind {
+    fn find(&mut self, mut x: usize) -> usize {
+        while self.parent[x] != x {
+            self.parent[x] = self.parent[self.parent[x]];
+            x = self.parent[x];
+        }
+        x
+    }
+    fn union(&mut self, a: usize, b: usize) -> bool {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra == rb {
+            return false;
+        }
+        self.parent[ra.max(rb)] = ra.min(rb);
+        true
+    }
+}
+
+impl Flattener<'_, '_> {
+    fn leaves(&self, node: Option<usize>, scalar: Option<&str>, out: &mut Vec<Leaf>, prefix: &str) {
+        if let Some(flat) = scalar {
+            if let Some(id) = self.model.var_id(flat) {
+                out.push(Leaf { rel: prefix.to_string(), var: id, flow: self.model.var(id).flow });
+            }
+            return;
+        }
+        let Some(n) = node else { return };
+        for (name, e) in &self.nodes[n].elements {
+            if matches!(e.variability, Some(ast::Variability::Parameter | ast::Variability::Constant)) {
+                continue;
+            }
+            let rel = if prefix.is_empty() { name.clone() } else { format!("{prefix}.{name}") };
+            match &e.kind {
+                ElemKind::Scalar { .. } => {
+                    let path = &self.nodes[n].path;
+                    let flat = if path.is_empty() { name.clone() } else { format!("{path}.{name}") };
+                    self.leaves(None, Some(&flat), out, &rel);
+                }
+                ElemKind::Composite { node: Some(c), .. } => self.leaves(Some(*c), None, out, &rel),
+                _ => {}
+            }
+        }
+    }
+
+    /// The scalar leaves of a connector reference, or `None` if removed; `Err` on errors.
+    fn connector_leaves(&mut self, r: &ast::ComponentRef, c: &Connection) -> Result<Option<(Vec<Leaf>, bool)>, Diagnostic> {
+        let outside = r.parts.len() == 1;
+        match self.resolve_ref(r, c.scope, &c.iters) {
+            Ok(Resolved::Removed) => Ok(None),
+            Ok(Resolved::Composite { node }) => {
+                if !self.nodes[node].is_connector {
+                    return Err(Diagnostic::error(codes::CONNECT, format!("`{}` is not a connector", ref_text(r)))
+                        .with_primary(self.loc_in(c.scope, r.span), "only connectors can be connected"));
+                }
+                let mut out = vec![];
+                self.leaves(Some(node), None, &mut out, "");
+                Ok(Some((out, outside)))
+            }
+            Ok(Resolved::Scalar { flat, .. }) => {
+                let mut out = vec![];
+                self.leaves(None, Some(&flat), &mut out, "");
+                Ok(Some((out, outside)))
+            }
+            Ok(_) => Err(Diagnostic::error(codes::CONNECT, format!("`{}` is not a connector", ref_text(r))).with_primary(self.loc_in(c.scope, r.span), "here")),
+            Err(EvalError::Error(d)) => Err(d),
+            Err(EvalError::NotConstant(v)) => Err(Diagnostic::error(codes::CONNECT, format!("cannot resolve `{v}`")).with_primary(self.loc_in(c.scope, r.span), "here")),
+        }
+    }
+
+    /// Turns the collected connections into equations.
+    pub fn expand_connections(&mut self) {
+        let n = self.model.variables.len();
+        let mut pot = UnionFind { parent: (0..n).collect() };
+        // flow occurrences: (var, outside) -> index
+        let mut occ: HashMap<(usize, bool), usize> = HashMap::new();
+        let mut occ_list: Vec<(usize, bool, Loc)> = vec![];
+        let mut flow_uf = UnionFind { parent: vec![] };
+        let mut inside_flows: HashSet<usize> = HashSet::new();
+        let conns = std::mem::take(&mut self.connections);
+        for c in &conns {
+            let (a, b) = match (self.connector_leaves(&c.a, c), self.connector_leaves(&c.b, c)) {
+                (Ok(Some(a)), Ok(Some(b))) => (a, b),
+                (Ok(None), _) | (_, Ok(None)) => continue,
+                (Err(d), _) | (_, Err(d)) => {
+                    self.error(d);
+                    continue;
+                }
+            };
+            let ((la, oa), (lb, ob)) = (a, b);
+            let names_a: BTreeMap<&str, &Leaf> = la.iter().map(|l| (l.rel.as_str(), l)).collect();
+            let names_b: BTreeMap<&str, &Leaf> = lb.iter().map(|l| (l.rel.as_str(), l)).collect();
+            let ka: Vec<&str> = names_a.keys().copied().collect();
+            let kb: Vec<&str> = names_b.keys().copied().collect();
+            let flows_match = ka == kb && ka.iter().all(|k| names_a[k].flow == names_b[k].flow);
+            if !flows_match {
+                let only_a: Vec<&str> = ka.iter().filter(|k| !names_b.contains_key(*k)).copied().collect();
+                let only_b: Vec<&str> = kb.iter().filter(|k| !names_a.contains_key(*k)).copied().collect();
+                let detail = if only_a.is_empty() && only_b.is_empty() {
+                    "a flow variable is connected to a potential variable".to_string()
+                } else {
+                    let show = |v: &[&str]| if v.is_empty() { "nothing".to_string() } else { v.iter().map(|s| if s.is_empty() { "(the value)".to_string() } else { format!("`{s}`") }).collect::<Vec<_>>().join(", ") };
+                    format!("`{}` has {} that `{}` lacks, and `{}` has {}", ref_text(&c.a), show(&only_a), ref_text(&c.b), ref_text(&c.b), show(&only_b))
+                };
+                self.error(
+                    Diagnostic::error(codes::CONNECT, format!("cannot connect `{}` and `{}`: incompatible connectors", ref_text(&c.a), ref_text(&c.b)))
+                        .with_primary(c.loc, detail)
+                        .with_hint("connect connectors of the same type (e.g. two rotational flanges)"),
+                );
+                continue;
+            }
+            let an = ref_text(&c.a);
+            let bn = ref_text(&c.b);
+            let prefix = self.nodes[c.scope.node].path.clone();
+            let full = |s: &str| if prefix.is_empty() { s.to_string() } else { format!("{prefix}.{s}") };
+            for k in &ka {
+                let (x, y) = (names_a[k], names_b[k]);
+                if x.flow {
+                    for (v, o) in [(x.var, oa), (y.var, ob)] {
+                        if !o {
+                            inside_flows.insert(v);
+                        }
+                        if let std::collections::hash_map::Entry::Vacant(e) = occ.entry((v, o)) {
+                            e.insert(occ_list.len());
+                            occ_list.push((v, o, c.loc));
+                            flow_uf.parent.push(flow_uf.parent.len());
+                        }
+                    }
+                    let (i, j) = (occ[&(x.var, oa)], occ[&(y.var, ob)]);
+                    flow_uf.union(i, j);
+                } else if pot.union(x.var, y.var) {
+                    self.model.equations.push(FlatEquation {
+                        lhs: Expr::Var(x.var),
+                        rhs: Expr::Var(y.var),
+                        origin: EquationOrigin::Connection(full(&an), full(&bn)),
+                        loc: c.loc,
+                    });
+                }
+            }
+        }
+        // flow sums, one per set, in order of first occurrence
+        let mut sets: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for i in 0..occ_list.len() {
+            let r = flow_uf.find(i);
+            sets.entry(r).or_default().push(i);
+        }
+        let mut sets: Vec<Vec<usize>> = sets.into_values().collect();
+        sets.sort_by_key(|s| s[0]);
+        for set in sets {
+            let mut sum: Option<Expr> = None;
+            let mut names = vec![];
+            for &i in &set {
+                let (v, outside, _) = occ_list[i];
+                names.push(self.model.var(v).name.clone());
+                let term = if outside { Expr::neg(Expr::Var(v)) } else { Expr::Var(v) };
+                sum = Some(match sum {
+                    None => term,
+                    Some(s) => Expr::add(s, term),
+                });
+            }
+            let loc = occ_list[set[0]].2;
+            self.model.equations.push(FlatEquation {
+                lhs: Expr::Const(0.0),
+                rhs: sum.unwrap_or(Expr::Const(0.0)),
+                origin: EquationOrigin::FlowSum(names),
+                loc,
+            });
+        }
+        // unconnected flows
+        for id in 0..n {
+            let v = self.model.var(id);
+            if v.flow && !inside_flows.contains(&id) && matches!(v.kind, crate::flat::VarKind::Continuous) {
+                let name = v.name.clone();
+                let loc = v.loc;
+                self.model.equations.push(FlatEquation { lhs: Expr::Var(id), rhs: Expr::Const(0.0), origin: EquationOrigin::UnconnectedFlow(name), loc });
+            }
+        }
+    }
+}

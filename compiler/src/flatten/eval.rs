@@ -1,0 +1,514 @@
+//! Name lookup in the instance tree and compile-time evaluation of parameter expressions
+//! (array sizes, `if` conditions, `for` ranges, conditional components, parameter values).
+
+use super::tree::{Bound, ElemKind, Flattener, Scope};
+use crate::expr::{Builtin, Expr};
+use crate::flat::VarKind;
+use crate::resolve::{closest, codes};
+use hmcc_lang::ast::{self, BinaryOp, ExprKind, UnaryOp};
+use hmcc_lang::{Diagnostic, Loc};
+
+/// A compile-time value: a number or an array of values.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum Val {
+    Num(f64),
+    Arr(Vec<Val>),
+}
+
+impl Val {
+    pub fn shape(&self) -> Vec<usize> {
+        match self {
+            Val::Num(_) => vec![],
+            Val::Arr(items) => {
+                let mut s = vec![items.len()];
+                if let Some(first) = items.first() {
+                    s.extend(first.shape());
+                }
+                s
+            }
+        }
+    }
+
+    /// The element at a 1-based index tuple.
+    pub fn index(&self, idx: &[usize]) -> Option<f64> {
+        match (self, idx.split_first()) {
+            (Val::Num(x), None) => Some(*x),
+            (Val::Arr(items), Some((i, rest))) => items.get(i.checked_sub(1)?)?.index(rest),
+            _ => None,
+        }
+    }
+
+    /// Rows of a 2-D value (a 1-D value is one row).
+    pub fn rows(&self) -> Option<Vec<Vec<f64>>> {
+        match self {
+            Val::Arr(items) => items
+                .iter()
+                .map(|r| match r {
+                    Val::Arr(cols) => cols.iter().map(|c| if let Val::Num(x) = c { Some(*x) } else { None }).collect(),
+                    Val::Num(x) => Some(vec![*x]),
+                })
+                .collect(),
+            Val::Num(x) => Some(vec![vec![*x]]),
+        }
+    }
+}
+
+/// Why a compile-time evaluation failed.
+pub(super) enum EvalError {
+    /// The expression depends on a time-varying variable.
+    NotConstant(String),
+    /// A real error (already a diagnostic).
+    Error(Diagnostic),
+}
+
+/// What a component reference denotes.
+pub(super) enum Resolved {
+    /// A scalar element (maybe an array): its flat name and the element's node/name.
+    Scalar { node: usize, elem: String, flat: String },
+    /// An instance of a class.
+    Composite { node: usize },
+    /// A removed conditional component.
+    Removed,
+    /// A value known at compile time (for-loop iterator, package constant).
+    Value(Val),
+    /// `time`.
+    Time,
+}
+
+impl Flattener<'_, '_> {
+    pub fn loc_in(&self, scope: Scope, span: hmcc_lang::Span) -> Loc {
+        Loc::new(self.source_of(scope.lexical), span)
+    }
+
+    /// Resolves a component reference written in `scope`. Subscripts other than the last part's
+    /// are not supported (no arrays of components).
+    pub fn resolve_ref(&mut self, r: &ast::ComponentRef, scope: Scope, iters: &[(String, f64)]) -> Result<Resolved, EvalError> {
+        let first = &r.parts[0].ident.name;
+        if r.parts.len() == 1 {
+            if let Some((_, v)) = iters.iter().rev().find(|(n, _)| n == first) {
+                return Ok(Resolved::Value(Val::Num(*v)));
+            }
+            if first == "time" {
+                return Ok(Resolved::Time);
+            }
+        }
+        if scope.node != usize::MAX && self.nodes[scope.node].elements.contains_key(first) {
+            let mut node = scope.node;
+            for (i, part) in r.parts.iter().enumerate() {
+                let Some(elem) = self.nodes[node].elements.get(&part.ident.name) else {
+                    let owner = self.nodes[node].path.clone();
+                    let names: Vec<String> = self.nodes[node].elements.keys().cloned().collect();
+                    let mut d = Diagnostic::error(
+                        codes::UNKNOWN_VARIABLE,
+                        format!("`{owner}` has no element `{}`", part.ident.name),
+                    )
+                    .with_primary(self.loc_in(scope, part.ident.span), "unknown name");
+                    if let Some(s) = closest(&part.ident.name, names.iter().map(String::as_str)) {
+                        d = d.with_hint(format!("did you mean `{s}`?"));
+                    }
+                    return Err(EvalError::Error(d));
+                };
+                let last = i + 1 == r.parts.len();
+                match &elem.kind {
+                    ElemKind::Removed => return Ok(Resolved::Removed),
+                    ElemKind::Scalar { .. } => {
+                        if !last {
+                            let d = Diagnostic::error(
+                                codes::UNKNOWN_VARIABLE,
+                                format!("`{}` is a scalar and has no element `{}`", part.ident.name, r.parts[i + 1].ident.name),
+                            )
+                            .with_primary(self.loc_in(scope, r.parts[i + 1].ident.span), "unknown name");
+                            return Err(EvalError::Error(d));
+                        }
+                        let path = &self.nodes[node].path;
+                        let flat = if path.is_empty() { part.ident.name.clone() } else { format!("{path}.{}", part.ident.name) };
+                        return Ok(Resolved::Scalar { node, elem: part.ident.name.clone(), flat });
+                    }
+                    ElemKind::Composite { node: Some(child), .. } => {
+                        if !part.subscripts.is_empty() {
+                            let d = Diagnostic::error(codes::UNSUPPORTED, "subscripts on components are not supported")
+                                .with_primary(self.loc_in(scope, part.ident.span), "here");
+                            return Err(EvalError::Error(d));
+                        }
+                        if last {
+                            return Ok(Resolved::Composite { node: *child });
+                        }
+                        node = *child;
+                    }
+                    ElemKind::Composite { node: None, .. } => {
+                        return Err(EvalError::NotConstant(part.ident.name.clone()));
+                    }
+                }
+            }
+        }
+        // package constants and enumeration literals through the lexical scope
+        if let Some(v) = self.lexical_constant(r, scope) {
+            return Ok(Resolved::Value(v));
+        }
+        let mut names: Vec<String> =
+            if scope.node != usize::MAX { self.nodes[scope.node].elements.keys().cloned().collect() } else { vec![] };
+        names.extend(iters.iter().map(|(n, _)| n.clone()));
+        names.push("time".into());
+        let shown: Vec<&str> = r.parts.iter().map(|p| p.ident.name.as_str()).collect();
+        let mut d = Diagnostic::error(codes::UNKNOWN_VARIABLE, format!("unknown variable `{}`", shown.join(".")))
+            .with_primary(self.loc_in(scope, r.parts[0].ident.span), "not declared here");
+        if let Some(s) = closest(first, names.iter().map(String::as_str)) {
+            d = d.with_hint(format!("did you mean `{s}`?"));
+        }
+        Err(EvalError::Error(d))
+    }
+
+    /// A constant declared in an enclosing class or a package: `pi`, `Constants.g`, `StateSelect.prefer`.
+    fn lexical_constant(&mut self, r: &ast::ComponentRef, scope: Scope) -> Option<Val> {
+        if r.parts.len() == 2 && r.parts[0].ident.name == "StateSelect" {
+            let v = match r.parts[1].ident.name.as_str() {
+                "never" => 1.0,
+                "avoid" => 2.0,
+                "default" => 3.0,
+                "prefer" => 4.0,
+                "always" => 5.0,
+                _ => return None,
+            };
+            return Some(Val::Num(v));
+        }
+        let (class, comp) = if r.parts.len() == 1 {
+            // a constant of an enclosing class
+            let name = &r.parts[0].ident.name;
+            let mut cur = Some(scope.lexical);
+            let mut found = None;
+            while let Some(c) = cur {
+                if let Some(decl) = self.class_constant(c, name) {
+                    found = Some((c, decl));
+                    break;
+                }
+                cur = self.table.get(c).parent;
+            }
+            found?
+        } else {
+            let n = ast::Name {
+                parts: r.parts[..r.parts.len() - 1].iter().map(|p| p.ident.clone()).collect(),
+                span: r.span,
+            };
+            let parent = self.table.get(scope.lexical).parent;
+            let c = self.table.lookup_name(parent, &n, Some(scope.lexical), false).ok()?;
+            let decl = self.class_constant(c, &r.parts.last()?.ident.name)?;
+            (c, decl)
+        };
+        let m = comp.modification.as_ref()?;
+        let b = m.binding.as_ref()?;
+        let s = Scope { node: usize::MAX, lexical: class };
+        self.eval(b, s, &[]).ok()
+    }
+
+    fn class_constant(&mut self, class: ClassId, name: &str) -> Option<ast::Component> {
+        let def = self.table.get(class).def.clone();
+        if let ast::ClassBody::Parts { elements, .. } = &def.body {
+            for e in elements {
+                if let ast::ElementKind::Component(c) = &e.kind {
+                    if c.name.name == name && c.prefixes.variability == Some(ast::Variability::Constant) {
+                        return Some((**c).clone());
+                    }
+                }
+            }
+            for e in elements {
+                if let ast::ElementKind::Extends(x) = &e.kind {
+                    let parent = self.table.get(class).parent;
+                    if let Ok(b) = self.table.lookup_name(parent, &x.base, Some(class), true) {
+                        if b != class {
+                            if let Some(c) = self.class_constant(b, name) {
+                                return Some(c);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        None
+    }
+
+    /// The value of a parameter or constant by flat name (evaluating its binding).
+    pub fn param_value(&mut self, flat: &str) -> Option<f64> {
+        let id = self.model.var_id(flat)?;
+        let var = self.model.var(id);
+        if let Some(v) = var.value {
+            return Some(v);
+        }
+        let Some(b) = var.binding.clone() else {
+            return var.start.clone().and_then(|s| self.const_expr(&s));
+        };
+        self.const_expr(&b)
+    }
+
+    /// Evaluates an already converted expression whose variables are all parameters.
+    pub fn const_expr(&mut self, e: &Expr) -> Option<f64> {
+        let e = e.clone().map(&mut |n| n);
+        let mut ok = true;
+        let mut vals = vec![];
+        for v in e.vars() {
+            let var = self.model.var(v).clone();
+            if !matches!(var.kind, VarKind::Parameter | VarKind::Constant) {
+                ok = false;
+                break;
+            }
+            if self.evaluating.contains(&var.name) {
+                return None;
+            }
+            self.evaluating.push(var.name.clone());
+            let x = self.param_value(&var.name);
+            self.evaluating.pop();
+            vals.push((v, x?));
+        }
+        if !ok {
+            return None;
+        }
+        let sub = e.map(&mut |n| match n {
+            Expr::Var(v) => Expr::Const(vals.iter().find(|(i, _)| *i == v).map(|(_, x)| *x).unwrap_or(f64::NAN)),
+            o => o,
+        });
+        crate::expr::simplify(sub).as_const()
+    }
+
+    /// Evaluates a modifier value.
+    pub fn eval_bound(&mut self, b: &Bound) -> Option<Val> {
+        match b {
+            Bound::Value(v) => Some(Val::Num(*v)),
+            Bound::Ast(e, s) => match self.eval(e, *s, &[]) {
+                Ok(v) => Some(v),
+                Err(EvalError::Error(d)) => {
+                    self.error(d);
+                    None
+                }
+                Err(EvalError::NotConstant(_)) => None,
+            },
+        }
+    }
+
+    /// Evaluates a Boolean modifier value (`fixed = true`).
+    pub fn eval_bound_bool(&mut self, b: &Bound) -> Option<bool> {
+        match self.eval_bound(b)? {
+            Val::Num(x) => Some(x != 0.0),
+            Val::Arr(_) => None,
+        }
+    }
+
+    /// Evaluates a structural expression that must be a number.
+    pub fn eval_num(&mut self, e: &ast::Expr, scope: Scope) -> Option<f64> {
+        match self.eval(e, scope, &[]) {
+            Ok(Val::Num(x)) => Some(x),
+            Ok(Val::Arr(_)) => {
+                let d = Diagnostic::error(codes::INVALID, "expected a scalar, found an array").with_primary(self.loc_in(scope, e.span), "here");
+                self.error(d);
+                None
+            }
+            Err(EvalError::Error(d)) => {
+                self.error(d);
+                None
+            }
+            Err(EvalError::NotConstant(v)) => {
+                let d = Diagnostic::error(codes::NOT_CONSTANT, format!("this must be known at compile time, but `{v}` is not a parameter"))
+                    .with_primary(self.loc_in(scope, e.span), "not a parameter expression")
+                    .with_hint("array sizes, `for` ranges and conditions of conditional components use parameters and constants only");
+                self.error(d);
+                None
+            }
+        }
+    }
+
+    /// Evaluates a structural Boolean.
+    pub fn eval_bool(&mut self, e: &ast::Expr, scope: Scope) -> Option<bool> {
+        self.eval_num(e, scope).map(|x| x != 0.0)
+    }
+
+    /// Evaluates an expression at compile time.
+    pub fn eval(&mut self, e: &ast::Expr, scope: Scope, iters: &[(String, f64)]) -> Result<Val, EvalError> {
+        let num = |v: Val| -> Result<f64, EvalError> {
+            match v {
+                Val::Num(x) => Ok(x),
+                Val::Arr(_) => Err(EvalError::NotConstant("an array".into())),
+            }
+        };
+        Ok(match &e.kind {
+            ExprKind::Integer(i) => Val::Num(*i as f64),
+            ExprKind::Real(r) => Val::Num(*r),
+            ExprKind::Bool(b) => Val::Num(if *b { 1.0 } else { 0.0 }),
+            ExprKind::String(_) => return Err(EvalError::NotConstant("a string".into())),
+            ExprKind::End => return Err(EvalError::NotConstant("end".into())),
+            ExprKind::Ref(r) => {
+                let v = self.ref_value(r, scope, iters)?;
+                let subs = &r.parts.last().map(|p| p.subscripts.clone()).unwrap_or_default();
+                if subs.is_empty() {
+                    v
+                } else {
+                    let mut idx = vec![];
+                    for s in subs {
+                        match s {
+                            ast::Subscript::Expr(x) => idx.push(num(self.eval(x, scope, iters)?)? as usize),
+                            ast::Subscript::Colon(_) => return Err(EvalError::NotConstant("a slice".into())),
+                        }
+                    }
+                    match v.index(&idx) {
+                        Some(x) => Val::Num(x),
+                        None => {
+                            let d = Diagnostic::error(codes::INVALID, format!("index {idx:?} is out of bounds (size {:?})", v.shape()))
+                                .with_primary(self.loc_in(scope, e.span), "here");
+                            return Err(EvalError::Error(d));
+                        }
+                    }
+                }
+            }
+            ExprKind::Unary { op, operand } => {
+                let x = num(self.eval(operand, scope, iters)?)?;
+                Val::Num(match op {
+                    UnaryOp::Neg => -x,
+                    UnaryOp::Plus => x,
+                    UnaryOp::Not => f64::from(x == 0.0),
+                })
+            }
+            ExprKind::Binary { op, lhs, rhs } => {
+                let a = self.eval(lhs, scope, iters)?;
+                let b = self.eval(rhs, scope, iters)?;
+                match (a, b) {
+                    (Val::Num(a), Val::Num(b)) => Val::Num(crate::expr::eval_binary(map_op(*op), a, b)),
+                    _ => return Err(EvalError::NotConstant("array arithmetic".into())),
+                }
+            }
+            ExprKind::If { branches, else_value } => {
+                for (c, v) in branches {
+                    if num(self.eval(c, scope, iters)?)? != 0.0 {
+                        return self.eval(v, scope, iters);
+                    }
+                }
+                self.eval(else_value, scope, iters)?
+            }
+            ExprKind::Array(items) => Val::Arr(items.iter().map(|i| self.eval(i, scope, iters)).collect::<Result<_, _>>()?),
+            ExprKind::Matrix(rows) => {
+                let mut out = vec![];
+                for row in rows {
+                    let vals: Vec<Val> = row.iter().map(|i| self.eval(i, scope, iters)).collect::<Result<_, _>>()?;
+                    // [a, b; c, d]: each row concatenates scalars (or row vectors)
+                    let mut flat = vec![];
+                    for v in vals {
+                        match v {
+                            Val::Num(_) => flat.push(v),
+                            Val::Arr(items) => flat.extend(items),
+                        }
+                    }
+                    out.push(Val::Arr(flat));
+                }
+                Val::Arr(out)
+            }
+            ExprKind::Range { start, step, stop } => {
+                let a = num(self.eval(start, scope, iters)?)?;
+                let s = match step {
+                    Some(s) => num(self.eval(s, scope, iters)?)?,
+                    None => 1.0,
+                };
+                let b = num(self.eval(stop, scope, iters)?)?;
+                if s == 0.0 || ((b - a) / s) > 1e6 {
+                    let d = Diagnostic::error(codes::INVALID, "range is empty-stepped or too long").with_primary(self.loc_in(scope, e.span), "here");
+                    return Err(EvalError::Error(d));
+                }
+                let n = ((b - a) / s + 1e-9).floor();
+                Val::Arr((0..=(n.max(-1.0) as i64)).map(|k| Val::Num(a + k as f64 * s)).filter(|_| n >= 0.0).collect())
+            }
+            ExprKind::Call { func, args } => {
+                let fname = func.parts.iter().map(|p| p.ident.name.as_str()).collect::<Vec<_>>().join(".");
+                if fname == "size" {
+                    let Some(first) = args.first() else {
+                        return Err(EvalError::NotConstant("size()".into()));
+                    };
+                    let v = self.eval(&first.value, scope, iters)?;
+                    let shape = v.shape();
+                    return Ok(match args.get(1) {
+                        Some(k) => {
+                            let k = num(self.eval(&k.value, scope, iters)?)? as usize;
+                            Val::Num(shape.get(k.wrapping_sub(1)).copied().unwrap_or(0) as f64)
+                        }
+                        None => Val::Arr(shape.iter().map(|n| Val::Num(*n as f64)).collect()),
+                    });
+                }
+                let Some(b) = Builtin::from_name(&fname) else {
+                    return Err(EvalError::NotConstant(format!("{fname}()")));
+                };
+                let mut xs = vec![];
+                for a in args {
+                    xs.push(num(self.eval(&a.value, scope, iters)?)?);
+                }
+                if xs.len() != b.arity() {
+                    return Err(EvalError::NotConstant(fname));
+                }
+                Val::Num(crate::expr::eval_builtin(b, &xs).unwrap_or(f64::NAN))
+            }
+        })
+    }
+
+    fn ref_value(&mut self, r: &ast::ComponentRef, scope: Scope, iters: &[(String, f64)]) -> Result<Val, EvalError> {
+        match self.resolve_ref(r, scope, iters)? {
+            Resolved::Value(v) => Ok(v),
+            Resolved::Time => Err(EvalError::NotConstant("time".into())),
+            Resolved::Removed | Resolved::Composite { .. } => Err(EvalError::NotConstant(r.parts[0].ident.name.clone())),
+            Resolved::Scalar { node, elem, flat } => {
+                if let Some(v) = self.param_values.get(&flat) {
+                    return Ok(v.clone());
+                }
+                let el = self.nodes[node].elements[&elem].clone();
+                if !matches!(el.variability, Some(ast::Variability::Parameter | ast::Variability::Constant)) {
+                    return Err(EvalError::NotConstant(flat));
+                }
+                if self.evaluating.contains(&flat) {
+                    let start = self.evaluating.iter().position(|n| *n == flat).unwrap_or(0);
+                    let mut cycle: Vec<String> = self.evaluating[start..].to_vec();
+                    cycle.push(flat.clone());
+                    let d = Diagnostic::error(codes::CYCLIC_PARAMETER, format!("cyclic parameter bindings: {}", cycle.join(" -> ")))
+                        .with_primary(el.loc, format!("`{flat}` depends on itself"))
+                        .with_hint("give one of these parameters a literal value");
+                    return Err(EvalError::Error(d));
+                }
+                let ElemKind::Scalar { type_mods, .. } = &el.kind else {
+                    return Err(EvalError::NotConstant(flat));
+                };
+                let m = type_mods.clone();
+                let binding = el.modifier.binding.clone().or(m.binding.clone()).or_else(|| {
+                    el.modifier.subs.get("start").and_then(|s| s.binding.clone()).or(m.subs.get("start").and_then(|s| s.binding.clone()))
+                });
+                let Some(b) = binding else {
+                    let d = Diagnostic::error(codes::NOT_CONSTANT, format!("parameter `{flat}` has no value"))
+                        .with_primary(el.loc, "declared without a binding")
+                        .with_hint(format!("give it a value, e.g. `{}(... = value)` or `--set {flat}=VALUE`", elem));
+                    return Err(EvalError::Error(d));
+                };
+                self.evaluating.push(flat.clone());
+                let v = match &b {
+                    Bound::Value(x) => Ok(Val::Num(*x)),
+                    Bound::Ast(x, s) => self.eval(&x.clone(), *s, &[]),
+                };
+                self.evaluating.pop();
+                let v = v?;
+                self.param_values.insert(flat, v.clone());
+                Ok(v)
+            }
+        }
+    }
+}
+
+use crate::resolve::ClassId;
+
+/// The IR operator for an AST operator.
+pub(super) fn map_op(op: BinaryOp) -> crate::expr::BinOp {
+    use crate::expr::BinOp as B;
+    match op {
+        BinaryOp::Add => B::Add,
+        BinaryOp::Sub => B::Sub,
+        BinaryOp::Mul => B::Mul,
+        BinaryOp::Div => B::Div,
+        BinaryOp::Pow => B::Pow,
+        BinaryOp::And => B::And,
+        BinaryOp::Or => B::Or,
+        BinaryOp::Lt => B::Lt,
+        BinaryOp::Le => B::Le,
+        BinaryOp::Gt => B::Gt,
+        BinaryOp::Ge => B::Ge,
+        BinaryOp::Eq => B::Eq,
+        BinaryOp::Ne => B::Ne,
+    }
+}

@@ -1,0 +1,799 @@
+//! The instance tree and the flattening driver.
+
+use super::Override;
+use crate::expr::{Expr, Table};
+use crate::flat::{
+    AnnotationValue, Causality, EquationOrigin, Experiment, FlatEquation, FlatModel, FlatVariable, ScalarType,
+    StateSelect, VarKind,
+};
+use crate::resolve::{closest, codes, name_text, ClassId, ClassTable};
+use hmcc_lang::ast::{self, ClassBody, ClassKind, ElementKind, Visibility};
+use hmcc_lang::{Diagnostic, Loc, SourceId};
+use indexmap::IndexMap;
+use std::collections::{HashMap, HashSet};
+use std::rc::Rc;
+
+/// Where an expression is written: the instance whose names it sees and the class whose
+/// lexical scope resolves class names and package constants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Scope {
+    pub node: usize,
+    pub lexical: ClassId,
+}
+
+/// A modifier value written somewhere: an AST expression with the scope to evaluate it in.
+#[derive(Debug, Clone)]
+pub(super) enum Bound {
+    Ast(Rc<ast::Expr>, Scope),
+    Value(f64),
+}
+
+/// Merged modification of one element.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Modifier {
+    pub binding: Option<Bound>,
+    pub subs: IndexMap<String, Modifier>,
+    pub loc: Option<Loc>,
+}
+
+impl Modifier {
+    /// `outer` applied on top of `self`.
+    fn merged(mut self, outer: &Modifier) -> Modifier {
+        if outer.binding.is_some() {
+            self.binding = outer.binding.clone();
+        }
+        for (k, v) in &outer.subs {
+            let inner = self.subs.shift_remove(k).unwrap_or_default();
+            self.subs.insert(k.clone(), inner.merged(v));
+        }
+        if outer.loc.is_some() && self.loc.is_none() {
+            self.loc = outer.loc;
+        }
+        self
+    }
+}
+
+/// The built-in scalar types.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Base {
+    Real,
+    Integer,
+    Boolean,
+    String,
+}
+
+/// What an element of an instance is.
+#[derive(Debug, Clone)]
+pub(super) enum ElemKind {
+    /// A scalar (or array of scalars) of a built-in type.
+    Scalar { base: Base, type_mods: Modifier },
+    /// A component of a class (model, connector, record...).
+    Composite { class: ClassId, node: Option<usize> },
+    /// A conditional component whose condition is false.
+    Removed,
+}
+
+/// One element (component) of an instance.
+#[derive(Debug, Clone)]
+pub(super) struct Elem {
+    pub name: String,
+    pub decl: Rc<ast::Component>,
+    pub lexical: ClassId,
+    pub modifier: Modifier,
+    pub kind: ElemKind,
+    pub variability: Option<ast::Variability>,
+    pub causality: Option<ast::Causality>,
+    pub flow: bool,
+    pub loc: Loc,
+}
+
+/// An equation to flatten, with the class it was written in.
+#[derive(Debug, Clone)]
+pub(super) struct PendingEq {
+    pub eq: Rc<ast::Equation>,
+    pub lexical: ClassId,
+    pub initial: bool,
+}
+
+/// One instance of a class.
+#[derive(Debug, Clone)]
+pub(super) struct Node {
+    pub path: String,
+    pub class: ClassId,
+    pub elements: IndexMap<String, Elem>,
+    pub equations: Vec<PendingEq>,
+    pub is_connector: bool,
+}
+
+/// The flattener's state.
+pub(super) struct Flattener<'t, 'l> {
+    pub table: &'t mut ClassTable<'l>,
+    pub nodes: Vec<Node>,
+    pub diagnostics: Vec<Diagnostic>,
+    pub model: FlatModel,
+    /// Values of parameters evaluated so far (by flat name), and those being evaluated.
+    pub param_values: HashMap<String, super::eval::Val>,
+    pub evaluating: Vec<String>,
+    pub table_ids: HashMap<String, usize>,
+    pub connections: Vec<super::connect::Connection>,
+    pub assigned_in_when: HashSet<usize>,
+    pub pending_bindings: Vec<(usize, Bound)>,
+}
+
+fn builtin_base(name: &ast::Name) -> Option<Base> {
+    if name.parts.len() != 1 {
+        return None;
+    }
+    Some(match name.parts[0].name.as_str() {
+        "Real" => Base::Real,
+        "Integer" => Base::Integer,
+        "Boolean" => Base::Boolean,
+        "String" => Base::String,
+        _ => return None,
+    })
+}
+
+const MAX_DEPTH: usize = 64;
+
+impl<'t, 'l> Flattener<'t, 'l> {
+    pub fn new(table: &'t mut ClassTable<'l>) -> Self {
+        Flattener {
+            table,
+            nodes: vec![],
+            diagnostics: vec![],
+            model: FlatModel::default(),
+            param_values: HashMap::new(),
+            evaluating: vec![],
+            table_ids: HashMap::new(),
+            connections: vec![],
+            assigned_in_when: HashSet::new(),
+            pending_bindings: vec![],
+        }
+    }
+
+    pub fn error(&mut self, d: Diagnostic) {
+        self.diagnostics.push(d);
+    }
+
+    pub fn source_of(&self, class: ClassId) -> SourceId {
+        self.table.get(class).source
+    }
+
+    /// Runs all steps.
+    pub fn run(&mut self, model: ClassId, overrides: &[Override]) -> Option<FlatModel> {
+        let entry = self.table.get(model).clone();
+        self.model.name = entry.full_name.clone();
+        let mut top_mod = Modifier::default();
+        for o in overrides {
+            let mut m = &mut top_mod;
+            for part in o.name.split('.') {
+                m = m.subs.entry(part.to_string()).or_default();
+            }
+            m.binding = Some(Bound::Value(o.value));
+        }
+        let root = self.instantiate(model, String::new(), top_mod, 0, &mut vec![])?;
+        if !self.diagnostics.is_empty() {
+            return None;
+        }
+        self.declare(root);
+        if !self.diagnostics.is_empty() {
+            return None;
+        }
+        self.convert_bindings();
+        self.convert_equations(root);
+        self.expand_connections();
+        self.finish_discrete();
+        self.read_annotation(model);
+        if !self.diagnostics.is_empty() {
+            return None;
+        }
+        Some(std::mem::take(&mut self.model))
+    }
+
+    /// Builds the instance of `class` at `path` with the outer modifier `m`.
+    fn instantiate(&mut self, class: ClassId, path: String, m: Modifier, depth: usize, stack: &mut Vec<ClassId>) -> Option<usize> {
+        if depth > MAX_DEPTH {
+            let e = self.table.get(class);
+            let loc = e.loc(e.def.name.span);
+            self.error(
+                Diagnostic::error(codes::INVALID, format!("component nesting deeper than {MAX_DEPTH} levels at `{path}`"))
+                    .with_primary(loc, "instantiated here")
+                    .with_hint("a class probably contains a component of its own type"),
+            );
+            return None;
+        }
+        let mut elements: IndexMap<String, Elem> = IndexMap::new();
+        let mut equations = vec![];
+        self.collect(class, &Modifier::default(), &mut elements, &mut equations, stack);
+        let is_connector = matches!(self.table.get(class).def.kind, ClassKind::Connector);
+        let id = self.nodes.len();
+        // apply the outer modifier
+        for (name, sub) in &m.subs {
+            match elements.get_mut(name) {
+                Some(e) => e.modifier = std::mem::take(&mut e.modifier).merged(sub),
+                None => {
+                    let loc = sub.loc.unwrap_or_else(|| self.table.get(class).loc(self.table.get(class).def.name.span));
+                    let cname = self.table.get(class).full_name.clone();
+                    let mut d = Diagnostic::error(codes::UNKNOWN_MODIFIER, format!("`{cname}` has no element `{name}` to modify"))
+                        .with_primary(loc, "unknown modifier");
+                    if let Some(s) = closest(name, elements.keys().map(String::as_str)) {
+                        d = d.with_hint(format!("did you mean `{s}`?"));
+                    }
+                    self.error(d);
+                }
+            }
+        }
+        for e in elements.values_mut() {
+            Self::fix_scopes(&mut e.modifier, id);
+            if let ElemKind::Scalar { type_mods, .. } = &mut e.kind {
+                Self::fix_scopes(type_mods, id);
+            }
+        }
+        self.nodes.push(Node { path: path.clone(), class, elements, equations, is_connector });
+        // resolve element types and expand children
+        let names: Vec<String> = self.nodes[id].elements.keys().cloned().collect();
+        for name in names {
+            self.expand_element(id, &name, depth, stack);
+        }
+        Some(id)
+    }
+
+    /// Resolves the type of element `name` of node `id` and instantiates composites.
+    fn expand_element(&mut self, id: usize, name: &str, depth: usize, stack: &mut Vec<ClassId>) {
+        let elem = self.nodes[id].elements[name].clone();
+        let scope = Scope { node: id, lexical: elem.lexical };
+        if let Some(cond) = &elem.decl.condition {
+            match self.eval_bool(cond, scope) {
+                Some(true) => {}
+                Some(false) => {
+                    self.nodes[id].elements[name].kind = ElemKind::Removed;
+                    return;
+                }
+                None => return,
+            }
+        }
+        let child_path = if self.nodes[id].path.is_empty() { name.to_string() } else { format!("{}.{name}", self.nodes[id].path) };
+        match &elem.kind {
+            ElemKind::Composite { class, .. } => {
+                let class = *class;
+                if stack.contains(&class) && stack.len() > MAX_DEPTH {
+                    return;
+                }
+                if !elem.decl.subscripts.is_empty() || !elem.decl.type_subscripts.is_empty() {
+                    self.error(
+                        Diagnostic::error(codes::UNSUPPORTED, format!("arrays of components (`{child_path}`) are not supported yet"))
+                            .with_primary(elem.loc, "array of components")
+                            .with_hint("declare the components one by one"),
+                    );
+                    return;
+                }
+                if let Some(child) = self.instantiate(class, child_path, elem.modifier.clone(), depth + 1, stack) {
+                    self.nodes[id].elements[name].kind = ElemKind::Composite { class, node: Some(child) };
+                }
+            }
+            ElemKind::Scalar { .. } => {
+                // attribute modifiers are checked when declaring
+            }
+            ElemKind::Removed => {}
+        }
+    }
+
+    /// Gathers the elements and equations of `class` and its bases into `elements`/`equations`.
+    fn collect(&mut self, class: ClassId, ext_mod: &Modifier, elements: &mut IndexMap<String, Elem>, equations: &mut Vec<PendingEq>, stack: &mut Vec<ClassId>) {
+        if stack.contains(&class) {
+            let e = self.table.get(class);
+            let loc = e.loc(e.def.name.span);
+            let cycle: Vec<String> = stack
+                .iter()
+                .skip_while(|c| **c != class)
+                .map(|c| self.table.get(*c).full_name.clone())
+                .chain(std::iter::once(e.full_name.clone()))
+                .collect();
+            self.error(
+                Diagnostic::error(codes::RECURSIVE_EXTENDS, format!("recursive extends: {}", cycle.join(" extends ")))
+                    .with_primary(loc, "this class extends itself")
+                    .with_hint("remove one `extends` of the cycle"),
+            );
+            return;
+        }
+        stack.push(class);
+        let entry = self.table.get(class).clone();
+        let def = entry.def.clone();
+        match &def.body {
+            ClassBody::Parts { elements: elems, equations: eqs, .. } => {
+                for el in elems {
+                    match &el.kind {
+                        ElementKind::Extends(x) => {
+                            let base = self.table.lookup_name(entry.parent, &x.base, Some(class), true);
+                            match base {
+                                Ok(b) => {
+                                    let m = x
+                                        .modification
+                                        .as_ref()
+                                        .map(|m| self.modifier_from_ast(m, Scope { node: usize::MAX, lexical: class }))
+                                        .unwrap_or_default();
+                                    let m = m.merged(ext_mod);
+                                    if let ClassBody::Short { .. } = &self.table.get(b).def.body {
+                                        // extends of a short class (e.g. a type): not meaningful for models
+                                    }
+                                    self.collect(b, &m, elements, equations, stack);
+                                }
+                                Err(d) => self.error(d),
+                            }
+                        }
+                        ElementKind::Component(c) => {
+                            let loc = entry.loc(el.span);
+                            let decl_mod = c
+                                .modification
+                                .as_ref()
+                                .map(|m| self.modifier_from_ast(m, Scope { node: usize::MAX, lexical: class }))
+                                .unwrap_or_default();
+                            let modifier = match ext_mod.subs.get(&c.name.name) {
+                                Some(o) => decl_mod.merged(o),
+                                None => decl_mod,
+                            };
+                            let Some((kind, var, caus)) = self.element_type(c, class, loc) else { continue };
+                            let _ = el.visibility == Visibility::Protected;
+                            elements.insert(
+                                c.name.name.clone(),
+                                Elem {
+                                    name: c.name.name.clone(),
+                                    decl: Rc::new((**c).clone()),
+                                    lexical: class,
+                                    modifier,
+                                    kind,
+                                    variability: c.prefixes.variability.or(var),
+                                    causality: c.prefixes.causality.or(caus),
+                                    flow: c.prefixes.flow,
+                                    loc,
+                                },
+                            );
+                        }
+                        ElementKind::Class(_) | ElementKind::Import(_) => {}
+                    }
+                }
+                for sec in eqs {
+                    for eq in &sec.equations {
+                        equations.push(PendingEq { eq: Rc::new(eq.clone()), lexical: class, initial: sec.initial });
+                    }
+                }
+                // modifiers of the extends clause naming nothing inherited
+                for (k, v) in &ext_mod.subs {
+                    if !elements.contains_key(k) && stack.len() == 1 {
+                        let _ = v;
+                    }
+                }
+            }
+            ClassBody::Short { base, .. } => {
+                if let Ok(b) = self.table.lookup_name(entry.parent, base, Some(class), true) {
+                    self.collect(b, ext_mod, elements, equations, stack);
+                }
+            }
+        }
+        stack.pop();
+    }
+
+    /// The kind of a declared component and the prefixes its type contributes.
+    fn element_type(&mut self, c: &ast::Component, lexical: ClassId, loc: Loc) -> Option<(ElemKind, Option<ast::Variability>, Option<ast::Causality>)> {
+        if let Some(b) = builtin_base(&c.type_name) {
+            return Some((ElemKind::Scalar { base: b, type_mods: Modifier::default() }, None, None));
+        }
+        let parent = self.table.get(lexical).parent;
+        let mut class = match self.table.lookup_name(parent, &c.type_name, Some(lexical), false) {
+            Ok(x) => x,
+            Err(d) => {
+                self.error(d);
+                return None;
+            }
+        };
+        let _ = loc;
+        // follow short class definitions down to a built-in type or a full class
+        let mut mods = Modifier::default();
+        let mut var = None;
+        let mut caus = None;
+        for _ in 0..32 {
+            let entry = self.table.get(class).clone();
+            match &entry.def.body {
+                ClassBody::Short { prefixes, base, modification, .. } => {
+                    var = var.or(prefixes.variability);
+                    caus = caus.or(prefixes.causality);
+                    let m = modification
+                        .as_ref()
+                        .map(|m| self.modifier_from_ast(m, Scope { node: usize::MAX, lexical: class }))
+                        .unwrap_or_default();
+                    mods = m.merged(&mods);
+                    if let Some(b) = builtin_base(base) {
+                        return Some((ElemKind::Scalar { base: b, type_mods: mods }, var, caus));
+                    }
+                    match self.table.lookup_name(entry.parent, base, Some(class), true) {
+                        Ok(b) => class = b,
+                        Err(d) => {
+                            self.error(d);
+                            return None;
+                        }
+                    }
+                }
+                ClassBody::Parts { .. } => {
+                    if matches!(entry.def.kind, ClassKind::Type) {
+                        return Some((ElemKind::Scalar { base: Base::Real, type_mods: mods }, var, caus));
+                    }
+                    return Some((ElemKind::Composite { class, node: None }, var, caus));
+                }
+            }
+        }
+        None
+    }
+
+    /// Converts an AST modification into a [`Modifier`] whose expressions are evaluated in `scope`.
+    pub fn modifier_from_ast(&mut self, m: &ast::Modification, scope: Scope) -> Modifier {
+        let source = self.source_of(scope.lexical);
+        let mut out = Modifier { binding: None, subs: IndexMap::new(), loc: Some(Loc::new(source, m.span)) };
+        if let Some(b) = &m.binding {
+            out.binding = Some(Bound::Ast(Rc::new(b.clone()), scope));
+        }
+        for a in &m.args {
+            let mut sub = a.modification.as_ref().map(|mm| self.modifier_from_ast(mm, scope)).unwrap_or_default();
+            sub.loc = Some(Loc::new(source, a.span));
+            // dotted names `w.start = 1` nest
+            let parts: Vec<&str> = a.name.parts.iter().map(|p| p.name.as_str()).collect();
+            let mut target = &mut out;
+            for p in &parts[..parts.len() - 1] {
+                target = target.subs.entry(p.to_string()).or_default();
+            }
+            let last = parts[parts.len() - 1].to_string();
+            let prev = target.subs.shift_remove(&last).unwrap_or_default();
+            target.subs.insert(last, prev.merged(&sub));
+        }
+        out
+    }
+
+    /// Gives modifiers collected from a class body (scope node not yet known) the node of the
+    /// instance they were written in. Outer modifiers arrive with their scope already set.
+    fn fix_scopes(m: &mut Modifier, node: usize) {
+        if let Some(Bound::Ast(_, s)) = &mut m.binding {
+            if s.node == usize::MAX {
+                s.node = node;
+            }
+        }
+        for v in m.subs.values_mut() {
+            Self::fix_scopes(v, node);
+        }
+    }
+
+    /// Declares the scalar variables of the tree below `root`.
+    fn declare(&mut self, root: usize) {
+        self.declare_node(root);
+    }
+
+    fn declare_node(&mut self, id: usize) {
+        let names: Vec<String> = self.nodes[id].elements.keys().cloned().collect();
+        for n in names {
+            let elem = self.nodes[id].elements[&n].clone();
+            match &elem.kind {
+                ElemKind::Composite { node: Some(child), .. } => self.declare_node(*child),
+                ElemKind::Scalar { base, type_mods } => self.declare_scalar(id, &elem, *base, type_mods),
+                _ => {}
+            }
+        }
+    }
+
+    fn declare_scalar(&mut self, node: usize, elem: &Elem, base: Base, type_mods: &Modifier) {
+        let scope = Scope { node, lexical: elem.lexical };
+        let path = &self.nodes[node].path;
+        let full = if path.is_empty() { elem.name.clone() } else { format!("{path}.{}", elem.name) };
+        let m = type_mods.clone().merged(&elem.modifier);
+        // attributes
+        const ATTRS: [&str; 9] = ["start", "fixed", "nominal", "min", "max", "unit", "displayUnit", "stateSelect", "quantity"];
+        for (k, v) in &m.subs {
+            if !ATTRS.contains(&k.as_str()) {
+                let loc = v.loc.unwrap_or(elem.loc);
+                let mut d = Diagnostic::error(codes::UNKNOWN_MODIFIER, format!("`{full}` is a scalar and has no attribute `{k}`"))
+                    .with_primary(loc, "unknown modifier");
+                if let Some(s) = closest(k, ATTRS.iter().copied()) {
+                    d = d.with_hint(format!("did you mean `{s}`?"));
+                }
+                self.error(d);
+            }
+        }
+        let dims = self.dims(elem, scope, m.binding.as_ref());
+        let Some(dims) = dims else { return };
+        if base == Base::String {
+            return;
+        }
+        let kind = match (elem.variability, base) {
+            (Some(ast::Variability::Constant), _) => VarKind::Constant,
+            (Some(ast::Variability::Parameter), _) => VarKind::Parameter,
+            (Some(ast::Variability::Discrete), _) => VarKind::Discrete,
+            (None, Base::Integer | Base::Boolean) => VarKind::Discrete,
+            _ => VarKind::Continuous,
+        };
+        let ty = match base {
+            Base::Real => ScalarType::Real,
+            Base::Integer => ScalarType::Integer,
+            _ => ScalarType::Boolean,
+        };
+        let causality = if node == 0 {
+            elem.causality.map(|c| match c {
+                ast::Causality::Input => Causality::Input,
+                ast::Causality::Output => Causality::Output,
+            })
+        } else {
+            None
+        };
+        let unit = m.subs.get("unit").and_then(|u| self.string_attr(u));
+        let state_select = m.subs.get("stateSelect").and_then(|s| self.state_select(s)).unwrap_or_default();
+        let fixed = m.subs.get("fixed").and_then(|f| f.binding.clone()).and_then(|b| self.eval_bound_bool(&b));
+        let attr = |me: &mut Self, key: &str| m.subs.get(key).and_then(|a| a.binding.clone()).map(|b| me.bound_expr(&b));
+        let indices = expand_indices(&dims);
+        let array_value = if dims.is_empty() || !matches!(kind, VarKind::Parameter | VarKind::Constant) {
+            None
+        } else {
+            m.binding.as_ref().map(|b| self.eval_bound(b))
+        };
+        for idx in indices {
+            let name = if idx.is_empty() {
+                full.clone()
+            } else {
+                format!("{full}[{}]", idx.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(","))
+            };
+            let start = attr(self, "start");
+            let nominal = attr(self, "nominal");
+            let min = attr(self, "min");
+            let max = attr(self, "max");
+            let v = FlatVariable {
+                name: name.clone(),
+                kind,
+                ty,
+                causality,
+                flow: elem.flow,
+                start,
+                fixed,
+                nominal,
+                min,
+                max,
+                unit: unit.clone(),
+                state_select,
+                binding: None,
+                value: None,
+                structural: !dims.is_empty(),
+                description: elem.decl.description.as_ref().map(|d| d.value.clone()),
+                loc: elem.loc,
+            };
+            let id = self.model.variables.len();
+            self.model.variables.insert(name.clone(), v);
+            if let Some(b) = &m.binding {
+                if idx.is_empty() {
+                    self.pending_bindings.push((id, b.clone()));
+                } else if let Some(Some(val)) = &array_value {
+                    if let Some(x) = val.index(&idx) {
+                        self.model.variables[id].binding = Some(Expr::Const(x));
+                        self.model.variables[id].value = Some(x);
+                    }
+                } else if !matches!(kind, VarKind::Parameter | VarKind::Constant) {
+                    self.error(
+                        Diagnostic::error(codes::UNSUPPORTED, format!("array binding of `{full}` is not supported"))
+                            .with_primary(elem.loc, "array variable with a binding")
+                            .with_hint("write the elements' equations in a `for` loop"),
+                    );
+                    return;
+                }
+            }
+        }
+    }
+
+    fn dims(&mut self, elem: &Elem, scope: Scope, binding: Option<&Bound>) -> Option<Vec<usize>> {
+        let subs: Vec<ast::Subscript> = elem.decl.type_subscripts.iter().chain(elem.decl.subscripts.iter()).cloned().collect();
+        if subs.is_empty() {
+            return Some(vec![]);
+        }
+        let bval = if subs.iter().any(|s| matches!(s, ast::Subscript::Colon(_))) {
+            binding.and_then(|b| self.eval_bound(b))
+        } else {
+            None
+        };
+        let shape = bval.as_ref().map(|v| v.shape()).unwrap_or_default();
+        let mut dims = vec![];
+        for (k, s) in subs.iter().enumerate() {
+            match s {
+                ast::Subscript::Colon(span) => match shape.get(k) {
+                    Some(n) => dims.push(*n),
+                    None => {
+                        let loc = Loc::new(self.source_of(elem.lexical), *span);
+                        self.error(
+                            Diagnostic::error(codes::NOT_CONSTANT, format!("the size of `{}` cannot be inferred", elem.name))
+                                .with_primary(loc, "`:` needs a binding whose size is known at compile time"),
+                        );
+                        return None;
+                    }
+                },
+                ast::Subscript::Expr(e) => {
+                    let n = self.eval_num(e, scope)?;
+                    if n < 0.0 || n.fract() != 0.0 || n > 1e6 {
+                        let loc = Loc::new(self.source_of(elem.lexical), e.span);
+                        self.error(Diagnostic::error(codes::INVALID, format!("array size {n} is not a valid size")).with_primary(loc, "here"));
+                        return None;
+                    }
+                    dims.push(n as usize);
+                }
+            }
+        }
+        Some(dims)
+    }
+
+    fn string_attr(&mut self, m: &Modifier) -> Option<String> {
+        match &m.binding {
+            Some(Bound::Ast(e, _)) => match &e.kind {
+                ast::ExprKind::String(s) => Some(s.clone()),
+                _ => None,
+            },
+            _ => None,
+        }
+    }
+
+    fn state_select(&mut self, m: &Modifier) -> Option<StateSelect> {
+        let Some(Bound::Ast(e, scope)) = &m.binding else { return None };
+        if let ast::ExprKind::Ref(r) = &e.kind {
+            let last = r.parts.last()?.ident.name.as_str();
+            return Some(match last {
+                "never" => StateSelect::Never,
+                "avoid" => StateSelect::Avoid,
+                "default" => StateSelect::Default,
+                "prefer" => StateSelect::Prefer,
+                "always" => StateSelect::Always,
+                _ => {
+                    let loc = Loc::new(self.source_of(scope.lexical), e.span);
+                    self.error(
+                        Diagnostic::error(codes::INVALID, format!("`{last}` is not a StateSelect value"))
+                            .with_primary(loc, "here")
+                            .with_hint("use StateSelect.never, avoid, default, prefer or always"),
+                    );
+                    return None;
+                }
+            });
+        }
+        None
+    }
+
+    /// Converts the bindings of declared variables (after all variables exist).
+    fn convert_bindings(&mut self) {
+        let pending = std::mem::take(&mut self.pending_bindings);
+        for (id, b) in pending {
+            let e = self.bound_expr(&b);
+            let var = &self.model.variables[id];
+            if matches!(var.kind, VarKind::Parameter | VarKind::Constant) {
+                self.model.variables[id].binding = Some(e);
+            } else {
+                let name = var.name.clone();
+                let loc = match &b {
+                    Bound::Ast(x, s) => Loc::new(self.source_of(s.lexical), x.span),
+                    Bound::Value(_) => var.loc,
+                };
+                self.model.equations.push(FlatEquation { lhs: Expr::Var(id), rhs: e, origin: EquationOrigin::Binding(name), loc });
+            }
+        }
+        // parameter values
+        for id in 0..self.model.variables.len() {
+            let v = &self.model.variables[id];
+            if matches!(v.kind, VarKind::Parameter | VarKind::Constant) && v.value.is_none() {
+                let name = v.name.clone();
+                if let Some(x) = self.param_value(&name) {
+                    self.model.variables[id].value = Some(x);
+                }
+            }
+        }
+    }
+
+    fn convert_equations(&mut self, id: usize) {
+        let eqs = self.nodes[id].equations.clone();
+        for pe in &eqs {
+            let scope = Scope { node: id, lexical: pe.lexical };
+            let path = self.nodes[id].path.clone();
+            self.flatten_equation(&pe.eq, scope, pe.initial, &path, &mut vec![]);
+        }
+        let names: Vec<String> = self.nodes[id].elements.keys().cloned().collect();
+        for n in names {
+            if let ElemKind::Composite { node: Some(child), .. } = self.nodes[id].elements[&n].kind {
+                self.convert_equations(child);
+            }
+        }
+    }
+
+    fn finish_discrete(&mut self) {
+        for id in self.assigned_in_when.clone() {
+            let v = &mut self.model.variables[id];
+            if v.kind == VarKind::Continuous {
+                v.kind = VarKind::Discrete;
+            }
+        }
+    }
+
+    /// A table for the interpolation built-ins from an array parameter's value.
+    pub fn table_for(&mut self, name: &str, rows: Vec<Vec<f64>>) -> usize {
+        if let Some(id) = self.table_ids.get(name) {
+            return *id;
+        }
+        let id = self.model.tables.len();
+        self.model.tables.push(Table { name: name.to_string(), rows });
+        self.table_ids.insert(name.to_string(), id);
+        id
+    }
+
+    fn read_annotation(&mut self, model: ClassId) {
+        let def = self.table.get(model).def.clone();
+        let ClassBody::Parts { annotation: Some(a), .. } = &def.body else { return };
+        for arg in &a.modification.args {
+            let key = name_text(&arg.name);
+            let Some(m) = &arg.modification else { continue };
+            match key.as_str() {
+                "experiment" => {
+                    let mut ex = Experiment::default();
+                    for a in &m.args {
+                        let v = a.modification.as_ref().and_then(|mm| mm.binding.as_ref()).and_then(literal_number);
+                        match name_text(&a.name).as_str() {
+                            "StartTime" => ex.start_time = v,
+                            "StopTime" => ex.stop_time = v,
+                            "Tolerance" => ex.tolerance = v,
+                            "Interval" => ex.interval = v,
+                            _ => {}
+                        }
+                    }
+                    self.model.experiment = ex;
+                }
+                "__hmc" => {
+                    self.model.vendor_annotation = annotation_record(m);
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
+fn literal_number(e: &ast::Expr) -> Option<f64> {
+    match &e.kind {
+        ast::ExprKind::Integer(i) => Some(*i as f64),
+        ast::ExprKind::Real(r) => Some(*r),
+        ast::ExprKind::Unary { op: ast::UnaryOp::Neg, operand } => literal_number(operand).map(|x| -x),
+        _ => None,
+    }
+}
+
+fn annotation_record(m: &ast::Modification) -> IndexMap<String, AnnotationValue> {
+    let mut out = IndexMap::new();
+    for a in &m.args {
+        let key = name_text(&a.name);
+        let Some(mm) = &a.modification else { continue };
+        let v = if !mm.args.is_empty() {
+            AnnotationValue::Record(annotation_record(mm))
+        } else if let Some(b) = &mm.binding {
+            match &b.kind {
+                ast::ExprKind::String(s) => AnnotationValue::String(s.clone()),
+                ast::ExprKind::Bool(x) => AnnotationValue::Bool(*x),
+                _ => match literal_number(b) {
+                    Some(x) => AnnotationValue::Number(x),
+                    None => continue,
+                },
+            }
+        } else {
+            continue;
+        };
+        out.insert(key, v);
+    }
+    out
+}
+
+/// All index tuples of an array with these dimensions, in row-major order (1-based).
+pub(super) fn expand_indices(dims: &[usize]) -> Vec<Vec<usize>> {
+    let mut out = vec![vec![]];
+    for &d in dims {
+        let mut next = vec![];
+        for prefix in &out {
+            for i in 1..=d {
+                let mut p = prefix.clone();
+                p.push(i);
+                next.push(p);
+            }
+        }
+        out = next;
+    }
+    out
+}

@@ -1,0 +1,169 @@
+//! Alias and trivial-equation elimination on the working system.
+//!
+//! Equations that are linear in at most two continuous unknowns with constant coefficients
+//! (`a = b`, `a = -b`, `a + b = 0`, `a = 2*b + 1`, `a = const`) are removed; one variable of
+//! each pair is kept as the representative (higher `stateSelect`, a fixed start value, not a
+//! flow, fewer dots in the name, declared first), and the other is expressed through it.
+
+use super::{WEq, WVar};
+use crate::expr::{BinOp, Expr};
+use crate::flat::VarKind;
+use std::collections::HashMap;
+
+/// `x = scale * var + offset`, or a constant when `var` is `None`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct AliasOf {
+    pub var: Option<usize>,
+    pub scale: f64,
+    pub offset: f64,
+}
+
+/// Σ coef·var + constant, if `e` has that form with constant coefficients.
+fn linear(e: &Expr, wvars: &[WVar], out: &mut Vec<(usize, f64)>, k: f64, c: &mut f64) -> bool {
+    match e {
+        Expr::Const(x) => {
+            *c += k * x;
+            true
+        }
+        Expr::Var(v) if wvars[*v].kind == VarKind::Continuous => {
+            out.push((*v, k));
+            true
+        }
+        Expr::Neg(a) => linear(a, wvars, out, -k, c),
+        Expr::Binary(BinOp::Add, a, b) => linear(a, wvars, out, k, c) && linear(b, wvars, out, k, c),
+        Expr::Binary(BinOp::Sub, a, b) => linear(a, wvars, out, k, c) && linear(b, wvars, out, -k, c),
+        Expr::Binary(BinOp::Mul, a, b) => match (a.as_const(), b.as_const()) {
+            (Some(x), _) => linear(b, wvars, out, k * x, c),
+            (_, Some(x)) => linear(a, wvars, out, k * x, c),
+            _ => false,
+        },
+        Expr::Binary(BinOp::Div, a, b) => match b.as_const() {
+            Some(x) if x != 0.0 => linear(a, wvars, out, k / x, c),
+            _ => false,
+        },
+        _ => false,
+    }
+}
+
+fn rank(w: &WVar, index: usize) -> (i32, bool, bool, i64, i64) {
+    let ss = w.state_select as i32;
+    let dots = w.name.matches('.').count() as i64;
+    (ss, w.fixed && w.start.is_some(), !w.flow, -dots, -(index as i64))
+}
+
+fn resolve(rel: &HashMap<usize, AliasOf>, v: usize) -> AliasOf {
+    let mut cur = AliasOf { var: Some(v), scale: 1.0, offset: 0.0 };
+    let mut guard = 0;
+    while let Some(r) = cur.var {
+        let Some(a) = rel.get(&r) else { break };
+        cur = AliasOf { var: a.var, scale: cur.scale * a.scale, offset: cur.scale * a.offset + cur.offset };
+        guard += 1;
+        if guard > 1_000_000 {
+            break;
+        }
+    }
+    if cur.var.is_none() {
+        cur.scale = 0.0;
+    }
+    cur
+}
+
+/// Removes alias equations from `eqs`; returns how each eliminated variable follows its representative.
+pub(crate) fn eliminate(wvars: &mut [WVar], eqs: &mut Vec<WEq>) -> HashMap<usize, AliasOf> {
+    let mut rel: HashMap<usize, AliasOf> = HashMap::new();
+    let mut keep = vec![true; eqs.len()];
+    for (i, eq) in eqs.iter().enumerate() {
+        if eq.expr.has_der() {
+            continue;
+        }
+        let mut terms = vec![];
+        let mut c = 0.0;
+        if !linear(&eq.expr, wvars, &mut terms, 1.0, &mut c) {
+            continue;
+        }
+        // in terms of representatives
+        let mut by_rep: Vec<(usize, f64)> = vec![];
+        for (v, k) in terms {
+            let a = resolve(&rel, v);
+            c += k * a.offset;
+            if let Some(r) = a.var {
+                match by_rep.iter_mut().find(|(x, _)| *x == r) {
+                    Some(e) => e.1 += k * a.scale,
+                    None => by_rep.push((r, k * a.scale)),
+                }
+            }
+        }
+        by_rep.retain(|(_, k)| *k != 0.0);
+        match by_rep.as_slice() {
+            [(r, a)] => {
+                rel.insert(*r, AliasOf { var: None, scale: 0.0, offset: -c / a });
+                keep[i] = false;
+            }
+            [(r1, a1), (r2, a2)] => {
+                let (elim, ae, kept, ak) = if rank(&wvars[*r1], *r1) >= rank(&wvars[*r2], *r2) { (*r2, *a2, *r1, *a1) } else { (*r1, *a1, *r2, *a2) };
+                // ae*elim + ak*kept + c = 0
+                let a = AliasOf { var: Some(kept), scale: -ak / ae, offset: -c / ae };
+                // carry start values over to the representative
+                if wvars[kept].start.is_none() {
+                    if let Some(s) = wvars[elim].start {
+                        wvars[kept].start = Some((s - a.offset) / a.scale);
+                    }
+                }
+                if wvars[elim].nominal > wvars[kept].nominal {
+                    wvars[kept].nominal = wvars[elim].nominal / a.scale.abs().max(1e-300);
+                }
+                rel.insert(elim, a);
+                keep[i] = false;
+            }
+            _ => {}
+        }
+    }
+    let mut k = keep.into_iter();
+    eqs.retain(|_| k.next().unwrap_or(true));
+    let all: Vec<usize> = rel.keys().copied().collect();
+    let final_map: HashMap<usize, AliasOf> = all.into_iter().map(|v| (v, resolve(&rel, v))).collect();
+    for eq in eqs.iter_mut() {
+        eq.expr = crate::expr::simplify(substitute(std::mem::replace(&mut eq.expr, Expr::Const(0.0)), &final_map));
+    }
+    final_map
+}
+
+/// Replaces eliminated variables by their representatives.
+pub(crate) fn substitute(e: Expr, aliases: &HashMap<usize, AliasOf>) -> Expr {
+    let lin = |r: Expr, a: &AliasOf| {
+        let scaled = if a.scale == 1.0 { r } else { Expr::mul(Expr::Const(a.scale), r) };
+        if a.offset == 0.0 {
+            scaled
+        } else {
+            Expr::add(scaled, Expr::Const(a.offset))
+        }
+    };
+    e.map(&mut |n| match n {
+        Expr::Var(v) => match aliases.get(&v) {
+            Some(a) => match a.var {
+                Some(r) => lin(Expr::Var(r), a),
+                None => Expr::Const(a.offset),
+            },
+            None => Expr::Var(v),
+        },
+        Expr::Pre(v) => match aliases.get(&v) {
+            Some(a) => match a.var {
+                Some(r) => lin(Expr::Pre(r), a),
+                None => Expr::Const(a.offset),
+            },
+            None => Expr::Pre(v),
+        },
+        Expr::Der(inner) => match *inner {
+            // the inner variable was already replaced: der(scale*r + offset) = scale*der(r)
+            Expr::Const(_) => Expr::Const(0.0),
+            Expr::Var(r) => Expr::Der(Box::new(Expr::Var(r))),
+            Expr::Binary(BinOp::Add, a, b) if b.as_const().is_some() => match *a {
+                Expr::Binary(BinOp::Mul, k, r) => Expr::mul(*k, Expr::Der(r)),
+                other => Expr::Der(Box::new(other)),
+            },
+            Expr::Binary(BinOp::Mul, k, r) => Expr::mul(*k, Expr::Der(r)),
+            other => Expr::Der(Box::new(other)),
+        },
+        o => o,
+    })
+}

@@ -1,0 +1,669 @@
+//! Lowering: alias elimination, index reduction and state selection, BLT sorting, and the
+//! construction of the [`DaeSystem`] with its [`StructuralReport`].
+//!
+//! Input: a [`FlatModel`]. Output: an index-1 DAE whose `Expr::Var` indices point into its own
+//! variable table, plus a report of what the structural stages did. The working table used
+//! here holds every flat variable and, appended, the derivative variables `der(x)`.
+
+mod alias;
+mod conditions;
+mod report;
+
+pub use report::StructuralReport;
+
+use crate::dae::{Assignment, DaeSystem, DaeVariable, Residual, Unknown, VarRole};
+use crate::expr::{simplify, solve_for, time_derivative, Expr, ExprDisplay, VarId};
+use crate::flat::{FlatModel, ScalarType, StateSelect, VarKind, WhenStatement};
+use crate::structure::{self, BipartiteGraph, BltBlock, StructuralError, StructuralHooks, SystemStructure};
+use hmcc_lang::{Diagnostic, Loc};
+use std::collections::HashMap;
+
+/// Stable codes of the structural stage.
+pub mod codes {
+    /// Too many equations for some variables.
+    pub const OVER_DETERMINED: &str = "E0301";
+    /// Variables without equations.
+    pub const UNDER_DETERMINED: &str = "E0302";
+    /// Structurally singular.
+    pub const SINGULAR: &str = "E0303";
+    /// States cannot be selected statically.
+    pub const DYNAMIC_STATE_SELECTION: &str = "E0304";
+    /// Index reduction failed.
+    pub const INDEX_REDUCTION: &str = "E0305";
+    /// A discrete equation cannot be solved for its variable.
+    pub const DISCRETE: &str = "E0306";
+    /// An initial condition refers to a derivative that does not exist.
+    pub const INITIAL: &str = "E0307";
+}
+
+/// A variable of the working table.
+#[derive(Debug, Clone)]
+pub(crate) struct WVar {
+    pub name: String,
+    pub kind: VarKind,
+    pub ty: ScalarType,
+    pub start: Option<f64>,
+    pub fixed: bool,
+    pub nominal: f64,
+    pub unit: Option<String>,
+    pub state_select: StateSelect,
+    pub value: Option<f64>,
+    pub binding: Option<Expr>,
+    pub structural: bool,
+    pub flow: bool,
+    pub loc: Loc,
+}
+
+/// A residual equation of the working system.
+#[derive(Debug, Clone)]
+pub(crate) struct WEq {
+    pub expr: Expr,
+    pub text: String,
+    pub loc: Loc,
+    pub differentiated: bool,
+}
+
+/// Lowers a flat model. See the module contract.
+pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Vec<Diagnostic>> {
+    let mut report = StructuralReport::default();
+    let mut wvars: Vec<WVar> = flat
+        .variables
+        .values()
+        .map(|v| WVar {
+            name: v.name.clone(),
+            kind: v.kind,
+            ty: v.ty,
+            start: None,
+            fixed: v.fixed.unwrap_or(matches!(v.kind, VarKind::Parameter | VarKind::Constant)),
+            nominal: 1.0,
+            unit: v.unit.clone(),
+            state_select: v.state_select,
+            value: v.value,
+            binding: v.binding.clone(),
+            structural: v.structural,
+            flow: v.flow,
+            loc: v.loc,
+        })
+        .collect();
+    // attribute values (parameter expressions)
+    let values: Vec<Option<f64>> = wvars.iter().map(|v| v.value).collect();
+    let eval = |e: &Expr| -> Option<f64> {
+        let e = simplify(e.clone().map(&mut |n| match n {
+            Expr::Var(v) => values[v].map(Expr::Const).unwrap_or(Expr::Var(v)),
+            o => o,
+        }));
+        e.as_const()
+    };
+    for (i, v) in flat.variables.values().enumerate() {
+        wvars[i].start = v.start.as_ref().and_then(eval);
+        wvars[i].nominal = v.nominal.as_ref().and_then(eval).map(f64::abs).filter(|x| *x > 0.0).unwrap_or(1.0);
+    }
+    let names: Vec<String> = wvars.iter().map(|v| v.name.clone()).collect();
+    let text_of = |e: &Expr| -> String {
+        let f = |v: usize| names.get(v).cloned().unwrap_or_else(|| format!("v{v}"));
+        ExprDisplay { expr: e, names: &f, tables: &flat.tables }.to_string()
+    };
+    // constants and structural parameters are folded
+    let fold = |e: Expr| -> Expr {
+        simplify(e.map(&mut |n| match n {
+            Expr::Var(v) if matches!(flat.var(v).kind, VarKind::Constant) || (flat.var(v).structural && flat.var(v).kind == VarKind::Parameter) => {
+                flat.var(v).value.map(Expr::Const).unwrap_or(Expr::Var(v))
+            }
+            o => o,
+        }))
+    };
+    let mut diags = vec![];
+    // continuous and discrete equations
+    let mut eqs: Vec<WEq> = vec![];
+    let mut discrete: Vec<(VarId, Expr, Loc)> = vec![];
+    let is_discrete = |e: &Expr| matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete);
+    for e in &flat.equations {
+        let text = format!("{} = {}", text_of(&e.lhs), text_of(&e.rhs));
+        let (lhs, rhs) = (fold(e.lhs.clone()), fold(e.rhs.clone()));
+        if is_discrete(&lhs) {
+            if let Expr::Var(v) = lhs {
+                discrete.push((v, rhs, e.loc));
+                continue;
+            }
+        }
+        if is_discrete(&rhs) && !lhs.vars().iter().any(|v| flat.var(*v).kind == VarKind::Discrete) {
+            if let Expr::Var(v) = rhs {
+                discrete.push((v, lhs, e.loc));
+                continue;
+            }
+        }
+        let expr = simplify(Expr::sub(lhs, rhs));
+        let has_unknown = expr.vars().iter().any(|v| flat.var(*v).kind == VarKind::Continuous) || expr.has_der();
+        if !has_unknown {
+            let discrete_vars: Vec<String> = expr.vars().into_iter().filter(|v| flat.var(*v).kind == VarKind::Discrete).map(|v| flat.var(v).name.clone()).collect();
+            if !discrete_vars.is_empty() {
+                diags.push(
+                    Diagnostic::error(codes::DISCRETE, format!("the discrete equation `{text}` must have a discrete variable alone on one side"))
+                        .with_primary(e.loc, "cannot be solved for a discrete variable")
+                        .with_hint(format!("write it as `{} = ...`", discrete_vars[0])),
+                );
+                continue;
+            }
+        }
+        eqs.push(WEq { expr, text, loc: e.loc, differentiated: false });
+    }
+    let n_flat = wvars.len();
+    let unknowns_before = wvars.iter().filter(|v| v.kind == VarKind::Continuous).count();
+    report.stage("flat", unknowns_before, eqs.len());
+    // der() of expressions
+    for eq in &mut eqs {
+        match expand_der(&eq.expr, &wvars) {
+            Ok(x) => eq.expr = x,
+            Err(m) => diags.push(Diagnostic::error(codes::INDEX_REDUCTION, m).with_primary(eq.loc, "in this equation")),
+        }
+    }
+    // alias elimination
+    let aliases = alias::eliminate(&mut wvars, &mut eqs);
+    let alias_subst = |e: Expr| simplify(alias::substitute(e, &aliases));
+    for d in &mut discrete {
+        d.1 = alias_subst(d.1.clone());
+    }
+    let n_unknown = (0..n_flat).filter(|&v| wvars[v].kind == VarKind::Continuous && !aliases.contains_key(&v)).count();
+    report.stage("alias", n_unknown, eqs.len());
+    report.aliases = aliases.len();
+    if !diags.is_empty() {
+        return Err(diags);
+    }
+
+    // ---- structure: working index <-> structural index
+    let mut w_to_s: HashMap<usize, usize> = HashMap::new();
+    let mut s_to_w: Vec<usize> = vec![];
+    for v in 0..n_flat {
+        if wvars[v].kind == VarKind::Continuous && !aliases.contains_key(&v) {
+            w_to_s.insert(v, s_to_w.len());
+            s_to_w.push(v);
+        }
+    }
+    // derivative variables for der(x)
+    let mut der_of: HashMap<usize, usize> = HashMap::new(); // working var -> its working derivative var
+    for eq in &mut eqs {
+        eq.expr = std::mem::replace(&mut eq.expr, Expr::Const(0.0)).map(&mut |n| match n {
+            Expr::Der(inner) => match *inner {
+                Expr::Var(v) if w_to_s.contains_key(&v) => {
+                    let dv = *der_of.entry(v).or_insert_with(|| {
+                        let mut d = wvars[v].clone();
+                        d.name = format!("der({})", wvars[v].name);
+                        d.start = None;
+                        d.fixed = false;
+                        d.state_select = StateSelect::Default;
+                        wvars.push(d);
+                        wvars.len() - 1
+                    });
+                    Expr::Var(dv)
+                }
+                Expr::Var(_) => Expr::Const(0.0),
+                other => Expr::Der(Box::new(other)),
+            },
+            o => o,
+        });
+    }
+    let mut derivs: Vec<(usize, usize)> = der_of.iter().map(|(a, b)| (*a, *b)).collect();
+    derivs.sort();
+    for (_, dv) in &derivs {
+        w_to_s.insert(*dv, s_to_w.len());
+        s_to_w.push(*dv);
+    }
+    let incidence = |e: &Expr, w_to_s: &HashMap<usize, usize>| -> Vec<usize> { e.vars().into_iter().filter_map(|v| w_to_s.get(&v).copied()).collect() };
+    let graph = BipartiteGraph { n_vars: s_to_w.len(), eq_vars: eqs.iter().map(|e| incidence(&e.expr, &w_to_s)).collect() };
+    let mut s = SystemStructure::new(graph);
+    for (v, dv) in &derivs {
+        if let Err(e) = s.set_derivative(w_to_s[v], w_to_s[dv]) {
+            return Err(vec![Diagnostic::error(codes::INDEX_REDUCTION, format!("internal structure error: {e}"))]);
+        }
+    }
+    let mut hooks = Hooks { wvars: &mut wvars, eqs: &mut eqs, w_to_s: &mut w_to_s, s_to_w: &mut s_to_w, text_tables: &flat.tables };
+    let n_eqs_before = s.n_eqs();
+    let matching = structure::pantelides(&mut s, &mut hooks, structure::DEFAULT_MAX_ITERS);
+    let matching = match matching {
+        Ok(m) => m,
+        Err(e) => return Err(vec![structural_diagnostic(&e, &eqs, &wvars, &s_to_w)]),
+    };
+    report.differentiated = eqs[n_eqs_before..].iter().map(|e| e.text.clone()).collect();
+    let priority = |v: usize| match wvars[s_to_w[v]].state_select {
+        StateSelect::Never => -2,
+        StateSelect::Avoid => -1,
+        StateSelect::Default => 0,
+        StateSelect::Prefer => 1,
+        StateSelect::Always => 2,
+    };
+    let selection = match structure::dummy_derivatives(&s, &matching, priority) {
+        Ok(x) => x,
+        Err(e) => return Err(vec![structural_diagnostic(&e, &eqs, &wvars, &s_to_w)]),
+    };
+    // roles: a state is a variable whose derivative variable is not a dummy
+    let dummies: std::collections::HashSet<usize> = selection.dummies.iter().map(|v| s_to_w[*v]).collect();
+    let mut state_of_der: HashMap<usize, usize> = HashMap::new(); // derivative var -> state
+    let mut states: Vec<usize> = vec![];
+    for sv in 0..s.n_vars() {
+        if let Some(sd) = s.var_to_diff[sv] {
+            let (v, dv) = (s_to_w[sv], s_to_w[sd]);
+            if !dummies.contains(&dv) && s.graph.eq_vars.iter().any(|e| e.contains(&sd)) {
+                states.push(v);
+                state_of_der.insert(dv, v);
+            }
+        }
+    }
+    let state_set: std::collections::HashSet<usize> = states.iter().copied().collect();
+    report.states = states.iter().map(|v| wvars[*v].name.clone()).collect();
+    report.dummy_derivatives = selection.dummies.iter().map(|v| wvars[s_to_w[*v]].name.clone()).collect();
+    // replace derivative variables of states by der(state); link chains
+    let mut residuals: Vec<WEq> = vec![];
+    for e in &eqs {
+        let expr = e.expr.clone().map(&mut |n| match n {
+            Expr::Var(v) if state_of_der.contains_key(&v) && !state_set.contains(&v) => Expr::Der(Box::new(Expr::Var(state_of_der[&v]))),
+            o => o,
+        });
+        residuals.push(WEq { expr, ..e.clone() });
+    }
+    for (dv, v) in &state_of_der {
+        if state_set.contains(dv) {
+            let expr = Expr::sub(Expr::Der(Box::new(Expr::Var(*v))), Expr::Var(*dv));
+            residuals.push(WEq { text: format!("der({}) = {}", wvars[*v].name, wvars[*dv].name), expr, loc: wvars[*v].loc, differentiated: false });
+        }
+    }
+    // IDA unknowns: states and the algebraic variables; for BLT, a state stands for its derivative
+    let mut unknowns: Vec<usize> = vec![];
+    for &w in s_to_w.iter() {
+        if state_set.contains(&w) || !state_of_der.contains_key(&w) {
+            unknowns.push(w);
+        }
+    }
+    let u_index: HashMap<usize, usize> = unknowns.iter().enumerate().map(|(i, w)| (*w, i)).collect();
+    let blt_incidence = |e: &Expr| -> Vec<usize> {
+        let mut out = vec![];
+        e.walk(&mut |n| match n {
+            Expr::Der(inner) => {
+                if let Expr::Var(v) = **inner {
+                    if let Some(i) = u_index.get(&v) {
+                        out.push(*i);
+                    }
+                }
+            }
+            Expr::Var(v) if !state_set.contains(v) => {
+                if let Some(i) = u_index.get(v) {
+                    out.push(*i);
+                }
+            }
+            _ => {}
+        });
+        out.sort();
+        out.dedup();
+        out
+    };
+    let g2 = BipartiteGraph { n_vars: unknowns.len(), eq_vars: residuals.iter().map(|e| blt_incidence(&e.expr)).collect() };
+    let m2 = structure::maximum_matching(&g2, |_, _| true);
+    if let Err(e) = structure::check_balance(&g2, &m2) {
+        let map: Vec<usize> = unknowns.clone();
+        return Err(vec![structural_diagnostic(&e, &residuals, &wvars, &map)]);
+    }
+    let blocks = structure::blt(&g2, &m2);
+    let mut assignments: Vec<(usize, Expr)> = vec![];
+    let mut ida_eqs: Vec<usize> = vec![];
+    let mut ida_vars: Vec<usize> = vec![];
+    for b in &blocks {
+        match b {
+            BltBlock::Scalar { eq, var } => {
+                let w = unknowns[*var];
+                let solved = if state_set.contains(&w) { None } else { solve_for(&residuals[*eq].expr, &Expr::Var(w)) };
+                match solved {
+                    Some(x) => {
+                        report.blocks.push(format!("{} := {}    // from {}", wvars[w].name, text_of_w(&x, &wvars, &flat.tables), residuals[*eq].text));
+                        assignments.push((w, x));
+                    }
+                    None => {
+                        let shown = if state_set.contains(&w) { format!("der({})", wvars[w].name) } else { wvars[w].name.clone() };
+                        report.blocks.push(format!("solve {} from {}", shown, residuals[*eq].text));
+                        ida_eqs.push(*eq);
+                        ida_vars.push(w);
+                    }
+                }
+            }
+            BltBlock::AlgebraicLoop { eqs: es, vars } => {
+                let shown: Vec<String> = vars.iter().map(|v| {
+                    let w = unknowns[*v];
+                    if state_set.contains(&w) { format!("der({})", wvars[w].name) } else { wvars[w].name.clone() }
+                }).collect();
+                report.blocks.push(format!("loop of {} equations in {}", es.len(), shown.join(", ")));
+                ida_eqs.extend(es.iter().copied());
+                ida_vars.extend(vars.iter().map(|v| unknowns[*v]));
+            }
+        }
+    }
+    report.stage("reduced", ida_vars.len() + assignments.len(), residuals.len());
+    report.stage("ida", ida_vars.len(), ida_eqs.len());
+
+    // ---- the DAE's own variable table
+    let mut dae = DaeSystem { name: flat.name.clone(), tables: flat.tables.clone(), experiment: flat.experiment, vendor_annotation: flat.vendor_annotation.clone(), ..Default::default() };
+    let mut new_id: HashMap<usize, usize> = HashMap::new();
+    let mut add = |dae: &mut DaeSystem, w: usize, role: VarRole| {
+        let v = &wvars[w];
+        new_id.insert(w, dae.variables.len());
+        let start = match role {
+            VarRole::Parameter => v.value.or(v.start).unwrap_or(0.0),
+            _ => v.start.unwrap_or(0.0),
+        };
+        dae.variables.push(DaeVariable { name: v.name.clone(), role, ty: v.ty, start, nominal: v.nominal, unit: v.unit.clone() });
+    };
+    for &w in &ida_vars {
+        add(&mut dae, w, if state_set.contains(&w) { VarRole::State } else { VarRole::Algebraic });
+    }
+    for (w, _) in &assignments {
+        add(&mut dae, *w, VarRole::Observed);
+    }
+    for w in 0..n_flat {
+        match wvars[w].kind {
+            VarKind::Discrete if !aliases.contains_key(&w) => add(&mut dae, w, VarRole::Discrete),
+            VarKind::Parameter if !wvars[w].structural => add(&mut dae, w, VarRole::Parameter),
+            _ => {}
+        }
+    }
+    // unknowns that occur in no equation are reported by check_balance; everything else is mapped
+    let remap = |e: &Expr, new_id: &HashMap<usize, usize>| -> Expr {
+        e.clone().map(&mut |n| match n {
+            Expr::Var(v) => match new_id.get(&v) {
+                Some(i) => Expr::Var(*i),
+                None => wvars[v].value.map(Expr::Const).unwrap_or(Expr::Const(f64::NAN)),
+            },
+            Expr::Pre(v) => match new_id.get(&v) {
+                Some(i) => Expr::Pre(*i),
+                None => Expr::Const(f64::NAN),
+            },
+            o => o,
+        })
+    };
+    for &e in &ida_eqs {
+        dae.residuals.push(Residual { expr: simplify(remap(&residuals[e].expr, &new_id)), text: residuals[e].text.clone(), loc: residuals[e].loc });
+    }
+    for &w in &ida_vars {
+        dae.unknowns.push(Unknown { var: new_id[&w], differential: state_set.contains(&w) });
+    }
+    for (w, x) in &assignments {
+        dae.assignments.push(Assignment { var: new_id[w], expr: simplify(remap(x, &new_id)) });
+    }
+    // discrete equations in dependency order
+    let mut disc: Vec<(usize, Expr)> = discrete.iter().map(|(v, e, _)| (new_id.get(v).copied().unwrap_or(usize::MAX), simplify(remap(e, &new_id)))).collect();
+    disc.retain(|(v, _)| *v != usize::MAX);
+    dae.discrete_equations = topo_sort(disc).into_iter().map(|(var, expr)| Assignment { var, expr }).collect();
+    // when clauses
+    for w in &flat.when_clauses {
+        let mut c = w.clone();
+        for b in &mut c.branches {
+            b.condition = simplify(remap(&alias_subst(fold(b.condition.clone())), &new_id));
+            for st in &mut b.statements {
+                match st {
+                    WhenStatement::Assign { var, value, .. } | WhenStatement::Reinit { var, value, .. } => {
+                        *value = simplify(remap(&alias_subst(fold(value.clone())), &new_id));
+                        *var = new_id.get(var).copied().unwrap_or(*var);
+                    }
+                    WhenStatement::Assert(a) => a.condition = simplify(remap(&alias_subst(fold(a.condition.clone())), &new_id)),
+                    WhenStatement::Terminate { .. } => {}
+                }
+            }
+        }
+        dae.when_clauses.push(c);
+    }
+    for a in &flat.assertions {
+        let mut a = a.clone();
+        a.condition = simplify(remap(&alias_subst(fold(a.condition.clone())), &new_id));
+        dae.assertions.push(a);
+    }
+    // parameter bindings
+    let mut pb = vec![];
+    for w in 0..n_flat {
+        if wvars[w].kind == VarKind::Parameter && !wvars[w].structural {
+            if let Some(b) = &wvars[w].binding {
+                let b = fold(b.clone());
+                if b.as_const().is_none() {
+                    pb.push((new_id[&w], remap(&b, &new_id)));
+                }
+            }
+        }
+    }
+    dae.parameter_bindings = topo_sort(pb).into_iter().map(|(var, expr)| Assignment { var, expr }).collect();
+    // initial equations: written ones, then fixed start values
+    let der_map = |e: Expr| -> Result<Expr, String> {
+        let mut err = None;
+        let out = e.map(&mut |n| match n {
+            Expr::Der(inner) => match *inner {
+                Expr::Var(v) if state_set.contains(&v) => Expr::Der(Box::new(Expr::Var(v))),
+                Expr::Var(v) => match der_of.get(&v) {
+                    Some(dv) => Expr::Var(*dv),
+                    None => {
+                        err = Some(format!("der({}) does not occur in the model equations", wvars[v].name));
+                        Expr::Const(0.0)
+                    }
+                },
+                o => Expr::Der(Box::new(o)),
+            },
+            o => o,
+        });
+        match err {
+            Some(m) => Err(m),
+            None => Ok(out),
+        }
+    };
+    let mut init_diags = vec![];
+    for e in &flat.initial_equations {
+        let text = format!("{} = {}", text_of(&e.lhs), text_of(&e.rhs));
+        let r = expand_der(&fold(Expr::sub(e.lhs.clone(), e.rhs.clone())), &wvars).and_then(|x| der_map(alias_subst(x)));
+        match r {
+            Ok(x) => dae.initial_equations.push(Residual { expr: simplify(remap(&x, &new_id)), text, loc: e.loc }),
+            Err(m) => init_diags.push(Diagnostic::error(codes::INITIAL, m).with_primary(e.loc, "in this initial equation")),
+        }
+    }
+    for (w, v) in wvars.iter().enumerate().take(n_flat) {
+        if v.kind == VarKind::Continuous && v.fixed {
+            let start = v.start.unwrap_or(0.0);
+            let x = alias_subst(Expr::Var(w));
+            let expr = simplify(remap(&Expr::sub(x, Expr::Const(start)), &new_id));
+            if expr.as_const().is_some() {
+                continue; // an alias of a constant: nothing to initialise
+            }
+            dae.initial_equations.push(Residual { expr, text: format!("{} = {} (fixed start)", v.name, crate::expr::fmt_number(start)), loc: v.loc });
+        }
+    }
+    if !init_diags.is_empty() {
+        return Err(init_diags);
+    }
+    // too few initial conditions: take the start values of the remaining states
+    let n_states = dae.unknowns.iter().filter(|u| u.differential).count();
+    if dae.initial_equations.len() < n_states {
+        let mut covered: std::collections::HashSet<usize> = std::collections::HashSet::new();
+        for r in &dae.initial_equations {
+            covered.extend(r.expr.vars());
+        }
+        for u in dae.unknowns.clone() {
+            if dae.initial_equations.len() >= n_states {
+                break;
+            }
+            if u.differential && !covered.contains(&u.var) {
+                let v = &dae.variables[u.var];
+                report.defaulted_starts.push(v.name.clone());
+                dae.initial_equations.push(Residual { expr: Expr::sub(Expr::Var(u.var), Expr::Const(v.start)), text: format!("{} = {} (start value, not fixed)", v.name, crate::expr::fmt_number(v.start)), loc: Loc::default() });
+            }
+        }
+    }
+    // aliases for output
+    for (w, a) in &aliases {
+        let target = a.var.and_then(|r| new_id.get(&r).copied());
+        dae.aliases.push(crate::dae::Alias { name: wvars[*w].name.clone(), var: target, scale: if target.is_some() { a.scale } else { 0.0 }, offset: a.offset });
+    }
+    dae.aliases.sort_by(|a, b| a.name.cmp(&b.name));
+    conditions::extract(&mut dae);
+    Ok((dae, report))
+}
+
+fn text_of_w(e: &Expr, wvars: &[WVar], tables: &[crate::expr::Table]) -> String {
+    let f = |v: usize| wvars.get(v).map(|w| w.name.clone()).unwrap_or_else(|| format!("v{v}"));
+    ExprDisplay { expr: e, names: &f, tables }.to_string()
+}
+
+/// Sorts assignments so that each uses only variables assigned before it (stable otherwise).
+fn topo_sort(items: Vec<(usize, Expr)>) -> Vec<(usize, Expr)> {
+    let defined: HashMap<usize, usize> = items.iter().enumerate().map(|(i, (v, _))| (*v, i)).collect();
+    let mut state = vec![0u8; items.len()];
+    let mut order = vec![];
+    for start in 0..items.len() {
+        if state[start] != 0 {
+            continue;
+        }
+        let mut stack = vec![(start, 0usize)];
+        state[start] = 1;
+        while let Some((i, k)) = stack.pop() {
+            let deps: Vec<usize> = items[i].1.vars().into_iter().filter_map(|v| defined.get(&v).copied()).filter(|&j| j != i).collect();
+            if k < deps.len() {
+                stack.push((i, k + 1));
+                let j = deps[k];
+                if state[j] == 0 {
+                    state[j] = 1;
+                    stack.push((j, 0));
+                }
+            } else {
+                state[i] = 2;
+                order.push(i);
+            }
+        }
+    }
+    let mut slots: Vec<Option<(usize, Expr)>> = items.into_iter().map(Some).collect();
+    order.into_iter().filter_map(|i| slots[i].take()).collect()
+}
+
+/// Replaces `der(e)` of expressions by the chain rule, leaving `der(x)` of variables.
+fn expand_der(e: &Expr, wvars: &[WVar]) -> Result<Expr, String> {
+    let mut err = None;
+    let out = e.clone().map(&mut |n| match n {
+        Expr::Der(inner) => match *inner {
+            Expr::Var(v) => match wvars[v].kind {
+                VarKind::Continuous => Expr::Der(Box::new(Expr::Var(v))),
+                _ => Expr::Const(0.0),
+            },
+            Expr::Const(_) => Expr::Const(0.0),
+            other => match time_derivative(&other, &mut |v| match wvars[v].kind {
+                VarKind::Continuous => Expr::Der(Box::new(Expr::Var(v))),
+                _ => Expr::Const(0.0),
+            }) {
+                Ok(x) => x,
+                Err(m) => {
+                    err = Some(format!("{m}: write an auxiliary variable for the inner derivative"));
+                    Expr::Const(0.0)
+                }
+            },
+        },
+        o => o,
+    });
+    match err {
+        Some(m) => Err(m),
+        None => Ok(simplify(out)),
+    }
+}
+
+/// The symbolic side of Pantelides.
+struct Hooks<'a> {
+    wvars: &'a mut Vec<WVar>,
+    eqs: &'a mut Vec<WEq>,
+    w_to_s: &'a mut HashMap<usize, usize>,
+    s_to_w: &'a mut Vec<usize>,
+    text_tables: &'a [crate::expr::Table],
+}
+
+impl StructuralHooks for Hooks<'_> {
+    fn differentiate_equation(&mut self, s: &mut SystemStructure, eq: usize) -> Result<Vec<usize>, String> {
+        let e = self.eqs[eq].clone();
+        let w_to_s = &*self.w_to_s;
+        let s_to_w = &*self.s_to_w;
+        let d = time_derivative(&e.expr, &mut |v| match w_to_s.get(&v) {
+            Some(sv) => match s.var_to_diff[*sv] {
+                Some(sd) => Expr::Var(s_to_w[sd]),
+                None => Expr::Const(f64::NAN),
+            },
+            None => Expr::Const(0.0),
+        })
+        .map_err(|m| m.to_string())?;
+        let text = format!("der({}) = 0", e.text.replace(" = ", " - ").trim());
+        let _ = self.text_tables;
+        let inc: Vec<usize> = d.vars().into_iter().filter_map(|v| self.w_to_s.get(&v).copied()).collect();
+        self.eqs.push(WEq { expr: d, text, loc: e.loc, differentiated: true });
+        Ok(inc)
+    }
+
+    fn var_derivative(&mut self, s: &mut SystemStructure, v: usize) -> usize {
+        if let Some(d) = s.var_to_diff[v] {
+            return d;
+        }
+        let w = self.s_to_w[v];
+        let mut dv = self.wvars[w].clone();
+        dv.name = format!("der({})", self.wvars[w].name);
+        dv.start = None;
+        dv.fixed = false;
+        dv.state_select = StateSelect::Default;
+        self.wvars.push(dv);
+        let wid = self.wvars.len() - 1;
+        let sd = s.add_derivative(v);
+        self.w_to_s.insert(wid, sd);
+        self.s_to_w.push(wid);
+        sd
+    }
+}
+
+/// Renders a structural error with the names and locations of its equations and variables.
+fn structural_diagnostic(e: &StructuralError, eqs: &[WEq], wvars: &[WVar], map: &[usize]) -> Diagnostic {
+    let vname = |v: &usize| map.get(*v).map(|w| wvars[*w].name.clone()).unwrap_or_else(|| format!("#{v}"));
+    let list_vars = |vs: &[usize]| vs.iter().map(|v| format!("`{}`", vname(v))).collect::<Vec<_>>().join(", ");
+    let eq_desc = |i: &usize| eqs.get(*i).map(|e| format!("`{}`", e.text)).unwrap_or_else(|| format!("#{i}"));
+    let with_eqs = |mut d: Diagnostic, es: &[usize]| {
+        for (k, i) in es.iter().enumerate().take(12) {
+            if let Some(e) = eqs.get(*i) {
+                d = if k == 0 { d.with_primary(e.loc, e.text.clone()) } else { d.with_secondary(e.loc, e.text.clone()) };
+            }
+        }
+        d
+    };
+    let with_vars = |mut d: Diagnostic, vs: &[usize], primary: bool| {
+        for (k, v) in vs.iter().enumerate().take(12) {
+            if let Some(w) = map.get(*v) {
+                let msg = format!("`{}` declared here", wvars[*w].name);
+                d = if k == 0 && primary { d.with_primary(wvars[*w].loc, msg) } else { d.with_secondary(wvars[*w].loc, msg) };
+            }
+        }
+        d
+    };
+    match e {
+        StructuralError::OverDetermined { eqs: es, vars } => {
+            let names: Vec<String> = es.iter().map(eq_desc).collect();
+            let d = Diagnostic::error(
+                codes::OVER_DETERMINED,
+                format!("too many equations: {} all determine {} ({} equations for {} variables)", names.join(" and "), if vars.is_empty() { "no unknown".to_string() } else { list_vars(vars) }, es.len(), vars.len()),
+            );
+            with_eqs(d, es).with_hint("remove one of these equations or declare one more variable")
+        }
+        StructuralError::UnderDetermined { eqs: es, vars } => {
+            let d = Diagnostic::error(
+                codes::UNDER_DETERMINED,
+                format!("too few equations: no equation determines {} ({} variables, {} equations in this part)", list_vars(vars), vars.len(), es.len()),
+            );
+            let d = with_vars(d, vars, true);
+            with_eqs(d, es).with_hint("add an equation for each of these variables, or connect the unconnected inputs")
+        }
+        StructuralError::Singular { eqs: es, vars } => {
+            let names: Vec<String> = es.iter().map(eq_desc).collect();
+            let d = Diagnostic::error(
+                codes::SINGULAR,
+                format!("structurally singular: the equations {} cannot determine {}", names.join(", "), list_vars(vars)),
+            );
+            with_vars(with_eqs(d, es), vars, false).with_hint("some equations determine the same variables while others have none")
+        }
+        StructuralError::NeedsDynamicStateSelection { eqs: es, vars } => {
+            let d = Diagnostic::error(
+                codes::DYNAMIC_STATE_SELECTION,
+                format!("the states {} (stateSelect = always) are tied by constraints and cannot all be states; this would need dynamic state selection, which hmcc does not do", list_vars(vars)),
+            );
+            with_vars(with_eqs(d, es), vars, false).with_hint("use stateSelect = StateSelect.prefer on these variables, or always on only one of them")
+        }
+        other => Diagnostic::error(codes::INDEX_REDUCTION, format!("index reduction failed: {other}")),
+    }
+}

@@ -1,0 +1,334 @@
+//! Class table and name lookup.
+//!
+//! `ClassTable` holds every class of the loaded files (user files and library roots, loaded on
+//! demand through a [`SourceLoader`]) and resolves dotted class names as Modelica does: the
+//! enclosing scopes from the inside out (their own and inherited classes, then their imports),
+//! then the top-level classes and the library roots.
+
+use hmcc_lang::ast::{self, ClassBody, ClassDef, ElementKind, Import};
+use hmcc_lang::{Diagnostic, Loc, SourceId, SourceMap};
+use std::collections::HashMap;
+use std::rc::Rc;
+
+/// Supplies the text of top-level library classes by name (`Rotational` → its file).
+pub trait SourceLoader {
+    /// Returns `(display name, text)` of the file holding top-level class `name`, if any root has it.
+    fn load(&mut self, name: &str) -> Option<(String, String)>;
+}
+
+/// Index of a class in a [`ClassTable`].
+pub type ClassId = usize;
+
+/// One class of the table.
+#[derive(Debug, Clone)]
+pub struct ClassEntry {
+    /// The definition.
+    pub def: Rc<ClassDef>,
+    /// Full dotted name.
+    pub full_name: String,
+    /// The enclosing class.
+    pub parent: Option<ClassId>,
+    /// Nested classes by name.
+    pub children: HashMap<String, ClassId>,
+    /// The file it is in.
+    pub source: SourceId,
+}
+
+impl ClassEntry {
+    /// Location of a span inside this class's file.
+    pub fn loc(&self, span: hmcc_lang::Span) -> Loc {
+        Loc::new(self.source, span)
+    }
+}
+
+/// Codes of resolution errors.
+pub mod codes {
+    /// Syntax error (from the parser).
+    pub const SYNTAX: &str = "E0101";
+    /// Unknown class name.
+    pub const UNKNOWN_CLASS: &str = "E0201";
+    /// `end` name does not match.
+    pub const END_NAME: &str = "E0202";
+    /// Recursive `extends`.
+    pub const RECURSIVE_EXTENDS: &str = "E0203";
+    /// Unknown variable.
+    pub const UNKNOWN_VARIABLE: &str = "E0204";
+    /// Unknown modifier.
+    pub const UNKNOWN_MODIFIER: &str = "E0205";
+    /// Incompatible connectors.
+    pub const CONNECT: &str = "E0206";
+    /// Cyclic parameter bindings.
+    pub const CYCLIC_PARAMETER: &str = "E0207";
+    /// A value that must be known at compile time is not.
+    pub const NOT_CONSTANT: &str = "E0208";
+    /// Unknown function.
+    pub const UNKNOWN_FUNCTION: &str = "E0209";
+    /// Wrong use of a construct (arity, type, kind).
+    pub const INVALID: &str = "E0210";
+    /// The model to simulate was not found or is ambiguous.
+    pub const NO_MODEL: &str = "E0211";
+    /// Unsupported construct.
+    pub const UNSUPPORTED: &str = "E0212";
+}
+
+/// All classes known to one compilation.
+pub struct ClassTable<'l> {
+    /// The classes.
+    pub classes: Vec<ClassEntry>,
+    top: HashMap<String, ClassId>,
+    loader: &'l mut dyn SourceLoader,
+    tried: HashMap<String, bool>,
+    /// Source texts of every loaded file.
+    pub sources: SourceMap,
+    /// Errors met while loading library files.
+    pub diagnostics: Vec<Diagnostic>,
+}
+
+impl<'l> ClassTable<'l> {
+    /// An empty table loading library classes through `loader`.
+    pub fn new(loader: &'l mut dyn SourceLoader, sources: SourceMap) -> Self {
+        ClassTable { classes: vec![], top: HashMap::new(), loader, tried: HashMap::new(), sources, diagnostics: vec![] }
+    }
+
+    /// Registers a parsed file; its top-level classes shadow library classes of the same name.
+    pub fn add_file(&mut self, source: SourceId, file: &ast::File) -> Vec<ClassId> {
+        let mut ids = vec![];
+        for c in &file.classes {
+            let prefix = file.within.as_ref().map(name_text);
+            let id = self.register(Rc::new(c.clone()), None, source, prefix);
+            self.top.insert(c.name.name.clone(), id);
+            ids.push(id);
+        }
+        ids
+    }
+
+    fn register(&mut self, def: Rc<ClassDef>, parent: Option<ClassId>, source: SourceId, prefix: Option<String>) -> ClassId {
+        let full_name = match (parent, prefix) {
+            (Some(p), _) => format!("{}.{}", self.classes[p].full_name, def.name.name),
+            (None, Some(w)) if !w.is_empty() => format!("{w}.{}", def.name.name),
+            _ => def.name.name.clone(),
+        };
+        let id = self.classes.len();
+        self.classes.push(ClassEntry { def: def.clone(), full_name, parent, children: HashMap::new(), source });
+        if let ClassBody::Parts { elements, end_name, .. } = &def.body {
+            if end_name.name != def.name.name {
+                self.diagnostics.push(
+                    Diagnostic::error(
+                        codes::END_NAME,
+                        format!("class `{}` is closed by `end {};`", def.name.name, end_name.name),
+                    )
+                    .with_primary(Loc::new(source, end_name.span), "this name must match the class name")
+                    .with_secondary(Loc::new(source, def.name.span), "class opened here")
+                    .with_hint(format!("write `end {};`", def.name.name)),
+                );
+            }
+            for e in elements {
+                if let ElementKind::Class(c) = &e.kind {
+                    let cid = self.register(Rc::new((**c).clone()), Some(id), source, None);
+                    self.classes[id].children.insert(c.name.name.clone(), cid);
+                }
+            }
+        }
+        id
+    }
+
+    /// A top-level class, loading it from the library roots if needed.
+    pub fn top_level(&mut self, name: &str) -> Option<ClassId> {
+        if let Some(id) = self.top.get(name) {
+            return Some(*id);
+        }
+        if self.tried.contains_key(name) {
+            return None;
+        }
+        self.tried.insert(name.to_string(), true);
+        let (display, text) = self.loader.load(name)?;
+        let sid = self.sources.add(display, text);
+        let text = self.sources.text(sid).to_string();
+        match hmcc_lang::parse(sid, &text) {
+            Ok(file) => {
+                self.add_file(sid, &file);
+                self.top.get(name).copied()
+            }
+            Err(e) => {
+                self.diagnostics.push(e.to_diagnostic(sid));
+                None
+            }
+        }
+    }
+
+    /// The entry of a class.
+    pub fn get(&self, id: ClassId) -> &ClassEntry {
+        &self.classes[id]
+    }
+
+    /// Base classes named by `extends` in `id`, resolved in `id`'s enclosing scope.
+    pub fn extends_of(&mut self, id: ClassId) -> Vec<(ast::Extends, Result<ClassId, Diagnostic>)> {
+        let def = self.classes[id].def.clone();
+        let mut out = vec![];
+        if let ClassBody::Parts { elements, .. } = &def.body {
+            for e in elements {
+                if let ElementKind::Extends(x) = &e.kind {
+                    let r = self.lookup_name(self.classes[id].parent, &x.base, Some(id), true);
+                    out.push((x.clone(), r));
+                }
+            }
+        }
+        out
+    }
+
+    /// Looks up a nested class `name` as an element of `id`, including inherited classes.
+    pub fn member_class(&mut self, id: ClassId, name: &str, depth: usize) -> Option<ClassId> {
+        if let Some(c) = self.classes[id].children.get(name) {
+            return Some(*c);
+        }
+        if depth > 32 {
+            return None;
+        }
+        for (_, base) in self.extends_of(id) {
+            if let Ok(b) = base {
+                if b != id {
+                    if let Some(c) = self.member_class(b, name, depth + 1) {
+                        return Some(c);
+                    }
+                }
+            }
+        }
+        // short class definitions `type T = Base(...)` / `connector C = input Real`: follow the base
+        None
+    }
+
+    /// Resolves a dotted class name written inside class `scope` (or at top level with `None`).
+    /// `from` is the class whose own body contains the reference (for imports and members).
+    pub fn lookup_name(&mut self, scope: Option<ClassId>, name: &ast::Name, from: Option<ClassId>, skip_from_members: bool) -> Result<ClassId, Diagnostic> {
+        let first = &name.parts[0].name;
+        let mut found = None;
+        // the class itself and its enclosing scopes
+        let mut cur = from;
+        let mut first_scope = true;
+        while let Some(c) = cur {
+            if !(first_scope && skip_from_members) {
+                if let Some(x) = self.member_class(c, first, 0) {
+                    found = Some(x);
+                    break;
+                }
+                if self.classes[c].def.name.name == *first && self.classes[c].parent.is_none() {
+                    found = Some(c);
+                    break;
+                }
+            }
+            if let Some(x) = self.import_lookup(c, first) {
+                found = Some(x);
+                break;
+            }
+            first_scope = false;
+            cur = self.classes[c].parent;
+        }
+        let _ = scope;
+        if found.is_none() {
+            found = self.top_level(first);
+        }
+        let source = from.map(|f| self.classes[f].source).unwrap_or_default();
+        let mut id = found.ok_or_else(|| self.unknown_class(source, name, 0, from))?;
+        for (i, part) in name.parts.iter().enumerate().skip(1) {
+            id = match self.member_class(id, &part.name, 0) {
+                Some(x) => x,
+                None => return Err(self.unknown_class(source, name, i, Some(id))),
+            };
+        }
+        Ok(id)
+    }
+
+    fn import_lookup(&mut self, c: ClassId, first: &str) -> Option<ClassId> {
+        let def = self.classes[c].def.clone();
+        let ClassBody::Parts { elements, .. } = &def.body else { return None };
+        for e in elements {
+            let ElementKind::Import(imp) = &e.kind else { continue };
+            match imp {
+                Import::Qualified(n) if n.parts.last().map(|p| p.name.as_str()) == Some(first) => {
+                    return self.absolute(n);
+                }
+                Import::Renamed(alias, n) if alias.name == first => return self.absolute(n),
+                Import::Unqualified(n) => {
+                    if let Some(p) = self.absolute(n) {
+                        if let Some(x) = self.member_class(p, first, 0) {
+                            return Some(x);
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+        None
+    }
+
+    /// Resolves a fully qualified name from the top level.
+    pub fn absolute(&mut self, n: &ast::Name) -> Option<ClassId> {
+        let mut id = self.top_level(&n.parts[0].name)?;
+        for p in &n.parts[1..] {
+            id = self.member_class(id, &p.name, 0)?;
+        }
+        Some(id)
+    }
+
+    fn unknown_class(&mut self, source: SourceId, name: &ast::Name, at: usize, within: Option<ClassId>) -> Diagnostic {
+        let part = &name.parts[at];
+        let mut candidates: Vec<String> = match within {
+            Some(w) if at > 0 => self.classes[w].children.keys().cloned().collect(),
+            _ => {
+                let mut v: Vec<String> = self.top.keys().cloned().collect();
+                let mut cur = within;
+                while let Some(c) = cur {
+                    v.extend(self.classes[c].children.keys().cloned());
+                    cur = self.classes[c].parent;
+                }
+                v
+            }
+        };
+        candidates.sort();
+        let shown = name_text(name);
+        let msg = if at == 0 {
+            format!("unknown class `{shown}`")
+        } else {
+            let owner: Vec<&str> = name.parts[..at].iter().map(|p| p.name.as_str()).collect();
+            format!("class `{}` has no class named `{}`", owner.join("."), part.name)
+        };
+        let mut d = Diagnostic::error(codes::UNKNOWN_CLASS, msg).with_primary(Loc::new(source, part.span), "not found");
+        if let Some(s) = closest(&part.name, candidates.iter().map(String::as_str)) {
+            d = d.with_hint(format!("did you mean `{s}`?"));
+        }
+        d
+    }
+}
+
+/// The dotted text of a name.
+pub fn name_text(n: &ast::Name) -> String {
+    n.parts.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(".")
+}
+
+/// The candidate closest to `name` by edit distance, if close enough to be a likely typo.
+pub fn closest<'a>(name: &str, candidates: impl Iterator<Item = &'a str>) -> Option<&'a str> {
+    let mut best: Option<(usize, &str)> = None;
+    for c in candidates {
+        let d = edit_distance(&name.to_lowercase(), &c.to_lowercase());
+        let limit = (name.len().max(c.len()) / 3).max(1);
+        if d <= limit && best.is_none_or(|(bd, _)| d < bd) {
+            best = Some((d, c));
+        }
+    }
+    best.map(|(_, c)| c)
+}
+
+fn edit_distance(a: &str, b: &str) -> usize {
+    let a: Vec<char> = a.chars().collect();
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for i in 1..=a.len() {
+        let mut cur = vec![i; b.len() + 1];
+        for j in 1..=b.len() {
+            let cost = usize::from(a[i - 1] != b[j - 1]);
+            cur[j] = (prev[j] + 1).min(cur[j - 1] + 1).min(prev[j - 1] + cost);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
