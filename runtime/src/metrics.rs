@@ -143,7 +143,8 @@ impl ShiftQualitySpec {
         let switch_time = number("switchTime")?.ok_or_else(|| required("switchTime"))?;
         let wheel_radius = number("wheelRadius")?.ok_or_else(|| required("wheelRadius"))?;
         let axle_ratio = number("axleRatio")?.ok_or_else(|| required("axleRatio"))?;
-        let mut spec = ShiftQualitySpec::new(&speed, &torque, switch_time, wheel_radius, axle_ratio);
+        let mut spec =
+            ShiftQualitySpec::new(&speed, &torque, switch_time, wheel_radius, axle_ratio);
         spec.nominal_torque = number("nominalTorque")?;
         if let Some(x) = number("preWindow")? {
             spec.pre_window = x;
@@ -254,11 +255,7 @@ impl ShiftQuality {
                 format!("{:.4}", self.impact_strength),
                 "m/s³",
             ),
-            (
-                "switching time",
-                format!("{:.4}", self.switching_time),
-                "s",
-            ),
+            ("switching time", format!("{:.4}", self.switching_time), "s"),
             (
                 "mean speed before switch n̄_o",
                 format!("{:.4}", self.mean_speed_before),

@@ -81,6 +81,16 @@ pub fn plot(result: &SimResult, columns: &[usize], path: &Path, title: &str) -> 
     }
 }
 
+/// Line colours, cycled over the panels (dark enough to read on white).
+const COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 23, 23),
+];
+
 /// Registers the embedded font as `sans-serif` (once per process).
 fn register_font() -> Result<(), String> {
     static DONE: OnceLock<Result<(), String>> = OnceLock::new();
@@ -133,7 +143,7 @@ fn draw<DB: DrawingBackend>(
             .axis_desc_style(("sans-serif", 15).into_font())
             .draw()
             .map_err(err)?;
-        let color = Palette99::pick(i).to_rgba();
+        let color = COLORS[i % COLORS.len()].to_rgba();
         chart
             .draw_series(LineSeries::new(points, color.stroke_width(2)))
             .map_err(err)?

@@ -94,9 +94,20 @@ fn header_follows_the_reference_files() {
     let first = text.lines().next().unwrap();
     assert_eq!(
         parse_header(first),
-        ["time", "J1.w", "J2.w", "J3.w", "J4.w", "clutch1.mode", "clutch2.mode", "clutch3.mode"]
+        [
+            "time",
+            "J1.w",
+            "J2.w",
+            "J3.w",
+            "J4.w",
+            "clutch1.mode",
+            "clutch2.mode",
+            "clutch3.mode"
+        ]
     );
-    assert!(first.split(',').all(|f| f.starts_with('"') && f.ends_with('"')));
+    assert!(first
+        .split(',')
+        .all(|f| f.starts_with('"') && f.ends_with('"')));
     let d = tmpdir("header");
     let p = d.join("r.csv");
     write_csv(&sample(), None, &p).unwrap();
@@ -127,7 +138,11 @@ fn values_round_trip_bit_for_bit_with_event_rows() {
         assert_eq!(v.len(), 1 + variables.len());
         assert_eq!(v[0].to_bits(), r.time[i].to_bits());
         for (k, &c) in variables.iter().enumerate() {
-            assert_eq!(v[1 + k].to_bits(), r.data[i][c].to_bits(), "row {i} col {c}");
+            assert_eq!(
+                v[1 + k].to_bits(),
+                r.data[i][c].to_bits(),
+                "row {i} col {c}"
+            );
         }
     }
     // The event instant appears twice with equal time: before (mode -1) and after (mode 1).
@@ -142,12 +157,18 @@ fn globs_select_columns_in_result_order() {
     let r = sample();
     let pats = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     assert_eq!(select_columns(&r, &pats(&["J*.w"])).unwrap(), [0, 2]);
-    assert_eq!(select_columns(&r, &pats(&["clutch?.mode"])).unwrap(), [3, 4]);
+    assert_eq!(
+        select_columns(&r, &pats(&["clutch?.mode"])).unwrap(),
+        [3, 4]
+    );
     assert_eq!(
         select_columns(&r, &pats(&["clutch2.mode", "J1.*"])).unwrap(),
         [0, 1, 4]
     );
-    assert_eq!(select_columns(&r, &pats(&["clutch[!1].mode"])).unwrap(), [4]);
+    assert_eq!(
+        select_columns(&r, &pats(&["clutch[!1].mode"])).unwrap(),
+        [4]
+    );
     assert_eq!(select_columns(&r, &pats(&["time", "J2.w"])).unwrap(), [2]);
     let err = select_columns(&r, &pats(&["J1.v"])).unwrap_err();
     assert!(err.contains("J1.v"), "{err}");
@@ -159,7 +180,11 @@ fn globs_select_columns_in_result_order() {
     write_csv(&r, Some(&pats(&["clutch?.mode", "J1.J"])), &p).unwrap();
     let text = fs::read_to_string(&p).unwrap();
     assert!(text.starts_with("\"time\",\"J1.J\",\"clutch1.mode\",\"clutch2.mode\"\n"));
-    assert!(text.lines().nth(1).unwrap().starts_with("0.0,0.30000000000000004,"));
+    assert!(text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .starts_with("0.0,0.30000000000000004,"));
 }
 
 #[test]
@@ -179,7 +204,10 @@ fn write_is_all_or_nothing() {
     // A successful write replaces it and leaves only the target in the directory.
     write_csv(&r, None, &p).unwrap();
     assert!(fs::read_to_string(&p).unwrap().starts_with("\"time\""));
-    let names: Vec<_> = fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let names: Vec<_> = fs::read_dir(&d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
     assert_eq!(names, ["r.csv"]);
     // A missing directory is an error, not a panic.
     assert!(write_csv(&r, None, &d.join("no/such/dir/r.csv")).is_err());

@@ -22,11 +22,26 @@ fn col(name: &str, unit: Option<&str>, description: Option<&str>, kind: ColumnKi
 /// Variables and parameters interleaved, on t = 0, 0.25, …, 2 with an event at t = 1.
 fn sample() -> SimResult {
     let columns = vec![
-        col("J1.w", Some("rad/s"), Some("Absolute angular velocity"), ColumnKind::Variable),
-        col("J1.J", Some("kg.m2"), Some("Moment of inertia"), ColumnKind::Parameter),
+        col(
+            "J1.w",
+            Some("rad/s"),
+            Some("Absolute angular velocity"),
+            ColumnKind::Variable,
+        ),
+        col(
+            "J1.J",
+            Some("kg.m2"),
+            Some("Moment of inertia"),
+            ColumnKind::Parameter,
+        ),
         col("clutch1.mode", None, None, ColumnKind::Variable),
         col("freqHz", Some("Hz"), None, ColumnKind::Parameter),
-        col("a.rather.long.component.name.phi", Some("rad"), None, ColumnKind::Variable),
+        col(
+            "a.rather.long.component.name.phi",
+            Some("rad"),
+            None,
+            ColumnKind::Variable,
+        ),
     ];
     let mut time = Vec::new();
     let mut data = Vec::new();
@@ -135,7 +150,11 @@ fn read_matrices(path: &Path) -> Vec<Matrix> {
         let namelen = int(&mut pos) as usize;
         assert_eq!(imagf, 0);
         let name_bytes = &bytes[pos..pos + namelen];
-        assert_eq!(name_bytes[namelen - 1], 0, "namelen must count the trailing NUL");
+        assert_eq!(
+            name_bytes[namelen - 1],
+            0,
+            "namelen must count the trailing NUL"
+        );
         let name = String::from_utf8(name_bytes[..namelen - 1].to_vec()).unwrap();
         pos += namelen;
         let mut m = Matrix {
@@ -164,7 +183,14 @@ fn rust_reader_recovers_everything() {
     let order: Vec<&str> = m.iter().map(|x| x.name.as_str()).collect();
     assert_eq!(
         order,
-        ["Aclass", "name", "description", "dataInfo", "data_1", "data_2"]
+        [
+            "Aclass",
+            "name",
+            "description",
+            "dataInfo",
+            "data_1",
+            "data_2"
+        ]
     );
     let (aclass, name, desc, info, d1, d2) = (&m[0], &m[1], &m[2], &m[3], &m[4], &m[5]);
 
@@ -199,14 +225,18 @@ fn rust_reader_recovers_everything() {
     assert_eq!((d1.ty, d1.mrows, d1.ncols), (0, 3, 2));
     assert_eq!((d2.ty, d2.mrows, d2.ncols), (0, 4, n));
     // Every signal, looked up through dataInfo, gives the SimResult's values bit for bit.
-    for j in 0..expected.len() {
+    for (j, signal) in names.iter().enumerate() {
         let [block, index, _, _] = column(j);
         let row = index.unsigned_abs() as usize - 1;
         match block {
             0 | 2 => {
                 for k in 0..n {
                     let want = if j == 0 { r.time[k] } else { r.data[k][j - 1] };
-                    assert_eq!(d2.f64_at(row, k).to_bits(), want.to_bits(), "{} row {k}", names[j]);
+                    assert_eq!(
+                        d2.f64_at(row, k).to_bits(),
+                        want.to_bits(),
+                        "{signal} row {k}"
+                    );
                 }
             }
             1 => {

@@ -1,0 +1,304 @@
+//! Shift-quality metrics against analytic signals: a Gaussian speed dip (δ), a Gaussian torque
+//! peak (γ), a slow sine plus a fast ripple above the filter cut-off (J), a first-order approach
+//! to a new speed (switching time), a torque step at an event (time-weighted mean), units and
+//! the annotation record.
+
+use hmcc_compiler::flat::AnnotationValue;
+use hmcc_runtime::metrics::{shift_quality, ShiftQualitySpec, SpeedUnit};
+use hmcc_runtime::result::{Column, ColumnKind, SimResult};
+use indexmap::IndexMap;
+use std::f64::consts::PI;
+
+const TS: f64 = 5.0;
+const DT: f64 = 1e-3;
+const T_END: f64 = 10.0;
+
+/// Samples `speed(t)` and `torque(t)` on a 1 ms grid over [0, 10] s.
+fn result(
+    speed: impl Fn(f64) -> f64,
+    torque: impl Fn(f64) -> f64,
+    unit: Option<&str>,
+) -> SimResult {
+    let n = (T_END / DT).round() as usize;
+    let time: Vec<f64> = (0..=n).map(|k| k as f64 * DT).collect();
+    let data = time.iter().map(|&t| vec![speed(t), torque(t)]).collect();
+    SimResult {
+        model: "Signals".to_string(),
+        columns: vec![
+            Column {
+                name: "out.w".to_string(),
+                unit: unit.map(str::to_string),
+                description: None,
+                kind: ColumnKind::Variable,
+            },
+            Column {
+                name: "out.tau".to_string(),
+                unit: Some("N.m".to_string()),
+                description: None,
+                kind: ColumnKind::Variable,
+            },
+        ],
+        time,
+        data,
+        ..SimResult::default()
+    }
+}
+
+fn spec() -> ShiftQualitySpec {
+    ShiftQualitySpec::new("out.w", "out.tau", TS, 0.8, 20.0)
+}
+
+fn gauss(t: f64, centre: f64, width: f64) -> f64 {
+    (-((t - centre) / width).powi(2)).exp()
+}
+
+#[test]
+fn gaussian_dip_gives_its_depth_as_velocity_drop() {
+    let (w0, a) = (100.0, 0.15);
+    let r = result(
+        |t| w0 * (1.0 - a * gauss(t, TS + 1.0, 0.2)),
+        |_| 100.0,
+        None,
+    );
+    let q = shift_quality(&r, &spec()).unwrap();
+    assert!(
+        (q.velocity_drop - a).abs() < 1e-3,
+        "δ = {}",
+        q.velocity_drop
+    );
+    assert!((q.mean_speed_before - w0).abs() < 1e-9);
+    assert!((q.min_speed_after - w0 * (1.0 - a)).abs() < 1e-6);
+}
+
+#[test]
+fn gaussian_torque_peak_gives_gamma() {
+    let (t0, g) = (100.0, 2.5);
+    let torque = |t: f64| t0 * (1.0 + (g - 1.0) * gauss(t, TS + 0.7, 0.1));
+    let r = result(|_| 50.0, torque, None);
+    let q = shift_quality(&r, &spec()).unwrap();
+    assert!(
+        (q.dynamic_load_coefficient - g).abs() < 1e-6,
+        "γ = {}",
+        q.dynamic_load_coefficient
+    );
+    assert!((q.reference_torque - t0).abs() < 1e-9);
+    // With a nominal torque given, γ is relative to it.
+    let mut s = spec();
+    s.nominal_torque = Some(125.0);
+    let q = shift_quality(&r, &s).unwrap();
+    assert!((q.dynamic_load_coefficient - t0 * g / 125.0).abs() < 1e-6);
+}
+
+#[test]
+fn slow_sine_gives_its_jerk_and_fast_ripple_is_filtered() {
+    let (w0, amp, f) = (100.0, 10.0, 0.5);
+    let analytic = 0.8 / 20.0 * amp * (2.0 * PI * f).powi(2);
+    let r = result(|t| w0 + amp * (2.0 * PI * f * t).sin(), |_| 100.0, None);
+    let q = shift_quality(&r, &spec()).unwrap();
+    let rel = (q.impact_strength - analytic).abs() / analytic;
+    assert!(rel < 1e-3, "J = {} vs {analytic}", q.impact_strength);
+
+    // A 200 Hz ripple whose unfiltered second derivative is 16 times the sine's: after the
+    // 25 Hz zero-phase filter (gain (1 + (200/25)^4)^-1 ≈ 2.4e-4) it changes J by < 1 %.
+    let ripple = 0.001;
+    let ripple_jerk = ripple * (2.0 * PI * 200.0).powi(2);
+    assert!(ripple_jerk > 15.0 * amp * (2.0 * PI * f).powi(2));
+    let r = result(
+        |t| w0 + amp * (2.0 * PI * f * t).sin() + ripple * (2.0 * PI * 200.0 * t).sin(),
+        |_| 100.0,
+        None,
+    );
+    let q = shift_quality(&r, &spec()).unwrap();
+    let rel = (q.impact_strength - analytic).abs() / analytic;
+    assert!(rel < 1e-2, "J = {} vs {analytic}", q.impact_strength);
+
+    // The same speed in rpm, declared by the column unit or by speedUnit, gives the same J.
+    let to_rpm = 30.0 / PI;
+    let rpm = |t: f64| to_rpm * (w0 + amp * (2.0 * PI * f * t).sin());
+    let by_unit = shift_quality(&result(rpm, |_| 100.0, Some("rpm")), &spec()).unwrap();
+    let mut s = spec();
+    s.speed_unit = Some(SpeedUnit::Rpm);
+    let by_spec = shift_quality(&result(rpm, |_| 100.0, None), &s).unwrap();
+    let base = shift_quality(&result(|t| rpm(t) / to_rpm, |_| 100.0, None), &spec()).unwrap();
+    for q in [by_unit, by_spec] {
+        assert!((q.impact_strength - base.impact_strength).abs() < 1e-9 * base.impact_strength);
+        assert!((q.velocity_drop - base.velocity_drop).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn first_order_approach_gives_the_analytic_switching_time() {
+    let (target, delta, tau) = (100.0, 20.0, 0.3);
+    let speed = |t: f64| {
+        if t < TS {
+            target - delta
+        } else {
+            target - delta * (-(t - TS) / tau).exp()
+        }
+    };
+    let r = result(speed, |_| 100.0, None);
+    let q = shift_quality(&r, &spec()).unwrap();
+    let analytic = tau * (delta / ((1.0 - 0.99) * target)).ln();
+    assert!(
+        (q.switching_time - analytic).abs() < 1e-4,
+        "switching time {} vs {analytic}",
+        q.switching_time
+    );
+    // Mean over the last second [9, 10] of the exponential approach.
+    let final_mean =
+        target - delta * tau * ((-(9.0 - TS) / tau).exp() - (-(T_END - TS) / tau).exp());
+    assert!(
+        (q.final_speed - final_mean).abs() < 1e-9,
+        "{}",
+        q.final_speed
+    );
+    assert!(q.velocity_drop.abs() < 1e-12);
+    // A looser settle fraction gives the correspondingly shorter analytic time.
+    let mut s = spec();
+    s.settle_fraction = 0.95;
+    let q = shift_quality(&r, &s).unwrap();
+    let analytic = tau * (delta / (0.05 * target)).ln();
+    assert!((q.switching_time - analytic).abs() < 1e-4);
+}
+
+#[test]
+fn event_rows_weight_the_pre_switch_mean_by_time() {
+    // Torque steps from 80 to 120 at an event at t = 4.5 (two rows with equal time). The
+    // time-weighted mean over [3, 5] is (80·1.5 + 120·0.5)/2 = 90; a plain row average would
+    // count the duplicated instant and the grid, not the time.
+    let mut r = result(|_| 50.0, |t| if t < 4.5 { 80.0 } else { 120.0 }, None);
+    let k = r
+        .time
+        .iter()
+        .position(|&t| (t - 4.5).abs() < 1e-12)
+        .unwrap();
+    r.time.insert(k, r.time[k]);
+    r.data.insert(k, vec![50.0, 80.0]);
+    r.event_times.push(4.5);
+    let q = shift_quality(&r, &spec()).unwrap();
+    assert!(
+        (q.reference_torque - 90.0).abs() < 1e-9,
+        "T̄ = {}",
+        q.reference_torque
+    );
+    assert!((q.dynamic_load_coefficient - 120.0 / 90.0).abs() < 1e-9);
+}
+
+#[test]
+fn errors_instead_of_panics() {
+    let r = result(|_| 50.0, |_| 100.0, None);
+    let mut s = spec();
+    s.speed = "nope".to_string();
+    assert!(shift_quality(&r, &s).unwrap_err().contains("nope"));
+    let mut s = spec();
+    s.switch_time = 20.0;
+    assert!(shift_quality(&r, &s).is_err());
+    // Never settles: falling through the last second, so the last sample is below 99 % of
+    // the last second's mean.
+    let ramp = result(
+        |t| {
+            if t < 9.0 {
+                100.0
+            } else {
+                100.0 - 20.0 * (t - 9.0)
+            }
+        },
+        |_| 100.0,
+        None,
+    );
+    assert!(shift_quality(&ramp, &spec()).is_err());
+    let zero = result(|_| 0.0, |_| 100.0, None);
+    assert!(shift_quality(&zero, &spec()).is_err());
+    assert!(shift_quality(&SimResult::default(), &spec()).is_err());
+    let mut bad = r.clone();
+    bad.data[10][0] = f64::NAN;
+    assert!(shift_quality(&bad, &spec()).is_err());
+}
+
+#[test]
+fn json_has_exactly_the_four_keys_and_table_lists_them() {
+    let r = result(
+        |t| 100.0 * (1.0 - 0.1 * gauss(t, 6.0, 0.2)),
+        |t| 100.0 + 50.0 * gauss(t, 6.0, 0.1),
+        None,
+    );
+    let q = shift_quality(&r, &spec()).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&q.to_json()).unwrap();
+    let obj = v.as_object().unwrap();
+    let mut keys: Vec<&str> = obj.keys().map(String::as_str).collect();
+    keys.sort();
+    assert_eq!(
+        keys,
+        [
+            "dynamic_load_coefficient",
+            "impact_strength",
+            "switching_time",
+            "velocity_drop"
+        ]
+    );
+    assert_eq!(obj["velocity_drop"].as_f64().unwrap(), q.velocity_drop);
+    assert_eq!(obj["switching_time"].as_f64().unwrap(), q.switching_time);
+    let table = q.table();
+    for name in [
+        "velocity drop",
+        "dynamic load coefficient",
+        "impact strength",
+        "switching time",
+    ] {
+        assert!(table.contains(name), "{table}");
+    }
+    assert!(table.starts_with("| metric | value | unit |\n|---|---|---|\n"));
+}
+
+#[test]
+fn annotation_record_is_parsed_and_checked() {
+    let mut rec: IndexMap<String, AnnotationValue> = IndexMap::new();
+    let s = |x: &str| AnnotationValue::String(x.to_string());
+    let n = AnnotationValue::Number;
+    rec.insert("speed".into(), s("out.w"));
+    rec.insert("torque".into(), s("out.tau"));
+    rec.insert("switchTime".into(), n(19.5));
+    rec.insert("wheelRadius".into(), n(0.8));
+    rec.insert("axleRatio".into(), n(18.0));
+    let spec = ShiftQualitySpec::from_annotation(&rec).unwrap();
+    assert_eq!(
+        spec,
+        ShiftQualitySpec::new("out.w", "out.tau", 19.5, 0.8, 18.0)
+    );
+    assert_eq!(spec.pre_window, 2.0);
+    assert_eq!(
+        (spec.filter_hz, spec.settle_fraction, spec.nominal_torque),
+        (25.0, 0.99, None)
+    );
+
+    rec.insert("nominalTorque".into(), n(100.0));
+    rec.insert("preWindow".into(), n(1.5));
+    rec.insert("filterHz".into(), n(30.0));
+    rec.insert("settleFraction".into(), n(0.98));
+    rec.insert("speedUnit".into(), s("rpm"));
+    let spec = ShiftQualitySpec::from_annotation(&rec).unwrap();
+    assert_eq!(spec.nominal_torque, Some(100.0));
+    assert_eq!(
+        (spec.pre_window, spec.filter_hz, spec.settle_fraction),
+        (1.5, 30.0, 0.98)
+    );
+    assert_eq!(spec.speed_unit, Some(SpeedUnit::Rpm));
+
+    let with = |k: &str, v: AnnotationValue| {
+        let mut r = rec.clone();
+        r.insert(k.into(), v);
+        ShiftQualitySpec::from_annotation(&r)
+    };
+    assert!(with("speedUnit", s("deg/s")).is_err());
+    assert!(with("settleFraction", n(1.5)).is_err());
+    assert!(with("wheelRadius", n(-1.0)).is_err());
+    assert!(with("switchTime", s("20")).is_err());
+    assert!(with("switchtime", n(20.0))
+        .unwrap_err()
+        .contains("switchtime"));
+    let mut missing = rec.clone();
+    missing.shift_remove("torque");
+    assert!(ShiftQualitySpec::from_annotation(&missing)
+        .unwrap_err()
+        .contains("torque"));
+}
