@@ -203,8 +203,11 @@ pub fn anova(
         .sum();
     let pure_dof = array.runs() * (r - 1);
     let per_col = array.levels() as usize - 1;
+    // Sums of squares at rounding-noise level (relative to the uncentred Σy²) are zero.
+    let noise = 1e-24 * data.iter().flatten().map(|y| y * y).sum::<f64>();
     let col_ss: Vec<f64> = (1..=array.columns())
         .map(|c| column_ss(design, data, c, grand))
+        .map(|ss| if ss <= noise { 0.0 } else { ss })
         .collect();
     let mut effects: Vec<AnovaRow> = design
         .effects()
@@ -244,7 +247,11 @@ pub fn anova(
             (pure_ss, pure_dof, parts, un)
         }
     };
-    let base_ms = if err_dof > 0 { err_ss / err_dof as f64 } else { 0.0 };
+    let base_ms = if err_dof > 0 {
+        err_ss / err_dof as f64
+    } else {
+        0.0
+    };
     let pool_set: Vec<String> = match &options.pooling {
         Pooling::None => Vec::new(),
         Pooling::List(list) => {
@@ -288,7 +295,11 @@ pub fn anova(
         }
     });
     let mut error = line("Error".into(), Vec::new(), err_dof, err_ss);
-    let scale = if total_ss > 0.0 { 100.0 / total_ss } else { 0.0 };
+    let scale = if total_ss > 0.0 {
+        100.0 / total_ss
+    } else {
+        0.0
+    };
     error.contribution = err_ss * scale;
     if err_dof == 0 {
         notes.push(

@@ -60,11 +60,7 @@ impl OrthogonalArray {
                 .map(|i| (r / p.pow((k - 1 - i) as u32)) % p)
                 .collect();
             for v in &vectors {
-                let dot: usize = v
-                    .iter()
-                    .zip(&digits)
-                    .map(|(&c, &x)| c as usize * x)
-                    .sum();
+                let dot: usize = v.iter().zip(&digits).map(|(&c, &x)| c as usize * x).sum();
                 data.push(1 + (dot % p) as u8);
             }
         }
@@ -238,7 +234,9 @@ impl Design {
         let names: Vec<String> = factors.iter().map(|(name, _)| name.clone()).collect();
         for (i, name) in names.iter().enumerate() {
             if names[..i].contains(name) {
-                return Err(StudyError::Assignment(format!("factor '{name}' is declared twice")));
+                return Err(StudyError::Assignment(format!(
+                    "factor '{name}' is declared twice"
+                )));
             }
         }
         for &(a, b) in interactions {
@@ -505,10 +503,16 @@ mod tests {
             &[(0, 1)],
         )
         .expect_err("A×B lands on C");
-        assert!(matches!(err, StudyError::Confounded { column: 3, .. }), "{err}");
+        assert!(
+            matches!(err, StudyError::Confounded { column: 3, .. }),
+            "{err}"
+        );
         let err = Design::new(a.clone(), &[f("A", Some(1)), f("B", Some(1))], &[])
             .expect_err("same column");
-        assert!(matches!(err, StudyError::Confounded { column: 1, .. }), "{err}");
+        assert!(
+            matches!(err, StudyError::Confounded { column: 1, .. }),
+            "{err}"
+        );
         // Four factors with AB, AC, BC, AD need 8 columns: L8 has 7.
         let err = Design::new(
             a.clone(),

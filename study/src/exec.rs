@@ -25,7 +25,8 @@ pub use crate::study::RunPlan;
 pub trait Runner: Sync {
     /// Simulates run `run_index` (0-based over rows × repeats) with the given parameter
     /// values and returns response name → value, or a message saying why it failed.
-    fn run(&self, run_index: usize, params: &[(String, f64)]) -> Result<Vec<(String, f64)>, String>;
+    fn run(&self, run_index: usize, params: &[(String, f64)])
+        -> Result<Vec<(String, f64)>, String>;
 }
 
 /// Outcome of one run.
@@ -110,9 +111,9 @@ pub fn execute(study: &Study, runner: &impl Runner, progress: bool) -> StudyResu
     let plans = study.runs();
     let bar = if progress {
         let bar = ProgressBar::new(plans.len() as u64);
-        if let Ok(style) =
-            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} runs, {elapsed} ({eta} left)")
-        {
+        if let Ok(style) = ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} runs, {elapsed} ({eta} left)",
+        ) {
             bar.set_style(style.progress_chars("=> "));
         }
         bar.set_prefix(study.name.clone());
@@ -246,8 +247,7 @@ pub fn analyze(study: &Study, results: &StudyResults) -> Analysis {
         .zip(&study.responses)
         .filter_map(|(a, r)| Some((a.range.as_ref()?, r.weight)))
         .collect();
-    let comprehensive =
-        (!inputs.is_empty()).then(|| comprehensive_optimum(&study.design, &inputs));
+    let comprehensive = (!inputs.is_empty()).then(|| comprehensive_optimum(&study.design, &inputs));
     Analysis {
         study: study.name.clone(),
         array: study.design.array().long_name(),
@@ -324,7 +324,10 @@ pub fn results_from_csv(study: &Study, csv_text: &str) -> Result<StudyResults, S
         if row == 0 || row > rows {
             return Err(StudyError::Csv {
                 line,
-                message: format!("run {row} is outside 1..={rows} of {}", study.design.array().name()),
+                message: format!(
+                    "run {row} is outside 1..={rows} of {}",
+                    study.design.array().name()
+                ),
             });
         }
         repeats[row - 1] += 1;

@@ -145,6 +145,14 @@ pub fn range_analysis(
             range: max - min,
         });
     }
+    // Ranges at rounding-noise level (a column without effect) are exactly zero.
+    let scale = data.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    let noise = 1e-12 * scale;
+    for c in &mut columns {
+        if c.range <= noise {
+            c.range = 0.0;
+        }
+    }
     let mut ranking: Vec<EffectRange> = design
         .effects()
         .iter()
@@ -164,7 +172,7 @@ pub fn range_analysis(
     let suspicious_empty = design
         .empty_columns()
         .into_iter()
-        .filter(|&c| columns[c - 1].range > smallest_effect)
+        .filter(|&c| columns[c - 1].range > smallest_effect + noise)
         .collect();
 
     let mut tie_ins = Vec::new();

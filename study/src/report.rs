@@ -18,11 +18,7 @@ use std::path::{Path, PathBuf};
 fn table(header: &[String], rows: &[Vec<String>]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "| {} |", header.join(" | "));
-    let _ = writeln!(
-        s,
-        "|{}",
-        header.iter().map(|_| "---|").collect::<String>()
-    );
+    let _ = writeln!(s, "|{}", header.iter().map(|_| "---|").collect::<String>());
     for r in rows {
         let _ = writeln!(s, "| {} |", r.join(" | "));
     }
@@ -120,7 +116,16 @@ pub fn tie_in_tables(study: &Study, range: &RangeAnalysis) -> String {
 
 /// ANOVA table of one response.
 pub fn anova_table(t: &AnovaTable) -> String {
-    let header = strings(["Source", "DF", "SS", "MS", "F", "p", "Sig.", "Contribution %"]);
+    let header = strings([
+        "Source",
+        "DF",
+        "SS",
+        "MS",
+        "F",
+        "p",
+        "Sig.",
+        "Contribution %",
+    ]);
     let mut rows: Vec<Vec<String>> = t
         .rows
         .iter()
@@ -169,7 +174,11 @@ pub fn anova_table(t: &AnovaTable) -> String {
 fn response_section(study: &Study, a: &ResponseAnalysis, index: usize) -> String {
     let mut s = String::new();
     let r = &study.responses[index];
-    let unit = r.unit.as_deref().map(|u| format!(" [{u}]")).unwrap_or_default();
+    let unit = r
+        .unit
+        .as_deref()
+        .map(|u| format!(" [{u}]"))
+        .unwrap_or_default();
     let _ = writeln!(
         s,
         "## Response {} — {}{} ({} is better)\n",
@@ -188,7 +197,11 @@ fn response_section(study: &Study, a: &ResponseAnalysis, index: usize) -> String
         let order: Vec<String> = range.ranking.iter().map(|e| e.label.clone()).collect();
         let _ = writeln!(s, "\nOrder of influence (by R): {}.\n", order.join(", "));
         if !range.suspicious_empty.is_empty() {
-            let cols: Vec<String> = range.suspicious_empty.iter().map(|c| c.to_string()).collect();
+            let cols: Vec<String> = range
+                .suspicious_empty
+                .iter()
+                .map(|c| c.to_string())
+                .collect();
             let _ = writeln!(
                 s,
                 "Warning: empty column(s) {} have a larger R than some effect: an effect not in the model may be present.\n",
@@ -233,9 +246,17 @@ pub fn comprehensive_section(study: &Study, analysis: &Analysis) -> String {
         c.rule
     );
     let mut header = vec!["Response".to_string()];
-    header.extend(study.factors.iter().map(|f| format!("{} (level, weight)", f.name)));
-    let with_range: Vec<&ResponseAnalysis> =
-        analysis.responses.iter().filter(|r| r.range.is_some()).collect();
+    header.extend(
+        study
+            .factors
+            .iter()
+            .map(|f| format!("{} (level, weight)", f.name)),
+    );
+    let with_range: Vec<&ResponseAnalysis> = analysis
+        .responses
+        .iter()
+        .filter(|r| r.range.is_some())
+        .collect();
     let mut rows: Vec<Vec<String>> = with_range
         .iter()
         .zip(&c.weights)
@@ -284,7 +305,11 @@ pub fn markdown(study: &Study, analysis: &Analysis) -> String {
         .factors
         .iter()
         .map(|f| {
-            let unit = f.unit.as_deref().map(|u| format!(" {u}")).unwrap_or_default();
+            let unit = f
+                .unit
+                .as_deref()
+                .map(|u| format!(" {u}"))
+                .unwrap_or_default();
             let levels: Vec<String> = f
                 .levels
                 .iter()
@@ -313,7 +338,12 @@ pub fn markdown(study: &Study, analysis: &Analysis) -> String {
     if !inter.is_empty() {
         let _ = writeln!(s, "\nInteractions: {}.", inter.join(", "));
     }
-    let empty: Vec<String> = study.design.empty_columns().iter().map(|c| c.to_string()).collect();
+    let empty: Vec<String> = study
+        .design
+        .empty_columns()
+        .iter()
+        .map(|c| c.to_string())
+        .collect();
     if !empty.is_empty() {
         let _ = writeln!(s, "\nEmpty columns: {}.", empty.join(", "));
     }
@@ -350,24 +380,23 @@ pub fn runs_csv(study: &Study, results: &StudyResults) -> String {
     header.extend(study.responses.iter().map(|r| r.name.clone()));
     header.push("error".into());
     header.push("seconds".into());
-    let mut s = header.iter().map(|h| csv_field(h)).collect::<Vec<_>>().join(",");
+    let mut s = header
+        .iter()
+        .map(|h| csv_field(h))
+        .collect::<Vec<_>>()
+        .join(",");
     s.push('\n');
     for run in &results.runs {
         let mut row = vec![run.plan.row.to_string(), run.plan.repeat.to_string()];
         row.extend(run.plan.levels.iter().map(|l| l.to_string()));
-        row.extend(
-            study
-                .factors
+        row.extend(study.factors.iter().map(|f| {
+            run.plan
+                .params
                 .iter()
-                .map(|f| {
-                    run.plan
-                        .params
-                        .iter()
-                        .find(|(k, _)| k == &f.parameter)
-                        .map(|(_, v)| format!("{v}"))
-                        .unwrap_or_default()
-                }),
-        );
+                .find(|(k, _)| k == &f.parameter)
+                .map(|(_, v)| format!("{v}"))
+                .unwrap_or_default()
+        }));
         row.extend(
             run.values
                 .iter()
@@ -387,7 +416,12 @@ pub fn analysis_csv(analysis: &Analysis) -> String {
     let levels = analysis
         .responses
         .iter()
-        .find_map(|r| r.range.as_ref().and_then(|x| x.columns.first()).map(|c| c.means.len()))
+        .find_map(|r| {
+            r.range
+                .as_ref()
+                .and_then(|x| x.columns.first())
+                .map(|c| c.means.len())
+        })
         .unwrap_or(2);
     let mut s = String::from("response,column,label");
     for l in 1..=levels {
@@ -403,7 +437,12 @@ pub fn analysis_csv(analysis: &Analysis) -> String {
                 .position(|e| e.columns.contains(&c.column))
                 .map(|p| (p + 1).to_string())
                 .unwrap_or_default();
-            let mut line = format!("{},{},{}", csv_field(&a.name), c.column, csv_field(&c.label));
+            let mut line = format!(
+                "{},{},{}",
+                csv_field(&a.name),
+                c.column,
+                csv_field(&c.label)
+            );
             for m in &c.means {
                 let _ = write!(line, ",{m}");
             }
@@ -442,7 +481,10 @@ pub fn analysis_json(analysis: &Analysis) -> Result<String, StudyError> {
 pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<String, StudyError> {
     use plotters::prelude::*;
     let range = response.range.as_ref().ok_or_else(|| {
-        StudyError::Analysis(format!("response '{}' has no range analysis", response.name))
+        StudyError::Analysis(format!(
+            "response '{}' has no range analysis",
+            response.name
+        ))
     })?;
     let nf = study.factors.len();
     let means: Vec<&[f64]> = study
@@ -450,8 +492,16 @@ pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<St
         .iter()
         .map(|f| range.columns[f.column - 1].means.as_slice())
         .collect();
-    let lo = means.iter().flat_map(|m| m.iter()).copied().fold(f64::INFINITY, f64::min);
-    let hi = means.iter().flat_map(|m| m.iter()).copied().fold(f64::NEG_INFINITY, f64::max);
+    let lo = means
+        .iter()
+        .flat_map(|m| m.iter())
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let hi = means
+        .iter()
+        .flat_map(|m| m.iter())
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max);
     let pad = ((hi - lo).abs() * 0.1).max(hi.abs().max(1e-12) * 1e-6);
     let (y0, y1) = (lo - pad, hi + pad);
     let levels = study.design.array().levels() as usize;
@@ -471,7 +521,7 @@ pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<St
                 .margin(8)
                 .caption(&f.name, ("sans-serif", 15))
                 .x_label_area_size(28)
-                .y_label_area_size(if k == 0 { 56 } else { 8 })
+                .y_label_area_size(if k == 0 { 70 } else { 8 })
                 .build_cartesian_2d(0.5f64..(levels as f64 + 0.5), y0..y1)
                 .map_err(|e| err(&e))?;
             let x_fmt = |x: &f64| format!("{}{}", f.name, x.round() as i64);
@@ -482,7 +532,10 @@ pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<St
                 .disable_x_mesh()
                 .y_labels(6)
                 .y_label_formatter(&y_fmt);
-            if k != 0 {
+            let y_desc = format!("mean of {}", response.name);
+            if k == 0 {
+                mesh.y_desc(y_desc.as_str());
+            } else {
                 mesh.disable_y_axis();
             }
             mesh.draw().map_err(|e| err(&e))?;
@@ -544,7 +597,10 @@ pub fn write_all(
     put("analysis.json".into(), analysis_json(analysis)?)?;
     for r in &analysis.responses {
         if r.range.is_some() {
-            put(format!("main_effects_{}.svg", r.name), main_effects_svg(study, r)?)?;
+            put(
+                format!("main_effects_{}.svg", r.name),
+                main_effects_svg(study, r)?,
+            )?;
         }
     }
     Ok(written)
@@ -650,7 +706,9 @@ fn parse_code(code: &str, names: &[String]) -> Vec<(String, u8)> {
         };
         let tail = &rest[name.len()..];
         let digits: String = tail.chars().take_while(char::is_ascii_digit).collect();
-        let Ok(level) = digits.parse::<u8>() else { break };
+        let Ok(level) = digits.parse::<u8>() else {
+            break;
+        };
         out.push((name.clone(), level));
         rest = &tail[digits.len()..];
     }
@@ -772,7 +830,11 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                 s,
                 "- Most influential effect: paper {}, study {} — {}.",
                 pr.ranking[0],
-                range.ranking.first().map(|e| e.label.as_str()).unwrap_or("–"),
+                range
+                    .ranking
+                    .first()
+                    .map(|e| e.label.as_str())
+                    .unwrap_or("–"),
                 tally(top_ok)
             );
             let mut p3: Vec<String> = paper_rank.iter().take(3).cloned().collect();
@@ -813,14 +875,27 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
         } else {
             let _ = writeln!(s, "- No range analysis in the study (see its notes): ranking and optimum not compared.");
         }
-        if let Some(t) = &a.anova {
+        let testable = a
+            .anova
+            .as_ref()
+            .filter(|t| t.rows.iter().any(|r| r.p.is_some()));
+        if a.anova.is_some() && testable.is_none() {
+            let _ = writeln!(
+                s,
+                "- Factor significance: not compared — the study's ANOVA has no usable error term (see its notes)."
+            );
+        }
+        if let Some(t) = testable {
             let mut paper_sig = Vec::new();
             let mut study_sig = Vec::new();
             for (i, n) in ["A", "B", "C", "D"].iter().enumerate() {
                 if pr.anova_p[i] < 0.1 {
                     paper_sig.push(*n);
                 }
-                if t.rows.iter().any(|r| r.label == *n && r.p.is_some_and(|p| p < 0.1)) {
+                if t.rows
+                    .iter()
+                    .any(|r| r.label == *n && r.p.is_some_and(|p| p < 0.1))
+                {
                     study_sig.push(*n);
                 }
             }
@@ -829,7 +904,11 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                 .enumerate()
                 .map(|(i, n)| {
                     let sp = t.rows.iter().find(|r| r.label == *n).and_then(|r| r.p);
-                    format!("{n}: paper p = {:.3}, study p = {}", pr.anova_p[i], p_text(sp))
+                    format!(
+                        "{n}: paper p = {:.3}, study p = {}",
+                        pr.anova_p[i],
+                        p_text(sp)
+                    )
                 })
                 .collect();
             let _ = writeln!(
@@ -859,7 +938,10 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                     );
                 }
                 None => {
-                    let _ = writeln!(s, "- {what}: not in the study's array or no result — not compared.");
+                    let _ = writeln!(
+                        s,
+                        "- {what}: not in the study's array or no result — not compared."
+                    );
                 }
             }
         }
@@ -868,7 +950,11 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
             optimum_row.and_then(|r| a.row_mean(r)),
         ) {
             let paper_gain = (pr.baseline - pr.optimum_value) / pr.baseline * 100.0;
-            let study_gain = if b != 0.0 { (b - o) / b * 100.0 } else { f64::NAN };
+            let study_gain = if b != 0.0 {
+                (b - o) / b * 100.0
+            } else {
+                f64::NAN
+            };
             let _ = writeln!(
                 s,
                 "- Improvement of A1D1C1B2 over the baseline: paper {paper_gain:.1} %, study {study_gain:.1} % — {} (criterion: same sign).",
@@ -891,6 +977,9 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
             tally(same == 4 && paper_opt.len() == 4)
         );
     }
-    let _ = writeln!(s, "Summary: the study agrees with the paper on {agree} of {total} compared items.");
+    let _ = writeln!(
+        s,
+        "Summary: the study agrees with the paper on {agree} of {total} compared items."
+    );
     s
 }

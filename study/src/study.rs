@@ -374,7 +374,10 @@ impl Study {
                 )));
             }
             if f.parameter.trim().is_empty() {
-                return Err(spec_err(format!("factor '{}' has an empty 'parameter'", f.name)));
+                return Err(spec_err(format!(
+                    "factor '{}' has an empty 'parameter'",
+                    f.name
+                )));
             }
             if f.levels.len() != levels {
                 return Err(spec_err(format!(
@@ -385,7 +388,10 @@ impl Study {
                 )));
             }
             if f.levels.iter().any(|v| !v.is_finite()) {
-                return Err(spec_err(format!("factor '{}' has a non-finite level value", f.name)));
+                return Err(spec_err(format!(
+                    "factor '{}' has a non-finite level value",
+                    f.name
+                )));
             }
         }
         let names: Vec<String> = spec.factors.iter().map(|f| f.name.clone()).collect();
@@ -488,7 +494,9 @@ impl Study {
         }
         if let (Some(a), Some(b)) = (sim.start_time, sim.stop_time) {
             if b <= a {
-                return Err(spec_err("simulation.stop_time must exceed start_time".into()));
+                return Err(spec_err(
+                    "simulation.stop_time must exceed start_time".into(),
+                ));
             }
         }
         for p in sim.parameters.keys() {
@@ -574,9 +582,19 @@ impl Study {
             .factors
             .iter()
             .zip(self.row_levels(row))
-            .map(|(f, l)| (f.parameter.clone(), f.levels[(l as usize).saturating_sub(1)]))
+            .map(|(f, l)| {
+                (
+                    f.parameter.clone(),
+                    f.levels[(l as usize).saturating_sub(1)],
+                )
+            })
             .collect();
-        params.extend(self.simulation.parameters.iter().map(|(k, v)| (k.clone(), *v)));
+        params.extend(
+            self.simulation
+                .parameters
+                .iter()
+                .map(|(k, v)| (k.clone(), *v)),
+        );
         params
     }
 
@@ -675,7 +693,11 @@ pub fn parse_factor_flag(text: &str) -> Result<FactorSpec, StudyError> {
     };
     let levels = values
         .split(',')
-        .map(|v| v.trim().parse::<f64>().map_err(|_| bad(&format!("'{v}' is not a number"))))
+        .map(|v| {
+            v.trim()
+                .parse::<f64>()
+                .map_err(|_| bad(&format!("'{v}' is not a number")))
+        })
         .collect::<Result<Vec<f64>, StudyError>>()?;
     Ok(FactorSpec {
         name: name.trim().to_string(),
@@ -694,9 +716,7 @@ pub fn parse_response_flag(text: &str) -> Result<ResponseSpec, StudyError> {
         ))
     })?;
     let (metric, goal) = match rest.rsplit_once(':') {
-        Some((m, g)) if matches!(g.trim(), "smaller" | "larger") => {
-            (m, Some(g.trim().to_string()))
-        }
+        Some((m, g)) if matches!(g.trim(), "smaller" | "larger") => (m, Some(g.trim().to_string())),
         _ => (rest, None),
     };
     Ok(ResponseSpec {
@@ -727,7 +747,14 @@ mod tests {
             let m = Metric::parse(text).expect(text);
             assert_eq!(Metric::parse(&m.to_string()), Ok(m));
         }
-        for bad in ["speed", "max()", "max(a, b)", "mean(w, 3, 1)", "mean(w, x, 2)", "max(w"] {
+        for bad in [
+            "speed",
+            "max()",
+            "max(a, b)",
+            "mean(w, 3, 1)",
+            "mean(w, x, 2)",
+            "max(w",
+        ] {
             assert!(Metric::parse(bad).is_err(), "{bad}");
         }
     }
@@ -749,7 +776,10 @@ mod tests {
         assert_eq!((f.name.as_str(), f.parameter.as_str()), ("A", "tC1"));
         assert_eq!((f.levels, f.column), (vec![19.5, 20.0], Some(1)));
         let r = parse_response_flag("J=mean(a.b, 1, 2):larger").expect("response");
-        assert_eq!((r.metric.as_str(), r.goal.as_deref()), ("mean(a.b, 1, 2)", Some("larger")));
+        assert_eq!(
+            (r.metric.as_str(), r.goal.as_deref()),
+            ("mean(a.b, 1, 2)", Some("larger"))
+        );
         assert!(parse_factor_flag("A:1,2").is_err());
     }
 }

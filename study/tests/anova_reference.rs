@@ -44,7 +44,8 @@ fn anova_matches_statsmodels_reference() {
             .collect();
         let placement: Vec<(String, Option<usize>)> =
             factors.iter().map(|f| (f.clone(), None)).collect();
-        let array = OrthogonalArray::by_name(case["array"].as_str().expect("array")).expect("array");
+        let array =
+            OrthogonalArray::by_name(case["array"].as_str().expect("array")).expect("array");
         let design = Design::new(array, &placement, &pairs).expect("design fits");
         let data: Vec<Vec<f64>> = case["data"]
             .as_array()
@@ -82,18 +83,46 @@ fn anova_matches_statsmodels_reference() {
         pooled.sort();
         assert_eq!(got, pooled, "{name}: pooled effects");
         let rows = case["rows"].as_object().expect("rows");
-        assert_eq!(table.rows.len(), rows.len(), "{name}: number of effect rows");
+        assert_eq!(
+            table.rows.len(),
+            rows.len(),
+            "{name}: number of effect rows"
+        );
         for row in &table.rows {
             let want = &rows[&row.label];
             let what = format!("{name} / {}", row.label);
-            assert_eq!(row.dof as f64, want["df"].as_f64().expect("df"), "{what} dof");
-            close(row.ss, want["ss"].as_f64().expect("ss"), &format!("{what} SS"));
-            close(row.f.expect("F"), want["F"].as_f64().expect("F"), &format!("{what} F"));
-            close(row.p.expect("p"), want["p"].as_f64().expect("p"), &format!("{what} p"));
+            assert_eq!(
+                row.dof as f64,
+                want["df"].as_f64().expect("df"),
+                "{what} dof"
+            );
+            close(
+                row.ss,
+                want["ss"].as_f64().expect("ss"),
+                &format!("{what} SS"),
+            );
+            close(
+                row.f.expect("F"),
+                want["F"].as_f64().expect("F"),
+                &format!("{what} F"),
+            );
+            close(
+                row.p.expect("p"),
+                want["p"].as_f64().expect("p"),
+                &format!("{what} p"),
+            );
         }
         let res = &case["residual"];
-        assert_eq!(table.error.dof as f64, res["df"].as_f64().expect("df"), "{name}: error dof");
-        close(table.error.ss, res["ss"].as_f64().expect("ss"), &format!("{name}: error SS"));
+        assert_eq!(
+            table.error.dof as f64,
+            res["df"].as_f64().expect("df"),
+            "{name}: error dof"
+        );
+        close(
+            table.error.ss,
+            res["ss"].as_f64().expect("ss"),
+            &format!("{name}: error SS"),
+        );
         close(
             table.total_ss,
             case["total_ss"].as_f64().expect("total"),

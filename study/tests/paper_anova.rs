@@ -81,7 +81,11 @@ fn run(design: &Design, ss: [f64; 4], ss_error: f64) -> AnovaTable {
             let y = 10.0
                 + (1..=array.columns())
                     .map(|c| {
-                        let s = if array.level(r, c) == Some(1) { 1.0 } else { -1.0 };
+                        let s = if array.level(r, c) == Some(1) {
+                            1.0
+                        } else {
+                            -1.0
+                        };
                         coeff[c] * s
                     })
                     .sum::<f64>();
@@ -90,18 +94,27 @@ fn run(design: &Design, ss: [f64; 4], ss_error: f64) -> AnovaTable {
         .collect();
     let t = anova(design, &data, &AnovaOptions::default()).expect("ANOVA");
     assert_eq!(t.error.dof, 11);
-    assert!((t.error.ss - ss_error).abs() < 1e-9 * ss_error.max(1.0), "error SS");
+    assert!(
+        (t.error.ss - ss_error).abs() < 1e-9 * ss_error.max(1.0),
+        "error SS"
+    );
     for (k, row) in t.rows.iter().enumerate() {
         assert_eq!((row.label.as_str(), row.dof), (["A", "B", "C", "D"][k], 1));
-        assert!((row.ss - ss[k]).abs() < 1e-9 * ss[k].max(1.0), "{} SS", row.label);
+        assert!(
+            (row.ss - ss[k]).abs() < 1e-9 * ss[k].max(1.0),
+            "{} SS",
+            row.label
+        );
     }
     t
 }
 
 #[test]
 fn paper_anova_tables_8_to_11_are_reproduced() {
-    let factors: Vec<(String, Option<usize>)> =
-        ["A", "B", "C", "D"].iter().map(|n| (n.to_string(), None)).collect();
+    let factors: Vec<(String, Option<usize>)> = ["A", "B", "C", "D"]
+        .iter()
+        .map(|n| (n.to_string(), None))
+        .collect();
     let design = Design::new(OrthogonalArray::by_name("L16").expect("L16"), &factors, &[])
         .expect("main effects fit");
     assert_eq!(design.factor_columns(), &[1, 2, 4, 8]);

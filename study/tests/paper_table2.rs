@@ -43,7 +43,13 @@ fn generated_l16_with_paper_header_equals_table_2() {
 
     let want_labels: Vec<String> = PAPER_HEADER
         .iter()
-        .map(|h| if *h == "Empty" { "e".to_string() } else { h.replace(" × ", "×") })
+        .map(|h| {
+            if *h == "Empty" {
+                "e".to_string()
+            } else {
+                h.replace(" × ", "×")
+            }
+        })
         .collect();
     assert_eq!(design.column_labels(), want_labels);
     assert_eq!(design.empty_columns(), vec![7, 11, 13, 14, 15]);

@@ -7,8 +7,12 @@ use hmcc_study::{Design, Goal, OrthogonalArray};
 fn design(array: &str, names: &[&str], interactions: &[(usize, usize)]) -> Design {
     let factors: Vec<(String, Option<usize>)> =
         names.iter().map(|n| (n.to_string(), None)).collect();
-    Design::new(OrthogonalArray::by_name(array).expect("array"), &factors, interactions)
-        .expect("design fits")
+    Design::new(
+        OrthogonalArray::by_name(array).expect("array"),
+        &factors,
+        interactions,
+    )
+    .expect("design fits")
 }
 
 fn near(a: f64, b: f64) -> bool {
@@ -27,15 +31,29 @@ fn l4_hand_example() {
     let data = vec![vec![10.0], vec![14.0], vec![20.0], vec![12.0]];
     let r = range_analysis(&d, &data, Goal::Smaller).expect("analysis");
     assert!(near(r.grand_mean, 14.0));
-    let k: Vec<(Vec<f64>, f64)> = r.columns.iter().map(|c| (c.means.clone(), c.range)).collect();
-    assert_eq!(k, vec![(vec![12.0, 16.0], 4.0), (vec![15.0, 13.0], 2.0), (vec![11.0, 17.0], 6.0)]);
+    let k: Vec<(Vec<f64>, f64)> = r
+        .columns
+        .iter()
+        .map(|c| (c.means.clone(), c.range))
+        .collect();
+    assert_eq!(
+        k,
+        vec![
+            (vec![12.0, 16.0], 4.0),
+            (vec![15.0, 13.0], 2.0),
+            (vec![11.0, 17.0], 6.0)
+        ]
+    );
     let order: Vec<&str> = r.ranking.iter().map(|e| e.label.as_str()).collect();
     assert_eq!(order, ["A×B", "A", "B"]);
     assert_eq!(r.tie_ins[0].means, vec![vec![10.0, 14.0], vec![20.0, 12.0]]);
     assert_eq!(r.main_optimum, vec![1, 2]);
     assert_eq!(r.optimum, vec![1, 1]);
     let r = range_analysis(&d, &data, Goal::Larger).expect("analysis");
-    assert_eq!((r.main_optimum.clone(), r.optimum.clone()), (vec![2, 1], vec![2, 1]));
+    assert_eq!(
+        (r.main_optimum.clone(), r.optimum.clone()),
+        (vec![2, 1], vec![2, 1])
+    );
     // With two repeats per row the level means are the means of all observations.
     let rep: Vec<Vec<f64>> = data.iter().map(|v| vec![v[0] - 1.0, v[0] + 1.0]).collect();
     let r2 = range_analysis(&d, &rep, Goal::Smaller).expect("analysis");
@@ -51,10 +69,18 @@ fn l4_hand_example() {
 #[test]
 fn comprehensive_optimum_by_hand() {
     let d = design("L4", &["A", "B"], &[(0, 1)]);
-    let y1 = range_analysis(&d, &[vec![10.0], vec![14.0], vec![20.0], vec![12.0]], Goal::Smaller)
-        .expect("y1");
-    let y2 = range_analysis(&d, &[vec![1.0], vec![2.0], vec![5.0], vec![6.0]], Goal::Larger)
-        .expect("y2");
+    let y1 = range_analysis(
+        &d,
+        &[vec![10.0], vec![14.0], vec![20.0], vec![12.0]],
+        Goal::Smaller,
+    )
+    .expect("y1");
+    let y2 = range_analysis(
+        &d,
+        &[vec![1.0], vec![2.0], vec![5.0], vec![6.0]],
+        Goal::Larger,
+    )
+    .expect("y2");
     assert_eq!(y2.optimum, vec![2, 2]);
     let c = comprehensive_optimum(&d, &[(&y1, 1.0), (&y2, 1.0)]);
     assert_eq!(c.levels, vec![1, 1]);
@@ -107,11 +133,21 @@ fn synthesize(d: &Design, ties: &[Tie]) -> Vec<Vec<f64>> {
         grand += (m[0][0] + m[0][1] + m[1][0] + m[1][1]) / 4.0 / ties.len() as f64;
         main[t.first] = ((m[0][0] + m[0][1]) - (m[1][0] + m[1][1])) / 4.0;
         main[t.second] = ((m[0][0] + m[1][0]) - (m[0][1] + m[1][1])) / 4.0;
-        inter.push((t.first, t.second, ((m[0][0] + m[1][1]) - (m[0][1] + m[1][0])) / 4.0));
+        inter.push((
+            t.first,
+            t.second,
+            ((m[0][0] + m[1][1]) - (m[0][1] + m[1][0])) / 4.0,
+        ));
     }
     (0..16)
         .map(|r| {
-            let s = |f: usize| if d.factor_level(r, f) == Some(1) { 1.0 } else { -1.0 };
+            let s = |f: usize| {
+                if d.factor_level(r, f) == Some(1) {
+                    1.0
+                } else {
+                    -1.0
+                }
+            };
             let y = grand
                 + (0..4).map(|f| main[f] * s(f)).sum::<f64>()
                 + inter.iter().map(|&(i, j, e)| e * s(i) * s(j)).sum::<f64>();
@@ -132,36 +168,84 @@ fn paper_tie_in_tables_give_the_paper_optima() {
         (
             "velocity drop (Table 3)",
             vec![
-                Tie { first: 0, second: 3, cells: [[6.589, 11.391], [11.829, 8.397]] },
-                Tie { first: 2, second: 3, cells: [[9.665, 6.813], [8.752, 12.975]] },
-                Tie { first: 1, second: 2, cells: [[9.412, 8.677], [7.066, 13.051]] },
+                Tie {
+                    first: 0,
+                    second: 3,
+                    cells: [[6.589, 11.391], [11.829, 8.397]],
+                },
+                Tie {
+                    first: 2,
+                    second: 3,
+                    cells: [[9.665, 6.813], [8.752, 12.975]],
+                },
+                Tie {
+                    first: 1,
+                    second: 2,
+                    cells: [[9.412, 8.677], [7.066, 13.051]],
+                },
             ],
             "A1D1C2B1",
         ),
         (
             "dynamic load coefficient (Table 4)",
             vec![
-                Tie { first: 0, second: 3, cells: [[1.801, 2.198], [2.218, 1.798]] },
-                Tie { first: 2, second: 3, cells: [[2.042, 1.749], [1.976, 2.246]] },
-                Tie { first: 1, second: 2, cells: [[1.943, 1.928], [1.849, 2.295]] },
+                Tie {
+                    first: 0,
+                    second: 3,
+                    cells: [[1.801, 2.198], [2.218, 1.798]],
+                },
+                Tie {
+                    first: 2,
+                    second: 3,
+                    cells: [[2.042, 1.749], [1.976, 2.246]],
+                },
+                Tie {
+                    first: 1,
+                    second: 2,
+                    cells: [[1.943, 1.928], [1.849, 2.295]],
+                },
             ],
             "A2D2C1B2",
         ),
         (
             "impact strength (Table 5)",
             vec![
-                Tie { first: 2, second: 3, cells: [[8.289, 4.965], [8.171, 10.946]] },
-                Tie { first: 0, second: 3, cells: [[6.176, 8.498], [10.286, 7.413]] },
-                Tie { first: 1, second: 2, cells: [[7.329, 8.198], [5.925, 10.919]] },
+                Tie {
+                    first: 2,
+                    second: 3,
+                    cells: [[8.289, 4.965], [8.171, 10.946]],
+                },
+                Tie {
+                    first: 0,
+                    second: 3,
+                    cells: [[6.176, 8.498], [10.286, 7.413]],
+                },
+                Tie {
+                    first: 1,
+                    second: 2,
+                    cells: [[7.329, 8.198], [5.925, 10.919]],
+                },
             ],
             "C1D2A2B2",
         ),
         (
             "switching time (Table 6)",
             vec![
-                Tie { first: 0, second: 3, cells: [[1.435, 1.865], [1.901, 1.643]] },
-                Tie { first: 0, second: 2, cells: [[1.585, 1.715], [1.826, 1.718]] },
-                Tie { first: 1, second: 3, cells: [[1.618, 1.789], [1.718, 1.719]] },
+                Tie {
+                    first: 0,
+                    second: 3,
+                    cells: [[1.435, 1.865], [1.901, 1.643]],
+                },
+                Tie {
+                    first: 0,
+                    second: 2,
+                    cells: [[1.585, 1.715], [1.826, 1.718]],
+                },
+                Tie {
+                    first: 1,
+                    second: 3,
+                    cells: [[1.618, 1.789], [1.718, 1.719]],
+                },
             ],
             "A1D1C1B1",
         ),
@@ -176,12 +260,23 @@ fn paper_tie_in_tables_give_the_paper_optima() {
             let ours = r
                 .tie_ins
                 .iter()
-                .find(|x| (x.first, x.second) == (t.first, t.second) || (x.first, x.second) == (t.second, t.first))
+                .find(|x| {
+                    (x.first, x.second) == (t.first, t.second)
+                        || (x.first, x.second) == (t.second, t.first)
+                })
                 .expect("tie-in table");
             for a in 0..2 {
                 for b in 0..2 {
-                    let v = if ours.first == t.first { ours.means[a][b] } else { ours.means[b][a] };
-                    assert!((v - t.cells[a][b]).abs() < 0.002, "{name}: cell {a}{b}: {v} vs {}", t.cells[a][b]);
+                    let v = if ours.first == t.first {
+                        ours.means[a][b]
+                    } else {
+                        ours.means[b][a]
+                    };
+                    assert!(
+                        (v - t.cells[a][b]).abs() < 0.002,
+                        "{name}: cell {a}{b}: {v} vs {}",
+                        t.cells[a][b]
+                    );
                 }
             }
         }
