@@ -60,10 +60,11 @@ pub fn flat_text(model: &FlatModel) -> String {
             None => "",
         };
         let flow = if v.flow { "flow " } else { "" };
+        let num = |x: f64| if v.ty == ScalarType::Boolean { (x != 0.0).to_string() } else { fmt_number(x) };
         let binding = match (&v.binding, v.value) {
-            (Some(b), Some(x)) if b.as_const().is_none() => format!(" = {} /* {} */", flat_expr(model, b), fmt_number(x)),
-            (Some(b), _) => format!(" = {}", flat_expr(model, b)),
-            (None, Some(x)) => format!(" = {}", fmt_number(x)),
+            (Some(b), Some(x)) if b.as_const().is_none() => format!(" = {} /* {} */", flat_expr(model, b), num(x)),
+            (_, Some(x)) => format!(" = {}", num(x)),
+            (Some(b), None) => format!(" = {}", flat_expr(model, b)),
             _ => String::new(),
         };
         out.push_str(&format!("  {caus}{flow}{}{} {}{attrs}{binding};\n", kind_text(v.kind), type_text(v.ty), v.name));

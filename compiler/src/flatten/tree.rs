@@ -99,7 +99,6 @@ pub(super) struct PendingEq {
 #[derive(Debug, Clone)]
 pub(super) struct Node {
     pub path: String,
-    pub class: ClassId,
     pub elements: IndexMap<String, Elem>,
     pub equations: Vec<PendingEq>,
     pub is_connector: bool,
@@ -129,6 +128,8 @@ fn builtin_base(name: &ast::Name) -> Option<Base> {
         "Integer" => Base::Integer,
         "Boolean" => Base::Boolean,
         "String" => Base::String,
+        // the built-in enumeration, represented by its literal's position (never = 1 ... always = 5)
+        "StateSelect" => Base::Integer,
         _ => return None,
     })
 }
@@ -229,7 +230,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 Self::fix_scopes(type_mods, id);
             }
         }
-        self.nodes.push(Node { path: path.clone(), class, elements, equations, is_connector });
+        self.nodes.push(Node { path: path.clone(), elements, equations, is_connector });
         // resolve element types and expand children
         let names: Vec<String> = self.nodes[id].elements.keys().cloned().collect();
         for name in names {
@@ -632,6 +633,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
 
     fn state_select(&mut self, m: &Modifier) -> Option<StateSelect> {
         let Some(Bound::Ast(e, scope)) = &m.binding else { return None };
+        let literal = matches!(&e.kind, ast::ExprKind::Ref(r) if r.parts.len() == 2 && r.parts[0].ident.name == "StateSelect");
+        if !literal {
+            // a parameter of type StateSelect
+            let v = self.eval_bound(&Bound::Ast(e.clone(), *scope))?;
+            return match v {
+                super::eval::Val::Num(x) => [StateSelect::Never, StateSelect::Avoid, StateSelect::Default, StateSelect::Prefer, StateSelect::Always]
+                    .get((x as usize).wrapping_sub(1))
+                    .copied(),
+                _ => None,
+            };
+        }
         if let ast::ExprKind::Ref(r) = &e.kind {
             let last = r.parts.last()?.ident.name.as_str();
             return Some(match last {

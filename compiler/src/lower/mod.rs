@@ -60,7 +60,6 @@ pub(crate) struct WEq {
     pub expr: Expr,
     pub text: String,
     pub loc: Loc,
-    pub differentiated: bool,
 }
 
 /// Lowers a flat model. See the module contract.
@@ -145,7 +144,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 continue;
             }
         }
-        eqs.push(WEq { expr, text, loc: e.loc, differentiated: false });
+        eqs.push(WEq { expr, text, loc: e.loc });
     }
     let n_flat = wvars.len();
     let unknowns_before = wvars.iter().filter(|v| v.kind == VarKind::Continuous).count();
@@ -209,7 +208,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         s_to_w.push(*dv);
     }
     let incidence = |e: &Expr, w_to_s: &HashMap<usize, usize>| -> Vec<usize> { e.vars().into_iter().filter_map(|v| w_to_s.get(&v).copied()).collect() };
-    let graph = BipartiteGraph { n_vars: s_to_w.len(), eq_vars: eqs.iter().map(|e| incidence(&e.expr, &w_to_s)).collect() };
+    let graph = BipartiteGraph::from_incidence(s_to_w.len(), eqs.iter().map(|e| incidence(&e.expr, &w_to_s)).collect());
     let mut s = SystemStructure::new(graph);
     for (v, dv) in &derivs {
         if let Err(e) = s.set_derivative(w_to_s[v], w_to_s[dv]) {
@@ -263,7 +262,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     for (dv, v) in &state_of_der {
         if state_set.contains(dv) {
             let expr = Expr::sub(Expr::Der(Box::new(Expr::Var(*v))), Expr::Var(*dv));
-            residuals.push(WEq { text: format!("der({}) = {}", wvars[*v].name, wvars[*dv].name), expr, loc: wvars[*v].loc, differentiated: false });
+            residuals.push(WEq { text: format!("der({}) = {}", wvars[*v].name, wvars[*dv].name), expr, loc: wvars[*v].loc });
         }
     }
     // IDA unknowns: states and the algebraic variables; for BLT, a state stands for its derivative
@@ -295,7 +294,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         out.dedup();
         out
     };
-    let g2 = BipartiteGraph { n_vars: unknowns.len(), eq_vars: residuals.iter().map(|e| blt_incidence(&e.expr)).collect() };
+    let g2 = BipartiteGraph::from_incidence(unknowns.len(), residuals.iter().map(|e| blt_incidence(&e.expr)).collect());
     let m2 = structure::maximum_matching(&g2, |_, _| true);
     if let Err(e) = structure::check_balance(&g2, &m2) {
         let map: Vec<usize> = unknowns.clone();
@@ -584,10 +583,14 @@ impl StructuralHooks for Hooks<'_> {
             None => Expr::Const(0.0),
         })
         .map_err(|m| m.to_string())?;
-        let text = format!("der({}) = 0", e.text.replace(" = ", " - ").trim());
+        let text = match e.text.split_once(" = ") {
+            Some((l, r)) => format!("der({l}) = der({r})"),
+            None => format!("der({})", e.text),
+        };
         let _ = self.text_tables;
-        let inc: Vec<usize> = d.vars().into_iter().filter_map(|v| self.w_to_s.get(&v).copied()).collect();
-        self.eqs.push(WEq { expr: d, text, loc: e.loc, differentiated: true });
+        let mut inc: Vec<usize> = d.vars().into_iter().filter_map(|v| self.w_to_s.get(&v).copied()).collect();
+        inc.sort_unstable();
+        self.eqs.push(WEq { expr: d, text, loc: e.loc });
         Ok(inc)
     }
 
