@@ -340,3 +340,101 @@ pub fn anova(
         notes,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arrays::OrthogonalArray;
+
+    fn design(array: &str, names: &[&str], inter: &[(usize, usize)]) -> Design {
+        let f: Vec<(String, Option<usize>)> = names.iter().map(|n| (n.to_string(), None)).collect();
+        Design::new(OrthogonalArray::by_name(array).expect("array"), &f, inter).expect("design")
+    }
+
+    /// Deterministic pseudo-random numbers (LCG), enough for identities.
+    fn noise(n: usize, seed: u64) -> Vec<f64> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (s >> 11) as f64 / (1u64 << 53) as f64
+            })
+            .collect()
+    }
+
+    #[test]
+    fn sums_of_squares_add_up_to_the_total() {
+        for (array, names) in [("L8", vec!["A", "B"]), ("L27", vec!["A", "B", "C"])] {
+            let d = design(array, &names, &[(0, 1)]);
+            let runs = d.array().runs();
+            let y = noise(runs * 3, 7);
+            let data: Vec<Vec<f64>> = y.chunks(3).map(|c| c.to_vec()).collect();
+            for error in [ErrorTerm::All, ErrorTerm::Pure] {
+                let t = anova(
+                    &d,
+                    &data,
+                    &AnovaOptions {
+                        error,
+                        pooling: Pooling::None,
+                    },
+                )
+                .expect("anova");
+                let effects: f64 = t.rows.iter().map(|r| r.ss).sum();
+                let un = t.unassigned.as_ref().map(|u| u.ss).unwrap_or(0.0);
+                assert!((effects + un + t.error.ss - t.total_ss).abs() < 1e-12 * t.total_ss);
+                let dof: usize = t.rows.iter().map(|r| r.dof).sum::<usize>()
+                    + t.unassigned.as_ref().map(|u| u.dof).unwrap_or(0)
+                    + t.error.dof;
+                assert_eq!(dof, t.total_dof);
+                if error == ErrorTerm::Pure {
+                    assert_eq!(t.error.dof, runs * 2);
+                    assert!(t.unassigned.as_ref().is_some_and(|u| u.f.is_some()));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn two_level_column_ss_is_n_times_squared_range_over_four() {
+        let d = design("L16", &["A", "B", "C", "D"], &[]);
+        let data: Vec<Vec<f64>> = noise(32, 3).chunks(2).map(|c| c.to_vec()).collect();
+        let all: Vec<f64> = data.iter().flatten().copied().collect();
+        let grand = all.iter().sum::<f64>() / 32.0;
+        for c in 1..=15 {
+            let k = |l: u8| {
+                let v: Vec<f64> = (0..16)
+                    .filter(|&r| d.array().level(r, c) == Some(l))
+                    .flat_map(|r| data[r].clone())
+                    .collect();
+                v.iter().sum::<f64>() / v.len() as f64
+            };
+            let want = 32.0 * (k(1) - k(2)).powi(2) / 4.0;
+            assert!((column_ss(&d, &data, c, grand) - want).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn saturated_design_without_repeats_has_no_test() {
+        let d = design("L4", &["A", "B"], &[(0, 1)]);
+        let data = vec![vec![1.0], vec![2.0], vec![4.0], vec![3.5]];
+        let t = anova(&d, &data, &AnovaOptions::default()).expect("anova");
+        assert_eq!(t.error.dof, 0);
+        assert!(t.rows.iter().all(|r| r.f.is_none() && r.mark.is_empty()));
+        assert!(!t.notes.is_empty());
+        let t = anova(
+            &d,
+            &data,
+            &AnovaOptions {
+                error: ErrorTerm::All,
+                pooling: Pooling::List(vec!["A×B".into()]),
+            },
+        )
+        .expect("anova");
+        assert_eq!((t.error.dof, t.rows.len()), (1, 2));
+        assert!(t.rows.iter().all(|r| r.f.is_some()));
+        let bad = vec![vec![1.0], vec![], vec![4.0], vec![3.5]];
+        assert!(anova(&d, &bad, &AnovaOptions::default()).is_err());
+    }
+}

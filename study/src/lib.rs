@@ -8,6 +8,8 @@
 //! and ANOVA per response plus a comprehensive optimum) that [`report`] turns into Markdown, CSV,
 //! JSON and SVG. No function here panics on bad input: problems come back as [`StudyError`].
 
+#![warn(missing_docs)]
+
 pub mod anova;
 pub mod arrays;
 pub mod error;
