@@ -117,6 +117,8 @@ pub(super) struct Flattener<'t, 'l> {
     pub connections: Vec<super::connect::Connection>,
     pub assigned_in_when: HashSet<usize>,
     pub pending_bindings: Vec<(usize, Bound)>,
+    /// Attribute values (start, nominal, min, max as 0..3) converted once all variables exist.
+    pub pending_attrs: Vec<(usize, usize, Bound)>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -149,6 +151,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             connections: vec![],
             assigned_in_when: HashSet::new(),
             pending_bindings: vec![],
+            pending_attrs: vec![],
         }
     }
 
@@ -524,7 +527,6 @@ impl<'t, 'l> Flattener<'t, 'l> {
         let unit = m.subs.get("unit").and_then(|u| self.string_attr(u));
         let state_select = m.subs.get("stateSelect").and_then(|s| self.state_select(s)).unwrap_or_default();
         let fixed = m.subs.get("fixed").and_then(|f| f.binding.clone()).and_then(|b| self.eval_bound_bool(&b));
-        let attr = |me: &mut Self, key: &str| m.subs.get(key).and_then(|a| a.binding.clone()).map(|b| me.bound_expr(&b));
         let indices = expand_indices(&dims);
         let array_value = if dims.is_empty() || !matches!(kind, VarKind::Parameter | VarKind::Constant) {
             None
@@ -537,21 +539,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
             } else {
                 format!("{full}[{}]", idx.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(","))
             };
-            let start = attr(self, "start");
-            let nominal = attr(self, "nominal");
-            let min = attr(self, "min");
-            let max = attr(self, "max");
             let v = FlatVariable {
                 name: name.clone(),
                 kind,
                 ty,
                 causality,
                 flow: elem.flow,
-                start,
+                start: None,
                 fixed,
-                nominal,
-                min,
-                max,
+                nominal: None,
+                min: None,
+                max: None,
                 unit: unit.clone(),
                 state_select,
                 binding: None,
@@ -562,6 +560,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
             };
             let id = self.model.variables.len();
             self.model.variables.insert(name.clone(), v);
+            for (k, key) in ["start", "nominal", "min", "max"].iter().enumerate() {
+                if let Some(b) = m.subs.get(*key).and_then(|a| a.binding.clone()) {
+                    self.pending_attrs.push((id, k, b));
+                }
+            }
             if let Some(b) = &m.binding {
                 if idx.is_empty() {
                     self.pending_bindings.push((id, b.clone()));
@@ -668,6 +671,16 @@ impl<'t, 'l> Flattener<'t, 'l> {
 
     /// Converts the bindings of declared variables (after all variables exist).
     fn convert_bindings(&mut self) {
+        for (id, k, b) in std::mem::take(&mut self.pending_attrs) {
+            let e = Some(self.bound_expr(&b));
+            let v = &mut self.model.variables[id];
+            match k {
+                0 => v.start = e,
+                1 => v.nominal = e,
+                2 => v.min = e,
+                _ => v.max = e,
+            }
+        }
         let pending = std::mem::take(&mut self.pending_bindings);
         for (id, b) in pending {
             let e = self.bound_expr(&b);
