@@ -317,10 +317,15 @@ pub fn results_from_csv(study: &Study, csv_text: &str) -> Result<StudyResults, S
         let line = i + 1;
         let fields = split_csv(text);
         let get = |c: usize| fields.get(c).map(String::as_str).unwrap_or("");
-        let row: usize = get(run_col).parse().map_err(|_| StudyError::Csv {
-            line,
-            message: format!("run '{}' is not a row number", get(run_col)),
-        })?;
+        let row = get(run_col)
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.fract() == 0.0 && *v >= 0.0 && *v <= usize::MAX as f64)
+            .map(|v| v as usize)
+            .ok_or_else(|| StudyError::Csv {
+                line,
+                message: format!("run '{}' is not a row number", get(run_col)),
+            })?;
         if row == 0 || row > rows {
             return Err(StudyError::Csv {
                 line,

@@ -97,7 +97,8 @@ pub fn tie_in_tables(study: &Study, range: &RangeAnalysis) -> String {
     let names = study.design.factor_names();
     let mut s = String::new();
     for t in &range.tie_ins {
-        let (a, b) = (&names[t.first], &names[t.second]);
+        let name = |i: usize| names.get(i).map(String::as_str).unwrap_or("?");
+        let (a, b) = (name(t.first), name(t.second));
         let _ = writeln!(s, "**{} tie-in** (mean response)\n", t.label);
         let mut header = vec![t.label.clone()];
         header.extend((1..=t.means.len()).map(|l| format!("{a}{l}")));
@@ -171,19 +172,19 @@ pub fn anova_table(t: &AnovaTable) -> String {
     s
 }
 
-fn response_section(study: &Study, a: &ResponseAnalysis, index: usize) -> String {
+fn response_section(study: &Study, a: &ResponseAnalysis) -> String {
     let mut s = String::new();
-    let r = &study.responses[index];
-    let unit = r
-        .unit
-        .as_deref()
+    let response = study.responses.iter().find(|r| r.name == a.name);
+    let metric = response.map(|r| r.metric.to_string()).unwrap_or_default();
+    let unit = response
+        .and_then(|r| r.unit.as_deref())
         .map(|u| format!(" [{u}]"))
         .unwrap_or_default();
     let _ = writeln!(
         s,
         "## Response {} — {}{} ({} is better)\n",
         a.name,
-        r.metric,
+        metric,
         unit,
         a.goal.as_str()
     );
@@ -356,8 +357,8 @@ pub fn markdown(study: &Study, analysis: &Analysis) -> String {
         }
     }
     s.push('\n');
-    for (i, a) in analysis.responses.iter().enumerate() {
-        s.push_str(&response_section(study, a, i));
+    for a in &analysis.responses {
+        s.push_str(&response_section(study, a));
     }
     s.push_str(&comprehensive_section(study, analysis));
     s
@@ -490,8 +491,19 @@ pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<St
     let means: Vec<&[f64]> = study
         .factors
         .iter()
-        .map(|f| range.columns[f.column - 1].means.as_slice())
-        .collect();
+        .map(|f| {
+            range
+                .columns
+                .get(f.column.wrapping_sub(1))
+                .map(|c| c.means.as_slice())
+                .ok_or_else(|| {
+                    StudyError::Analysis(format!(
+                        "the analysis of '{}' does not belong to this study",
+                        response.name
+                    ))
+                })
+        })
+        .collect::<Result<_, _>>()?;
     let lo = means
         .iter()
         .flat_map(|m| m.iter())
@@ -804,12 +816,12 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
     let paper_opt = parse_code(paper.comprehensive, &names);
     let optimum_row = row_with(study, &paper_opt);
     for pr in &paper.responses {
-        let Some((k, _)) = study
+        let found = study
             .responses
             .iter()
-            .enumerate()
-            .find(|(_, r)| r.metric == pr.metric)
-        else {
+            .find(|r| r.metric == pr.metric)
+            .and_then(|r| analysis.responses.iter().find(|a| a.name == r.name));
+        let Some(a) = found else {
             let _ = writeln!(
                 s,
                 "### {}\n\nNot compared: the study has no response with metric `{}`.\n",
@@ -817,7 +829,6 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
             );
             continue;
         };
-        let a = &analysis.responses[k];
         let _ = writeln!(s, "### {} (response `{}`)\n", pr.title, a.name);
         let unit = pr.unit;
         let show = |v: f64| format!("{}{unit}", fmt_num(v * pr.display_scale));

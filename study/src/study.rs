@@ -634,6 +634,11 @@ impl StudySpec {
     pub fn from_toml(text: &str) -> Result<StudySpec, StudyError> {
         toml::from_str(text).map_err(|e| StudyError::Toml(e.to_string()))
     }
+
+    /// The description as study-file TOML (e.g. to save a study built from flags).
+    pub fn to_toml(&self) -> Result<String, StudyError> {
+        toml::to_string(self).map_err(|e| StudyError::Toml(e.to_string()))
+    }
 }
 
 fn valid_name(name: &str) -> bool {

@@ -185,3 +185,11 @@ fn pooling_and_error_options_parse() {
     s.analysis.pool = Some(hmcc_study::study::PoolSpec::Keyword("some".into()));
     assert!(err(&s).contains("analysis.pool"));
 }
+
+#[test]
+fn spec_round_trips_through_toml() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/hmcvt_l16.toml");
+    let spec = StudySpec::from_toml(&std::fs::read_to_string(path).expect("file")).expect("spec");
+    let text = spec.to_toml().expect("serialises");
+    assert_eq!(StudySpec::from_toml(&text).expect("parses back"), spec);
+}
