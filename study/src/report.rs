@@ -330,7 +330,7 @@ pub fn markdown(study: &Study, analysis: &Analysis) -> String {
         .design
         .effects()
         .iter()
-        .filter(|e| e.columns.len() > 1 || e.label.contains('×'))
+        .filter(|e| matches!(e.kind, crate::arrays::EffectKind::Interaction(..)))
         .map(|e| {
             let cols: Vec<String> = e.columns.iter().map(|c| c.to_string()).collect();
             format!("{} (column {})", e.label, cols.join(", "))
