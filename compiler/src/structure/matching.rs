@@ -70,7 +70,7 @@ impl Matching {
             if let Some(v) = *m {
                 if v >= graph.n_vars
                     || self.var_to_eq[v] != Some(e)
-                    || graph.eq_vars[e].binary_search(&v).is_err()
+                    || !graph.eq_vars[e].contains(&v)
                 {
                     return Err(StructuralError::InvalidStructure {
                         what: "matched pair is asymmetric or not an incidence",
@@ -100,6 +100,19 @@ pub fn maximum_matching(
     graph: &BipartiteGraph,
     allowed: impl Fn(EqIdx, VarIdx) -> bool,
 ) -> Matching {
+    let mut m = Matching::new(graph.n_eqs(), graph.n_vars);
+    extend_to_maximum(graph, allowed, &mut m);
+    m
+}
+
+/// Grows `m` into a maximum matching of the allowed incidences of `graph` (Hopcroft–Karp from
+/// a warm start); augmenting never unmatches a matched equation or variable. Every pair
+/// already in `m` must be an allowed incidence, and `m` must have the graph's sizes.
+pub(crate) fn extend_to_maximum(
+    graph: &BipartiteGraph,
+    allowed: impl Fn(EqIdx, VarIdx) -> bool,
+    m: &mut Matching,
+) {
     let n_eqs = graph.n_eqs();
     let adj: Vec<Vec<VarIdx>> = graph
         .eq_vars
@@ -107,10 +120,12 @@ pub fn maximum_matching(
         .enumerate()
         .map(|(e, vars)| vars.iter().copied().filter(|&v| allowed(e, v)).collect())
         .collect();
-    let mut m = Matching::new(n_eqs, graph.n_vars);
 
-    // Cheap start: match each equation to its first free variable.
+    // Cheap start: match each free equation to its first free variable.
     for (e, vars) in adj.iter().enumerate() {
+        if m.eq_to_var[e].is_some() {
+            continue;
+        }
         if let Some(&v) = vars.iter().find(|&&v| m.var_to_eq[v].is_none()) {
             m.eq_to_var[e] = Some(v);
             m.var_to_eq[v] = Some(e);
@@ -151,7 +166,7 @@ pub fn maximum_matching(
             }
         }
         if free_layer == UNREACHED {
-            return m;
+            return;
         }
 
         // Depth-first search for vertex-disjoint shortest augmenting paths.
@@ -215,21 +230,13 @@ pub(crate) struct PathSearch {
 }
 
 impl PathSearch {
-    /// Scratch space for `n_left` left and `n_right` right nodes (grow later with `resize`).
+    /// Scratch space for `n_left` left and `n_right` right nodes.
     pub(crate) fn new(n_left: usize, n_right: usize) -> Self {
         Self {
             left_marked: vec![false; n_left],
             right_marked: vec![false; n_right],
             ..Self::default()
         }
-    }
-
-    /// Makes room for more nodes; new ones start unmarked.
-    pub(crate) fn resize(&mut self, n_left: usize, n_right: usize) {
-        self.left_marked
-            .resize(n_left.max(self.left_marked.len()), false);
-        self.right_marked
-            .resize(n_right.max(self.right_marked.len()), false);
     }
 
     /// Unmarks everything marked since the last clear.

@@ -1,12 +1,20 @@
 //! Pantelides' index reduction on integer index graphs, in the variant of StateSelection.jl.
 //!
 //! Contract: only highest-order variables (see [`SystemStructure::highest_derivative_vars`])
-//! may be matched, and only equations that have not been differentiated are matched. For every
-//! such equation without an assignment, an augmenting path is searched; when there is none,
-//! every variable and equation visited by the search (coloured) is differentiated through the
-//! [`StructuralHooks`], the matching is moved up to the derivatives, and the search is repeated
-//! from the derivative of the equation. On success the returned matching pairs every
-//! undifferentiated equation with a distinct highest-order variable; nothing else is matched.
+//! may be matched, and only equations that have not been differentiated. When some of those
+//! equations cannot be assigned, the equations and variables reachable from them by
+//! alternating paths (the colouring of a failed augmenting-path search) are differentiated
+//! through the [`StructuralHooks`], the matching moves up to the derivatives, and the search is
+//! repeated. On success the returned matching pairs every undifferentiated equation with a
+//! distinct highest-order variable; nothing else is matched.
+//!
+//! Where StateSelection.jl searches from one unassigned equation at a time, this version
+//! works in rounds: a Hopcroft–Karp maximum matching of the current highest-order system,
+//! then one colouring from all unassigned equations at once (the over-determined
+//! Dulmage–Mendelsohn part), differentiated together. Each equation in that part must be
+//! differentiated in any case, so the differentiations are the same (a unit test compares
+//! against the one-at-a-time algorithm), but the cost is near-linear per round instead of one
+//! long path search per equation, and the number of rounds is the index of the system.
 //!
 //! Before starting, the system is checked for structural nonsingularity with each derivative
 //! chain merged into one variable: an equation set that no assignment of chains can satisfy is
@@ -17,13 +25,14 @@ use super::dm::Subsystem;
 use super::errors::StructuralError;
 use super::graph::{orders_and_roots, EqIdx, SystemStructure, VarIdx};
 use super::hooks::StructuralHooks;
-use super::matching::{maximum_matching, Matching, PathSearch};
+use super::matching::{extend_to_maximum, Matching};
 
 /// A generous default for `max_iters`: the number of differentiations of one equation.
 pub const DEFAULT_MAX_ITERS: usize = 100;
 
 /// Runs Pantelides' algorithm on `s`, differentiating through `hooks`; see the module contract.
-/// `max_iters` bounds how often any single equation may be differentiated.
+/// `max_iters` bounds how often any single equation may be differentiated; exceeding it gives
+/// [`StructuralError::IndexTooHigh`] for the original equation.
 pub fn pantelides(
     s: &mut SystemStructure,
     hooks: &mut impl StructuralHooks,
@@ -33,76 +42,90 @@ pub fn pantelides(
     check_merged_chains(s)?;
 
     let mut matchable = s.highest_derivative_vars();
-    let undifferentiated = s.highest_equations();
-    let mut m = maximum_matching(&s.graph, |e, v| undifferentiated[e] && matchable[v]);
-    let mut search = PathSearch::new(s.n_eqs(), s.n_vars());
-
-    let pending: Vec<EqIdx> = (0..s.n_eqs())
-        .filter(|&e| undifferentiated[e] && m.eq_to_var[e].is_none())
-        .collect();
-    for original in pending {
-        let mut eq = original;
-        let mut assigned = false;
-        for _ in 0..max_iters {
-            search.resize(s.n_eqs(), s.n_vars());
-            search.clear();
-            let matchable_ref = &matchable;
-            if search.augment(
-                &s.graph.eq_vars,
-                eq,
-                |v| matchable_ref[v],
-                &mut m.eq_to_var,
-                &mut m.var_to_eq,
-            ) {
-                assigned = true;
-                break;
-            }
-            let mut coloured_eqs = search.marked_left.clone();
-            let mut coloured_vars = search.marked_right.clone();
-            search.clear();
-            coloured_eqs.sort_unstable();
-            coloured_vars.sort_unstable();
-
-            for &v in &coloured_vars {
-                let w = derivative_of(s, hooks, v)?;
-                matchable.resize(s.n_vars(), false);
-                m.var_to_eq.resize(s.n_vars(), None);
-                matchable[v] = false;
-                matchable[w] = true;
-            }
-            for &e in &coloured_eqs {
-                let mut vars = differentiate(s, hooks, e)?;
-                // Keep the edge the matching moves onto even if the symbolic derivative lost it.
-                if let Some(w) = m.eq_to_var[e].and_then(|v| s.var_to_diff[v]) {
-                    vars.push(w);
-                }
-                let d = s.add_equation(vars);
-                s.eq_to_diff[e] = Some(d);
-                m.eq_to_var.push(None);
-            }
-            for &v in &coloured_vars {
-                let (Some(e), Some(w)) = (m.var_to_eq[v], s.var_to_diff[v]) else {
-                    continue;
-                };
-                let Some(d) = s.eq_to_diff[e] else { continue };
-                m.var_to_eq[v] = None;
-                m.eq_to_var[e] = None;
-                m.var_to_eq[w] = Some(d);
-                m.eq_to_var[d] = Some(w);
-            }
-            match s.eq_to_diff[eq] {
-                Some(d) => eq = d,
-                None => break,
-            }
-        }
-        if !assigned {
+    let mut m = Matching::new(s.n_eqs(), s.n_vars());
+    let mut rounds = 0;
+    loop {
+        let undifferentiated = s.highest_equations();
+        extend_to_maximum(&s.graph, |e, v| undifferentiated[e] && matchable[v], &mut m);
+        let unassigned: Vec<EqIdx> = (0..s.n_eqs())
+            .filter(|&e| undifferentiated[e] && m.eq_to_var[e].is_none())
+            .collect();
+        let Some(&first) = unassigned.first() else {
+            return Ok(m);
+        };
+        if rounds == max_iters {
+            let (_, eq_root) = orders_and_roots(&s.diff_to_eq());
             return Err(StructuralError::IndexTooHigh {
-                eq: original,
+                eq: eq_root[first],
                 max_iters,
             });
         }
+        rounds += 1;
+        let (coloured_eqs, coloured_vars) = colour(s, &m, &matchable, unassigned);
+
+        for &v in &coloured_vars {
+            let w = derivative_of(s, hooks, v)?;
+            matchable.resize(s.n_vars(), false);
+            m.var_to_eq.resize(s.n_vars(), None);
+            matchable[v] = false;
+            matchable[w] = true;
+        }
+        for &e in &coloured_eqs {
+            let mut vars = differentiate(s, hooks, e)?;
+            // Keep the edge the matching moves onto even if the symbolic derivative lost it.
+            if let Some(w) = m.eq_to_var[e].and_then(|v| s.var_to_diff[v]) {
+                vars.push(w);
+            }
+            let d = s.add_equation(vars);
+            s.eq_to_diff[e] = Some(d);
+            m.eq_to_var.push(None);
+        }
+        for &v in &coloured_vars {
+            let (Some(e), Some(w)) = (m.var_to_eq[v], s.var_to_diff[v]) else {
+                continue;
+            };
+            let Some(d) = s.eq_to_diff[e] else { continue };
+            m.var_to_eq[v] = None;
+            m.eq_to_var[e] = None;
+            m.var_to_eq[w] = Some(d);
+            m.eq_to_var[d] = Some(w);
+        }
     }
-    Ok(m)
+}
+
+/// Equations and matchable variables reachable by alternating paths from the `unassigned`
+/// equations, each sorted. Under a maximum matching every variable reached is matched.
+fn colour(
+    s: &SystemStructure,
+    m: &Matching,
+    matchable: &[bool],
+    unassigned: Vec<EqIdx>,
+) -> (Vec<EqIdx>, Vec<VarIdx>) {
+    let mut eq_seen = vec![false; s.n_eqs()];
+    let mut var_seen = vec![false; s.n_vars()];
+    for &e in &unassigned {
+        eq_seen[e] = true;
+    }
+    let mut eqs = Vec::new();
+    let mut vars = Vec::new();
+    let mut stack = unassigned;
+    while let Some(e) = stack.pop() {
+        eqs.push(e);
+        for &v in &s.graph.eq_vars[e] {
+            if !matchable[v] || std::mem::replace(&mut var_seen[v], true) {
+                continue;
+            }
+            vars.push(v);
+            if let Some(f) = m.var_to_eq[v] {
+                if !std::mem::replace(&mut eq_seen[f], true) {
+                    stack.push(f);
+                }
+            }
+        }
+    }
+    eqs.sort_unstable();
+    vars.sort_unstable();
+    (eqs, vars)
 }
 
 /// Asks the hook for `der(v)` and checks it kept the structure consistent.
@@ -186,4 +209,140 @@ fn check_merged_chains(s: &SystemStructure) -> Result<(), StructuralError> {
         StructuralError::Singular { eqs, vars }
     };
     Err(err.remap(&sub.eqs, &sub.vars))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::structure::graph::BipartiteGraph;
+    use crate::structure::hooks::IncidenceHooks;
+    use crate::structure::matching::PathSearch;
+
+    /// Pantelides as published: one unassigned equation at a time, one augmenting-path search
+    /// per attempt, differentiating the colouring of each failed search.
+    fn one_at_a_time(s: &mut SystemStructure) -> Matching {
+        let hooks = &mut IncidenceHooks;
+        let mut matchable = s.highest_derivative_vars();
+        let mut m = Matching::new(s.n_eqs(), s.n_vars());
+        for original in 0..s.n_eqs() {
+            if s.eq_to_diff[original].is_some() {
+                continue;
+            }
+            let mut eq = original;
+            loop {
+                let mut search = PathSearch::new(s.n_eqs(), s.n_vars());
+                let allowed = &matchable;
+                if search.augment(
+                    &s.graph.eq_vars,
+                    eq,
+                    |v| allowed[v],
+                    &mut m.eq_to_var,
+                    &mut m.var_to_eq,
+                ) {
+                    break;
+                }
+                let mut eqs = search.marked_left.clone();
+                let mut vars = search.marked_right.clone();
+                eqs.sort_unstable();
+                vars.sort_unstable();
+                for &v in &vars {
+                    let w = hooks.var_derivative(s, v);
+                    matchable.resize(s.n_vars(), false);
+                    m.var_to_eq.resize(s.n_vars(), None);
+                    matchable[v] = false;
+                    matchable[w] = true;
+                }
+                for &e in &eqs {
+                    let inc = hooks.differentiate_equation(s, e).unwrap();
+                    let d = s.add_equation(inc);
+                    s.eq_to_diff[e] = Some(d);
+                    m.eq_to_var.push(None);
+                }
+                for &v in &vars {
+                    let e = m.var_to_eq[v].unwrap();
+                    let (w, d) = (s.var_to_diff[v].unwrap(), s.eq_to_diff[e].unwrap());
+                    m.var_to_eq[v] = None;
+                    m.eq_to_var[e] = None;
+                    m.var_to_eq[w] = Some(d);
+                    m.eq_to_var[d] = Some(w);
+                }
+                eq = s.eq_to_diff[eq].unwrap();
+            }
+        }
+        m
+    }
+
+    /// How often each of the first `n` equations was differentiated.
+    fn differentiations(s: &SystemStructure, n: usize) -> Vec<usize> {
+        (0..n)
+            .map(|mut e| {
+                let mut k = 0;
+                while let Some(d) = s.eq_to_diff[e] {
+                    e = d;
+                    k += 1;
+                }
+                k
+            })
+            .collect()
+    }
+
+    #[test]
+    fn rounds_differentiate_like_the_one_at_a_time_algorithm() {
+        let mut seed = 99u64;
+        let mut rand = move |n: usize| {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 33) as usize) % n
+        };
+        let (mut compared, mut reduced) = (0, 0);
+        for _ in 0..3000 {
+            // n base variables; some have a derivative variable. One equation per base
+            // variable, mixing base variables and derivatives, gives a square system.
+            let n = 2 + rand(7);
+            let mut s = SystemStructure::new(BipartiteGraph::new(n));
+            let derivs: Vec<Option<VarIdx>> = (0..n)
+                .map(|v| (rand(2) == 0).then(|| s.add_derivative(v)))
+                .collect();
+            for _ in 0..n {
+                let mut vars = Vec::new();
+                for (v, der) in derivs.iter().enumerate() {
+                    if rand(3) == 0 {
+                        vars.push(v);
+                    }
+                    if let Some(d) = *der {
+                        if rand(4) == 0 {
+                            vars.push(d);
+                        }
+                    }
+                }
+                s.add_equation(vars);
+            }
+            let mut reference = s.clone();
+            let Ok(m) = pantelides(&mut s, &mut IncidenceHooks, 50) else {
+                continue;
+            };
+            let m_ref = one_at_a_time(&mut reference);
+            assert_eq!(
+                differentiations(&s, n),
+                differentiations(&reference, n),
+                "system {:?}",
+                reference.graph.eq_vars[..n].to_vec()
+            );
+            assert_eq!(s.n_vars(), reference.n_vars());
+            assert_eq!(m.len(), m_ref.len());
+            compared += 1;
+            if s.n_eqs() > n {
+                reduced += 1;
+            }
+        }
+        assert!(
+            compared > 500,
+            "only {compared} random systems were nonsingular"
+        );
+        assert!(
+            reduced > 100,
+            "only {reduced} random systems needed index reduction"
+        );
+    }
 }
