@@ -212,3 +212,21 @@ fn write_is_all_or_nothing() {
     // A missing directory is an error, not a panic.
     assert!(write_csv(&r, None, &d.join("no/such/dir/r.csv")).is_err());
 }
+
+#[test]
+fn concurrent_writers_of_one_file_never_mix() {
+    let r = sample();
+    let d = tmpdir("threads");
+    let p = d.join("r.csv");
+    let expected = {
+        write_csv(&r, None, &p).unwrap();
+        fs::read_to_string(&p).unwrap()
+    };
+    std::thread::scope(|s| {
+        for _ in 0..8 {
+            s.spawn(|| write_csv(&r, None, &p).unwrap());
+        }
+    });
+    assert_eq!(fs::read_to_string(&p).unwrap(), expected);
+    assert_eq!(fs::read_dir(&d).unwrap().count(), 1);
+}

@@ -13,6 +13,7 @@ use crate::result::SimResult;
 use std::fs::{self, File};
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Indices of the columns named by any of the glob `patterns`, in the result's column order,
 /// each index once.
@@ -264,8 +265,10 @@ pub fn write_atomic(
     outcome
 }
 
-/// `dir/.name.tmp-<pid>` for `dir/name`.
+/// `dir/.name.tmp-<pid>-<n>` for `dir/name`, with n counting the writes of this process, so
+/// that concurrent writers (threads or processes) never share a temporary file.
 fn temp_path(path: &Path) -> io::Result<PathBuf> {
+    static COUNTER: AtomicUsize = AtomicUsize::new(0);
     let name = path.file_name().ok_or_else(|| {
         io::Error::new(
             io::ErrorKind::InvalidInput,
@@ -274,7 +277,8 @@ fn temp_path(path: &Path) -> io::Result<PathBuf> {
     })?;
     let mut tmp_name = std::ffi::OsString::from(".");
     tmp_name.push(name);
-    tmp_name.push(format!(".tmp-{}", std::process::id()));
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
     Ok(path.with_file_name(tmp_name))
 }
 
