@@ -686,6 +686,10 @@ impl<'t, 'l> Flattener<'t, 'l> {
             let e = self.bound_expr(&b);
             let var = &self.model.variables[id];
             if matches!(var.kind, VarKind::Parameter | VarKind::Constant) {
+                // evaluated through the instance tree, which reports cycles and missing values
+                if let Some(super::eval::Val::Num(x)) = self.eval_bound(&b) {
+                    self.model.variables[id].value = Some(x);
+                }
                 self.model.variables[id].binding = Some(e);
             } else {
                 let name = var.name.clone();
