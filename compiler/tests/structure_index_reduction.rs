@@ -199,7 +199,7 @@ fn pendulum_state_select_prefer_moves_the_states() {
 }
 
 #[test]
-fn pendulum_avoid_on_x_keeps_y_as_the_position() {
+fn pendulum_avoid_on_x_keeps_y_and_its_velocity() {
     let p = pendulum();
     let x = p.x;
     let r = reduce(p.model.s, |v| {
@@ -210,11 +210,7 @@ fn pendulum_avoid_on_x_keeps_y_as_the_position() {
         }
     })
     .unwrap();
-    // Structural selection decides the velocities before the positions, so which velocity stays
-    // a state is the index tie-break; the position that stays is the one not avoided.
-    assert!(!r.sel.is_state(p.x));
-    assert!(r.sel.is_state(p.y));
-    assert_eq!(r.sel.states.len(), 2);
+    assert_eq!(r.sel.states, vec![p.y, p.vy]);
 }
 
 #[test]
@@ -301,14 +297,22 @@ fn gear_always_on_both_positions_needs_dynamic_state_selection() {
 }
 
 #[test]
-fn gear_always_on_one_position_is_honoured() {
+fn gear_always_on_one_position_keeps_its_inertia() {
     let g = gear();
     let phi2 = g.phi2;
     let always = StateSelect::Always.priority();
     let r = reduce(g.model.s, |v| if v == phi2 { always } else { 0 }).unwrap();
-    assert!(r.sel.is_state(g.phi2));
-    assert!(!r.sel.is_state(g.phi1));
-    assert_eq!(r.sel.states.len(), 2);
+    // The speed w2 is linked to phi2 through der(phi2) = w2 and stays a state with it.
+    assert_eq!(r.sel.states, vec![g.phi2, g.w2]);
+}
+
+#[test]
+fn gear_prefer_on_one_speed_keeps_its_inertia() {
+    let g = gear();
+    let w2 = g.w2;
+    let prefer = StateSelect::Prefer.priority();
+    let r = reduce(g.model.s, |v| if v == w2 { prefer } else { 0 }).unwrap();
+    assert_eq!(r.sel.states, vec![g.phi2, g.w2]);
 }
 
 #[test]

@@ -14,14 +14,27 @@
 //!
 //! A variable `v` is then a state when its derivative `der(v)` occurs in the system and is not
 //! a dummy. Leaving candidate `der(p)` out of the dummies keeps `p` (and everything below it in
-//! its chain) a state, so candidates are ranked for dummy-hood by, in order:
-//! the priority of keeping it (the most negative `stateSelect` among `p` and its lower
-//! derivatives if any is negative, else the `stateSelect` of `p`); the derivative order of `p`
-//! (original variables stay states rather than their derivatives); the index of the chain's
-//! original variable, then of `p` (lower indices stay states). `stateSelect = always` on a
-//! `p` that must lose its state yields [`StructuralError::NeedsDynamicStateSelection`];
-//! `never` is only a strong preference and offending variables are reported in
-//! [`StateSelection::never_states`].
+//! its chain) a state. Which candidates become dummies is decided by a ranking; ranking only
+//! picks among structurally valid choices, it never affects validity.
+//!
+//! Ranking uses *velocity links*: an equation with exactly two variables, `der(p)` and an
+//! original variable `q` (as in `der(phi) = w`), links `q` below `p`, so that `phi, w, der(w)`
+//! rank like one chain `phi, der(phi), der(der(phi))` and a position and its velocity tend to
+//! stay states together. (Links that would close a loop, as in `der(x) = v, der(v) = x`, are
+//! skipped.) Following real derivative edges and links downwards from `p` gives its
+//! *ancestors*. Candidates are made dummies first when, in order:
+//! 1. keeping them has the lowest priority: the most negative `stateSelect` among `p` and its
+//!    ancestors if any is negative, else the highest `stateSelect` among the variables joined
+//!    to `p` by links (a derivative variable `p` inherits no positive priority from its chain,
+//!    since its base can stay a state anyway);
+//! 2. `p` is deeper in its linked chain, then in its own derivative chain (original variables
+//!    stay states rather than their derivatives);
+//! 3. the root of `p`'s linked chain, then `p` itself, has the higher index (lower indices stay
+//!    states).
+//!
+//! `stateSelect = always` on a `p` that must lose its state yields
+//! [`StructuralError::NeedsDynamicStateSelection`]; `never` is only a strong preference and
+//! offending variables are reported in [`StateSelection::never_states`].
 
 use super::blt::blt;
 use super::dm::Subsystem;
@@ -102,34 +115,44 @@ pub fn dummy_derivatives(
 
     let diff_to_var = s.diff_to_var();
     let diff_to_eq = s.diff_to_eq();
-    let (var_order, var_root) = orders_and_roots(&diff_to_var);
+    let (var_order, _) = orders_and_roots(&diff_to_var);
     let (_, eq_root) = orders_and_roots(&diff_to_eq);
     let var_eqs = s.graph.var_eqs();
     let (n_vars, n_eqs) = (s.n_vars(), s.n_eqs());
 
-    // Priority of keeping candidate `c` out of the dummies (which keeps its chain below it).
+    let link = velocity_links(s, &diff_to_var);
+    let below: Vec<Option<VarIdx>> = (0..n_vars).map(|v| diff_to_var[v].or(link[v])).collect();
+    let (linked_order, linked_root) = orders_and_roots(&below);
+    // Groups of variables joined by links only, with the highest priority of their members.
+    let (_, group) = orders_and_roots(&link);
+    let mut group_priority = vec![NEVER; n_vars];
+    for v in 0..n_vars {
+        group_priority[group[v]] = group_priority[group[v]].max(prio(v));
+    }
+
+    // Priority of keeping candidate `c` out of the dummies; see the module documentation.
     let keep_priority = |c: VarIdx| -> i32 {
         let Some(p) = diff_to_var[c] else {
             return ALWAYS + 1;
         };
         let mut lowest = prio(p);
-        let mut below = diff_to_var[p];
-        while let Some(q) = below {
+        let mut next = below[p];
+        while let Some(q) = next {
             lowest = lowest.min(prio(q));
-            below = diff_to_var[q];
+            next = below[q];
         }
         if lowest < 0 {
-            lowest
-        } else {
-            prio(p)
+            return lowest;
         }
+        group_priority[group[p]]
     };
     let dummy_rank = |c: VarIdx| {
         let p = diff_to_var[c].unwrap_or(c);
         (
             keep_priority(c),
+            Reverse(linked_order[p]),
             Reverse(var_order[p]),
-            Reverse(var_root[p]),
+            Reverse(linked_root[p]),
             Reverse(p),
         )
     };
@@ -232,6 +255,45 @@ pub fn dummy_derivatives(
         dummies: (0..n_vars).filter(|&v| is_dummy[v]).collect(),
         never_states,
     })
+}
+
+/// For each original variable `q`, the variable `p` it is linked below by a velocity equation
+/// (exactly two variables: `der(p)` and `q`), if any; the first such equation wins and links
+/// that would close a loop through derivative edges and earlier links are skipped.
+fn velocity_links(s: &SystemStructure, diff_to_var: &[Option<VarIdx>]) -> Vec<Option<VarIdx>> {
+    let n = s.n_vars();
+    // Union–find over the forest of derivative edges and accepted links.
+    let mut set: Vec<usize> = (0..n).collect();
+    fn find(set: &mut [usize], mut v: usize) -> usize {
+        while set[v] != v {
+            set[v] = set[set[v]];
+            v = set[v];
+        }
+        v
+    }
+    for (v, parent) in diff_to_var.iter().enumerate() {
+        if let Some(p) = *parent {
+            let (a, b) = (find(&mut set, v), find(&mut set, p));
+            set[a] = b;
+        }
+    }
+    let mut link = vec![None; n];
+    for vars in &s.graph.eq_vars {
+        let &[a, b] = vars.as_slice() else { continue };
+        for (d, q) in [(a, b), (b, a)] {
+            let Some(p) = diff_to_var[d] else { continue };
+            if diff_to_var[q].is_some() || link[q].is_some() || q == p {
+                continue;
+            }
+            let (root_q, root_p) = (find(&mut set, q), find(&mut set, p));
+            if root_q != root_p {
+                link[q] = Some(p);
+                set[root_q] = root_p;
+                break;
+            }
+        }
+    }
+    link
 }
 
 /// Checks that `matching` pairs exactly the undifferentiated equations with highest-order

@@ -309,20 +309,21 @@ fn check_chains(map: &[Option<usize>], messages: [&'static str; 3]) -> Result<()
     Ok(())
 }
 
-/// Derivative order and chain root of every variable (or equation) given the inverse map.
-/// Requires loop-free chains.
-pub(crate) fn orders_and_roots(inverse: &[Option<usize>]) -> (Vec<usize>, Vec<usize>) {
-    let n = inverse.len();
+/// Depth and root of every node of a forest given by parent pointers (`parent[i]`), e.g. the
+/// derivative order and original variable of each variable from `diff_to_var`. Several nodes
+/// may share a parent; the pointers must not form a loop.
+pub(crate) fn orders_and_roots(parent: &[Option<usize>]) -> (Vec<usize>, Vec<usize>) {
+    let n = parent.len();
     let mut order = vec![usize::MAX; n];
     let mut root = vec![usize::MAX; n];
     let mut path = Vec::new();
     for start in 0..n {
         let mut i = start;
         while order[i] == usize::MAX {
-            match inverse[i] {
-                Some(parent) => {
+            match parent[i] {
+                Some(up) => {
                     path.push(i);
-                    i = parent;
+                    i = up;
                 }
                 None => {
                     order[i] = 0;
