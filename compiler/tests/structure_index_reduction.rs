@@ -498,3 +498,58 @@ fn final_pendulum_system_has_an_algebraic_loop_for_the_accelerations() {
     }
     assert_eq!(m.len(), r.s.n_eqs());
 }
+
+/// Random square DAEs: whenever Pantelides succeeds, dummy derivatives (under random
+/// preferences) must give a final system that is square and structurally nonsingular.
+#[test]
+fn random_systems_reduce_to_index_one() {
+    let mut seed = 2024u64;
+    let mut rand = move |n: usize| {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 33) as usize) % n
+    };
+    let (mut reduced, mut with_dummies) = (0, 0);
+    for _ in 0..3000 {
+        let n = 2 + rand(8);
+        let mut model = Model::default();
+        let base: Vec<VarIdx> = (0..n).map(|_| model.var()).collect();
+        let derivs: Vec<Option<VarIdx>> = base
+            .iter()
+            .map(|&v| (rand(2) == 0).then(|| model.der(v)))
+            .collect();
+        for _ in 0..n {
+            let mut vars = Vec::new();
+            for (&v, der) in base.iter().zip(&derivs) {
+                if rand(3) == 0 {
+                    vars.push(v);
+                }
+                if let Some(d) = *der {
+                    if rand(4) == 0 {
+                        vars.push(d);
+                    }
+                }
+            }
+            model.eq(&vars);
+        }
+        let preferences: Vec<i32> = (0..n).map(|_| rand(3) as i32 - 1).collect();
+        let priority = |v: VarIdx| preferences.get(v).copied().unwrap_or(0);
+        match reduce(model.s, priority) {
+            Ok(r) => {
+                reduced += 1;
+                if !r.sel.dummies.is_empty() {
+                    with_dummies += 1;
+                }
+            }
+            // Structurally singular random systems are rejected before any differentiation.
+            Err(StructuralError::OverDetermined { .. } | StructuralError::Singular { .. }) => {}
+            Err(other) => panic!("unexpected {other:?}"),
+        }
+    }
+    assert!(reduced > 500, "only {reduced} systems reduced");
+    assert!(
+        with_dummies > 100,
+        "only {with_dummies} systems needed dummies"
+    );
+}

@@ -130,21 +130,25 @@ pub fn dummy_derivatives(
         group_priority[group[v]] = group_priority[group[v]].max(prio(v));
     }
 
+    // Lowest priority among each variable and its ancestors, filled parents first.
+    let mut by_depth: Vec<VarIdx> = (0..n_vars).collect();
+    by_depth.sort_unstable_by_key(|&v| linked_order[v]);
+    let mut lowest_below = vec![ALWAYS; n_vars];
+    for v in by_depth {
+        let inherited = below[v].map_or(ALWAYS, |q| lowest_below[q]);
+        lowest_below[v] = prio(v).min(inherited);
+    }
+
     // Priority of keeping candidate `c` out of the dummies; see the module documentation.
     let keep_priority = |c: VarIdx| -> i32 {
         let Some(p) = diff_to_var[c] else {
             return ALWAYS + 1;
         };
-        let mut lowest = prio(p);
-        let mut next = below[p];
-        while let Some(q) = next {
-            lowest = lowest.min(prio(q));
-            next = below[q];
+        if lowest_below[p] < 0 {
+            lowest_below[p]
+        } else {
+            group_priority[group[p]]
         }
-        if lowest < 0 {
-            return lowest;
-        }
-        group_priority[group[p]]
     };
     let dummy_rank = |c: VarIdx| {
         let p = diff_to_var[c].unwrap_or(c);
