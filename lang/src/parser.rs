@@ -47,7 +47,12 @@ pub struct ParseError {
 
 impl ParseError {
     fn new(code: &'static str, message: impl Into<String>, span: Span) -> Self {
-        ParseError { code, message: message.into(), span, expected: vec![] }
+        ParseError {
+            code,
+            message: message.into(),
+            span,
+            expected: vec![],
+        }
     }
 
     /// Converts the error into a diagnostic located in `source`.
@@ -56,20 +61,36 @@ impl ParseError {
             0 => String::new(),
             _ => format!("expected {}", join_or(&self.expected)),
         };
-        Diagnostic::error(self.code, self.message.clone()).with_primary(Loc::new(source, self.span), label)
+        Diagnostic::error(self.code, self.message.clone())
+            .with_primary(Loc::new(source, self.span), label)
     }
 }
 
 type Result<T> = std::result::Result<T, ParseError>;
 
 /// Parses one `.hmc` text into its AST.
-pub fn parse(source: SourceId, text: &str) -> Result<File> {
-    let _ = source;
+pub fn parse(_source: SourceId, text: &str) -> Result<File> {
     lexical_check(text)?;
-    pest::set_error_detail(true);
-    let mut pairs = HmcParser::parse(Rule::file, text).map_err(|e| convert_pest_error(text, &e))?;
-    let file = pairs.next().ok_or_else(|| ParseError::new("E0101", "empty parse", Span::new(0, 0)))?;
-    Builder { text, block_depth: 0, nesting: 0 }.file(file)
+    let mut pairs = match HmcParser::parse(Rule::file, text) {
+        Ok(pairs) => pairs,
+        Err(first) => {
+            // Parse again with pest's detailed tracking of expected tokens, which costs about
+            // as much as the parse itself and is only needed for the message. The switch is
+            // process-wide and only ever turned on, so concurrent parses cannot lose it.
+            pest::set_error_detail(true);
+            let detailed = HmcParser::parse(Rule::file, text).err().unwrap_or(first);
+            return Err(convert_pest_error(text, &detailed));
+        }
+    };
+    let file = pairs
+        .next()
+        .ok_or_else(|| ParseError::new("E0101", "empty parse", Span::new(0, text.len())))?;
+    Builder {
+        text,
+        block_depth: 0,
+        nesting: 0,
+    }
+    .file(file)
 }
 
 // ------------------------------------------------------------------------------------------
@@ -93,7 +114,11 @@ fn lexical_check(text: &str) -> Result<()> {
             b'/' if b.get(i + 1) == Some(&b'*') => match text[i + 2..].find("*/") {
                 Some(k) => i += 2 + k + 2,
                 None => {
-                    return Err(ParseError::new("E0104", "unterminated block comment", Span::new(i, i + 2)));
+                    return Err(ParseError::new(
+                        "E0104",
+                        "unterminated block comment",
+                        Span::new(i, i + 2),
+                    ));
                 }
             },
             b'"' => {
@@ -240,21 +265,28 @@ const KEYWORDS: &[&str] = &[
 /// The token starting at `pos` (which must be a char boundary) and its end.
 fn token_at(text: &str, pos: usize) -> (Token, usize) {
     let b = text.as_bytes();
-    let Some(&c) = b.get(pos) else { return (Token::Eof, pos) };
+    let Some(&c) = b.get(pos) else {
+        return (Token::Eof, pos);
+    };
     let is_word = |c: u8| c.is_ascii_alphanumeric() || c == b'_';
     if c.is_ascii_alphabetic() || c == b'_' {
         let mut end = pos;
         while end < b.len() && is_word(b[end]) {
             end += 1;
         }
-        let kind = if KEYWORDS.contains(&&text[pos..end]) { Token::Keyword } else { Token::Ident };
+        let kind = if KEYWORDS.contains(&&text[pos..end]) {
+            Token::Keyword
+        } else {
+            Token::Ident
+        };
         return (kind, end);
     }
     if c.is_ascii_digit() {
         let mut end = pos;
         while end < b.len() {
             let d = b[end];
-            let sign_after_e = (d == b'+' || d == b'-') && end > pos && matches!(b[end - 1], b'e' | b'E');
+            let sign_after_e =
+                (d == b'+' || d == b'-') && end > pos && matches!(b[end - 1], b'e' | b'E');
             if is_word(d) || d == b'.' || sign_after_e {
                 end += 1;
             } else {
@@ -326,7 +358,9 @@ fn rule_name(rule: Rule) -> Option<&'static str> {
         Rule::equation | Rule::equation_list => "equation",
         Rule::element | Rule::component_clause => "declaration",
         Rule::class_definition | Rule::class_kind => "class definition",
-        Rule::rel_op | Rule::add_op | Rule::mul_op | Rule::pow_op | Rule::K_AND | Rule::K_OR => "operator",
+        Rule::rel_op | Rule::add_op | Rule::mul_op | Rule::pow_op | Rule::K_AND | Rule::K_OR => {
+            "operator"
+        }
         Rule::array_subscripts => "`[`",
         Rule::class_modification | Rule::call_args | Rule::modification => "`(`",
         Rule::annotation | Rule::K_ANNOTATION => "`annotation`",
@@ -378,7 +412,11 @@ fn convert_pest_error(text: &str, e: &pest::error::Error<Rule>) -> ParseError {
     };
     let pos = skip_trivia(text, raw_pos.min(text.len()));
     if let pest::error::ErrorVariant::CustomError { message } = &e.variant {
-        let code = if message.contains("limit") { "E0102" } else { "E0101" };
+        let code = if message.contains("limit") {
+            "E0102"
+        } else {
+            "E0101"
+        };
         let msg = if code == "E0102" {
             "input nested too deeply for the available stack".to_string()
         } else {
@@ -406,11 +444,16 @@ fn convert_pest_error(text: &str, e: &pest::error::Error<Rule>) -> ParseError {
             let token = t.to_string();
             let is_range = token.chars().count() == 4 && token.get(1..3) == Some("..");
             let is_word = token.bytes().all(|c| c.is_ascii_alphabetic() || c == b'_');
-            const OPERATORS: &[&str] =
-                &["+", "-", "*", "/", "^", ".+", ".-", ".*", "./", ".^", "<", "<=", ">", ">=", "==", "<>"];
+            const OPERATORS: &[&str] = &[
+                "+", "-", "*", "/", "^", ".+", ".-", ".*", "./", ".^", "<", "<=", ">", ">=", "==",
+                "<>",
+            ];
             if OPERATORS.contains(&token.as_str()) || token == "and" || token == "or" {
                 push("operator".to_string());
-            } else if !token.is_empty() && !is_range && (!is_word || KEYWORDS.contains(&token.as_str())) {
+            } else if !token.is_empty()
+                && !is_range
+                && (!is_word || KEYWORDS.contains(&token.as_str()))
+            {
                 push(format!("`{token}`"));
             }
         }
@@ -428,7 +471,11 @@ fn convert_pest_error(text: &str, e: &pest::error::Error<Rule>) -> ParseError {
     };
     // `x := 1`: pest stops at the `=` after having read `:` as the start of a range.
     if tok == "=" && text[..pos].ends_with(':') {
-        return ParseError::new("E0105", unsupported_message(&Token::Symbol, ":=").unwrap_or_default(), Span::new(pos - 1, end));
+        return ParseError::new(
+            "E0105",
+            unsupported_message(&Token::Symbol, ":=").unwrap_or_default(),
+            Span::new(pos - 1, end),
+        );
     }
     if let Some(unsupported) = unsupported_message(&kind, tok) {
         return ParseError::new("E0105", unsupported, span);
@@ -440,7 +487,9 @@ fn convert_pest_error(text: &str, e: &pest::error::Error<Rule>) -> ParseError {
     if (tok == "^" || tok == ".^") && after_operand {
         return ParseError::new(
             "E0101",
-            format!("`{tok}` cannot be chained: write `a {tok} (b {tok} c)` or `(a {tok} b) {tok} c`"),
+            format!(
+                "`{tok}` cannot be chained: write `a {tok} (b {tok} c)` or `(a {tok} b) {tok} c`"
+            ),
             span,
         );
     }
@@ -448,7 +497,9 @@ fn convert_pest_error(text: &str, e: &pest::error::Error<Rule>) -> ParseError {
         if let Some(prev_end) = end_of_previous_line(text, pos) {
             return ParseError {
                 code: "E0101",
-                message: format!("expected `;` at the end of this line, found {found} on the next line"),
+                message: format!(
+                    "expected `;` at the end of this line, found {found} on the next line"
+                ),
                 span: Span::new(prev_end, prev_end),
                 expected: vec!["`;`".into()],
             };
@@ -459,7 +510,12 @@ fn convert_pest_error(text: &str, e: &pest::error::Error<Rule>) -> ParseError {
     } else {
         format!("expected {}, found {found}", join_or(&expected))
     };
-    ParseError { code: "E0101", message, span, expected }
+    ParseError {
+        code: "E0101",
+        message,
+        span,
+        expected,
+    }
 }
 
 /// Drops expectations implied by broader ones, orders them by how telling they are and keeps
@@ -468,27 +524,63 @@ fn normalize_expected(expected: &mut Vec<String>) {
     let has = |e: &Vec<String>, x: &str| e.iter().any(|s| s == x);
     let trivia = |s: &str| {
         let inner = s.trim_matches('`');
-        inner.is_empty() || inner.chars().all(|c| c.is_whitespace() || c == '\u{FEFF}') || matches!(inner, "//" | "/*")
+        inner.is_empty()
+            || inner.chars().all(|c| c.is_whitespace() || c == '\u{FEFF}')
+            || matches!(inner, "//" | "/*")
     };
     expected.retain(|s| !trivia(s));
     const EXPRESSION_START: &[&str] = &[
-        "identifier", "number", "string", "`(`", "`[`", "`{`", "`der`", "`true`", "`false`", "`initial`", "`end`",
-        "`not`", "`if`", "operator",
+        "identifier",
+        "number",
+        "string",
+        "`(`",
+        "`[`",
+        "`{`",
+        "`der`",
+        "`true`",
+        "`false`",
+        "`initial`",
+        "`end`",
+        "`not`",
+        "`if`",
+        "operator",
     ];
     const DECLARATION_START: &[&str] = &[
-        "`parameter`", "`constant`", "`discrete`", "`input`", "`output`", "`flow`", "`final`", "`import`",
-        "`extends`", "`public`", "`protected`", "`encapsulated`", "`partial`", "class definition",
+        "`parameter`",
+        "`constant`",
+        "`discrete`",
+        "`input`",
+        "`output`",
+        "`flow`",
+        "`final`",
+        "`import`",
+        "`extends`",
+        "`public`",
+        "`protected`",
+        "`encapsulated`",
+        "`partial`",
+        "class definition",
     ];
     const CLASS_START: &[&str] = &[
-        "`package`", "`model`", "`block`", "`connector`", "`record`", "`type`", "`function`", "`encapsulated`",
-        "`partial`", "`final`",
+        "`package`",
+        "`model`",
+        "`block`",
+        "`connector`",
+        "`record`",
+        "`type`",
+        "`function`",
+        "`encapsulated`",
+        "`partial`",
+        "`final`",
     ];
     if has(expected, "expression") || has(expected, "equation") {
         let keep_end = has(expected, "equation");
         expected.retain(|s| !EXPRESSION_START.contains(&s.as_str()) || (keep_end && s == "`end`"));
     }
     if has(expected, "declaration") {
-        expected.retain(|s| !DECLARATION_START.contains(&s.as_str()) && !CLASS_START.contains(&s.as_str()));
+        expected.retain(|s| {
+            !DECLARATION_START.contains(&s.as_str()) && !CLASS_START.contains(&s.as_str())
+        });
     } else if has(expected, "`model`") {
         expected.retain(|s| !CLASS_START.contains(&s.as_str()));
         expected.push("class definition".into());
@@ -520,18 +612,28 @@ fn end_of_previous_line(text: &str, pos: usize) -> Option<usize> {
 /// A specific message for Modelica features that `.hmc` leaves out.
 fn unsupported_message(kind: &Token, tok: &str) -> Option<String> {
     let what = match (kind, tok) {
-        (Token::Keyword, "algorithm") => "algorithm sections are not supported; write equations instead",
-        (Token::Keyword, "class") => "the `class` restriction is not supported; use `model`, `block`, `record`, ...",
+        (Token::Keyword, "algorithm") => {
+            "algorithm sections are not supported; write equations instead"
+        }
+        (Token::Keyword, "class") => {
+            "the `class` restriction is not supported; use `model`, `block`, `record`, ..."
+        }
         (Token::Keyword, "enumeration") => "enumeration types are not supported",
-        (Token::Keyword, "replaceable" | "redeclare" | "constrainedby") => "replaceable elements and redeclarations are not supported",
+        (Token::Keyword, "replaceable" | "redeclare" | "constrainedby") => {
+            "replaceable elements and redeclarations are not supported"
+        }
         (Token::Keyword, "inner" | "outer") => "`inner`/`outer` declarations are not supported",
         (Token::Keyword, "stream") => "`stream` connectors are not supported",
         (Token::Keyword, "expandable") => "expandable connectors are not supported",
         (Token::Keyword, "external") => "external functions are not supported",
         (Token::Keyword, "operator") => "operator records and overloading are not supported",
-        (Token::Keyword, "pure" | "impure") => "`pure`/`impure` function prefixes are not supported",
+        (Token::Keyword, "pure" | "impure") => {
+            "`pure`/`impure` function prefixes are not supported"
+        }
         (Token::Keyword, "while" | "break" | "return") => "algorithm statements are not supported",
-        (Token::Symbol, ":=") => "`:=` assignments belong to algorithm sections, which are not supported; use `=`",
+        (Token::Symbol, ":=") => {
+            "`:=` assignments belong to algorithm sections, which are not supported; use `=`"
+        }
         _ => return None,
     };
     Some(what.to_string())
@@ -554,7 +656,10 @@ fn only_child<'i>(p: &Pair<'i, Rule>) -> Option<Pair<'i, Rule>> {
 }
 
 fn ident(p: &Pair<Rule>) -> Ident {
-    Ident { name: p.as_str().to_string(), span: span_of(p) }
+    Ident {
+        name: p.as_str().to_string(),
+        span: span_of(p),
+    }
 }
 
 /// Converts pest pairs to AST nodes, tracking nesting depth.
@@ -569,7 +674,9 @@ struct Builder<'t> {
 /// Whether the current thread has the native stack reserve that pest itself requires at each
 /// of its checkpoints (pest measures the real stack bounds of the thread).
 fn stack_available() -> bool {
-    pest::ParserState::<Rule>::new("").check_stack_limit().is_ok()
+    pest::ParserState::<Rule>::new("")
+        .check_stack_limit()
+        .is_ok()
 }
 
 /// An expression together with the depth of its tree.
@@ -588,7 +695,7 @@ impl Builder<'_> {
     /// be larger than pest's).
     fn descend(&mut self, at: usize) -> Result<()> {
         self.nesting += 1;
-        if self.nesting % 4 == 0 && !stack_available() {
+        if self.nesting.is_multiple_of(4) && !stack_available() {
             return Err(ParseError::new(
                 "E0102",
                 "input nested too deeply for the available stack",
@@ -611,7 +718,11 @@ impl Builder<'_> {
         }
         if !stack_available() {
             let at = p.as_span().start();
-            return Err(ParseError::new("E0102", "input nested too deeply for the available stack", Span::new(at, at + 1)));
+            return Err(ParseError::new(
+                "E0102",
+                "input nested too deeply for the available stack",
+                Span::new(at, at + 1),
+            ));
         }
         Ok(())
     }
@@ -627,18 +738,28 @@ impl Builder<'_> {
         for c in p.into_inner() {
             match c.as_rule() {
                 Rule::within_clause => {
-                    within = c.into_inner().find(|x| x.as_rule() == Rule::name).map(|n| self.name(n));
+                    within = c
+                        .into_inner()
+                        .find(|x| x.as_rule() == Rule::name)
+                        .map(|n| self.name(n));
                 }
                 Rule::class_definition => classes.push(self.class_definition(c)?),
                 _ => {}
             }
         }
-        Ok(File { within, classes, span })
+        Ok(File {
+            within,
+            classes,
+            span,
+        })
     }
 
     fn name(&self, p: Pair<Rule>) -> Name {
         let span = span_of(&p);
-        Name { parts: p.into_inner().map(|i| ident(&i)).collect(), span }
+        Name {
+            parts: p.into_inner().map(|i| ident(&i)).collect(),
+            span,
+        }
     }
 
     fn class_definition(&mut self, p: Pair<Rule>) -> Result<ClassDef> {
@@ -659,9 +780,17 @@ impl Builder<'_> {
             }
         }
         self.leave_block();
-        let (name, description, body) =
-            result.ok_or_else(|| ParseError::new("E0101", "class definition without a body", span))?;
-        Ok(ClassDef { kind, partial, encapsulated, name, description, body, span })
+        let (name, description, body) = result
+            .ok_or_else(|| ParseError::new("E0101", "class definition without a body", span))?;
+        Ok(ClassDef {
+            kind,
+            partial,
+            encapsulated,
+            name,
+            description,
+            body,
+            span,
+        })
     }
 
     fn long_class(&mut self, p: Pair<Rule>) -> Result<(Ident, Option<StringLit>, ClassBody)> {
@@ -703,9 +832,16 @@ impl Builder<'_> {
             }
         }
         match (name, end_name) {
-            (Some(name), Some(end_name)) => {
-                Ok((name, description, ClassBody::Parts { elements, equations, annotation, end_name }))
-            }
+            (Some(name), Some(end_name)) => Ok((
+                name,
+                description,
+                ClassBody::Parts {
+                    elements,
+                    equations,
+                    annotation,
+                    end_name,
+                },
+            )),
             _ => Err(ParseError::new("E0101", "class without a name", span)),
         }
     }
@@ -728,7 +864,11 @@ impl Builder<'_> {
                 Rule::class_modification => {
                     let mspan = span_of(&c);
                     let args = self.class_modification(c)?;
-                    modification = Some(Modification { args, binding: None, span: mspan });
+                    modification = Some(Modification {
+                        args,
+                        binding: None,
+                        span: mspan,
+                    });
                 }
                 Rule::comment => (description, annotation) = self.comment(c)?,
                 _ => {}
@@ -738,13 +878,28 @@ impl Builder<'_> {
             (Some(name), Some(base)) => Ok((
                 name,
                 description,
-                ClassBody::Short { prefixes, base, subscripts, modification, annotation },
+                ClassBody::Short {
+                    prefixes,
+                    base,
+                    subscripts,
+                    modification,
+                    annotation,
+                },
             )),
-            _ => Err(ParseError::new("E0101", "incomplete short class definition", span)),
+            _ => Err(ParseError::new(
+                "E0101",
+                "incomplete short class definition",
+                span,
+            )),
         }
     }
 
-    fn element(&mut self, p: Pair<Rule>, visibility: Visibility, out: &mut Vec<Element>) -> Result<()> {
+    fn element(
+        &mut self,
+        p: Pair<Rule>,
+        visibility: Visibility,
+        out: &mut Vec<Element>,
+    ) -> Result<()> {
         let span = span_of(&p);
         let mut final_ = false;
         for c in p.into_inner() {
@@ -762,13 +917,20 @@ impl Builder<'_> {
                 }
                 _ => continue,
             };
-            out.push(Element { visibility, kind, span });
+            out.push(Element {
+                visibility,
+                kind,
+                span,
+            });
         }
         Ok(())
     }
 
     fn import(&self, p: Pair<Rule>) -> Import {
-        let mut result = Import::Qualified(Name { parts: vec![], span: span_of(&p) });
+        let mut result = Import::Qualified(Name {
+            parts: vec![],
+            span: span_of(&p),
+        });
         for c in p.into_inner() {
             let rule = c.as_rule();
             let mut inner = c.into_inner();
@@ -805,14 +967,23 @@ impl Builder<'_> {
                 Rule::class_modification => {
                     let mspan = span_of(&c);
                     let args = self.class_modification(c)?;
-                    modification = Some(Modification { args, binding: None, span: mspan });
+                    modification = Some(Modification {
+                        args,
+                        binding: None,
+                        span: mspan,
+                    });
                 }
                 Rule::annotation => annotation = Some(self.annotation(c)?),
                 _ => {}
             }
         }
-        let base = base.ok_or_else(|| ParseError::new("E0101", "`extends` without a base class", span))?;
-        Ok(Extends { base, modification, annotation })
+        let base =
+            base.ok_or_else(|| ParseError::new("E0101", "`extends` without a base class", span))?;
+        Ok(Extends {
+            base,
+            modification,
+            annotation,
+        })
     }
 
     fn component_clause(
@@ -823,7 +994,10 @@ impl Builder<'_> {
         out: &mut Vec<Element>,
     ) -> Result<()> {
         let start = p.as_span().start();
-        let mut prefixes = Prefixes { final_, ..Prefixes::default() };
+        let mut prefixes = Prefixes {
+            final_,
+            ..Prefixes::default()
+        };
         let mut type_name = None;
         let mut type_subscripts = Vec::new();
         for c in p.into_inner() {
@@ -832,13 +1006,18 @@ impl Builder<'_> {
                 Rule::name => type_name = Some(self.name(c)),
                 Rule::array_subscripts => type_subscripts = self.subscripts(c)?.0,
                 Rule::component_decl => {
-                    let Some(type_name) = type_name.clone() else { continue };
+                    let Some(type_name) = type_name.clone() else {
+                        continue;
+                    };
                     let span = Span::new(start, c.as_span().end());
                     let mut component = Component {
                         prefixes,
                         type_name,
                         type_subscripts: type_subscripts.clone(),
-                        name: Ident { name: String::new(), span },
+                        name: Ident {
+                            name: String::new(),
+                            span,
+                        },
                         subscripts: vec![],
                         modification: None,
                         condition: None,
@@ -849,17 +1028,27 @@ impl Builder<'_> {
                         match d.as_rule() {
                             Rule::IDENT => component.name = ident(&d),
                             Rule::array_subscripts => component.subscripts = self.subscripts(d)?.0,
-                            Rule::modification => component.modification = Some(self.modification(d)?),
+                            Rule::modification => {
+                                component.modification = Some(self.modification(d)?)
+                            }
                             Rule::condition => {
-                                if let Some(e) = d.into_inner().find(|x| x.as_rule() == Rule::expression) {
+                                if let Some(e) =
+                                    d.into_inner().find(|x| x.as_rule() == Rule::expression)
+                                {
                                     component.condition = Some(self.expr(e)?.0);
                                 }
                             }
-                            Rule::comment => (component.description, component.annotation) = self.comment(d)?,
+                            Rule::comment => {
+                                (component.description, component.annotation) = self.comment(d)?
+                            }
                             _ => {}
                         }
                     }
-                    out.push(Element { visibility, kind: ElementKind::Component(Box::new(component)), span });
+                    out.push(Element {
+                        visibility,
+                        kind: ElementKind::Component(Box::new(component)),
+                        span,
+                    });
                 }
                 _ => {}
             }
@@ -885,7 +1074,11 @@ impl Builder<'_> {
                 _ => {}
             }
         }
-        Ok(Modification { args, binding, span })
+        Ok(Modification {
+            args,
+            binding,
+            span,
+        })
     }
 
     fn class_modification(&mut self, p: Pair<Rule>) -> Result<Vec<ModArg>> {
@@ -895,7 +1088,10 @@ impl Builder<'_> {
             let mut arg = ModArg {
                 each: false,
                 final_: false,
-                name: Name { parts: vec![], span },
+                name: Name {
+                    parts: vec![],
+                    span,
+                },
                 modification: None,
                 description: None,
                 span,
@@ -946,7 +1142,14 @@ impl Builder<'_> {
             .ok_or_else(|| ParseError::new("E0101", "annotation without arguments", span))?;
         let mspan = span_of(&m);
         let args = self.class_modification(m)?;
-        Ok(Annotation { modification: Modification { args, binding: None, span: mspan }, span })
+        Ok(Annotation {
+            modification: Modification {
+                args,
+                binding: None,
+                span: mspan,
+            },
+            span,
+        })
     }
 
     /// Decodes a string literal pair (quotes included).
@@ -999,7 +1202,11 @@ impl Builder<'_> {
                 _ => {}
             }
         }
-        Ok(EquationSection { initial, equations, span })
+        Ok(EquationSection {
+            initial,
+            equations,
+            span,
+        })
     }
 
     fn equation_list(&mut self, p: Pair<Rule>) -> Result<Vec<Equation>> {
@@ -1015,9 +1222,14 @@ impl Builder<'_> {
                 Rule::comment => description = self.comment(c)?.0,
                 Rule::simple_equation => kind = Some(self.simple_equation(c)?),
                 Rule::connect_clause => {
-                    let mut refs = c.into_inner().filter(|x| x.as_rule() == Rule::component_ref);
+                    let mut refs = c
+                        .into_inner()
+                        .filter(|x| x.as_rule() == Rule::component_ref);
                     if let (Some(a), Some(b)) = (refs.next(), refs.next()) {
-                        kind = Some(EquationKind::Connect { a: self.component_ref(a)?.0, b: self.component_ref(b)?.0 });
+                        kind = Some(EquationKind::Connect {
+                            a: self.component_ref(a)?.0,
+                            b: self.component_ref(b)?.0,
+                        });
                     }
                 }
                 Rule::if_equation | Rule::when_equation => {
@@ -1031,7 +1243,9 @@ impl Builder<'_> {
                         match x.as_rule() {
                             Rule::expression => cond = Some(self.expr(x)?.0),
                             Rule::K_ELSE => in_else = true,
-                            Rule::equation_list if in_else => else_branch = self.equation_list(x)?,
+                            Rule::equation_list if in_else => {
+                                else_branch = self.equation_list(x)?
+                            }
                             Rule::equation_list => {
                                 let body = self.equation_list(x)?;
                                 if let Some(cond) = cond.take() {
@@ -1043,7 +1257,10 @@ impl Builder<'_> {
                     }
                     self.leave_block();
                     kind = Some(if is_if {
-                        EquationKind::If { branches, else_branch }
+                        EquationKind::If {
+                            branches,
+                            else_branch,
+                        }
                     } else {
                         EquationKind::When { branches }
                     });
@@ -1055,9 +1272,13 @@ impl Builder<'_> {
                     for x in c.into_inner() {
                         match x.as_rule() {
                             Rule::for_index => {
-                                let mut parts = x.into_inner().filter(|y| y.as_rule() != Rule::K_IN);
+                                let mut parts =
+                                    x.into_inner().filter(|y| y.as_rule() != Rule::K_IN);
                                 if let (Some(n), Some(r)) = (parts.next(), parts.next()) {
-                                    iterators.push(ForIterator { name: ident(&n), range: self.expr(r)?.0 });
+                                    iterators.push(ForIterator {
+                                        name: ident(&n),
+                                        range: self.expr(r)?.0,
+                                    });
                                 }
                             }
                             Rule::equation_list => body = self.equation_list(x)?,
@@ -1071,7 +1292,11 @@ impl Builder<'_> {
             }
         }
         let kind = kind.ok_or_else(|| ParseError::new("E0101", "empty equation", span))?;
-        Ok(Equation { kind, description, span })
+        Ok(Equation {
+            kind,
+            description,
+            span,
+        })
     }
 
     fn simple_equation(&mut self, p: Pair<Rule>) -> Result<EquationKind> {
@@ -1082,7 +1307,10 @@ impl Builder<'_> {
             None => return Err(self.error_at("E0101", "expected an equation".into(), end)),
         };
         match sides.next() {
-            Some(r) => Ok(EquationKind::Simple { lhs, rhs: self.expr(r)?.0 }),
+            Some(r) => Ok(EquationKind::Simple {
+                lhs,
+                rhs: self.expr(r)?.0,
+            }),
             None => match lhs.kind {
                 ExprKind::Call { func, args } => Ok(EquationKind::Call { name: func, args }),
                 _ => {
@@ -1152,19 +1380,57 @@ impl Builder<'_> {
                 Rule::simple_expression => self.range(p),
                 Rule::operation => self.operation(p),
                 Rule::operand => self.single_operand(p),
-                Rule::number => self.number(&p).map(|kind| (Expr { kind, span: span_of(&p) }, 1)),
+                Rule::number => self.number(&p).map(|kind| {
+                    (
+                        Expr {
+                            kind,
+                            span: span_of(&p),
+                        },
+                        1,
+                    )
+                }),
                 Rule::string => {
                     let span = span_of(&p);
-                    self.string(p).map(|s| (Expr { kind: ExprKind::String(s), span }, 1))
+                    self.string(p).map(|s| {
+                        (
+                            Expr {
+                                kind: ExprKind::String(s),
+                                span,
+                            },
+                            1,
+                        )
+                    })
                 }
-                Rule::K_TRUE => Ok((Expr { kind: ExprKind::Bool(true), span: span_of(&p) }, 1)),
-                Rule::K_FALSE => Ok((Expr { kind: ExprKind::Bool(false), span: span_of(&p) }, 1)),
-                Rule::K_END => Ok((Expr { kind: ExprKind::End, span: span_of(&p) }, 1)),
+                Rule::K_TRUE => Ok((
+                    Expr {
+                        kind: ExprKind::Bool(true),
+                        span: span_of(&p),
+                    },
+                    1,
+                )),
+                Rule::K_FALSE => Ok((
+                    Expr {
+                        kind: ExprKind::Bool(false),
+                        span: span_of(&p),
+                    },
+                    1,
+                )),
+                Rule::K_END => Ok((
+                    Expr {
+                        kind: ExprKind::End,
+                        span: span_of(&p),
+                    },
+                    1,
+                )),
                 Rule::der_call | Rule::initial_call => self.builtin_call(p),
                 Rule::component_primary => self.component_primary(p),
                 Rule::array => self.array(p),
                 Rule::matrix => self.matrix(p),
-                _ => Err(ParseError::new("E0101", format!("unexpected {rule:?} in expression"), span_of(&p))),
+                _ => Err(ParseError::new(
+                    "E0101",
+                    format!("unexpected {rule:?} in expression"),
+                    span_of(&p),
+                )),
             };
         };
         let (mut e, d) = result?;
@@ -1187,8 +1453,16 @@ impl Builder<'_> {
             return Err(ParseError::new("E0101", "malformed range", span));
         };
         let kind = match parts.next() {
-            Some(stop) => ExprKind::Range { start, step: Some(second), stop },
-            None => ExprKind::Range { start, step: None, stop: second },
+            Some(stop) => ExprKind::Range {
+                start,
+                step: Some(second),
+                stop,
+            },
+            None => ExprKind::Range {
+                start,
+                step: None,
+                stop: second,
+            },
         };
         Ok((Expr { kind, span }, depth))
     }
@@ -1201,7 +1475,8 @@ impl Builder<'_> {
         while let Some(top) = ops.pop() {
             self.apply(top, &mut out, &p)?;
         }
-        out.pop().ok_or_else(|| ParseError::new("E0101", "malformed expression", span_of(&p)))
+        out.pop()
+            .ok_or_else(|| ParseError::new("E0101", "malformed expression", span_of(&p)))
     }
 
     /// `der(...)` and `initial()`.
@@ -1213,7 +1488,10 @@ impl Builder<'_> {
             match c.as_rule() {
                 Rule::K_DER | Rule::K_INITIAL => {
                     func = Some(ComponentRef {
-                        parts: vec![RefPart { ident: ident(&c), subscripts: vec![] }],
+                        parts: vec![RefPart {
+                            ident: ident(&c),
+                            subscripts: vec![],
+                        }],
                         span: span_of(&c),
                     });
                 }
@@ -1223,7 +1501,13 @@ impl Builder<'_> {
         }
         let func = func.ok_or_else(|| ParseError::new("E0101", "malformed call", span))?;
         self.depth_check(args.1 + 1, &p)?;
-        Ok((Expr { kind: ExprKind::Call { func, args: args.0 }, span }, args.1 + 1))
+        Ok((
+            Expr {
+                kind: ExprKind::Call { func, args: args.0 },
+                span,
+            },
+            args.1 + 1,
+        ))
     }
 
     /// A component reference, or a call when arguments follow.
@@ -1238,14 +1522,27 @@ impl Builder<'_> {
                 _ => {}
             }
         }
-        let (cref, dr) = cref.ok_or_else(|| ParseError::new("E0101", "malformed reference", span))?;
+        let (cref, dr) =
+            cref.ok_or_else(|| ParseError::new("E0101", "malformed reference", span))?;
         match args {
             Some((args, da)) => {
                 let d = dr.max(da) + 1;
                 self.depth_check(d, &p)?;
-                Ok((Expr { kind: ExprKind::Call { func: cref, args }, span }, d))
+                Ok((
+                    Expr {
+                        kind: ExprKind::Call { func: cref, args },
+                        span,
+                    },
+                    d,
+                ))
             }
-            None => Ok((Expr { kind: ExprKind::Ref(cref), span }, dr + 1)),
+            None => Ok((
+                Expr {
+                    kind: ExprKind::Ref(cref),
+                    span,
+                },
+                dr + 1,
+            )),
         }
     }
 
@@ -1254,7 +1551,13 @@ impl Builder<'_> {
         let span = span_of(&p);
         let (items, d) = self.expr_list(p.clone().into_inner())?;
         self.depth_check(d + 1, &p)?;
-        Ok((Expr { kind: ExprKind::Array(items), span }, d + 1))
+        Ok((
+            Expr {
+                kind: ExprKind::Array(items),
+                span,
+            },
+            d + 1,
+        ))
     }
 
     /// `[a, b; c, d]`.
@@ -1268,7 +1571,13 @@ impl Builder<'_> {
             rows.push(items);
         }
         self.depth_check(depth + 1, &p)?;
-        Ok((Expr { kind: ExprKind::Matrix(rows), span }, depth + 1))
+        Ok((
+            Expr {
+                kind: ExprKind::Matrix(rows),
+                span,
+            },
+            depth + 1,
+        ))
     }
 
     fn expr_list(&mut self, pairs: pest::iterators::Pairs<Rule>) -> Result<(Vec<Expr>, u32)> {
@@ -1297,14 +1606,21 @@ impl Builder<'_> {
         self.leave_block();
         self.depth_check(depth + 1, &p)?;
         let Some(else_value) = exprs.pop() else {
-            return Err(ParseError::new("E0101", "`if` expression without `else`", span));
+            return Err(ParseError::new(
+                "E0101",
+                "`if` expression without `else`",
+                span,
+            ));
         };
         let mut branches = Vec::with_capacity(exprs.len() / 2);
         let mut it = exprs.into_iter();
         while let (Some(c), Some(v)) = (it.next(), it.next()) {
             branches.push((c, v));
         }
-        let kind = ExprKind::If { branches, else_value: Box::new(else_value) };
+        let kind = ExprKind::If {
+            branches,
+            else_value: Box::new(else_value),
+        };
         Ok((Expr { kind, span }, depth + 1))
     }
 
@@ -1349,7 +1665,11 @@ impl Builder<'_> {
         }
         match (out.pop(), out.is_empty()) {
             (Some(e), true) => Ok(e),
-            _ => Err(ParseError::new("E0101", "malformed expression", span_of(&p))),
+            _ => Err(ParseError::new(
+                "E0101",
+                "malformed expression",
+                span_of(&p),
+            )),
         }
     }
 
@@ -1367,7 +1687,9 @@ impl Builder<'_> {
             let start = x.as_span().start();
             match x.as_rule() {
                 Rule::K_NOT => {
-                    if let Some((op, _)) = prev.filter(|(op, _)| !matches!(op, BinaryOp::And | BinaryOp::Or)) {
+                    if let Some((op, _)) =
+                        prev.filter(|(op, _)| !matches!(op, BinaryOp::And | BinaryOp::Or))
+                    {
                         return Err(ParseError::new(
                             "E0101",
                             format!("`not` after `{}` must be put in parentheses", bin_text(op)),
@@ -1389,7 +1711,11 @@ impl Builder<'_> {
                             span_of(&x),
                         ));
                     }
-                    let op = if x.as_str().ends_with('-') { UnaryOp::Neg } else { UnaryOp::Plus };
+                    let op = if x.as_str().ends_with('-') {
+                        UnaryOp::Neg
+                    } else {
+                        UnaryOp::Plus
+                    };
                     ops.push(PendingOp::Prefix(op, ADD_PREC, start));
                 }
                 Rule::primary => primaries.push(x),
@@ -1410,7 +1736,11 @@ impl Builder<'_> {
                 if d > MAX_EXPR_DEPTH {
                     return Err(self.too_deep(span.start as usize));
                 }
-                let kind = ExprKind::Binary { op: BinaryOp::Pow, lhs: Box::new(base), rhs: Box::new(exponent) };
+                let kind = ExprKind::Binary {
+                    op: BinaryOp::Pow,
+                    lhs: Box::new(base),
+                    rhs: Box::new(exponent),
+                };
                 out.push((Expr { kind, span }, d));
             }
         }
@@ -1425,12 +1755,27 @@ impl Builder<'_> {
                 let (rhs, dr) = out.pop().ok_or_else(malformed)?;
                 let (lhs, dl) = out.pop().ok_or_else(malformed)?;
                 let span = lhs.span.to(rhs.span);
-                (ExprKind::Binary { op, lhs: Box::new(lhs), rhs: Box::new(rhs) }, span, dl.max(dr) + 1)
+                (
+                    ExprKind::Binary {
+                        op,
+                        lhs: Box::new(lhs),
+                        rhs: Box::new(rhs),
+                    },
+                    span,
+                    dl.max(dr) + 1,
+                )
             }
             PendingOp::Prefix(op, _, start) => {
                 let (operand, d) = out.pop().ok_or_else(malformed)?;
                 let span = Span::new(start, operand.span.end as usize);
-                (ExprKind::Unary { op, operand: Box::new(operand) }, span, d + 1)
+                (
+                    ExprKind::Unary {
+                        op,
+                        operand: Box::new(operand),
+                    },
+                    span,
+                    d + 1,
+                )
             }
         };
         if depth > MAX_EXPR_DEPTH {
@@ -1455,12 +1800,20 @@ impl Builder<'_> {
         let span = span_of(p);
         if s.bytes().all(|b| b.is_ascii_digit()) {
             return s.parse::<i64>().map(ExprKind::Integer).map_err(|_| {
-                ParseError::new("E0103", format!("integer literal `{s}` does not fit in 64 bits"), span)
+                ParseError::new(
+                    "E0103",
+                    format!("integer literal `{s}` does not fit in 64 bits"),
+                    span,
+                )
             });
         }
         match s.parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(ExprKind::Real(v)),
-            _ => Err(ParseError::new("E0103", format!("real literal `{s}` is out of range"), span)),
+            _ => Err(ParseError::new(
+                "E0103",
+                format!("real literal `{s}` is out of range"),
+                span,
+            )),
         }
     }
 
@@ -1475,7 +1828,10 @@ impl Builder<'_> {
                         if let (Some(n), Some(v)) = (it.next(), it.next()) {
                             let (value, d) = self.expr(v)?;
                             depth = depth.max(d);
-                            args.push(FunctionArg { name: Some(ident(&n)), value });
+                            args.push(FunctionArg {
+                                name: Some(ident(&n)),
+                                value,
+                            });
                         }
                     }
                     _ => {
@@ -1504,7 +1860,10 @@ impl Builder<'_> {
                 }
                 None => vec![],
             };
-            parts.push(RefPart { ident: ident(&id), subscripts });
+            parts.push(RefPart {
+                ident: ident(&id),
+                subscripts,
+            });
         }
         Ok((ComponentRef { parts, span }, depth))
     }
@@ -1578,7 +1937,9 @@ fn binary_prec(op: BinaryOp) -> u8 {
     match op {
         BinaryOp::Or => 1,
         BinaryOp::And => 2,
-        BinaryOp::Lt | BinaryOp::Le | BinaryOp::Gt | BinaryOp::Ge | BinaryOp::Eq | BinaryOp::Ne => 4,
+        BinaryOp::Lt | BinaryOp::Le | BinaryOp::Gt | BinaryOp::Ge | BinaryOp::Eq | BinaryOp::Ne => {
+            4
+        }
         BinaryOp::Add | BinaryOp::Sub => ADD_PREC,
         BinaryOp::Mul | BinaryOp::Div => 6,
         BinaryOp::Pow => 7,

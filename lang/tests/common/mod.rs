@@ -31,11 +31,17 @@ fn sp(s: hmcc_lang::Span) -> String {
 }
 
 fn name(n: &Name) -> String {
-    n.parts.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(".")
+    n.parts
+        .iter()
+        .map(|p| p.name.as_str())
+        .collect::<Vec<_>>()
+        .join(".")
 }
 
 fn desc(d: &Option<StringLit>) -> String {
-    d.as_ref().map(|s| format!(" {:?}", s.value)).unwrap_or_default()
+    d.as_ref()
+        .map(|s| format!(" {:?}", s.value))
+        .unwrap_or_default()
 }
 
 fn class(out: &mut String, c: &ClassDef, ind: usize) {
@@ -48,7 +54,13 @@ fn class(out: &mut String, c: &ClassDef, ind: usize) {
     }
     let _ = write!(head, "{:?} {}{}", c.kind, c.name.name, desc(&c.description));
     match &c.body {
-        ClassBody::Short { prefixes, base, subscripts, modification, annotation } => {
+        ClassBody::Short {
+            prefixes,
+            base,
+            subscripts,
+            modification,
+            annotation,
+        } => {
             let _ = writeln!(
                 out,
                 "{}{head} = {}{}{}{}{} {}",
@@ -61,7 +73,12 @@ fn class(out: &mut String, c: &ClassDef, ind: usize) {
                 sp(c.span)
             );
         }
-        ClassBody::Parts { elements, equations, annotation, end_name } => {
+        ClassBody::Parts {
+            elements,
+            equations,
+            annotation,
+            end_name,
+        } => {
             let _ = writeln!(out, "{}{head} {}", pad(ind), sp(c.span));
             for e in elements {
                 element(out, e, ind + 1);
@@ -81,7 +98,13 @@ fn class(out: &mut String, c: &ClassDef, ind: usize) {
             if let Some(a) = annotation {
                 let _ = writeln!(out, "{}class{}", pad(ind + 1), annot(a));
             }
-            let _ = writeln!(out, "{}end {} {}", pad(ind), end_name.name, sp(end_name.span));
+            let _ = writeln!(
+                out,
+                "{}end {} {}",
+                pad(ind),
+                end_name.name,
+                sp(end_name.span)
+            );
         }
     }
 }
@@ -148,7 +171,10 @@ fn element(out: &mut String, e: &Element, ind: usize) {
                 c.name.name,
                 subs(&c.subscripts),
                 c.modification.as_ref().map(modif).unwrap_or_default(),
-                c.condition.as_ref().map(|x| format!(" if {}", expr(x))).unwrap_or_default(),
+                c.condition
+                    .as_ref()
+                    .map(|x| format!(" if {}", expr(x)))
+                    .unwrap_or_default(),
                 desc(&c.description),
                 c.annotation.as_ref().map(annot).unwrap_or_default(),
                 sp(e.span)
@@ -201,7 +227,11 @@ fn subs(s: &[Subscript]) -> String {
 }
 
 fn cref(c: &ComponentRef) -> String {
-    c.parts.iter().map(|p| format!("{}{}", p.ident.name, subs(&p.subscripts))).collect::<Vec<_>>().join(".")
+    c.parts
+        .iter()
+        .map(|p| format!("{}{}", p.ident.name, subs(&p.subscripts)))
+        .collect::<Vec<_>>()
+        .join(".")
 }
 
 fn args(a: &[FunctionArg]) -> String {
@@ -227,10 +257,23 @@ fn equation(out: &mut String, q: &Equation, ind: usize) {
         EquationKind::Call { name, args: a } => {
             let _ = writeln!(out, "{}call {}({}){d} {s}", pad(ind), cref(name), args(a));
         }
-        EquationKind::If { branches, else_branch } => {
+        EquationKind::If {
+            branches,
+            else_branch,
+        } => {
             for (i, (c, body)) in branches.iter().enumerate() {
                 let kw = if i == 0 { "if" } else { "elseif" };
-                let _ = writeln!(out, "{}{kw} {}{}", pad(ind), expr(c), if i == 0 { format!("{d} {s}") } else { String::new() });
+                let _ = writeln!(
+                    out,
+                    "{}{kw} {}{}",
+                    pad(ind),
+                    expr(c),
+                    if i == 0 {
+                        format!("{d} {s}")
+                    } else {
+                        String::new()
+                    }
+                );
                 for b in body {
                     equation(out, b, ind + 1);
                 }
@@ -245,14 +288,27 @@ fn equation(out: &mut String, q: &Equation, ind: usize) {
         EquationKind::When { branches } => {
             for (i, (c, body)) in branches.iter().enumerate() {
                 let kw = if i == 0 { "when" } else { "elsewhen" };
-                let _ = writeln!(out, "{}{kw} {}{}", pad(ind), expr(c), if i == 0 { format!("{d} {s}") } else { String::new() });
+                let _ = writeln!(
+                    out,
+                    "{}{kw} {}{}",
+                    pad(ind),
+                    expr(c),
+                    if i == 0 {
+                        format!("{d} {s}")
+                    } else {
+                        String::new()
+                    }
+                );
                 for b in body {
                     equation(out, b, ind + 1);
                 }
             }
         }
         EquationKind::For { iterators, body } => {
-            let its: Vec<String> = iterators.iter().map(|i| format!("{} in {}", i.name.name, expr(&i.range))).collect();
+            let its: Vec<String> = iterators
+                .iter()
+                .map(|i| format!("{} in {}", i.name.name, expr(&i.range)))
+                .collect();
             let _ = writeln!(out, "{}for {}{d} {s}", pad(ind), its.join(", "));
             for b in body {
                 equation(out, b, ind + 1);
@@ -284,8 +340,13 @@ pub fn expr(e: &Expr) -> String {
             };
             format!("({o} {})", expr(operand))
         }
-        ExprKind::Binary { op, lhs, rhs } => format!("({} {} {})", binop(*op), expr(lhs), expr(rhs)),
-        ExprKind::If { branches, else_value } => {
+        ExprKind::Binary { op, lhs, rhs } => {
+            format!("({} {} {})", binop(*op), expr(lhs), expr(rhs))
+        }
+        ExprKind::If {
+            branches,
+            else_value,
+        } => {
             let mut s = String::from("(if");
             for (c, v) in branches {
                 let _ = write!(s, " {} {}", expr(c), expr(v));
@@ -293,10 +354,16 @@ pub fn expr(e: &Expr) -> String {
             let _ = write!(s, " else {})", expr(else_value));
             s
         }
-        ExprKind::Array(items) => format!("{{{}}}", items.iter().map(expr).collect::<Vec<_>>().join(" ")),
+        ExprKind::Array(items) => format!(
+            "{{{}}}",
+            items.iter().map(expr).collect::<Vec<_>>().join(" ")
+        ),
         ExprKind::Matrix(rows) => format!(
             "[{}]",
-            rows.iter().map(|r| r.iter().map(expr).collect::<Vec<_>>().join(" ")).collect::<Vec<_>>().join("; ")
+            rows.iter()
+                .map(|r| r.iter().map(expr).collect::<Vec<_>>().join(" "))
+                .collect::<Vec<_>>()
+                .join("; ")
         ),
         ExprKind::Range { start, step, stop } => match step {
             Some(s) => format!("(range {} {} {})", expr(start), expr(s), expr(stop)),
