@@ -505,10 +505,14 @@ fn convert_pest_error(text: &str, e: &pest::error::Error<Rule>) -> ParseError {
             };
         }
     }
-    let message = if expected.is_empty() {
-        format!("unexpected {found}")
-    } else {
-        format!("expected {}, found {found}", join_or(&expected))
+    let reserved = matches!(kind, Token::Keyword) && expected.iter().any(|e| e == "identifier");
+    let message = match (expected.is_empty(), reserved) {
+        (true, _) => format!("unexpected {found}"),
+        (false, false) => format!("expected {}, found {found}", join_or(&expected)),
+        (false, true) => format!(
+            "expected {}, found {found}, which is reserved and cannot be used as a name",
+            join_or(&expected)
+        ),
     };
     ParseError {
         code: "E0101",
