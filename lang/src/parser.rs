@@ -505,6 +505,27 @@ fn convert_pest_error(text: &str, e: &pest::error::Error<Rule>) -> ParseError {
             };
         }
     }
+    if matches!(kind, Token::Ident)
+        && expected.iter().any(|e| e == "`=`")
+        && follows_word(text, pos)
+    {
+        return ParseError {
+            code: "E0101",
+            message: format!(
+                "expected `=`, found {found}; declarations go before the first equation section or after `public`/`protected`"
+            ),
+            span,
+            expected,
+        };
+    }
+    if matches!(kind, Token::Eof) && expected.iter().any(|e| e == "`end`") {
+        return ParseError {
+            code: "E0101",
+            message: "unexpected end of file: a class or an `if`/`for`/`when` block is not closed with `end`".into(),
+            span,
+            expected,
+        };
+    }
     let reserved = matches!(kind, Token::Keyword) && expected.iter().any(|e| e == "identifier");
     let message = match (expected.is_empty(), reserved) {
         (true, _) => format!("unexpected {found}"),
@@ -581,6 +602,9 @@ fn normalize_expected(expected: &mut Vec<String>) {
         let keep_end = has(expected, "equation");
         expected.retain(|s| !EXPRESSION_START.contains(&s.as_str()) || (keep_end && s == "`end`"));
     }
+    if has(expected, "equation") {
+        expected.retain(|s| !matches!(s.as_str(), "`for`" | "`when`" | "`if`" | "`connect`"));
+    }
     if has(expected, "declaration") {
         expected.retain(|s| {
             !DECLARATION_START.contains(&s.as_str()) && !CLASS_START.contains(&s.as_str())
@@ -594,6 +618,13 @@ fn normalize_expected(expected: &mut Vec<String>) {
     }
     expected.sort_by_key(|s| expectation_rank(s));
     expected.truncate(5);
+}
+
+/// Whether the code just before `pos` (over blanks) ends in an identifier character, as in
+/// `Real y` read as an equation.
+fn follows_word(text: &str, pos: usize) -> bool {
+    let before = text[..pos].trim_end();
+    before.len() < pos && before.ends_with(|c: char| c.is_ascii_alphanumeric() || c == '_')
 }
 
 /// If `pos` starts a line (only blanks before it) and the previous line ends in code rather
