@@ -215,3 +215,18 @@ fn chain_of_20k_equations_is_matched_sorted_and_checked() {
 fn chain_of_100k_equations_does_not_recurse() {
     check_chain(100_000);
 }
+
+#[test]
+fn balance_check_accepts_a_non_maximum_matching() {
+    // The empty matching of a well-determined system is grown before classifying.
+    let g = graph(2, &[&[0, 1], &[1]]);
+    assert_eq!(check_balance(&g, &Matching::new(2, 2)), Ok(()));
+    let g = graph(2, &[&[0], &[0]]);
+    assert_eq!(
+        check_balance(&g, &Matching::new(2, 2)),
+        Err(StructuralError::Singular {
+            eqs: vec![0, 1],
+            vars: vec![0, 1]
+        })
+    );
+}

@@ -13,7 +13,7 @@
 
 use super::errors::StructuralError;
 use super::graph::{BipartiteGraph, EqIdx, VarIdx};
-use super::matching::{maximum_matching, Matching};
+use super::matching::{extend_to_maximum, maximum_matching, Matching};
 
 /// The three parts of the coarse Dulmage–Mendelsohn decomposition, each list sorted.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -95,15 +95,18 @@ pub fn dulmage_mendelsohn(graph: &BipartiteGraph, matching: &Matching) -> DmDeco
     dm
 }
 
-/// Classifies a system that is not well-determined, using the decomposition under the maximum
-/// matching `matching`:
+/// Classifies a system that is not well-determined, using the decomposition under `matching`
+/// (any valid matching of `graph`; it is first grown to a maximum one, which costs one
+/// Hopcroft–Karp phase when it already is maximum):
 /// only an over-determined part → [`StructuralError::OverDetermined`] with that part; only an
 /// under-determined part → [`StructuralError::UnderDetermined`] with that part; both →
 /// [`StructuralError::Singular`] with their union. `Ok(())` means the matching is perfect.
 pub fn check_balance(graph: &BipartiteGraph, matching: &Matching) -> Result<(), StructuralError> {
     graph.validate()?;
     matching.validate(graph)?;
-    classify(dulmage_mendelsohn(graph, matching))
+    let mut maximum = matching.clone();
+    extend_to_maximum(graph, |_, _| true, &mut maximum);
+    classify(dulmage_mendelsohn(graph, &maximum))
 }
 
 /// The error (if any) that a decomposition stands for; see [`check_balance`].

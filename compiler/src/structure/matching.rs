@@ -3,9 +3,10 @@
 //! Contract: a [`Matching`] is symmetric (`eq_to_var[e] == Some(v)` exactly when
 //! `var_to_eq[v] == Some(e)`) and only pairs an equation with a variable it contains.
 //! [`maximum_matching`] is Hopcroft–Karp with explicit stacks, `O(E √V)`, no recursion.
-//! The crate-internal [`PathSearch`] grows one augmenting path at a time from a given node, the
-//! step Pantelides' algorithm and the dummy-derivative rank test are built on; it records
-//! which nodes it visited, so clearing costs only what was touched.
+//! The crate-internal `extend_to_maximum` runs the same from a warm start (Pantelides' rounds).
+//! The crate-internal [`PathSearch`] grows one augmenting path at a time from a given node (the
+//! dummy-derivative rank test, and textbook Pantelides in the tests); it records which nodes it
+//! visited, so clearing costs only what was touched.
 
 use super::errors::StructuralError;
 use super::graph::{BipartiteGraph, EqIdx, VarIdx};
