@@ -1,0 +1,620 @@
+//! Simulation tests of the standard library (`stdlib/*.hmc`) and of the models in `models/`.
+//!
+//! Contract: each test runs `hmcc simulate` on one model of `tests/components/` (or `models/`)
+//! as a child process, reads the CSV it writes into a fresh temporary directory, and compares
+//! the trajectories with the closed-form result stated in the model's header comment, within
+//! a tolerance stated next to each check. The expected values are computed here from the
+//! analytic formulas, never copied from a simulation.
+
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// Trajectories read back from a result CSV.
+struct Trace {
+    /// Column names from the header (first column `time`).
+    names: Vec<String>,
+    /// Rows of values; rows with equal time appear at events (before, after).
+    rows: Vec<Vec<f64>>,
+}
+
+impl Trace {
+    /// Index of column `name`; panics with the list of columns if it is missing.
+    fn col(&self, name: &str) -> usize {
+        self.names
+            .iter()
+            .position(|n| n == name)
+            .unwrap_or_else(|| {
+                panic!(
+                    "no column `{name}` in the result; columns: {:?}",
+                    self.names
+                )
+            })
+    }
+
+    /// Value of `name` at time `t`, linearly interpolated between output points; at an event
+    /// time the value after the event.
+    fn at(&self, name: &str, t: f64) -> f64 {
+        let c = self.col(name);
+        let first = &self.rows[0];
+        let last = &self.rows[self.rows.len() - 1];
+        assert!(
+            t >= first[0] - 1e-12 && t <= last[0] + 1e-12,
+            "time {t} outside the result [{}, {}]",
+            first[0],
+            last[0]
+        );
+        let k = self.rows.partition_point(|r| r[0] <= t + 1e-12);
+        if k == 0 {
+            return first[c];
+        }
+        let before = &self.rows[k - 1];
+        if (before[0] - t).abs() <= 1e-12 || k == self.rows.len() {
+            return before[c];
+        }
+        let after = &self.rows[k];
+        before[c] + (after[c] - before[c]) * (t - before[0]) / (after[0] - before[0])
+    }
+
+    /// Value of `name` at the end of the run.
+    fn last(&self, name: &str) -> f64 {
+        self.rows[self.rows.len() - 1][self.col(name)]
+    }
+
+    /// Time of the last output row.
+    fn end_time(&self) -> f64 {
+        self.rows[self.rows.len() - 1][0]
+    }
+
+    /// First time at which `pred` holds for the value of `name`.
+    fn first_time(&self, name: &str, pred: impl Fn(f64) -> bool) -> Option<f64> {
+        let c = self.col(name);
+        self.rows.iter().find(|r| pred(r[c])).map(|r| r[0])
+    }
+}
+
+/// Path of a file of this package.
+fn package_file(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// A fresh temporary directory for one test.
+fn scratch_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hmcc-components-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create a temporary directory");
+    dir
+}
+
+/// Runs `hmcc simulate` on `model` (relative to the package root) with the given `--set`
+/// values and extra arguments, and reads the CSV result.
+fn simulate(model: &str, sets: &[(&str, f64)], extra: &[&str]) -> Trace {
+    let tag: String = model
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    let tag = format!(
+        "{tag}{}",
+        sets.iter()
+            .map(|(n, v)| format!("_{n}{v}"))
+            .collect::<String>()
+    );
+    let dir = scratch_dir(&tag);
+    let csv = dir.join("result.csv");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_hmcc"));
+    cmd.arg("simulate")
+        .arg(package_file(model))
+        .arg("-o")
+        .arg(&csv);
+    for (name, value) in sets {
+        cmd.arg("--set").arg(format!("{name}={value}"));
+    }
+    cmd.args(extra);
+    let out = cmd.output().expect("run hmcc");
+    assert!(
+        out.status.success(),
+        "hmcc simulate {model} failed ({}):\n{}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).expect("read the result CSV");
+    let _ = std::fs::remove_dir_all(&dir);
+    parse_csv(&text)
+}
+
+/// Parses the CSV written by `hmcc simulate` (quoted header, numeric rows).
+fn parse_csv(text: &str) -> Trace {
+    let mut lines = text.lines();
+    let header = lines.next().expect("CSV header");
+    let names: Vec<String> = header
+        .split(',')
+        .map(|s| s.trim().trim_matches('"').to_string())
+        .collect();
+    let rows: Vec<Vec<f64>> = lines
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            l.split(',')
+                .map(|s| match s.trim() {
+                    "true" => 1.0,
+                    "false" => 0.0,
+                    v => v
+                        .parse::<f64>()
+                        .unwrap_or_else(|_| panic!("not a number in the CSV: `{v}`")),
+                })
+                .collect()
+        })
+        .collect();
+    assert_eq!(
+        names.first().map(String::as_str),
+        Some("time"),
+        "first column must be time"
+    );
+    assert!(!rows.is_empty(), "the result has no rows");
+    Trace { names, rows }
+}
+
+/// Asserts |actual - expected| <= tol.
+#[track_caller]
+fn assert_close(what: &str, actual: f64, expected: f64, tol: f64) {
+    assert!(
+        (actual - expected).abs() <= tol,
+        "{what}: got {actual}, expected {expected} (tolerance {tol}, error {:e})",
+        (actual - expected).abs()
+    );
+}
+
+#[test]
+fn inertia_accelerated_by_constant_torque() {
+    let r = simulate("tests/components/inertia_torque.hmc", &[], &[]);
+    for t in [0.5, 1.0, 2.0] {
+        // w = 1 + 2t, phi = t + t^2 (tolerance: solver rtol 1e-8 on an exact polynomial)
+        assert_close("inertia.w", r.at("inertia.w", t), 1.0 + 2.0 * t, 1e-6);
+        assert_close("inertia.phi", r.at("inertia.phi", t), t + t * t, 1e-6);
+        assert_close("inertia.a", r.at("inertia.a", t), 2.0, 1e-6);
+    }
+}
+
+#[test]
+fn spring_damper_free_oscillation() {
+    let r = simulate("tests/components/spring_damper.hmc", &[], &[]);
+    let wd = 99f64.sqrt();
+    for t in [0.25, 0.5, 1.0, 1.7, 2.5] {
+        let phi = 0.1 * (-t).exp() * ((wd * t).cos() + (wd * t).sin() / wd);
+        let w = -0.1 * (-t).exp() * (100.0 / wd) * (wd * t).sin();
+        // amplitude 0.1 rad and 1 rad/s; 1e-5 absolute is 1e-4 relative
+        assert_close("inertia.phi", r.at("inertia.phi", t), phi, 1e-5);
+        assert_close("inertia.w", r.at("inertia.w", t), w, 1e-4);
+        assert_close(
+            "springDamper.phi_rel",
+            r.at("springDamper.phi_rel", t),
+            phi,
+            1e-5,
+        );
+    }
+}
+
+#[test]
+fn ideal_gear_ratio_and_torques() {
+    let r = simulate("tests/components/ideal_gear.hmc", &[], &[]);
+    for t in [0.5, 1.0, 2.0] {
+        assert_close("J1.w", r.at("J1.w", t), t, 1e-6);
+        assert_close("J2.w", r.at("J2.w", t), t / 3.0, 1e-6);
+        assert_close("speedSensor.w", r.at("speedSensor.w", t), t / 3.0, 1e-6);
+        assert_close("torqueSensor.tau", r.at("torqueSensor.tau", t), 3.0, 1e-6);
+        assert_close("powerSensor.power", r.at("powerSensor.power", t), t, 1e-6);
+    }
+}
+
+#[test]
+fn planetary_willis_equation_and_torque_split() {
+    let r = simulate("tests/components/planetary.hmc", &[], &[]);
+    for t in [0.0, 0.5, 1.0] {
+        // (1 + 4) w_c = 100 + 4*0
+        assert_close("carrier.w", r.at("carrier.w", t), 20.0, 1e-6);
+        // sun torque = carrier torque/(1 + k)
+        assert_close("sunTorque.tau", r.at("sunTorque.tau", t), 2.0, 1e-6);
+        // ring reaction k*2 = 8 N.m taken by the housing
+        assert_close(
+            "ringFixed.flange.tau",
+            r.at("ringFixed.flange.tau", t),
+            -8.0,
+            1e-6,
+        );
+    }
+}
+
+#[test]
+fn clutch_locks_up_when_speeds_meet() {
+    let r = simulate("tests/components/clutch_lockup.hmc", &[], &[]);
+    assert_close("J1.w(0.5)", r.at("J1.w", 0.5), 7.5, 1e-6);
+    assert_close("J2.w(0.5)", r.at("J2.w", 0.5), 2.5, 1e-6);
+    assert_close("clutch.mode(0.5)", r.at("clutch.mode", 0.5), -1.0, 0.0);
+    for t in [1.2, 2.0] {
+        assert_close("J1.w", r.at("J1.w", t), 5.0, 1e-6);
+        assert_close("J2.w", r.at("J2.w", t), 5.0, 1e-6);
+        assert_close("clutch.mode", r.at("clutch.mode", t), 0.0, 0.0);
+        assert_close("clutch.locked", r.at("clutch.locked", t), 1.0, 0.0);
+        assert_close("clutch.tau", r.at("clutch.tau", t), 0.0, 1e-6);
+    }
+    // lock-up at t = 1 s (output every 1 ms)
+    let t_lock = r
+        .first_time("clutch.mode", |m| m == 0.0)
+        .expect("the clutch locks");
+    assert_close("lock-up time", t_lock, 1.0, 1.5e-3);
+}
+
+#[test]
+fn brake_stops_inertia() {
+    let r = simulate("tests/components/brake.hmc", &[], &[]);
+    assert_close("w(1)", r.at("inertia.w", 1.0), 5.0, 1e-6);
+    assert_close("brake.tau(1)", r.at("brake.tau", 1.0), 10.0, 1e-6);
+    assert_close("w(2.5)", r.at("inertia.w", 2.5), 0.0, 1e-6);
+    assert_close("phi(3)", r.at("inertia.phi", 3.0), 10.0, 1e-5);
+    assert_close("brake.mode(3)", r.last("brake.mode"), 0.0, 0.0);
+    let t_stop = r
+        .first_time("brake.mode", |m| m == 0.0)
+        .expect("the brake sticks");
+    assert_close("stop time", t_stop, 2.0, 1.5e-3);
+}
+
+#[test]
+fn one_way_clutch_drives_then_overruns() {
+    let r = simulate("tests/components/one_way_clutch.hmc", &[], &[]);
+    // locked while driving: w1 = w2 = t
+    for t in [0.3, 0.9] {
+        assert_close("J1.w", r.at("J1.w", t), t, 1e-6);
+        assert_close("J2.w", r.at("J2.w", t), t, 1e-6);
+    }
+    // free wheeling after the torque reversal
+    for t in [1.5, 2.0] {
+        assert_close("J1.w", r.at("J1.w", t), 1.0 - 2.0 * (t - 1.0), 1e-5);
+        assert_close("J2.w", r.at("J2.w", t), 1.0, 1e-5);
+    }
+}
+
+#[test]
+fn signal_sources_match_closed_forms() {
+    let r = simulate("tests/components/signal_sources.hmc", &[], &[]);
+    assert_close("step(0.25)", r.at("step.y", 0.25), 1.0, 1e-12);
+    assert_close("step(1)", r.at("step.y", 1.0), 3.0, 1e-12);
+    assert_close("ramp(0.1)", r.at("ramp.y", 0.1), 0.5, 1e-12);
+    assert_close("ramp(0.5)", r.at("ramp.y", 0.5), 2.0, 1e-9);
+    assert_close("ramp(1.5)", r.at("ramp.y", 1.5), 3.5, 1e-12);
+    assert_close("sine(0.05)", r.at("sine.y", 0.05), 0.1, 1e-12);
+    for t in [0.4, 1.0, 2.2] {
+        let y = 0.1 + 2.0 * (2.0 * PI * 1.5 * (t - 0.1) + 0.3).sin();
+        assert_close("sine", r.at("sine.y", t), y, 1e-9);
+    }
+    assert_close("table(0.2)", r.at("table.y", 0.2), -1.0, 1e-12);
+    assert_close("table(1)", r.at("table.y", 1.0), 0.0, 1e-9);
+    assert_close("table(2)", r.at("table.y", 2.0), 0.5, 1e-9);
+    assert_close("table(3)", r.at("table.y", 3.0), -0.5, 1e-9);
+    for (t, y) in [
+        (0.05, 0.0),
+        (0.15, 2.0),
+        (0.25, 0.0),
+        (0.55, 2.0),
+        (0.65, 0.0),
+        (2.95, 2.0),
+    ] {
+        assert_close(&format!("pulse({t})"), r.at("pulse.y", t), y, 1e-12);
+    }
+    assert_close("constant", r.last("constantSource.y"), 4.5, 0.0);
+}
+
+#[test]
+fn motion_sources_match_closed_forms() {
+    let r = simulate("tests/components/motion_sources.hmc", &[], &[]);
+    for t in [0.3, 1.25, 2.0] {
+        let s = 2.0 * PI * t;
+        assert_close(
+            "J1.phi",
+            r.at("J1.phi", t),
+            (1.0 - s.cos()) / (2.0 * PI),
+            1e-6,
+        );
+        assert_close("J1.w", r.at("J1.w", t), s.sin(), 1e-6);
+        assert_close("tau1.tau", r.at("tau1.tau", t), 4.0 * PI * s.cos(), 1e-5);
+    }
+    assert_close("J3.w(0.4)", r.at("J3.w", 0.4), 0.0, 1e-9);
+    for t in [0.6, 0.7, 1.5] {
+        let w = 3.0 * (1.0 - (-4.0 * PI * (t - 0.5)).exp());
+        assert_close("J3.w", r.at("J3.w", t), w, 1e-5);
+    }
+    for t in [0.5, 1.0, 2.0] {
+        assert_close("J2.w", r.at("J2.w", t), 10.0 / (1.0 + 10.0 * t), 1e-6);
+    }
+    for t in [0.5, 1.5] {
+        assert_close("J4.phi", r.at("J4.phi", t), 0.5 * t * t, 1e-6);
+        assert_close("tau4.tau", r.at("tau4.tau", t), 1.0, 1e-6);
+    }
+}
+
+#[test]
+fn continuous_and_math_blocks_step_responses() {
+    let r = simulate("tests/components/continuous_blocks.hmc", &[], &[]);
+    for name in ["firstOrder.y", "pi.y", "integrator.y"] {
+        assert_close(name, r.at(name, 0.1), 0.0, 1e-12);
+    }
+    for t in [0.45, 0.7, 1.2, 2.0] {
+        let s = t - 0.2;
+        let fo = 2.0 * (1.0 - (-s / 0.5).exp());
+        let pi_y = 2.0 + 4.0 * s;
+        let int_y = 3.0 * s;
+        assert_close("firstOrder.y", r.at("firstOrder.y", t), fo, 1e-6);
+        assert_close("pi.y", r.at("pi.y", t), pi_y, 1e-6);
+        assert_close("integrator.y", r.at("integrator.y", t), int_y, 1e-6);
+        assert_close("gain.y", r.at("gain.y", t), -1.5, 1e-12);
+        assert_close("add.y", r.at("add.y", t), 1.0 - 2.0 * fo, 1e-6);
+        assert_close("feedback.y", r.at("feedback.y", t), 1.0 - int_y, 1e-6);
+        assert_close("product.y", r.at("product.y", t), pi_y, 1e-6);
+        assert_close("minimum.y", r.at("minimum.y", t), fo.min(int_y), 1e-6);
+        assert_close("maximum.y", r.at("maximum.y", t), fo.max(int_y), 1e-6);
+        assert_close(
+            "limiter.y",
+            r.at("limiter.y", t),
+            pi_y.clamp(-1.0, 1.0),
+            1e-6,
+        );
+    }
+}
+
+#[test]
+fn tables_interpolate_and_extrapolate() {
+    let r = simulate("tests/components/tables.hmc", &[], &[]);
+    let col2 = |u: f64| if u <= 1.0 { 2.0 * u } else { 2.0 + (u - 1.0) };
+    let col3 = |u: f64| if u <= 1.0 { 5.0 } else { 5.0 - 2.0 * (u - 1.0) };
+    let f2 = |u1: f64| 1.5 * u1.min(2.0) + 5.0;
+    for t in [0.5, 1.0, 2.0, 3.0, 3.5, 4.0] {
+        assert_close("table1.y", r.at("table1.y", t), col2(t), 1e-9);
+        assert_close("table3.y", r.at("table3.y", t), col3(t), 1e-9);
+        assert_close("table2.y", r.at("table2.y", t), f2(t), 1e-9);
+    }
+}
+
+#[test]
+fn pump_and_motor_flow_and_torque_balance() {
+    let r = simulate("tests/components/pump_motor.hmc", &[], &[]);
+    let (vmax, vm, e, w_p, t_load, k) = (1e-4, 1e-4, 0.5, 100.0, 10.0, 1e-10);
+    let dm = vm / (2.0 * PI);
+    let dp = t_load / dm;
+    let w_m = (e * vmax / (2.0 * PI) * w_p - k * dp) / dm;
+    let tau_p = e * vmax / (2.0 * PI) * dp;
+    // steady state after ~50 hydraulic time constants
+    assert_close("line.p", r.last("line.p"), dp, 1e-6 * dp);
+    assert_close("J.w", r.last("J.w"), w_m, 1e-6 * w_m);
+    assert_close(
+        "pumpTorque.tau",
+        r.last("pumpTorque.tau"),
+        tau_p,
+        1e-6 * tau_p,
+    );
+    assert_close("motor.tau", r.last("motor.tau"), t_load, 1e-6 * t_load);
+}
+
+#[test]
+fn volume_pressure_rise_and_relief_limit() {
+    let r = simulate("tests/components/volume_relief.hmc", &[], &[]);
+    let (q, c) = (1e-5, 1e-3 / 1e9);
+    for t in [0.1, 0.3, 0.45] {
+        assert_close("volume.p", r.at("volume.p", t), q / c * t, 1e-6 * q / c * t);
+    }
+    let p_end = 5e6 + q / 1e-10 + 1e5 / 2.0;
+    assert_close("volume.p(end)", r.last("volume.p"), p_end, 1e-6 * p_end);
+}
+
+#[test]
+fn engine_governor_holds_set_speed_under_load() {
+    let r = simulate("tests/components/engine_steady.hmc", &[], &[]);
+    // map point (alpha 0.4, 1000 r/min) = 189 N.m; integral action removes the speed error
+    assert_close("engine.n", r.last("engine.n"), 1000.0, 0.05);
+    assert_close("engine.tau_e", r.last("engine.tau_e"), 189.0, 0.05);
+    assert_close("engine.alpha", r.last("engine.alpha"), 0.4, 1e-4);
+    assert_close(
+        "engine.power",
+        r.last("engine.power"),
+        189.0 * 1000.0 * PI / 30.0,
+        10.0,
+    );
+}
+
+#[test]
+fn wet_clutch_fill_rise_and_dump_timing() {
+    let r = simulate("tests/components/wet_clutch_fill.hmc", &[], &[]);
+    let (a, s, q, f0, ks, p_main) = (0.0106, 1.2e-3, 5.0 / 60000.0, 1500.0, 1e5, 3.5e6);
+    let (tau_fill, tau_p, tau_r, cgeo, mu_d, c_v) = (0.02, 0.10, 0.05, 6.0 * 0.073, 0.10, 0.02);
+    let t_fill = a * s / q;
+    let f_spring = f0 + ks * s;
+    let p_touch = f_spring / a;
+    let t1 = 0.5 + t_fill;
+    let p1 = p_touch * (1.0 - (-t_fill / tau_fill).exp());
+    let p_rise = |t: f64| p_main - (p_main - p1) * (-(t - t1) / tau_p).exp();
+    // fill: pressure towards the touch pressure, no clamp force
+    for t in [0.55, 0.6, 0.64] {
+        assert_close(
+            "clutch.p (fill)",
+            r.at("clutch.p", t),
+            p_touch * (1.0 - (-(t - 0.5) / tau_fill).exp()),
+            1e-3 * p_touch,
+        );
+        assert_close("clutch.F_n (fill)", r.at("clutch.F_n", t), 0.0, 1e-9);
+    }
+    // rise after the fill
+    for t in [0.7, 1.0, 1.45] {
+        let p = p_rise(t);
+        assert_close("clutch.p (rise)", r.at("clutch.p", t), p, 1e-4 * p_main);
+        let f_n = p * a - f_spring;
+        assert_close(
+            "clutch.F_n (rise)",
+            r.at("clutch.F_n", t),
+            f_n,
+            1e-4 * p_main * a,
+        );
+        let w_rel = r.at("clutch.w_rel", t);
+        assert!(w_rel < 0.0, "the pack slides backward at t = {t}");
+        let tau = -(mu_d * cgeo * f_n) + c_v * w_rel;
+        assert_close(
+            "clutch.tau (rise)",
+            r.at("clutch.tau", t),
+            tau,
+            2e-4 * mu_d * cgeo * p_main * a,
+        );
+    }
+    // clamp force appears at the end of the fill (output every 0.5 ms)
+    let t_touch = r
+        .first_time("clutch.F_n", |f| f > 0.0)
+        .expect("the clutch engages");
+    assert_close("end of fill", t_touch, t1, 1.5e-3);
+    // dump after the command is removed at 1.5 s
+    let p_off = p_rise(1.5);
+    for t in [1.52, 1.6] {
+        assert_close(
+            "clutch.p (dump)",
+            r.at("clutch.p", t),
+            p_off * (-(t - 1.5) / tau_r).exp(),
+            1e-4 * p_main,
+        );
+    }
+    let t_open = 1.5 + tau_r * (p_off / p_touch).ln();
+    assert_close(
+        "clutch.mode before the command",
+        r.at("clutch.mode", 0.3),
+        2.0,
+        0.0,
+    );
+    assert_close(
+        "F_n after release",
+        r.at("clutch.F_n", t_open + 0.01),
+        0.0,
+        1e-9,
+    );
+    assert!(
+        r.at("clutch.F_n", t_open - 0.01) > 0.0,
+        "clamp force remains until p falls below p_touch"
+    );
+}
+
+#[test]
+fn vehicle_load_steady_torque_and_speed() {
+    let r = simulate("tests/components/vehicle_load.hmc", &[], &[]);
+    let t_shaft = 100.0 * (10.0f64 / 0.5).tanh();
+    assert_close(
+        "torqueSensor.tau",
+        r.last("torqueSensor.tau"),
+        t_shaft,
+        1e-2,
+    );
+    assert_close(
+        "vehicle.tau_shaft",
+        r.last("vehicle.tau_shaft"),
+        t_shaft,
+        1e-2,
+    );
+    assert_close(
+        "vehicle.shaft.phi_rel",
+        r.last("vehicle.shaft.phi_rel"),
+        -t_shaft / 1500.0,
+        1e-5,
+    );
+    assert_close("vehicle.v", r.last("vehicle.v"), 10.0 * 0.85 / 29.0, 1e-6);
+}
+
+#[test]
+fn coupled_clutches_matches_reference() {
+    let r = simulate("models/coupled_clutches.hmc", &[], &[]);
+    assert_close("end time", r.end_time(), 1.5, 1e-12);
+    // SUMMARY.md §4, exact solution; the tools agree to 3e-5
+    assert_close("J1.w(1.5)", r.last("J1.w"), 3.247058, 2e-4);
+    for j in ["J2.w", "J3.w", "J4.w"] {
+        assert_close(j, r.last(j), 2.463187, 2e-4);
+    }
+    assert_close("J1.w(0.4)", r.at("J1.w", 0.4), 6.166326, 2e-4);
+    assert_close("J2.w(0.4)", r.at("J2.w", 0.4), 3.833674, 2e-4);
+    assert_close("J2.w(0.9)", r.at("J2.w", 0.9), 3.540060, 2e-4);
+    // mode sequence (clutch1, clutch2, clutch3) between the events
+    let modes = [
+        (0.2, [-1.0, 2.0, 2.0]),
+        (0.5, [-1.0, -1.0, 2.0]),
+        (0.75, [-1.0, 0.0, 2.0]),
+        (0.81, [0.0, 0.0, 2.0]),
+        (0.86, [-1.0, 0.0, 2.0]),
+        (0.903, [-1.0, 0.0, -1.0]),
+        (0.95, [0.0, 0.0, -1.0]),
+        (1.07, [-1.0, 0.0, -1.0]),
+        (1.2, [-1.0, 0.0, 0.0]),
+        (1.4, [2.0, 0.0, 0.0]),
+    ];
+    for (t, m) in modes {
+        for (i, expected) in m.iter().enumerate() {
+            let name = format!("clutch{}.mode", i + 1);
+            assert_close(&format!("{name}({t})"), r.at(&name, t), *expected, 0.0);
+        }
+    }
+}
+
+#[test]
+fn h_mode_steady_ratio_follows_eq4() {
+    for e in [0.025, 0.05, 0.1] {
+        let r = simulate("models/h_mode.hmc", &[("e", e)], &[]);
+        // Eq. (4) with Table 1: n_o/n_e = e/(i5*i7) = 2.8 e
+        let expected = e / (1.0 * 5.0 / 14.0);
+        assert_close(
+            &format!("ratio(e={e})"),
+            r.last("ratio"),
+            expected,
+            1e-4 * expected,
+        );
+        assert_close("engine.n", r.last("engine.n"), 1000.0, 0.5);
+    }
+}
+
+#[test]
+fn hm1_mode_steady_ratio_follows_eq5() {
+    for e in [0.1, 0.4, 1.0] {
+        let r = simulate("models/hm1_mode.hmc", &[("e", e)], &[]);
+        // Eq. (5) with Table 1: (1 + k1) e/(i5 i6 + k1 e) = 3.5 e/(1 + 2.5 e)
+        let expected = 3.5 * e / (1.0 + 2.5 * e);
+        assert_close(
+            &format!("ratio(e={e})"),
+            r.last("ratio"),
+            expected,
+            1e-4 * expected,
+        );
+        assert_close("engine.n", r.last("engine.n"), 1000.0, 0.5);
+    }
+}
+
+#[test]
+fn h_and_hm1_ratios_meet_at_the_switch_point() {
+    let h = simulate("models/h_mode.hmc", &[("e", 0.1)], &[]);
+    let hm1 = simulate("models/hm1_mode.hmc", &[("e", 0.1)], &[]);
+    assert_close("H ratio at e = 0.1", h.last("ratio"), 0.28, 1e-4 * 0.28);
+    assert_close("HM1 ratio at e = 0.1", hm1.last("ratio"), 0.28, 1e-4 * 0.28);
+}
+
+#[test]
+fn hm1_switch_goes_from_h_to_hm1() {
+    let r = simulate("models/hm1_switch.hmc", &[], &[]);
+    assert_close("end time", r.end_time(), 25.0, 1e-9);
+    // steady H mode before the switch: C1, C5 locked, C2, C4 open, n_o/n_e = 2.8*0.1
+    assert_close("ratio(19)", r.at("ratio", 19.0), 0.28, 1e-3 * 0.28);
+    for (c, m) in [("C1", 0.0), ("C5", 0.0), ("C2", 2.0), ("C4", 2.0)] {
+        assert_close(
+            &format!("{c}.mode(19)"),
+            r.at(&format!("{c}.mode"), 19.0),
+            m,
+            0.0,
+        );
+    }
+    // steady HM1 mode at the end: C2, C4 locked, C1, C5 open, n_o/n_e = 3.5*0.1/(1 + 0.25)
+    assert_close("ratio(25)", r.last("ratio"), 0.28, 5e-3 * 0.28);
+    for (c, m) in [("C1", 2.0), ("C5", 2.0), ("C2", 0.0), ("C4", 0.0)] {
+        assert_close(
+            &format!("{c}.mode(25)"),
+            r.last(&format!("{c}.mode")),
+            m,
+            0.0,
+        );
+    }
+}
