@@ -16,8 +16,8 @@
 //! against the one-at-a-time algorithm), but the cost is near-linear per round instead of one
 //! long path search per equation, and the number of rounds is the index of the system.
 //!
-//! Before starting, the system is checked for structural nonsingularity with each derivative
-//! chain merged into one variable: an equation set that no assignment of chains can satisfy is
+//! Before the first differentiation, the system is checked for structural nonsingularity with
+//! each derivative chain merged into one variable: an equation set that no assignment of chains can satisfy is
 //! reported as `OverDetermined` (or `Singular`), since differentiating would never end.
 //! Under-determined parts are left to the caller's final balance check.
 
@@ -39,7 +39,6 @@ pub fn pantelides(
     max_iters: usize,
 ) -> Result<Matching, StructuralError> {
     s.validate()?;
-    check_merged_chains(s)?;
 
     let mut matchable = s.highest_derivative_vars();
     let mut m = Matching::new(s.n_eqs(), s.n_vars());
@@ -53,6 +52,10 @@ pub fn pantelides(
         let Some(&first) = unassigned.first() else {
             return Ok(m);
         };
+        if rounds == 0 {
+            // Only a system that needs differentiating can fail to terminate.
+            check_merged_chains(s)?;
+        }
         if rounds == max_iters {
             let (_, eq_root) = orders_and_roots(&s.diff_to_eq());
             return Err(StructuralError::IndexTooHigh {
