@@ -408,8 +408,9 @@ fn volume_pressure_rise_and_relief_limit() {
 fn engine_governor_holds_set_speed_under_load() {
     let r = simulate("tests/components/engine_steady.hmc", &[], &[]);
     // map point (alpha 0.4, 1000 r/min) = 189 N.m; integral action removes the speed error
-    assert_close("engine.n", r.last("engine.n"), 1000.0, 0.05);
-    assert_close("engine.tau_e", r.last("engine.tau_e"), 189.0, 0.05);
+    // except for the 0.04 r/min offset of the smooth limits (see the model's header)
+    assert_close("engine.n", r.last("engine.n"), 1000.0, 0.1);
+    assert_close("engine.tau_e", r.last("engine.tau_e"), 189.0, 0.01);
     assert_close("engine.alpha", r.last("engine.alpha"), 0.4, 1e-4);
     assert_close(
         "engine.power",
