@@ -64,6 +64,9 @@ fn ok_fixtures_parse() {
             text.len(),
             "{name}: file span covers the text"
         );
+        if let Err(e) = common::check_spans(&file, &text) {
+            panic!("{name}: spans do not match the text:\n{e}");
+        }
         insta::assert_snapshot!(format!("ok@{name}"), common::dump_file(&file));
     }
 }
@@ -107,20 +110,56 @@ fn twenty_thousand_parentheses_are_rejected_at_the_201st() {
     assert!(rendered.starts_with("deep_parens.hmc:4:"), "{rendered}");
 }
 
+/// Runs `f` on a thread with the 8 MiB stack of a program's main thread: unoptimised pest
+/// code needs more than the 2 MiB of a test thread for 200 levels (with less it fails
+/// cleanly with E0102, see `small_stacks_fail_cleanly`).
+fn with_main_stack(f: impl FnOnce() + Send + 'static) {
+    std::thread::Builder::new()
+        .stack_size(8 << 20)
+        .spawn(f)
+        .expect("spawn")
+        .join()
+        .expect("no panic");
+}
+
 #[test]
 fn nesting_at_the_limit_parses() {
-    // 199 parentheses inside the 1 of `f(...)`: exactly 200 bracket levels.
-    let n = 199;
-    let text = model_with_rhs(&format!("f({}x{})", "(".repeat(n), ")".repeat(n)));
-    let file = parse(hmcc_lang::SourceId(0), &text).expect("200 levels are allowed");
-    assert_eq!(file.classes.len(), 1);
-    let text = model_with_rhs(&format!("f({}x{})", "(".repeat(n + 1), ")".repeat(n + 1)));
-    assert_eq!(
-        parse(hmcc_lang::SourceId(0), &text)
-            .expect_err("201 levels")
-            .code,
-        "E0102"
-    );
+    with_main_stack(|| {
+        // 199 brackets inside the one of `f(...)`: exactly 200 levels, of each kind.
+        let n = 199;
+        for (open, close) in [
+            ("(", ")"),
+            ("f(", ")"),
+            ("{", "}"),
+            ("a[", "]"),
+            ("-(", ")"),
+        ] {
+            let rhs = format!("f({}x{})", open.repeat(n), close.repeat(n));
+            let file = parse(hmcc_lang::SourceId(0), &model_with_rhs(&rhs));
+            assert!(file.is_ok(), "{open}: {:?}", file.err());
+            let rhs = format!("f({}x{})", open.repeat(n + 1), close.repeat(n + 1));
+            let err = parse(hmcc_lang::SourceId(0), &model_with_rhs(&rhs)).expect_err("201 levels");
+            assert_eq!(err.code, "E0102");
+        }
+    });
+}
+
+#[test]
+fn small_stacks_fail_cleanly() {
+    // On a 256 KiB stack, 200 levels do not fit: the parser must say so instead of crashing.
+    let rhs = format!("f({}1{})", "a[".repeat(199), "]".repeat(199));
+    let text = model_with_rhs(&rhs);
+    let result = std::thread::Builder::new()
+        .stack_size(256 << 10)
+        .spawn(move || {
+            parse(hmcc_lang::SourceId(0), &text)
+                .map(|_| ())
+                .map_err(|e| e.code)
+        })
+        .expect("spawn")
+        .join()
+        .expect("no crash");
+    assert_eq!(result, Err("E0102"));
 }
 
 #[test]
@@ -231,8 +270,13 @@ fn repository_models_and_library_parse() {
             let text = std::fs::read_to_string(&p).expect("readable");
             let mut sources = SourceMap::new();
             let id = sources.add(p.display().to_string(), text.as_str());
-            if let Err(e) = parse(id, &text) {
-                panic!("{}", render(&sources, &[e.to_diagnostic(id)]));
+            match parse(id, &text) {
+                Ok(file) => {
+                    if let Err(e) = common::check_spans(&file, &text) {
+                        panic!("{}: spans do not match the text:\n{e}", p.display());
+                    }
+                }
+                Err(e) => panic!("{}", render(&sources, &[e.to_diagnostic(id)])),
             }
         }
     }

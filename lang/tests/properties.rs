@@ -11,7 +11,12 @@ use proptest::prelude::*;
 /// Parses `text`; on error checks the span and that the diagnostic renders.
 fn check_no_panic(text: &str) {
     match parse(SourceId(0), text) {
-        Ok(file) => assert!(file.span.end as usize <= text.len()),
+        Ok(file) => {
+            assert_eq!(file.span.end as usize, text.len());
+            if let Err(e) = common::check_spans(&file, text) {
+                panic!("spans do not match the text:\n{e}");
+            }
+        }
         Err(e) => {
             let (s, t) = (e.span.start as usize, e.span.end as usize);
             assert!(

@@ -391,3 +391,261 @@ pub fn binop(op: BinaryOp) -> &'static str {
         BinaryOp::Ne => "<>",
     }
 }
+
+/// Checks spans against the text: every identifier's span holds its name, every name's span
+/// holds the dotted name, every description starts with a quote, and every expression span
+/// lies inside the span of the equation or declaration holding it.
+pub fn check_spans(f: &File, text: &str) -> Result<(), String> {
+    let mut c = SpanCheck {
+        text,
+        errors: vec![],
+    };
+    for class in &f.classes {
+        c.class(class);
+    }
+    match c.errors.is_empty() {
+        true => Ok(()),
+        false => Err(c.errors.join("\n")),
+    }
+}
+
+struct SpanCheck<'t> {
+    text: &'t str,
+    errors: Vec<String>,
+}
+
+impl SpanCheck<'_> {
+    fn at(&self, s: hmcc_lang::Span) -> &str {
+        self.text
+            .get(s.start as usize..s.end as usize)
+            .unwrap_or("<out of range>")
+    }
+
+    fn ident(&mut self, i: &Ident) {
+        if self.at(i.span) != i.name {
+            self.errors.push(format!(
+                "ident `{}` has span text `{}`",
+                i.name,
+                self.at(i.span)
+            ));
+        }
+    }
+
+    fn name(&mut self, n: &Name) {
+        let compact: String = self
+            .at(n.span)
+            .chars()
+            .filter(|c| !c.is_whitespace())
+            .collect();
+        if compact != name(n) {
+            self.errors.push(format!(
+                "name `{}` has span text `{}`",
+                name(n),
+                self.at(n.span)
+            ));
+        }
+        for p in &n.parts {
+            self.ident(p);
+        }
+    }
+
+    fn desc(&mut self, d: &Option<StringLit>) {
+        if let Some(d) = d {
+            if !self.at(d.span).starts_with('"') {
+                self.errors
+                    .push(format!("description has span text `{}`", self.at(d.span)));
+            }
+        }
+    }
+
+    fn inside(&mut self, inner: hmcc_lang::Span, outer: hmcc_lang::Span, what: &str) {
+        if inner.start < outer.start || inner.end > outer.end || inner.start >= inner.end {
+            self.errors
+                .push(format!("{what} span {inner:?} not inside {outer:?}"));
+        }
+    }
+
+    fn class(&mut self, c: &ClassDef) {
+        self.ident(&c.name);
+        self.desc(&c.description);
+        match &c.body {
+            ClassBody::Short {
+                base, modification, ..
+            } => {
+                self.name(base);
+                if let Some(m) = modification {
+                    self.modification(m, c.span);
+                }
+            }
+            ClassBody::Parts {
+                elements,
+                equations,
+                end_name,
+                ..
+            } => {
+                self.ident(end_name);
+                for e in elements {
+                    self.inside(e.span, c.span, "element");
+                    match &e.kind {
+                        ElementKind::Class(k) => self.class(k),
+                        ElementKind::Extends(x) => {
+                            self.name(&x.base);
+                            if let Some(m) = &x.modification {
+                                self.modification(m, e.span);
+                            }
+                        }
+                        ElementKind::Import(Import::Qualified(n) | Import::Unqualified(n)) => {
+                            self.name(n)
+                        }
+                        ElementKind::Import(Import::Renamed(a, n)) => {
+                            self.ident(a);
+                            self.name(n);
+                        }
+                        ElementKind::Component(k) => {
+                            self.name(&k.type_name);
+                            self.ident(&k.name);
+                            self.desc(&k.description);
+                            if let Some(m) = &k.modification {
+                                self.modification(m, e.span);
+                            }
+                            if let Some(x) = &k.condition {
+                                self.expr(x, e.span);
+                            }
+                        }
+                    }
+                }
+                for s in equations {
+                    self.inside(s.span, c.span, "section");
+                    for q in &s.equations {
+                        self.equation(q, s.span);
+                    }
+                }
+            }
+        }
+    }
+
+    fn modification(&mut self, m: &Modification, outer: hmcc_lang::Span) {
+        self.inside(m.span, outer, "modification");
+        for a in &m.args {
+            self.inside(a.span, m.span, "argument");
+            self.name(&a.name);
+            self.desc(&a.description);
+            if let Some(inner) = &a.modification {
+                self.modification(inner, a.span);
+            }
+        }
+        if let Some(b) = &m.binding {
+            self.expr(b, m.span);
+        }
+    }
+
+    fn equation(&mut self, q: &Equation, outer: hmcc_lang::Span) {
+        self.inside(q.span, outer, "equation");
+        self.desc(&q.description);
+        match &q.kind {
+            EquationKind::Simple { lhs, rhs } => {
+                self.expr(lhs, q.span);
+                self.expr(rhs, q.span);
+            }
+            EquationKind::Connect { a, b } => {
+                self.cref(a, q.span);
+                self.cref(b, q.span);
+            }
+            EquationKind::Call { name, args } => {
+                self.cref(name, q.span);
+                for a in args {
+                    self.expr(&a.value, q.span);
+                }
+            }
+            EquationKind::If {
+                branches,
+                else_branch,
+            } => {
+                for (c, body) in branches {
+                    self.expr(c, q.span);
+                    for b in body {
+                        self.equation(b, q.span);
+                    }
+                }
+                for b in else_branch {
+                    self.equation(b, q.span);
+                }
+            }
+            EquationKind::When { branches } => {
+                for (c, body) in branches {
+                    self.expr(c, q.span);
+                    for b in body {
+                        self.equation(b, q.span);
+                    }
+                }
+            }
+            EquationKind::For { iterators, body } => {
+                for i in iterators {
+                    self.ident(&i.name);
+                    self.expr(&i.range, q.span);
+                }
+                for b in body {
+                    self.equation(b, q.span);
+                }
+            }
+        }
+    }
+
+    fn cref(&mut self, r: &ComponentRef, outer: hmcc_lang::Span) {
+        self.inside(r.span, outer, "reference");
+        for p in &r.parts {
+            self.ident(&p.ident);
+            for s in &p.subscripts {
+                if let Subscript::Expr(e) = s {
+                    self.expr(e, r.span);
+                }
+            }
+        }
+    }
+
+    fn expr(&mut self, e: &Expr, outer: hmcc_lang::Span) {
+        self.inside(e.span, outer, "expression");
+        let s = e.span;
+        match &e.kind {
+            ExprKind::Ref(r) => self.cref(r, s),
+            ExprKind::Call { func, args } => {
+                self.cref(func, s);
+                for a in args {
+                    if let Some(n) = &a.name {
+                        self.ident(n);
+                    }
+                    self.expr(&a.value, s);
+                }
+            }
+            ExprKind::Unary { operand, .. } => self.expr(operand, s),
+            ExprKind::Binary { lhs, rhs, .. } => {
+                self.expr(lhs, s);
+                self.expr(rhs, s);
+            }
+            ExprKind::If {
+                branches,
+                else_value,
+            } => {
+                for (c, v) in branches {
+                    self.expr(c, s);
+                    self.expr(v, s);
+                }
+                self.expr(else_value, s);
+            }
+            ExprKind::Array(items) => items.iter().for_each(|x| self.expr(x, s)),
+            ExprKind::Matrix(rows) => rows.iter().flatten().for_each(|x| self.expr(x, s)),
+            ExprKind::Range { start, step, stop } => {
+                self.expr(start, s);
+                if let Some(st) = step {
+                    self.expr(st, s);
+                }
+                self.expr(stop, s);
+            }
+            ExprKind::Integer(_)
+            | ExprKind::Real(_)
+            | ExprKind::Bool(_)
+            | ExprKind::String(_)
+            | ExprKind::End => {}
+        }
+    }
+}
