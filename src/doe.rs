@@ -1,0 +1,368 @@
+//! `hmcc doe`: run an orthogonal-array study through the simulator, or analyse given results.
+//!
+//! Contract: `hmcc doe STUDY.toml` reads the study (hmcc-study), simulates every array row ×
+//! repeat in parallel, each run compiled afresh with the factor values and the study's fixed
+//! parameters applied as `--set` modifiers, measures the responses, analyses them (range
+//! analysis, ANOVA, comprehensive optimum) and writes the report files (`report.md`,
+//! `runs.csv`, `analysis.csv`, `analysis.json`, `main_effects_*.svg`) to the output directory
+//! (default `<study name>_results/` in the current directory). `--confirm` simulates the
+//! comprehensive optimum once more and adds it to the report. `hmcc doe analyze DATA.csv
+//! --study STUDY.toml` analyses results measured elsewhere. A failed run does not stop the
+//! study: it is listed in the report and left out of the analysis.
+
+use crate::compile::{read_input, Session};
+use crate::error::CliError;
+use crate::simulate::{metrics, options, run_compiled, RunSettings};
+use hmcc_compiler::flatten::Override;
+use hmcc_runtime::metrics::ShiftQuality;
+use hmcc_runtime::result::SimResult;
+use hmcc_study::report::{markdown, paper_comparison, paper_reference, write_all};
+use hmcc_study::{
+    analyze as analyze_results, analyze_csv, execute, Analysis, Metric, Runner, Study,
+};
+use std::fmt::Write as _;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+/// Everything `hmcc doe STUDY.toml` was asked to do.
+#[derive(Debug, Clone)]
+pub struct DoeRequest {
+    /// The study file.
+    pub study: PathBuf,
+    /// `--confirm`: simulate the comprehensive optimum.
+    pub confirm: bool,
+    /// `--out`: report directory.
+    pub out: Option<PathBuf>,
+    /// `--dry-run`: list the runs only.
+    pub dry_run: bool,
+    /// `--jobs`: parallel simulations.
+    pub jobs: Option<usize>,
+}
+
+fn load_study(path: &Path) -> Result<Study, CliError> {
+    read_input(path)?;
+    Study::from_file(path).map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))
+}
+
+/// Simulates one run of a study: the model compiled with the run's parameters.
+struct ModelRunner<'a> {
+    session: &'a Session,
+    study: &'a Study,
+}
+
+impl ModelRunner<'_> {
+    fn settings(&self) -> RunSettings {
+        let s = &self.study.simulation;
+        RunSettings {
+            start_time: s.start_time,
+            stop_time: s.stop_time,
+            tolerance: s.rtol,
+            interval: s.output_interval,
+        }
+    }
+
+    /// Compiles and simulates with `params`; returns each response's value.
+    fn measure(&self, params: &[(String, f64)]) -> Result<Vec<(String, f64)>, String> {
+        let overrides: Vec<Override> = params
+            .iter()
+            .map(|(n, v)| Override {
+                name: n.clone(),
+                value: *v,
+            })
+            .collect();
+        let c = self
+            .session
+            .compile(&self.study.model, self.study.class.as_deref(), &overrides)
+            .map_err(|e| e.to_string())?;
+        let opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
+        let result = run_compiled(&c, &opts).map_err(|e| e.to_string())?;
+        let quality = metrics(&c.dae, &result);
+        self.study
+            .responses
+            .iter()
+            .map(|r| {
+                Ok((
+                    r.name.clone(),
+                    metric_value(&r.metric, &result, quality.as_ref())?,
+                ))
+            })
+            .collect()
+    }
+}
+
+impl Runner for ModelRunner<'_> {
+    fn run(
+        &self,
+        _run_index: usize,
+        params: &[(String, f64)],
+    ) -> Result<Vec<(String, f64)>, String> {
+        self.measure(params)
+    }
+}
+
+/// The value of one study metric on a simulation result.
+fn metric_value(
+    metric: &Metric,
+    result: &SimResult,
+    quality: Option<&Result<ShiftQuality, String>>,
+) -> Result<f64, String> {
+    let quality = || match quality {
+        Some(Ok(q)) => Ok(*q),
+        Some(Err(e)) => Err(format!("shift quality: {e}")),
+        None => Err(format!(
+            "metric {metric} needs a __hmc(shiftQuality(...)) annotation on the model"
+        )),
+    };
+    let series = |v: &str| {
+        result
+            .series(v)
+            .ok_or_else(|| format!("metric {metric}: the result has no variable `{v}`"))
+    };
+    match metric {
+        Metric::VelocityDrop => Ok(quality()?.velocity_drop),
+        Metric::DynamicLoadCoefficient => Ok(quality()?.dynamic_load_coefficient),
+        Metric::ImpactStrength => Ok(quality()?.impact_strength),
+        Metric::SwitchingTime => Ok(quality()?.switching_time),
+        Metric::Max(v) => series(v)?
+            .into_iter()
+            .reduce(f64::max)
+            .ok_or_else(|| "empty result".to_string()),
+        Metric::Min(v) => series(v)?
+            .into_iter()
+            .reduce(f64::min)
+            .ok_or_else(|| "empty result".to_string()),
+        Metric::Final(v) => series(v)?
+            .last()
+            .copied()
+            .ok_or_else(|| "empty result".to_string()),
+        Metric::Mean { var, t0, t1 } => window_mean(&result.time, &series(var)?, *t0, *t1)
+            .ok_or_else(|| {
+                format!("metric {metric}: the window [{t0}, {t1}] is not inside the simulated time")
+            }),
+    }
+}
+
+/// Time average of the piecewise-linear signal `(t, y)` over `[t0, t1]`; `None` if the window
+/// is not covered by the samples.
+fn window_mean(t: &[f64], y: &[f64], t0: f64, t1: f64) -> Option<f64> {
+    let (first, last) = (*t.first()?, *t.last()?);
+    if t.len() != y.len() || t0 < first || t1 > last || t1 <= t0 {
+        return None;
+    }
+    let at = |k: usize, s: f64| {
+        let dt = t[k + 1] - t[k];
+        if dt > 0.0 {
+            y[k] + (y[k + 1] - y[k]) * (s - t[k]) / dt
+        } else {
+            y[k + 1]
+        }
+    };
+    let mut integral = 0.0;
+    for k in 0..t.len() - 1 {
+        let (a, b) = (t[k].max(t0), t[k + 1].min(t1));
+        if b > a {
+            integral += 0.5 * (at(k, a) + at(k, b)) * (b - a);
+        }
+    }
+    Some(integral / (t1 - t0))
+}
+
+fn output_dir(study: &Study, out: Option<&Path>) -> PathBuf {
+    out.map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from(format!("{}_results", study.name)))
+}
+
+/// The paper comparison, for a study that measures the paper's four indices.
+fn paper_section(study: &Study, analysis: &Analysis) -> Option<String> {
+    let paper = paper_reference();
+    let all = paper
+        .responses
+        .iter()
+        .all(|p| study.responses.iter().any(|r| r.metric == p.metric));
+    all.then(|| paper_comparison(study, analysis, &paper))
+}
+
+fn write_reports(
+    study: &Study,
+    results: Option<&hmcc_study::StudyResults>,
+    analysis: &Analysis,
+    extra: &str,
+    out: Option<&Path>,
+) -> Result<(), CliError> {
+    let dir = output_dir(study, out);
+    let mut extra = extra.to_string();
+    if let Some(p) = paper_section(study, analysis) {
+        extra.push_str(&p);
+    }
+    let written = write_all(
+        &dir,
+        study,
+        results,
+        analysis,
+        (!extra.is_empty()).then_some(extra.as_str()),
+    )
+    .map_err(|e| CliError::Model(e.to_string()))?;
+    print!("{}", markdown(study, analysis));
+    if !extra.is_empty() {
+        println!("\n{extra}");
+    }
+    eprintln!("wrote {} files to {}", written.len(), dir.display());
+    Ok(())
+}
+
+/// The confirmation run: the comprehensive optimum, simulated and compared with the array rows.
+fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String, CliError> {
+    let study = runner.study;
+    let Some(opt) = &analysis.comprehensive else {
+        return Err(CliError::Model(
+            "--confirm: no comprehensive optimum (no response has a range analysis)".to_string(),
+        ));
+    };
+    let mut params: Vec<(String, f64)> = vec![];
+    let mut code = String::new();
+    for (f, &level) in study.factors.iter().zip(&opt.levels) {
+        let value = f
+            .levels
+            .get(usize::from(level).saturating_sub(1))
+            .copied()
+            .ok_or_else(|| {
+                CliError::Model(format!("--confirm: factor {} has no level {level}", f.name))
+            })?;
+        params.push((f.parameter.clone(), value));
+        let _ = write!(code, "{}{level}", f.name);
+    }
+    params.extend(
+        study
+            .simulation
+            .parameters
+            .iter()
+            .map(|(k, v)| (k.clone(), *v)),
+    );
+    let values = runner
+        .measure(&params)
+        .map_err(|e| CliError::Model(format!("--confirm run {code} failed:\n{e}")))?;
+    let mut s = format!("## Confirmation run at the comprehensive optimum {code}\n\n");
+    s.push_str(
+        "| response | optimum run | best array row | mean of the array rows |\n|---|---|---|---|\n",
+    );
+    for r in &analysis.responses {
+        let v = values.iter().find(|(n, _)| *n == r.name).map(|x| x.1);
+        let means: Vec<(usize, f64)> = (0..r.data.len())
+            .filter_map(|row| Some((row + 1, r.row_mean(row)?)))
+            .collect();
+        let best = means
+            .iter()
+            .copied()
+            .reduce(|a, b| if r.goal.better(b.1, a.1) { b } else { a });
+        let mean = (!means.is_empty())
+            .then(|| means.iter().map(|x| x.1).sum::<f64>() / means.len() as f64);
+        let num = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{x:.6}"));
+        let best = best.map_or("–".to_string(), |(row, x)| format!("{x:.6} (row {row})"));
+        let _ = writeln!(s, "| {} | {} | {best} | {} |", r.name, num(v), num(mean));
+    }
+    s.push('\n');
+    Ok(s)
+}
+
+/// `hmcc doe STUDY.toml`.
+pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
+    let study = load_study(&req.study)?;
+    read_input(&study.model)?;
+    if req.dry_run {
+        println!(
+            "{}: {} runs of {} on {}",
+            study.name,
+            study.runs().len(),
+            study.model.display(),
+            study.design.array().long_name()
+        );
+        for p in study.runs() {
+            let params: Vec<String> = p.params.iter().map(|(n, v)| format!("{n}={v}")).collect();
+            println!(
+                "run {:>3} (row {}, repeat {}): {}",
+                p.index + 1,
+                p.row,
+                p.repeat,
+                params.join(" ")
+            );
+        }
+        return Ok(());
+    }
+    if let Some(n) = req.jobs {
+        if n == 0 {
+            return Err(CliError::Usage("--jobs must be at least 1".to_string()));
+        }
+        // fails only if the pool was built already, which cannot happen before this point
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
+    }
+    let runner = ModelRunner {
+        session,
+        study: &study,
+    };
+    let results = execute(&study, &runner, std::io::stderr().is_terminal());
+    let failed = results.runs.iter().filter(|r| r.error.is_some()).count();
+    for r in results.runs.iter().filter(|r| r.error.is_some()) {
+        eprintln!(
+            "run {} (row {}, repeat {}) failed: {}",
+            r.plan.index + 1,
+            r.plan.row,
+            r.plan.repeat,
+            r.error.as_deref().unwrap_or("")
+        );
+    }
+    if failed == results.runs.len() {
+        return Err(CliError::Model(format!(
+            "all {failed} runs of {} failed",
+            study.name
+        )));
+    }
+    let analysis = analyze_results(&study, &results);
+    let extra = if req.confirm {
+        confirmation(&runner, &analysis)?
+    } else {
+        String::new()
+    };
+    write_reports(
+        &study,
+        Some(&results),
+        &analysis,
+        &extra,
+        req.out.as_deref(),
+    )
+}
+
+/// `hmcc doe analyze DATA.csv --study STUDY.toml`.
+pub fn analyze(data: &Path, study_file: &Path, out: Option<&Path>) -> Result<(), CliError> {
+    let study = load_study(study_file)?;
+    let csv = read_input(data)?;
+    let analysis = analyze_csv(&study, &csv)
+        .map_err(|e| CliError::Model(format!("{}: {e}", data.display())))?;
+    write_reports(&study, None, &analysis, "", out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn window_mean_of_a_ramp_is_its_midpoint() {
+        let t: Vec<f64> = (0..=10).map(|k| k as f64 * 0.1).collect();
+        let y: Vec<f64> = t.iter().map(|x| 3.0 * x + 1.0).collect();
+        // mean of 3t + 1 over [0.25, 0.75] is 3 * 0.5 + 1
+        let m = window_mean(&t, &y, 0.25, 0.75).expect("inside");
+        assert!((m - 2.5).abs() < 1e-12, "{m}");
+        assert_eq!(window_mean(&t, &y, -0.1, 0.5), None);
+        assert_eq!(window_mean(&t, &y, 0.5, 0.5), None);
+    }
+
+    #[test]
+    fn window_mean_weights_a_jump_by_time() {
+        // a step from 0 to 1 at t = 1 (two rows at the event instant)
+        let t = [0.0, 1.0, 1.0, 4.0];
+        let y = [0.0, 0.0, 1.0, 1.0];
+        let m = window_mean(&t, &y, 0.0, 4.0).expect("inside");
+        assert!((m - 0.75).abs() < 1e-12, "{m}");
+    }
+}

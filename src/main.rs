@@ -1,0 +1,312 @@
+//! `hmcc`: the command-line front end of the hmcc compiler and simulator.
+//!
+//! Contract: this file only declares the command line (clap derive) and maps each subcommand
+//! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]) and `doe`
+//! ([`doe`]). It is the only crate of the workspace that does file IO or prints. Exit codes:
+//! 0 success, 1 model errors (rendered diagnostics on stderr), 2 usage errors (clap's own
+//! code, and missing or unreadable input files).
+
+mod compile;
+mod doe;
+mod error;
+mod inspect;
+mod loader;
+mod simulate;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use compile::Session;
+use error::CliError;
+use hmcc_compiler::flatten::Override;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Compiles and simulates acausal `.hmc` models (a Modelica subset) with SUNDIALS IDA.
+#[derive(Debug, Parser)]
+#[command(name = "hmcc", version, about, propagate_version = true)]
+struct Cli {
+    /// Library root searched for top-level packages before HMC_PATH, the model's directory and
+    /// the built-in standard library (repeatable; searched in the order given).
+    #[arg(long = "lib", value_name = "DIR", global = true)]
+    libs: Vec<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Parse, flatten and index-reduce a model; print a one-line summary.
+    Check(CheckArgs),
+    /// Print the flat (or structurally reduced) model.
+    Flatten(FlattenArgs),
+    /// Simulate a model and write its trajectories.
+    Simulate(SimulateArgs),
+    /// Run a design-of-experiments study (orthogonal array) or analyse its results.
+    Doe(DoeArgs),
+}
+
+/// The model to compile: a file and, if it holds several models, which one.
+#[derive(Debug, Args)]
+struct ModelArgs {
+    /// The `.hmc` file.
+    #[arg(value_name = "FILE")]
+    file: PathBuf,
+    /// Dotted name of the model class (default: the file's only model).
+    #[arg(long, value_name = "NAME")]
+    model: Option<String>,
+}
+
+#[derive(Debug, Args)]
+struct CheckArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Also print the counts before and after each structural stage.
+    #[arg(long)]
+    stats: bool,
+}
+
+/// Output format of `flatten`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Format {
+    /// Canonical text: one declaration or equation per line.
+    Text,
+    /// JSON document.
+    Json,
+}
+
+/// What `flatten` prints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Stage {
+    /// The flat model as flattening produced it.
+    Flat,
+    /// The system after alias elimination and index reduction.
+    Reduced,
+}
+
+#[derive(Debug, Args)]
+struct FlattenArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    format: Format,
+    /// Which stage to print.
+    #[arg(long, value_enum, default_value_t = Stage::Flat)]
+    stage: Stage,
+}
+
+#[derive(Debug, Args)]
+struct SimulateArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Start time in s (default: the experiment annotation, else 0).
+    #[arg(long, value_name = "T0", allow_negative_numbers = true)]
+    start_time: Option<f64>,
+    /// Stop time in s (default: the experiment annotation, else 1).
+    #[arg(long, value_name = "T")]
+    stop_time: Option<f64>,
+    /// Relative tolerance (default: the experiment annotation, else 1e-6).
+    #[arg(long, value_name = "TOL")]
+    tolerance: Option<f64>,
+    /// Output interval in s (default: the experiment annotation, else (stop - start)/500).
+    #[arg(long, value_name = "DT")]
+    interval: Option<f64>,
+    /// Set a parameter: NAME=VALUE with a number, `true` or `false` (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
+    set: Vec<Override>,
+    /// Result file: `.csv`, or `.mat` for MAT v4 (default: <Model>_res.csv).
+    #[arg(short = 'o', long = "output", value_name = "FILE")]
+    output: Option<PathBuf>,
+    /// Comma-separated glob patterns of the variables to write and plot (default: all).
+    #[arg(long, value_name = "GLOB,...", value_delimiter = ',')]
+    vars: Vec<String>,
+    /// Also plot the variables to an `.svg` or `.png` file.
+    #[arg(long, value_name = "FILE")]
+    plot: Option<PathBuf>,
+    /// Write the shift-quality metrics as JSON (needs a `__hmc(shiftQuality(...))` annotation).
+    #[arg(long, value_name = "FILE")]
+    metrics_json: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct DoeArgs {
+    #[command(subcommand)]
+    action: Option<DoeAction>,
+    /// The study file (TOML).
+    #[arg(value_name = "STUDY.toml", required = true)]
+    study: Option<PathBuf>,
+    /// Also simulate the comprehensive optimum and the all-level-2 baseline and compare them.
+    #[arg(long)]
+    confirm: bool,
+    /// Directory for the report files (default: <study>_results next to the study file).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Print the planned runs and stop.
+    #[arg(long)]
+    dry_run: bool,
+    /// Parallel simulations (default: the number of cores).
+    #[arg(long, short = 'j', value_name = "N")]
+    jobs: Option<usize>,
+}
+
+#[derive(Debug, Subcommand)]
+enum DoeAction {
+    /// Analyse results given as CSV (a `run` column and one column per response).
+    Analyze(AnalyzeArgs),
+}
+
+#[derive(Debug, Args)]
+struct AnalyzeArgs {
+    /// The results CSV.
+    #[arg(value_name = "DATA.csv")]
+    data: PathBuf,
+    /// The study the results belong to.
+    #[arg(long, value_name = "STUDY.toml")]
+    study: PathBuf,
+    /// Directory for the report files (default: <study>_results next to the study file).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+/// Parses `--set NAME=VALUE`.
+fn parse_set(text: &str) -> Result<Override, String> {
+    let (name, value) = text
+        .split_once('=')
+        .ok_or_else(|| format!("`{text}` is not NAME=VALUE"))?;
+    let name = name.trim();
+    if name.is_empty() {
+        return Err(format!("`{text}`: the parameter name is empty"));
+    }
+    let value = match value.trim() {
+        "true" => 1.0,
+        "false" => 0.0,
+        v => v
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("`{v}` is not a finite number, `true` or `false`"))?,
+    };
+    Ok(Override {
+        name: name.to_string(),
+        value,
+    })
+}
+
+fn run(cli: Cli) -> Result<(), CliError> {
+    let session = Session { libs: cli.libs };
+    match cli.command {
+        Command::Check(a) => {
+            inspect::check(&session, &a.model.file, a.model.model.as_deref(), a.stats)
+        }
+        Command::Flatten(a) => inspect::flatten(
+            &session,
+            &a.model.file,
+            a.model.model.as_deref(),
+            a.format == Format::Json,
+            a.stage == Stage::Reduced,
+        ),
+        Command::Simulate(a) => simulate::command(
+            &session,
+            &simulate::SimulateRequest {
+                file: a.model.file,
+                model: a.model.model,
+                start_time: a.start_time,
+                stop_time: a.stop_time,
+                tolerance: a.tolerance,
+                interval: a.interval,
+                overrides: a.set,
+                output: a.output,
+                vars: a.vars,
+                plot: a.plot,
+                metrics_json: a.metrics_json,
+            },
+        ),
+        Command::Doe(a) => match a.action {
+            Some(DoeAction::Analyze(x)) => doe::analyze(&x.data, &x.study, x.out.as_deref()),
+            None => match a.study {
+                Some(study) => doe::run(
+                    &session,
+                    &doe::DoeRequest {
+                        study,
+                        confirm: a.confirm,
+                        out: a.out,
+                        dry_run: a.dry_run,
+                        jobs: a.jobs,
+                    },
+                ),
+                None => Err(CliError::Usage(
+                    "hmcc doe: give a STUDY.toml file or `analyze`".to_string(),
+                )),
+            },
+        },
+    }
+}
+
+/// Stack of the thread that runs the compiler: deeply nested expressions are handled by
+/// recursive descent, and a 20,000-deep parenthesis must give a diagnostic, not a crash.
+const COMPILER_STACK_BYTES: usize = 256 << 20;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let outcome = std::thread::Builder::new()
+        .stack_size(COMPILER_STACK_BYTES)
+        .spawn(move || run(cli));
+    let result = match outcome {
+        Ok(handle) => handle.join().unwrap_or_else(|_| {
+            Err(CliError::Model(
+                "error: internal compiler error (panic)".to_string(),
+            ))
+        }),
+        Err(e) => Err(CliError::Model(format!(
+            "error: cannot start the compiler thread: {e}"
+        ))),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let text = e.to_string();
+            if text.ends_with('\n') {
+                eprint!("{text}");
+            } else {
+                eprintln!(
+                    "{}",
+                    if matches!(e, CliError::Usage(_)) {
+                        format!("error: {text}")
+                    } else {
+                        text
+                    }
+                );
+            }
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn command_line_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn set_values() {
+        assert_eq!(
+            parse_set("a.b=2.5"),
+            Ok(Override {
+                name: "a.b".into(),
+                value: 2.5
+            })
+        );
+        assert_eq!(parse_set("on = true").map(|o| o.value), Ok(1.0));
+        assert_eq!(parse_set("on=false").map(|o| o.value), Ok(0.0));
+        assert_eq!(parse_set("x=-1e-3").map(|o| o.value), Ok(-1e-3));
+        assert!(parse_set("x").is_err());
+        assert!(parse_set("=1").is_err());
+        assert!(parse_set("x=abc").is_err());
+        assert!(parse_set("x=inf").is_err());
+    }
+}

@@ -1,0 +1,269 @@
+//! `hmcc simulate`: compile a model, run it with IDA and write the results.
+//!
+//! Contract: the run settings come from the command line, else from the model's
+//! `experiment(...)` annotation, else the defaults StartTime 0, StopTime 1, Tolerance 1e-6 and
+//! Interval (stop − start)/500. `--set` values are applied as modifiers when the model is
+//! compiled, so structural parameters (array sizes, conditional components, `if` equations on
+//! parameters) take effect too. The result goes to `-o FILE` (`.csv` or `.mat`, MAT v4;
+//! default `<Model>_res.csv` in the current directory); `--vars` picks the columns written and
+//! plotted. A summary of the solver statistics goes to stderr. When the model's vendor
+//! annotation holds `__hmc(shiftQuality(...))`, the shift-quality table is printed to stdout
+//! and, with `--metrics-json`, written as JSON.
+
+use crate::compile::{model_error, Compiled, Session};
+use crate::error::CliError;
+use hmcc_compiler::dae::DaeSystem;
+use hmcc_compiler::flat::AnnotationValue;
+use hmcc_compiler::flatten::Override;
+use hmcc_runtime::metrics::{shift_quality, ShiftQuality, ShiftQualitySpec};
+use hmcc_runtime::output::{csv::write_csv, mat::write_mat, select_columns};
+use hmcc_runtime::result::{ColumnKind, SimResult};
+use hmcc_runtime::simulate::{CompiledModel, SimOptions};
+use std::path::{Path, PathBuf};
+
+/// Largest number of variables plotted when `--vars` is not given.
+const DEFAULT_PLOT_VARS: usize = 6;
+
+/// Everything `hmcc simulate` was asked to do.
+#[derive(Debug, Clone, Default)]
+pub struct SimulateRequest {
+    /// The model file.
+    pub file: PathBuf,
+    /// `--model`.
+    pub model: Option<String>,
+    /// `--start-time`.
+    pub start_time: Option<f64>,
+    /// `--stop-time`.
+    pub stop_time: Option<f64>,
+    /// `--tolerance`.
+    pub tolerance: Option<f64>,
+    /// `--interval`.
+    pub interval: Option<f64>,
+    /// `--set` values.
+    pub overrides: Vec<Override>,
+    /// `-o`.
+    pub output: Option<PathBuf>,
+    /// `--vars` patterns.
+    pub vars: Vec<String>,
+    /// `--plot`.
+    pub plot: Option<PathBuf>,
+    /// `--metrics-json`.
+    pub metrics_json: Option<PathBuf>,
+}
+
+/// Run settings given explicitly (command line or study file); `None` falls back to the model.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RunSettings {
+    /// Start time.
+    pub start_time: Option<f64>,
+    /// Stop time.
+    pub stop_time: Option<f64>,
+    /// Relative tolerance.
+    pub tolerance: Option<f64>,
+    /// Output interval.
+    pub interval: Option<f64>,
+}
+
+/// The solver options for `dae`: explicit settings, then the experiment annotation, then the
+/// defaults. Inconsistent values are usage errors.
+pub fn options(dae: &DaeSystem, s: RunSettings) -> Result<SimOptions, CliError> {
+    let e = &dae.experiment;
+    let start_time = s.start_time.or(e.start_time).unwrap_or(0.0);
+    let stop_time = s.stop_time.or(e.stop_time).unwrap_or(1.0);
+    let tolerance = s.tolerance.or(e.tolerance).unwrap_or(1e-6);
+    let interval = s
+        .interval
+        .or(e.interval)
+        .unwrap_or((stop_time - start_time) / 500.0);
+    let bad = |m: String| Err(CliError::Usage(m));
+    if !(start_time.is_finite() && stop_time.is_finite()) || stop_time <= start_time {
+        return bad(format!(
+            "the stop time ({stop_time}) must be after the start time ({start_time})"
+        ));
+    }
+    if !(tolerance.is_finite() && tolerance > 0.0) {
+        return bad(format!(
+            "the tolerance must be a positive number, not {tolerance}"
+        ));
+    }
+    if !(interval.is_finite() && interval > 0.0) {
+        return bad(format!(
+            "the output interval must be a positive number, not {interval}"
+        ));
+    }
+    Ok(SimOptions {
+        start_time,
+        stop_time,
+        tolerance,
+        interval,
+        ..SimOptions::from_experiment(dae)
+    })
+}
+
+/// Compiles the DAE for the runtime and simulates it; errors are rendered against `c`'s sources.
+pub fn run_compiled(c: &Compiled, opts: &SimOptions) -> Result<SimResult, CliError> {
+    let sources = &c.flattened.sources;
+    let model =
+        CompiledModel::new(&c.dae).map_err(|e| model_error(sources, &[e.to_diagnostic()]))?;
+    model
+        .simulate(opts)
+        .map_err(|e| model_error(sources, &[e.to_diagnostic()]))
+}
+
+/// The `shiftQuality(...)` record of the model's `__hmc` annotation, if it has one.
+pub fn shift_quality_spec(dae: &DaeSystem) -> Option<Result<ShiftQualitySpec, String>> {
+    match dae.vendor_annotation.get("shiftQuality")? {
+        AnnotationValue::Record(r) => Some(ShiftQualitySpec::from_annotation(r)),
+        _ => Some(Err(
+            "__hmc(shiftQuality = ...) must be a record: shiftQuality(speed = ..., ...)"
+                .to_string(),
+        )),
+    }
+}
+
+/// The shift-quality metrics of a result, if the model asks for them.
+pub fn metrics(dae: &DaeSystem, result: &SimResult) -> Option<Result<ShiftQuality, String>> {
+    shift_quality_spec(dae).map(|spec| spec.and_then(|s| shift_quality(result, &s)))
+}
+
+fn seconds(x: f64) -> String {
+    if x < 1.0 {
+        format!("{:.1} ms", x * 1e3)
+    } else {
+        format!("{x:.3} s")
+    }
+}
+
+/// The default result file: `<Model>_res.csv`.
+pub fn default_output(model: &str) -> PathBuf {
+    PathBuf::from(format!("{model}_res.csv"))
+}
+
+fn is_mat(path: &Path) -> Result<bool, CliError> {
+    match path
+        .extension()
+        .and_then(|x| x.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
+        Some("csv") => Ok(false),
+        Some("mat") => Ok(true),
+        _ => Err(CliError::Usage(format!(
+            "{}: the result file must end in .csv or .mat",
+            path.display()
+        ))),
+    }
+}
+
+/// Columns to plot: the `--vars` selection, else the first few states, else the first few
+/// time-varying columns.
+fn plot_columns(
+    dae: &DaeSystem,
+    result: &SimResult,
+    vars: &[String],
+) -> Result<Vec<usize>, CliError> {
+    if !vars.is_empty() {
+        return select_columns(result, vars).map_err(CliError::Usage);
+    }
+    let states: Vec<usize> = dae
+        .unknowns
+        .iter()
+        .filter(|u| u.differential)
+        .filter_map(|u| {
+            dae.variables
+                .get(u.var)
+                .and_then(|v| result.column(&v.name))
+        })
+        .take(DEFAULT_PLOT_VARS)
+        .collect();
+    if !states.is_empty() {
+        return Ok(states);
+    }
+    Ok(result
+        .columns
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.kind == ColumnKind::Variable)
+        .map(|(i, _)| i)
+        .take(DEFAULT_PLOT_VARS)
+        .collect())
+}
+
+/// `hmcc simulate`.
+pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError> {
+    let output = req.output.clone();
+    if let Some(o) = &output {
+        is_mat(o)?;
+    }
+    if let Some(p) = &req.plot {
+        match p
+            .extension()
+            .and_then(|x| x.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref()
+        {
+            Some("svg" | "png") => {}
+            _ => {
+                return Err(CliError::Usage(format!(
+                    "{}: the plot file must end in .svg or .png",
+                    p.display()
+                )))
+            }
+        }
+    }
+    let c = session.compile(&req.file, req.model.as_deref(), &req.overrides)?;
+    let settings = RunSettings {
+        start_time: req.start_time,
+        stop_time: req.stop_time,
+        tolerance: req.tolerance,
+        interval: req.interval,
+    };
+    let opts = options(&c.dae, settings)?;
+    // a malformed metrics annotation is reported before the (possibly long) run
+    let spec = shift_quality_spec(&c.dae)
+        .transpose()
+        .map_err(|e| CliError::Model(format!("{}: {e}", req.file.display())))?;
+    if req.metrics_json.is_some() && spec.is_none() {
+        return Err(CliError::Usage(format!(
+            "--metrics-json: model {} has no __hmc(shiftQuality(...)) annotation",
+            c.dae.name
+        )));
+    }
+    let result = run_compiled(&c, &opts)?;
+    let output = output.unwrap_or_else(|| default_output(&c.dae.name));
+    let vars = (!req.vars.is_empty()).then_some(req.vars.as_slice());
+    let written = if is_mat(&output)? {
+        write_mat(&result, vars, &output)
+    } else {
+        write_csv(&result, vars, &output)
+    };
+    written.map_err(|e| CliError::Model(format!("cannot write {}: {e}", output.display())))?;
+    let s = &result.stats;
+    eprintln!(
+        "{}: simulated {} s to {} s: {} steps, {} residual evaluations, {} Jacobian evaluations, {} events",
+        c.dae.name, opts.start_time, opts.stop_time, s.steps, s.residual_evals, s.jacobian_evals, s.events
+    );
+    eprintln!(
+        "  initialization {}, integration {}; {} rows written to {}",
+        seconds(s.init_seconds),
+        seconds(s.integration_seconds),
+        result.time.len(),
+        output.display()
+    );
+    if let Some(p) = &req.plot {
+        let cols = plot_columns(&c.dae, &result, &req.vars)?;
+        hmcc_runtime::plot::plot(&result, &cols, p, &c.dae.name).map_err(CliError::Model)?;
+        eprintln!("  plot written to {}", p.display());
+    }
+    if let Some(spec) = spec {
+        let q = shift_quality(&result, &spec)
+            .map_err(|e| CliError::Model(format!("shift quality: {e}")))?;
+        print!("{}", q.table());
+        if let Some(path) = &req.metrics_json {
+            std::fs::write(path, q.to_json())
+                .map_err(|e| CliError::Model(format!("cannot write {}: {e}", path.display())))?;
+            eprintln!("  metrics written to {}", path.display());
+        }
+    }
+    Ok(())
+}
