@@ -6,7 +6,9 @@
 //! [`MAX_BRACKET_DEPTH`]. While building the tree, nesting of `if`/`when`/`for` and classes is
 //! limited to [`MAX_BLOCK_DEPTH`], and every expression tree to [`MAX_EXPR_DEPTH`] levels
 //! (operator chains are folded iteratively, but a 100 000-term sum would still give a tree too
-//! deep for the recursive `Drop`, `Clone` and passes that consume it).
+//! deep for the recursive `Drop`, `Clone` and passes that consume it). pest checks the
+//! remaining native stack at its checkpoints and so does the tree builder, so a thread with a
+//! small stack gets E0102 rather than a crash.
 //! Error codes: E0101 syntax error, E0102 nesting too deep, E0103 bad number literal,
 //! E0104 bad string/comment, E0105 unsupported Modelica construct.
 
