@@ -44,7 +44,14 @@ pub trait Problem {
     fn residual(&mut self, t: f64, y: &[f64], yp: &[f64], r: &mut [f64]) -> CallbackResult;
     /// Writes `dF/dy + cj dF/dy'` at the nonzeros of the pattern given to [`Ida::new`] into
     /// `values` (same order as the pattern's row indices).
-    fn jacobian(&mut self, t: f64, cj: f64, y: &[f64], yp: &[f64], values: &mut [f64]) -> CallbackResult;
+    fn jacobian(
+        &mut self,
+        t: f64,
+        cj: f64,
+        y: &[f64],
+        yp: &[f64],
+        values: &mut [f64],
+    ) -> CallbackResult;
     /// Writes the root functions into `g`.
     fn roots(&mut self, t: f64, y: &[f64], yp: &[f64], g: &mut [f64]) -> CallbackResult;
 }
@@ -173,18 +180,20 @@ pub enum IdaError {
 
 impl IdaError {
     fn from_flag(flag: c_int, t: f64) -> IdaError {
-        let flag = flag as i32;
         match flag {
             sys::IDA_TOO_MUCH_WORK => IdaError::TooMuchWork { t },
             sys::IDA_TOO_MUCH_ACC => IdaError::TooMuchAccuracy { t },
             sys::IDA_ERR_FAIL => IdaError::ErrFailure { t },
-            sys::IDA_CONV_FAIL | sys::IDA_NLS_FAIL | sys::IDA_LINESEARCH_FAIL | sys::IDA_NO_RECOVERY => {
-                IdaError::ConvFailure { t }
-            }
+            sys::IDA_CONV_FAIL
+            | sys::IDA_NLS_FAIL
+            | sys::IDA_LINESEARCH_FAIL
+            | sys::IDA_NO_RECOVERY => IdaError::ConvFailure { t },
             sys::IDA_LINIT_FAIL | sys::IDA_LSETUP_FAIL | sys::IDA_LSOLVE_FAIL => {
                 IdaError::LinearSolverFailure { flag, t }
             }
-            sys::IDA_RES_FAIL | sys::IDA_REP_RES_ERR | sys::IDA_FIRST_RES_FAIL => IdaError::ResidualFailure { flag, t },
+            sys::IDA_RES_FAIL | sys::IDA_REP_RES_ERR | sys::IDA_FIRST_RES_FAIL => {
+                IdaError::ResidualFailure { flag, t }
+            }
             sys::IDA_RTFUNC_FAIL => IdaError::RootFunctionFailure { flag, t },
             _ => IdaError::Other { flag, t },
         }
@@ -210,13 +219,23 @@ impl std::fmt::Display for IdaError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             IdaError::Setup { call, flag } => write!(f, "{call} failed (flag {flag})"),
-            IdaError::TooMuchWork { t } => write!(f, "too many steps before reaching the output time (t = {t})"),
+            IdaError::TooMuchWork { t } => write!(
+                f,
+                "too many steps before reaching the output time (t = {t})"
+            ),
             IdaError::TooMuchAccuracy { t } => write!(f, "the tolerances cannot be met (t = {t})"),
             IdaError::ErrFailure { t } => write!(f, "repeated error test failures (t = {t})"),
             IdaError::ConvFailure { t } => write!(f, "the corrector did not converge (t = {t})"),
-            IdaError::LinearSolverFailure { flag, t } => write!(f, "the linear solver failed (flag {flag}, t = {t})"),
-            IdaError::ResidualFailure { flag, t } => write!(f, "the residual could not be evaluated (flag {flag}, t = {t})"),
-            IdaError::RootFunctionFailure { flag, t } => write!(f, "the root function failed (flag {flag}, t = {t})"),
+            IdaError::LinearSolverFailure { flag, t } => {
+                write!(f, "the linear solver failed (flag {flag}, t = {t})")
+            }
+            IdaError::ResidualFailure { flag, t } => write!(
+                f,
+                "the residual could not be evaluated (flag {flag}, t = {t})"
+            ),
+            IdaError::RootFunctionFailure { flag, t } => {
+                write!(f, "the root function failed (flag {flag}, t = {t})")
+            }
             IdaError::Other { flag, t } => write!(f, "IDA failed (flag {flag}, t = {t})"),
         }
     }
@@ -264,7 +283,7 @@ pub struct Ida<P: Problem> {
 
 fn check(call: &'static str, flag: c_int) -> Result<(), IdaError> {
     if flag < 0 {
-        Err(IdaError::Setup { call, flag: flag as i32 })
+        Err(IdaError::Setup { call, flag })
     } else {
         Ok(())
     }
@@ -300,7 +319,8 @@ unsafe extern "C" fn residual_trampoline<P: Problem>(
     let cb = &mut *(user as *mut Callbacks<P>);
     let n = cb.n;
     let result = catch_unwind(AssertUnwindSafe(|| {
-        cb.problem.residual(t, slice(y, n), slice(yp, n), slice_mut(r, n))
+        cb.problem
+            .residual(t, slice(y, n), slice(yp, n), slice_mut(r, n))
     }));
     match result {
         Ok(r) => r.code(),
@@ -327,7 +347,9 @@ unsafe extern "C" fn jacobian_trampoline<P: Problem>(
     let cb = &mut *(user as *mut Callbacks<P>);
     let n = cb.n;
     let result = catch_unwind(AssertUnwindSafe(|| {
-        let Callbacks { problem, values, .. } = &mut *cb;
+        let Callbacks {
+            problem, values, ..
+        } = &mut *cb;
         problem.jacobian(t, cj, slice(y, n), slice(yp, n), values)
     }));
     let code = match result {
@@ -344,7 +366,8 @@ unsafe extern "C" fn jacobian_trampoline<P: Problem>(
     if cb.sparse {
         let nnz = p.nnz();
         let colptr = std::slice::from_raw_parts_mut(sys::SUNSparseMatrix_IndexPointers(jac), n + 1);
-        let rows = std::slice::from_raw_parts_mut(sys::SUNSparseMatrix_IndexValues(jac), nnz.max(1));
+        let rows =
+            std::slice::from_raw_parts_mut(sys::SUNSparseMatrix_IndexValues(jac), nnz.max(1));
         let data = std::slice::from_raw_parts_mut(sys::SUNSparseMatrix_Data(jac), nnz.max(1));
         for (dst, &src) in colptr.iter_mut().zip(&p.col_ptr) {
             *dst = src as sys::sunindextype;
@@ -375,7 +398,11 @@ unsafe extern "C" fn root_trampoline<P: Problem>(
     let cb = &mut *(user as *mut Callbacks<P>);
     let (n, m) = (cb.n, cb.n_roots);
     let result = catch_unwind(AssertUnwindSafe(|| {
-        let g = if m == 0 { &mut [][..] } else { std::slice::from_raw_parts_mut(g, m) };
+        let g = if m == 0 {
+            &mut [][..]
+        } else {
+            std::slice::from_raw_parts_mut(g, m)
+        };
         cb.problem.roots(t, slice(y, n), slice(yp, n), g)
     }));
     match result {
@@ -403,7 +430,13 @@ unsafe extern "C" fn error_trampoline<P: Problem>(
 
 impl<P: Problem> Ida<P> {
     /// Creates and configures IDA at `t0` with initial values `y0`, `yp0`.
-    pub fn new(problem: P, t0: f64, y0: &[f64], yp0: &[f64], cfg: &IdaConfig) -> Result<Ida<P>, IdaError> {
+    pub fn new(
+        problem: P,
+        t0: f64,
+        y0: &[f64],
+        yp0: &[f64],
+        cfg: &IdaConfig,
+    ) -> Result<Ida<P>, IdaError> {
         let n = y0.len();
         let pattern = cfg.pattern.clone();
         let sparse = cfg.linear_solver == LinearSolverKind::Klu;
@@ -433,12 +466,24 @@ impl<P: Problem> Ida<P> {
         // SAFETY: every pointer is checked before use; `ida` frees whatever was created if
         // a later step fails (Drop skips null pointers).
         unsafe {
-            check("SUNContext_Create", sys::SUNContext_Create(ptr::null_mut(), &mut ida.ctx))?;
+            check(
+                "SUNContext_Create",
+                sys::SUNContext_Create(ptr::null_mut(), &mut ida.ctx),
+            )?;
             let len = n as sys::sunindextype;
-            for v in [&mut ida.y, &mut ida.yp, &mut ida.atol, &mut ida.id, &mut ida.dky] {
+            for v in [
+                &mut ida.y,
+                &mut ida.yp,
+                &mut ida.atol,
+                &mut ida.id,
+                &mut ida.dky,
+            ] {
                 *v = sys::N_VNew_Serial(len, ida.ctx);
                 if v.is_null() {
-                    return Err(IdaError::Setup { call: "N_VNew_Serial", flag: -1 });
+                    return Err(IdaError::Setup {
+                        call: "N_VNew_Serial",
+                        flag: -1,
+                    });
                 }
             }
             slice_mut(ida.y, n).copy_from_slice(y0);
@@ -447,15 +492,30 @@ impl<P: Problem> Ida<P> {
             slice_mut(ida.id, n).copy_from_slice(&cfg.id);
             ida.mem = sys::IDACreate(ida.ctx);
             if ida.mem.is_null() {
-                return Err(IdaError::Setup { call: "IDACreate", flag: -1 });
+                return Err(IdaError::Setup {
+                    call: "IDACreate",
+                    flag: -1,
+                });
             }
             let user = &mut *ida.cb as *mut Callbacks<P> as *mut c_void;
-            check("IDASetErrHandlerFn", sys::IDASetErrHandlerFn(ida.mem, Some(error_trampoline::<P>), user))?;
-            check("IDAInit", sys::IDAInit(ida.mem, Some(residual_trampoline::<P>), t0, ida.y, ida.yp))?;
-            check("IDASVtolerances", sys::IDASVtolerances(ida.mem, cfg.rtol, ida.atol))?;
+            check(
+                "IDASetErrHandlerFn",
+                sys::IDASetErrHandlerFn(ida.mem, Some(error_trampoline::<P>), user),
+            )?;
+            check(
+                "IDAInit",
+                sys::IDAInit(ida.mem, Some(residual_trampoline::<P>), t0, ida.y, ida.yp),
+            )?;
+            check(
+                "IDASVtolerances",
+                sys::IDASVtolerances(ida.mem, cfg.rtol, ida.atol),
+            )?;
             check("IDASetUserData", sys::IDASetUserData(ida.mem, user))?;
             check("IDASetId", sys::IDASetId(ida.mem, ida.id))?;
-            check("IDASetMaxNumSteps", sys::IDASetMaxNumSteps(ida.mem, cfg.max_steps as c_long))?;
+            check(
+                "IDASetMaxNumSteps",
+                sys::IDASetMaxNumSteps(ida.mem, cfg.max_steps as c_long),
+            )?;
             if cfg.max_step > 0.0 {
                 check("IDASetMaxStep", sys::IDASetMaxStep(ida.mem, cfg.max_step))?;
             }
@@ -463,30 +523,51 @@ impl<P: Problem> Ida<P> {
                 let nnz = cfg.pattern.nnz().max(1) as sys::sunindextype;
                 ida.mat = sys::SUNSparseMatrix(len, len, nnz, sys::CSC_MAT as c_int, ida.ctx);
                 if ida.mat.is_null() {
-                    return Err(IdaError::Setup { call: "SUNSparseMatrix", flag: -1 });
+                    return Err(IdaError::Setup {
+                        call: "SUNSparseMatrix",
+                        flag: -1,
+                    });
                 }
                 ida.ls = ffi_klu::SUNLinSol_KLU(ida.y, ida.mat, ida.ctx);
                 if ida.ls.is_null() {
-                    return Err(IdaError::Setup { call: "SUNLinSol_KLU", flag: -1 });
+                    return Err(IdaError::Setup {
+                        call: "SUNLinSol_KLU",
+                        flag: -1,
+                    });
                 }
             } else {
                 ida.mat = sys::SUNDenseMatrix(len, len, ida.ctx);
                 if ida.mat.is_null() {
-                    return Err(IdaError::Setup { call: "SUNDenseMatrix", flag: -1 });
+                    return Err(IdaError::Setup {
+                        call: "SUNDenseMatrix",
+                        flag: -1,
+                    });
                 }
                 ida.ls = sys::SUNLinSol_Dense(ida.y, ida.mat, ida.ctx);
                 if ida.ls.is_null() {
-                    return Err(IdaError::Setup { call: "SUNLinSol_Dense", flag: -1 });
+                    return Err(IdaError::Setup {
+                        call: "SUNLinSol_Dense",
+                        flag: -1,
+                    });
                 }
             }
-            check("IDASetLinearSolver", sys::IDASetLinearSolver(ida.mem, ida.ls, ida.mat))?;
-            check("IDASetJacFn", sys::IDASetJacFn(ida.mem, Some(jacobian_trampoline::<P>)))?;
+            check(
+                "IDASetLinearSolver",
+                sys::IDASetLinearSolver(ida.mem, ida.ls, ida.mat),
+            )?;
+            check(
+                "IDASetJacFn",
+                sys::IDASetJacFn(ida.mem, Some(jacobian_trampoline::<P>)),
+            )?;
             if cfg.n_roots > 0 {
                 check(
                     "IDARootInit",
                     sys::IDARootInit(ida.mem, cfg.n_roots as c_int, Some(root_trampoline::<P>)),
                 )?;
-                check("IDASetNoInactiveRootWarn", sys::IDASetNoInactiveRootWarn(ida.mem))?;
+                check(
+                    "IDASetNoInactiveRootWarn",
+                    sys::IDASetNoInactiveRootWarn(ida.mem),
+                )?;
             }
         }
         Ok(ida)
@@ -556,7 +637,10 @@ impl<P: Problem> Ida<P> {
             if flag < 0 {
                 return Err(IdaError::from_flag(flag, self.t));
             }
-            check("IDAGetConsistentIC", sys::IDAGetConsistentIC(self.mem, self.y, self.yp))
+            check(
+                "IDAGetConsistentIC",
+                sys::IDAGetConsistentIC(self.mem, self.y, self.yp),
+            )
         }
     }
 
@@ -577,10 +661,15 @@ impl<P: Problem> Ida<P> {
         self.t = tret;
         match flag {
             sys::IDA_ROOT_RETURN => {
-                let mut roots = vec![0 as c_int; self.cb.n_roots];
+                let mut roots: Vec<i32> = vec![0; self.cb.n_roots];
                 // SAFETY: `roots` has one entry per root function.
-                unsafe { check("IDAGetRootInfo", sys::IDAGetRootInfo(self.mem, roots.as_mut_ptr()))? };
-                Ok(StopReason::RootFound { roots: roots.into_iter().map(|r| r as i32).collect() })
+                unsafe {
+                    check(
+                        "IDAGetRootInfo",
+                        sys::IDAGetRootInfo(self.mem, roots.as_mut_ptr()),
+                    )?
+                };
+                Ok(StopReason::RootFound { roots })
             }
             sys::IDA_TSTOP_RETURN => Ok(StopReason::TstopReached),
             f if f >= 0 => Ok(StopReason::Tout),
@@ -593,7 +682,10 @@ impl<P: Problem> Ida<P> {
         let n = self.cb.n;
         // SAFETY: `dky` is a live vector of length n owned by self.
         unsafe {
-            check("IDAGetDky", sys::IDAGetDky(self.mem, t, k as c_int, self.dky))?;
+            check(
+                "IDAGetDky",
+                sys::IDAGetDky(self.mem, t, k as c_int, self.dky),
+            )?;
             out.copy_from_slice(slice(self.dky, n));
         }
         Ok(())
@@ -609,7 +701,8 @@ impl<P: Problem> Ida<P> {
 
     /// IDA's counters since creation.
     pub fn stats(&self) -> IdaStats {
-        let (mut steps, mut res, mut jac, mut lres): (c_long, c_long, c_long, c_long) = (0, 0, 0, 0);
+        let (mut steps, mut res, mut jac, mut lres): (c_long, c_long, c_long, c_long) =
+            (0, 0, 0, 0);
         // SAFETY: `mem` is live.
         unsafe {
             sys::IDAGetNumSteps(self.mem, &mut steps);
@@ -617,7 +710,11 @@ impl<P: Problem> Ida<P> {
             sys::IDAGetNumJacEvals(self.mem, &mut jac);
             sys::IDAGetNumLinResEvals(self.mem, &mut lres);
         }
-        IdaStats { steps: steps as u64, residual_evals: (res + lres) as u64, jacobian_evals: jac as u64 }
+        IdaStats {
+            steps: steps as u64,
+            residual_evals: (res + lres) as u64,
+            jacobian_evals: jac as u64,
+        }
     }
 }
 
@@ -660,7 +757,14 @@ mod tests {
             r[1] = y[1] - 2.0 * y[0];
             CallbackResult::Ok
         }
-        fn jacobian(&mut self, _t: f64, cj: f64, _y: &[f64], _yp: &[f64], v: &mut [f64]) -> CallbackResult {
+        fn jacobian(
+            &mut self,
+            _t: f64,
+            cj: f64,
+            _y: &[f64],
+            _yp: &[f64],
+            v: &mut [f64],
+        ) -> CallbackResult {
             // column 0: rows 0, 1; column 1: row 1
             v[0] = 1.0 + cj;
             v[1] = -2.0;
@@ -679,7 +783,11 @@ mod tests {
             atol: vec![1e-10; 2],
             id: vec![1.0, 0.0],
             n_roots: 1,
-            pattern: CscPattern { n: 2, col_ptr: vec![0, 2, 3], row_idx: vec![0, 1, 1] },
+            pattern: CscPattern {
+                n: 2,
+                col_ptr: vec![0, 2, 3],
+                row_idx: vec![0, 1, 1],
+            },
             linear_solver: kind,
             max_steps: 10_000,
             max_step: 0.0,
@@ -704,7 +812,14 @@ mod tests {
 
     #[test]
     fn stop_time_is_hit_exactly() {
-        let mut ida = Ida::new(Decay, 0.0, &[1.0, 2.0], &[-1.0, 0.0], &config(LinearSolverKind::Dense)).unwrap();
+        let mut ida = Ida::new(
+            Decay,
+            0.0,
+            &[1.0, 2.0],
+            &[-1.0, 0.0],
+            &config(LinearSolverKind::Dense),
+        )
+        .unwrap();
         ida.set_stop_time(0.25).unwrap();
         let r = ida.advance(0.3).unwrap();
         assert_eq!(r, StopReason::TstopReached);
@@ -718,7 +833,14 @@ mod tests {
             assert!(t < 0.0, "deliberate panic in the residual");
             CallbackResult::Ok
         }
-        fn jacobian(&mut self, _t: f64, _cj: f64, _y: &[f64], _yp: &[f64], _v: &mut [f64]) -> CallbackResult {
+        fn jacobian(
+            &mut self,
+            _t: f64,
+            _cj: f64,
+            _y: &[f64],
+            _yp: &[f64],
+            _v: &mut [f64],
+        ) -> CallbackResult {
             CallbackResult::Ok
         }
         fn roots(&mut self, _t: f64, _y: &[f64], _yp: &[f64], _g: &mut [f64]) -> CallbackResult {

@@ -1,0 +1,269 @@
+//! Modelica event semantics: held conditions, discrete equations, `when` clauses, `reinit`,
+//! and the event iteration that makes them consistent with the continuous part.
+//!
+//! Contract: between events every condition is held (`Cond(k)` registers). At an event,
+//! [`handle_event`] sets `pre := current`, then loops: re-solve the algebraic unknowns and all
+//! `y'` with the differential `y` fixed; re-evaluate every relation (a condition whose indicator
+//! crossed zero at this event takes the flipped value while its indicator is still within
+//! round-off of zero, so it cannot flip back); run the discrete equations in order; fire each
+//! `when` clause's first branch whose condition rose from its `pre` value; apply `reinit`s.
+//! When nothing changed the event is done; otherwise the changed discrete values, conditions
+//! and when-conditions become the new `pre` values and the loop repeats (at most
+//! [`MAX_ITERATIONS`] times). Sampled conditions are true only during their event.
+
+use hmcc_compiler::dae::VarRole;
+use hmcc_compiler::expr::VarId;
+
+use crate::error::{SimError, SimErrorKind};
+use crate::init::{named, newton, Col, FTOL};
+use crate::model::{CondKind, Evaluator, Statement};
+
+/// Iteration cap of one event.
+pub const MAX_ITERATIONS: usize = 100;
+
+/// Discrete bookkeeping kept across events.
+#[derive(Debug, Clone, Default)]
+pub struct DiscreteState {
+    /// Held condition values at the last commit.
+    pub pre_cond: Vec<f64>,
+    /// Held condition values when the current event started.
+    pub cond_at_event: Vec<f64>,
+    /// When-branch conditions at the last commit.
+    pub pre_when: Vec<bool>,
+    /// Indicator magnitudes at the last accepted step (scale of "within round-off of zero").
+    pub g_ref: Vec<f64>,
+    /// Set by `terminate(...)`.
+    pub terminate: Option<String>,
+    discrete_vars: Vec<VarId>,
+}
+
+impl DiscreteState {
+    /// Initial bookkeeping from the start values: conditions from their relations, when-conditions
+    /// evaluated with `initial()` false (so only `initial()` itself can fire at the start).
+    pub fn start(&mut self, ev: &mut Evaluator) {
+        let m = ev.m;
+        self.discrete_vars = (0..m.dae.variables.len())
+            .filter(|&v| m.dae.variables[v].role == VarRole::Discrete)
+            .collect();
+        self.g_ref = vec![0.0; m.dae.conditions.len()];
+        ev.set_initial(false);
+        ev.run_main();
+        ev.run_relations();
+        for (k, &r) in m.rel_out.iter().enumerate() {
+            let v = truth(ev.reg(r));
+            ev.regs[m.cond_reg[k] as usize] = v;
+        }
+        self.pre_cond = m.cond_reg.iter().map(|&r| ev.reg(r)).collect();
+        self.cond_at_event = self.pre_cond.clone();
+        ev.run_main();
+        ev.run(&m.when_conditions);
+        self.pre_when = m.when_out.iter().map(|&r| ev.reg(r) != 0.0).collect();
+    }
+
+    /// Makes the current discrete values, conditions and when-conditions the `pre` values.
+    pub fn commit_pre(&mut self, ev: &mut Evaluator) {
+        let m = ev.m;
+        for &v in &self.discrete_vars {
+            ev.regs[m.pre_reg[v] as usize] = ev.regs[m.var_reg[v] as usize];
+        }
+        self.pre_cond = m.cond_reg.iter().map(|&r| ev.reg(r)).collect();
+        self.pre_when = m.when_out.iter().map(|&r| ev.reg(r) != 0.0).collect();
+    }
+
+    /// `pre := current` for every variable (the left limits of the next event).
+    pub fn commit_all(&mut self, ev: &mut Evaluator) {
+        let m = ev.m;
+        for v in 0..m.dae.variables.len() {
+            ev.regs[m.pre_reg[v] as usize] = ev.regs[m.var_reg[v] as usize];
+        }
+        self.pre_cond = m.cond_reg.iter().map(|&r| ev.reg(r)).collect();
+    }
+
+    /// Records the indicator magnitudes at an accepted step (after `main` and indicators ran).
+    pub fn record_indicators(&mut self, ev: &Evaluator) {
+        for (g, &r) in self.g_ref.iter_mut().zip(&ev.m.ind_out) {
+            *g = ev.reg(r).abs();
+        }
+    }
+}
+
+fn truth(x: f64) -> f64 {
+    if x != 0.0 && !x.is_nan() {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+/// One pass of relations → discrete equations → `when` clauses. Returns the names of what
+/// changed relative to the `pre` values (empty at a fixed point).
+pub fn update_discrete(
+    ev: &mut Evaluator,
+    ds: &mut DiscreteState,
+    crossed: &[usize],
+) -> Result<Vec<String>, SimError> {
+    let m = ev.m;
+    ev.run_main();
+    ev.run_indicators();
+    ev.run_relations();
+    for k in 0..m.cond_reg.len() {
+        let mut v = truth(ev.reg(m.rel_out[k]));
+        if crossed.contains(&k) && v == ds.cond_at_event[k] {
+            let g = ev.reg(m.ind_out[k]).abs();
+            let tol = 1e-8 * (1.0 + ds.g_ref.get(k).copied().unwrap_or(0.0));
+            if g <= tol {
+                v = 1.0 - ds.cond_at_event[k];
+            }
+        }
+        ev.regs[m.cond_reg[k] as usize] = v;
+    }
+    ev.run_main();
+    ev.run(&m.discrete);
+    ev.run(&m.when_conditions);
+    let mut changed = Vec::new();
+    for branches in &m.whens {
+        let Some(br) = branches
+            .iter()
+            .find(|b| ev.reg(m.when_out[b.cond]) != 0.0 && !ds.pre_when[b.cond])
+        else {
+            continue;
+        };
+        for s in &br.statements {
+            match s {
+                Statement::Assign { var, program, out } => {
+                    ev.run(program);
+                    let x = ev.reg(*out);
+                    ev.set_var(*var, x);
+                }
+                Statement::Reinit { var, program, out } => {
+                    ev.run(program);
+                    let x = ev.reg(*out);
+                    ev.set_var(*var, x);
+                    changed.push(format!("reinit({})", m.dae.variables[*var].name));
+                }
+                Statement::Terminate(msg) => ds.terminate = Some(msg.clone()),
+                Statement::Assert {
+                    program,
+                    out,
+                    message,
+                    loc,
+                } => {
+                    ev.run(program);
+                    if ev.reg(*out) == 0.0 {
+                        let mut e = SimError::new(
+                            SimErrorKind::Assertion,
+                            format!("assertion failed: {message}"),
+                        );
+                        e.equations.push(crate::error::EquationResidual {
+                            text: message.clone(),
+                            loc: *loc,
+                            value: 0.0,
+                        });
+                        return Err(e);
+                    }
+                }
+            }
+        }
+    }
+    for &v in &ds.discrete_vars {
+        let (now, pre) = (
+            ev.regs[m.var_reg[v] as usize],
+            ev.regs[m.pre_reg[v] as usize],
+        );
+        if now != pre && !(now.is_nan() && pre.is_nan()) {
+            changed.push(m.dae.variables[v].name.clone());
+        }
+    }
+    for (k, c) in m.dae.conditions.iter().enumerate() {
+        if ev.reg(m.cond_reg[k]) != ds.pre_cond[k] {
+            changed.push(c.text.clone());
+        }
+    }
+    for (b, &r) in m.when_out.iter().enumerate() {
+        if (ev.reg(r) != 0.0) != ds.pre_when[b] {
+            changed.push(format!("when condition #{b}"));
+        }
+    }
+    Ok(changed)
+}
+
+/// The unknowns re-solved at events: algebraic `y` and every `y'`.
+pub fn algebraic_columns(ev: &Evaluator) -> Vec<Col> {
+    let m = ev.m;
+    (0..m.n)
+        .map(|i| {
+            if m.differential[i] {
+                Col::Yp(i)
+            } else {
+                Col::Y(i)
+            }
+        })
+        .collect()
+}
+
+/// Handles an event at `t` (the point is loaded); `crossed` lists the conditions whose
+/// indicator crossed zero or whose time instant this is.
+pub fn handle_event(
+    ev: &mut Evaluator,
+    ds: &mut DiscreteState,
+    t: f64,
+    crossed: &[usize],
+) -> Result<(), SimError> {
+    let m = ev.m;
+    ev.set_event(true);
+    ds.commit_all(ev);
+    ds.cond_at_event = ds.pre_cond.clone();
+    let cols = algebraic_columns(ev);
+    let mut last = Vec::new();
+    let mut done = false;
+    for _ in 0..MAX_ITERATIONS {
+        if let Err(fail) = newton(ev, &cols, false, FTOL) {
+            ev.set_event(false);
+            let mut e = SimError::new(
+                SimErrorKind::EventIteration,
+                format!("no consistent values after the event: {}", fail.reason),
+            )
+            .at(t);
+            e.equations = named(ev, &fail.worst);
+            return Err(e);
+        }
+        let changed = match update_discrete(ev, ds, crossed) {
+            Ok(c) => c,
+            Err(e) => {
+                ev.set_event(false);
+                return Err(e.at(t));
+            }
+        };
+        if changed.is_empty() {
+            done = true;
+            break;
+        }
+        ds.commit_pre(ev);
+        last = changed;
+    }
+    if !done {
+        ev.set_event(false);
+        last.dedup();
+        return Err(SimError::new(
+            SimErrorKind::EventIteration,
+            format!("the event iteration did not converge in {MAX_ITERATIONS} iterations; still changing: {}", last.join(", ")),
+        )
+        .at(t));
+    }
+    ev.set_event(false);
+    let mut reset = false;
+    for (k, kind) in m.cond_kind.iter().enumerate() {
+        if matches!(kind, CondKind::Sample(..)) && ev.reg(m.cond_reg[k]) != 0.0 {
+            ev.regs[m.cond_reg[k] as usize] = 0.0;
+            reset = true;
+        }
+    }
+    if reset {
+        ev.run_main();
+        ev.run(&m.when_conditions);
+    }
+    ds.commit_pre(ev);
+    ds.commit_all(ev);
+    ev.run_main();
+    Ok(())
+}

@@ -1,0 +1,539 @@
+//! `CompiledModel`: every program of a [`DaeSystem`], compiled once; and [`Evaluator`], the
+//! per-run register file that runs them and serves as IDA's [`Problem`].
+//!
+//! Contract: a `CompiledModel` is immutable (`Send + Sync`) and may be shared by threads; each
+//! simulation owns an `Evaluator`. Program order at one point `(t, y, y')`: `main`
+//! (assignments, then residuals) → `main_jac` → `init` (initial residuals and their rows);
+//! indicators, relations and assertions run after `main` in scopes of their own; discrete
+//! equations, `when` conditions and statement values each run in their own scope.
+
+use hmcc_compiler::dae::{ConditionKind, DaeSystem};
+use hmcc_compiler::expr::{Expr, Table, VarId};
+use hmcc_lang::Loc;
+
+use crate::eval::{CompileError, Program, Reg, TapeBuilder, CJ, EVENT, INITIAL, TIME};
+use crate::ida::{CallbackResult, CscPattern, Problem};
+use crate::jacobian::{csc_pattern, derivative_row, observed_rows, Row};
+
+/// Where an equation came from, for messages.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EquationInfo {
+    /// Equation text.
+    pub text: String,
+    /// Source location.
+    pub loc: Loc,
+}
+
+/// A compiled statement of a `when` branch.
+#[derive(Debug, Clone)]
+pub enum Statement {
+    /// `var := value`.
+    Assign {
+        /// Variable.
+        var: VarId,
+        /// Program computing the value.
+        program: Program,
+        /// Register of the value.
+        out: Reg,
+    },
+    /// `reinit(var, value)`.
+    Reinit {
+        /// The state.
+        var: VarId,
+        /// Program computing the value.
+        program: Program,
+        /// Register of the value.
+        out: Reg,
+    },
+    /// `terminate(message)`.
+    Terminate(String),
+    /// `assert(condition, message)`.
+    Assert {
+        /// Program computing the condition.
+        program: Program,
+        /// Register of the condition.
+        out: Reg,
+        /// Message.
+        message: String,
+        /// Source.
+        loc: Loc,
+    },
+}
+
+/// A compiled `when` branch; its condition value is output `cond` of `when_conditions`.
+#[derive(Debug, Clone)]
+pub struct Branch {
+    /// Index into the when-condition outputs.
+    pub cond: usize,
+    /// Statements.
+    pub statements: Vec<Statement>,
+}
+
+/// How a condition changes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CondKind {
+    /// Root finding on its indicator (index into the root functions).
+    State(usize),
+    /// Time event at the instant computed into this register.
+    Time(Reg),
+    /// Sampled: start and interval registers.
+    Sample(Reg, Reg),
+}
+
+/// Every program of one model.
+pub struct CompiledModel {
+    /// Model name.
+    pub name: String,
+    pub(crate) dae: DaeSystem,
+    pub(crate) tables: Vec<Table>,
+    pub(crate) n_regs: usize,
+    pub(crate) constants: Vec<(Reg, f64)>,
+    pub(crate) var_reg: Vec<Reg>,
+    pub(crate) pre_reg: Vec<Reg>,
+    pub(crate) cond_reg: Vec<Reg>,
+    pub(crate) n: usize,
+    pub(crate) y0: usize,
+    pub(crate) yp0: usize,
+    pub(crate) differential: Vec<bool>,
+    pub(crate) param_bindings: Vec<(VarId, Program)>,
+    pub(crate) event_times: Program,
+    pub(crate) main: Program,
+    pub(crate) res_out: Vec<Reg>,
+    pub(crate) main_jac: Program,
+    pub(crate) pattern: CscPattern,
+    pub(crate) jac_out: Vec<Reg>,
+    pub(crate) res_rows: Vec<Row>,
+    pub(crate) init: Program,
+    pub(crate) init_out: Vec<Reg>,
+    pub(crate) init_rows: Vec<Row>,
+    pub(crate) indicators: Program,
+    pub(crate) ind_out: Vec<Reg>,
+    pub(crate) relations: Program,
+    pub(crate) rel_out: Vec<Reg>,
+    pub(crate) cond_kind: Vec<CondKind>,
+    pub(crate) roots: Vec<usize>,
+    pub(crate) discrete: Program,
+    pub(crate) when_conditions: Program,
+    pub(crate) when_out: Vec<Reg>,
+    pub(crate) whens: Vec<Vec<Branch>>,
+    pub(crate) assertions: Program,
+    pub(crate) assert_out: Vec<Reg>,
+    pub(crate) residual_info: Vec<EquationInfo>,
+    pub(crate) initial_info: Vec<EquationInfo>,
+}
+
+fn compile_value(tb: &mut TapeBuilder, e: &Expr) -> Result<(Program, Reg), CompileError> {
+    tb.new_scope();
+    let mut p = Program::default();
+    let r = tb.compile(e, &mut p)?;
+    Ok((p, r))
+}
+
+fn compile_list<'a>(
+    tb: &mut TapeBuilder,
+    es: impl Iterator<Item = &'a Expr>,
+) -> Result<(Program, Vec<Reg>), CompileError> {
+    let mut p = Program::default();
+    let mut out = Vec::new();
+    for e in es {
+        out.push(tb.compile(e, &mut p)?);
+    }
+    Ok((p, out))
+}
+
+impl CompiledModel {
+    /// Compiles every program of `dae`.
+    pub fn compile(dae: &DaeSystem) -> Result<CompiledModel, CompileError> {
+        let n = dae.unknowns.len();
+        if dae.residuals.len() != n {
+            return Err(CompileError(format!(
+                "{} residuals for {} unknowns",
+                dae.residuals.len(),
+                n
+            )));
+        }
+        for u in &dae.unknowns {
+            if u.var >= dae.variables.len() {
+                return Err(CompileError(format!(
+                    "unknown refers to variable index {} out of range",
+                    u.var
+                )));
+            }
+        }
+        let mut tb = TapeBuilder::new(dae);
+        let lay = tb.layout.clone();
+
+        let mut param_bindings = Vec::new();
+        for a in &dae.parameter_bindings {
+            tb.new_scope();
+            let mut p = Program::default();
+            let target = *lay
+                .var_reg
+                .get(a.var)
+                .ok_or_else(|| CompileError("binding target out of range".into()))?;
+            tb.compile_into(&a.expr, target, &mut p)?;
+            param_bindings.push((a.var, p));
+        }
+
+        // Time and sample instants (parameters only).
+        tb.new_scope();
+        let mut event_times = Program::default();
+        let mut cond_kind = Vec::new();
+        let mut roots = Vec::new();
+        for (k, c) in dae.conditions.iter().enumerate() {
+            cond_kind.push(match &c.kind {
+                ConditionKind::State => {
+                    roots.push(k);
+                    CondKind::State(roots.len() - 1)
+                }
+                ConditionKind::Time(e) => CondKind::Time(tb.compile(e, &mut event_times)?),
+                ConditionKind::Sample { start, interval } => CondKind::Sample(
+                    tb.compile(start, &mut event_times)?,
+                    tb.compile(interval, &mut event_times)?,
+                ),
+            });
+        }
+
+        // Continuous chain: main → main_jac → init.
+        tb.new_scope();
+        let mut main = Program::default();
+        for a in &dae.assignments {
+            let target = *lay
+                .var_reg
+                .get(a.var)
+                .ok_or_else(|| CompileError("assignment target out of range".into()))?;
+            tb.compile_into(&a.expr, target, &mut main)?;
+        }
+        let mut res_out = Vec::with_capacity(n);
+        for r in &dae.residuals {
+            res_out.push(tb.compile(&r.expr, &mut main)?);
+        }
+        let mut main_jac = Program::default();
+        let obs = observed_rows(dae, &mut tb, &mut main_jac)?;
+        let mut res_rows = Vec::with_capacity(n);
+        for r in &dae.residuals {
+            res_rows.push(derivative_row(dae, &r.expr, &mut tb, &mut main_jac, &obs)?);
+        }
+        let (pattern, jac_out) = csc_pattern(&res_rows, n);
+        let mut init = Program::default();
+        let mut init_out = Vec::new();
+        let mut init_rows = Vec::new();
+        for r in &dae.initial_equations {
+            init_out.push(tb.compile(&r.expr, &mut init)?);
+            init_rows.push(derivative_row(dae, &r.expr, &mut tb, &mut init, &obs)?);
+        }
+
+        tb.new_scope();
+        let (indicators, ind_out) =
+            compile_list(&mut tb, dae.conditions.iter().map(|c| &c.indicator))?;
+        tb.new_scope();
+        let (relations, rel_out) =
+            compile_list(&mut tb, dae.conditions.iter().map(|c| &c.relation))?;
+        tb.new_scope();
+        let (assertions, assert_out) =
+            compile_list(&mut tb, dae.assertions.iter().map(|a| &a.condition))?;
+
+        tb.new_scope();
+        let mut discrete = Program::default();
+        for a in &dae.discrete_equations {
+            let target = *lay
+                .var_reg
+                .get(a.var)
+                .ok_or_else(|| CompileError("discrete target out of range".into()))?;
+            tb.compile_into(&a.expr, target, &mut discrete)?;
+        }
+
+        tb.new_scope();
+        let mut when_conditions = Program::default();
+        let mut when_out = Vec::new();
+        for w in &dae.when_clauses {
+            for br in &w.branches {
+                when_out.push(tb.compile(&br.condition, &mut when_conditions)?);
+            }
+        }
+        let mut whens = Vec::new();
+        let mut k = 0;
+        for w in &dae.when_clauses {
+            let mut branches = Vec::new();
+            for br in &w.branches {
+                use hmcc_compiler::flat::WhenStatement as W;
+                let mut statements = Vec::new();
+                for s in &br.statements {
+                    statements.push(match s {
+                        W::Assign { var, value, .. } => {
+                            let (program, out) = compile_value(&mut tb, value)?;
+                            Statement::Assign {
+                                var: *var,
+                                program,
+                                out,
+                            }
+                        }
+                        W::Reinit { var, value, .. } => {
+                            let (program, out) = compile_value(&mut tb, value)?;
+                            Statement::Reinit {
+                                var: *var,
+                                program,
+                                out,
+                            }
+                        }
+                        W::Terminate { message, .. } => Statement::Terminate(message.clone()),
+                        W::Assert(a) => {
+                            let (program, out) = compile_value(&mut tb, &a.condition)?;
+                            Statement::Assert {
+                                program,
+                                out,
+                                message: a.message.clone(),
+                                loc: a.loc,
+                            }
+                        }
+                    });
+                }
+                branches.push(Branch {
+                    cond: k,
+                    statements,
+                });
+                k += 1;
+            }
+            whens.push(branches);
+        }
+
+        Ok(CompiledModel {
+            name: dae.name.clone(),
+            dae: dae.clone(),
+            tables: dae.tables.clone(),
+            n_regs: tb.n_regs(),
+            constants: tb.constants(),
+            var_reg: lay.var_reg.clone(),
+            pre_reg: lay.pre_reg.clone(),
+            cond_reg: lay.cond_reg.clone(),
+            n,
+            y0: lay.y0,
+            yp0: lay.yp0,
+            differential: dae.unknowns.iter().map(|u| u.differential).collect(),
+            param_bindings,
+            event_times,
+            main,
+            res_out,
+            main_jac,
+            pattern,
+            jac_out,
+            res_rows,
+            init,
+            init_out,
+            init_rows,
+            indicators,
+            ind_out,
+            relations,
+            rel_out,
+            cond_kind,
+            roots,
+            discrete,
+            when_conditions,
+            when_out,
+            whens,
+            assertions,
+            assert_out,
+            residual_info: dae
+                .residuals
+                .iter()
+                .map(|r| EquationInfo {
+                    text: r.text.clone(),
+                    loc: r.loc,
+                })
+                .collect(),
+            initial_info: dae
+                .initial_equations
+                .iter()
+                .map(|r| EquationInfo {
+                    text: r.text.clone(),
+                    loc: r.loc,
+                })
+                .collect(),
+        })
+    }
+
+    /// Number of IDA unknowns.
+    pub fn n_unknowns(&self) -> usize {
+        self.n
+    }
+
+    /// Sparsity pattern of the iteration matrix `dF/dy + cj dF/dy'`.
+    pub fn jacobian_pattern(&self) -> &CscPattern {
+        &self.pattern
+    }
+
+    /// The `DaeSystem` it was compiled from.
+    pub fn dae(&self) -> &DaeSystem {
+        &self.dae
+    }
+
+    /// A fresh evaluator with start values, parameters and constants loaded.
+    pub fn evaluator(&self) -> Evaluator<'_> {
+        let mut regs = vec![0.0; self.n_regs];
+        for &(r, v) in &self.constants {
+            regs[r as usize] = v;
+        }
+        for (v, var) in self.dae.variables.iter().enumerate() {
+            regs[self.var_reg[v] as usize] = var.start;
+            regs[self.pre_reg[v] as usize] = var.start;
+        }
+        Evaluator {
+            m: self,
+            regs,
+            residual_evals: 0,
+            jacobian_evals: 0,
+            bad_residual: None,
+        }
+    }
+}
+
+/// The register file of one run, with counters; IDA's [`Problem`].
+pub struct Evaluator<'m> {
+    /// The model.
+    pub m: &'m CompiledModel,
+    /// Registers.
+    pub regs: Vec<f64>,
+    /// Residual evaluations made through this evaluator.
+    pub residual_evals: u64,
+    /// Jacobian evaluations made through this evaluator.
+    pub jacobian_evals: u64,
+    /// First residual found non-finite: (index, time).
+    pub bad_residual: Option<(usize, f64)>,
+}
+
+impl Evaluator<'_> {
+    /// Loads `t`, `y`, `y'`.
+    pub fn load(&mut self, t: f64, y: &[f64], yp: &[f64]) {
+        let m = self.m;
+        self.regs[TIME as usize] = t;
+        self.regs[m.y0..m.y0 + m.n].copy_from_slice(y);
+        self.regs[m.yp0..m.yp0 + m.n].copy_from_slice(yp);
+    }
+
+    /// Current `y` (from the registers).
+    pub fn y(&self) -> &[f64] {
+        &self.regs[self.m.y0..self.m.y0 + self.m.n]
+    }
+
+    /// Current `y'`.
+    pub fn yp(&self) -> &[f64] {
+        &self.regs[self.m.yp0..self.m.yp0 + self.m.n]
+    }
+
+    /// Sets the `initial()` flag.
+    pub fn set_initial(&mut self, on: bool) {
+        self.regs[INITIAL as usize] = if on { 1.0 } else { 0.0 };
+    }
+
+    /// Sets the event flag.
+    pub fn set_event(&mut self, on: bool) {
+        self.regs[EVENT as usize] = if on { 1.0 } else { 0.0 };
+    }
+
+    /// Value of a variable.
+    pub fn var(&self, v: VarId) -> f64 {
+        self.regs[self.m.var_reg[v] as usize]
+    }
+
+    /// Sets a variable.
+    pub fn set_var(&mut self, v: VarId, x: f64) {
+        let r = self.m.var_reg[v] as usize;
+        self.regs[r] = x;
+    }
+
+    /// Runs the assignments and residuals on the loaded point.
+    pub fn run_main(&mut self) {
+        self.residual_evals += 1;
+        self.m.main.run(&mut self.regs, &self.m.tables);
+    }
+
+    /// Residual values after [`Evaluator::run_main`].
+    pub fn residual_value(&self, i: usize) -> f64 {
+        self.regs[self.m.res_out[i] as usize]
+    }
+
+    /// Runs `main` and `main_jac` with `cj`.
+    pub fn run_jacobian(&mut self, cj: f64) {
+        self.regs[CJ as usize] = cj;
+        self.jacobian_evals += 1;
+        self.run_main();
+        self.m.main_jac.run(&mut self.regs, &self.m.tables);
+    }
+
+    /// Runs `main`, `main_jac` and `init` with `cj`.
+    pub fn run_init(&mut self, cj: f64) {
+        self.run_jacobian(cj);
+        self.m.init.run(&mut self.regs, &self.m.tables);
+    }
+
+    /// Evaluates indicators (after `main`).
+    pub fn run_indicators(&mut self) {
+        self.m.indicators.run(&mut self.regs, &self.m.tables);
+    }
+
+    /// Evaluates relations (after `main`).
+    pub fn run_relations(&mut self) {
+        self.m.relations.run(&mut self.regs, &self.m.tables);
+    }
+
+    /// Runs a standalone program.
+    pub fn run(&mut self, p: &Program) {
+        p.run(&mut self.regs, &self.m.tables);
+    }
+
+    /// Register value.
+    pub fn reg(&self, r: Reg) -> f64 {
+        self.regs[r as usize]
+    }
+}
+
+impl Problem for Evaluator<'_> {
+    fn residual(&mut self, t: f64, y: &[f64], yp: &[f64], r: &mut [f64]) -> CallbackResult {
+        self.load(t, y, yp);
+        self.run_main();
+        let mut ok = true;
+        for (i, (dst, &reg)) in r.iter_mut().zip(&self.m.res_out).enumerate() {
+            let v = self.regs[reg as usize];
+            if !v.is_finite() && ok {
+                ok = false;
+                self.bad_residual = Some((i, t));
+            }
+            *dst = v;
+        }
+        if ok {
+            CallbackResult::Ok
+        } else {
+            CallbackResult::Recoverable
+        }
+    }
+
+    fn jacobian(
+        &mut self,
+        t: f64,
+        cj: f64,
+        y: &[f64],
+        yp: &[f64],
+        values: &mut [f64],
+    ) -> CallbackResult {
+        self.load(t, y, yp);
+        self.run_jacobian(cj);
+        for (dst, &reg) in values.iter_mut().zip(&self.m.jac_out) {
+            *dst = self.regs[reg as usize];
+        }
+        if values.iter().all(|v| v.is_finite()) {
+            CallbackResult::Ok
+        } else {
+            CallbackResult::Recoverable
+        }
+    }
+
+    fn roots(&mut self, t: f64, y: &[f64], yp: &[f64], g: &mut [f64]) -> CallbackResult {
+        self.load(t, y, yp);
+        self.run_main();
+        self.run_indicators();
+        for (dst, &k) in g.iter_mut().zip(&self.m.roots) {
+            *dst = self.regs[self.m.ind_out[k] as usize];
+        }
+        CallbackResult::Ok
+    }
+}

@@ -1,0 +1,523 @@
+//! The simulation driver: parameters, initialization, IDA integration with events, output.
+//!
+//! Contract: [`CompiledModel::new`] compiles a [`DaeSystem`] once; [`CompiledModel::simulate`]
+//! may then run concurrently from several threads with different [`SimOptions`]. Output rows lie
+//! on the grid `start + k·interval` plus two rows (before, after) at each event instant.
+//! Columns: every non-parameter variable in table order, then the aliases, then the
+//! parameters (constant, [`ColumnKind::Parameter`]). A result is only returned complete; any
+//! failure is a [`SimError`] carrying the time, IDA's last step and the worst equations.
+
+use std::time::Instant;
+
+use hmcc_compiler::dae::{DaeSystem, VarRole};
+
+use crate::error::{EquationResidual, SimError, SimErrorKind};
+use crate::events::{handle_event, DiscreteState};
+use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
+use crate::init::initialize;
+pub use crate::model::CompiledModel;
+use crate::model::{CondKind, Evaluator};
+use crate::result::{Column, ColumnKind, SimResult, SimStats};
+
+/// Unknown count from which the sparse (KLU) linear solver is used.
+pub const SPARSE_FROM: usize = 60;
+
+/// Relative step size below which the integration is considered stalled.
+pub const MIN_STEP: f64 = 1e-13;
+
+/// Consecutive events closer than 1e-10·(1+|t|) that count as chattering.
+pub const CHATTER_LIMIT: usize = 50;
+
+/// Settings of one run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimOptions {
+    /// Start time.
+    pub start_time: f64,
+    /// Stop time.
+    pub stop_time: f64,
+    /// Relative tolerance; the absolute tolerance of each unknown is `tolerance * nominal`.
+    pub tolerance: f64,
+    /// Output grid spacing.
+    pub interval: f64,
+    /// Overrides of parameters by name (their bindings are then not evaluated).
+    pub parameters: Vec<(String, f64)>,
+    /// Largest number of events before the run is stopped.
+    pub max_events: usize,
+}
+
+impl SimOptions {
+    /// Options from a model's `experiment` annotation, with defaults 0, 1, 1e-6, (stop-start)/500.
+    pub fn from_experiment(dae: &DaeSystem) -> SimOptions {
+        let e = dae.experiment;
+        let start_time = e.start_time.unwrap_or(0.0);
+        let stop_time = e.stop_time.unwrap_or(1.0);
+        SimOptions {
+            start_time,
+            stop_time,
+            tolerance: e.tolerance.unwrap_or(1e-6),
+            interval: e.interval.unwrap_or((stop_time - start_time) / 500.0),
+            parameters: Vec::new(),
+            max_events: 100_000,
+        }
+    }
+}
+
+fn err_from_ida(ev: &Evaluator, e: &IdaError, message: &str, last_step: f64) -> SimError {
+    let t = e.time().unwrap_or(f64::NAN);
+    let (kind, msg) = match ev.bad_residual {
+        Some((i, tb))
+            if matches!(
+                e,
+                IdaError::ResidualFailure { .. }
+                    | IdaError::ConvFailure { .. }
+                    | IdaError::ErrFailure { .. }
+            ) =>
+        {
+            (
+                SimErrorKind::DomainError,
+                format!(
+                    "the residual of `{}` is not finite (first at time {tb}): {e}",
+                    ev.m.residual_info[i].text
+                ),
+            )
+        }
+        _ => (
+            SimErrorKind::Integration,
+            format!(
+                "integration failed: {e}{}",
+                if message.is_empty() {
+                    String::new()
+                } else {
+                    format!(" — {message}")
+                }
+            ),
+        ),
+    };
+    let mut err = SimError::new(kind, msg).at(t);
+    err.last_step = Some(last_step);
+    err
+}
+
+/// The equations with the largest residuals at the loaded point (non-finite first).
+fn worst_equations(ev: &mut Evaluator, k: usize) -> Vec<EquationResidual> {
+    ev.run_main();
+    let mut v: Vec<(usize, f64)> = (0..ev.m.n).map(|i| (i, ev.residual_value(i))).collect();
+    let key = |x: f64| {
+        if x.is_finite() {
+            x.abs()
+        } else {
+            f64::INFINITY
+        }
+    };
+    v.sort_by(|a, b| key(b.1).total_cmp(&key(a.1)));
+    v.truncate(k);
+    v.into_iter()
+        .map(|(i, value)| {
+            let info = &ev.m.residual_info[i];
+            EquationResidual {
+                text: info.text.clone(),
+                loc: info.loc,
+                value,
+            }
+        })
+        .collect()
+}
+
+struct Output {
+    time: Vec<f64>,
+    data: Vec<Vec<f64>>,
+}
+
+impl CompiledModel {
+    /// Compiles `dae` for simulation.
+    pub fn new(dae: &DaeSystem) -> Result<CompiledModel, SimError> {
+        CompiledModel::compile(dae).map_err(|e| {
+            SimError::new(
+                SimErrorKind::Compile,
+                format!("cannot compile the model: {}", e.0),
+            )
+        })
+    }
+
+    /// The result columns.
+    pub fn columns(&self) -> Vec<Column> {
+        let d = &self.dae;
+        let mut cols = Vec::new();
+        let col = |name: &str, unit: &Option<String>, kind| Column {
+            name: name.to_string(),
+            unit: unit.clone(),
+            description: None,
+            kind,
+        };
+        for v in d.variables.iter().filter(|v| v.role != VarRole::Parameter) {
+            cols.push(col(&v.name, &v.unit, ColumnKind::Variable));
+        }
+        for a in &d.aliases {
+            let (unit, kind) = match a.var.and_then(|v| d.variables.get(v)) {
+                Some(v) if v.role != VarRole::Parameter => (v.unit.clone(), ColumnKind::Variable),
+                Some(v) => (v.unit.clone(), ColumnKind::Parameter),
+                None => (None, ColumnKind::Parameter),
+            };
+            cols.push(col(&a.name, &unit, kind));
+        }
+        for v in d.variables.iter().filter(|v| v.role == VarRole::Parameter) {
+            cols.push(col(&v.name, &v.unit, ColumnKind::Parameter));
+        }
+        cols
+    }
+
+    fn row(&self, ev: &Evaluator) -> Vec<f64> {
+        let d = &self.dae;
+        let mut r = Vec::with_capacity(d.variables.len() + d.aliases.len());
+        r.extend(
+            (0..d.variables.len())
+                .filter(|&v| d.variables[v].role != VarRole::Parameter)
+                .map(|v| ev.var(v)),
+        );
+        r.extend(
+            d.aliases
+                .iter()
+                .map(|a| a.scale * a.var.map_or(0.0, |v| ev.var(v)) + a.offset),
+        );
+        r.extend(
+            (0..d.variables.len())
+                .filter(|&v| d.variables[v].role == VarRole::Parameter)
+                .map(|v| ev.var(v)),
+        );
+        r
+    }
+
+    fn apply_parameters(&self, ev: &mut Evaluator, opts: &SimOptions) -> Result<(), SimError> {
+        let mut overridden = vec![false; self.dae.variables.len()];
+        for (name, value) in &opts.parameters {
+            match self.dae.var_id(name) {
+                Some(v) if self.dae.variables[v].role == VarRole::Parameter => {
+                    ev.set_var(v, *value);
+                    overridden[v] = true;
+                }
+                Some(_) => {
+                    return Err(SimError::new(
+                        SimErrorKind::Parameter,
+                        format!("`{name}` is not a parameter"),
+                    ));
+                }
+                None => {
+                    return Err(SimError::new(
+                        SimErrorKind::Parameter,
+                        format!("the model has no parameter `{name}`"),
+                    ))
+                }
+            }
+        }
+        for (v, p) in &self.param_bindings {
+            if !overridden[*v] {
+                ev.run(p);
+            }
+        }
+        for v in 0..self.dae.variables.len() {
+            ev.regs[self.pre_reg[v] as usize] = ev.var(v);
+        }
+        ev.run(&self.event_times);
+        Ok(())
+    }
+
+    /// Times of the time and sample events strictly after `t` (sorted, the first is next).
+    fn next_time_event(&self, ev: &Evaluator, t: f64) -> Option<(f64, Vec<usize>)> {
+        let eps = 1e-12 * (1.0 + t.abs());
+        let mut best: Option<(f64, Vec<usize>)> = None;
+        for (k, kind) in self.cond_kind.iter().enumerate() {
+            let te = match *kind {
+                CondKind::State(_) => continue,
+                CondKind::Time(r) => ev.reg(r),
+                CondKind::Sample(s, i) => {
+                    let (s, i) = (ev.reg(s), ev.reg(i));
+                    if i.is_nan() || i <= 0.0 {
+                        continue;
+                    }
+                    if t + eps < s {
+                        s
+                    } else {
+                        let k = ((t + eps - s) / i).floor() + 1.0;
+                        s + k * i
+                    }
+                }
+            };
+            if !te.is_finite() || te <= t + eps {
+                continue;
+            }
+            match &mut best {
+                Some((bt, ks)) if (te - *bt).abs() <= eps => ks.push(k),
+                Some((bt, _)) if te > *bt => {}
+                _ => best = Some((te, vec![k])),
+            }
+        }
+        best
+    }
+
+    /// Runs one simulation.
+    pub fn simulate(&self, opts: &SimOptions) -> Result<SimResult, SimError> {
+        let valid =
+            opts.stop_time >= opts.start_time && opts.interval > 0.0 && opts.tolerance > 0.0;
+        if !valid {
+            return Err(SimError::new(
+                SimErrorKind::Parameter,
+                "invalid start/stop time, interval or tolerance",
+            ));
+        }
+        let t0 = opts.start_time;
+        let mut ev = self.evaluator();
+        self.apply_parameters(&mut ev, opts)?;
+        let mut ds = DiscreteState::default();
+        let init_start = Instant::now();
+        initialize(&mut ev, &mut ds, t0)?;
+        let init_seconds = init_start.elapsed().as_secs_f64();
+
+        let mut out = Output {
+            time: Vec::new(),
+            data: Vec::new(),
+        };
+        ev.run_main();
+        out.time.push(t0);
+        out.data.push(self.row(&ev));
+        let mut stats = SimStats {
+            init_seconds,
+            ..Default::default()
+        };
+        let mut event_times = Vec::new();
+
+        let int_start = Instant::now();
+        let n = self.n;
+        let y0 = ev.y().to_vec();
+        let yp0 = ev.yp().to_vec();
+        let atol: Vec<f64> = self
+            .dae
+            .unknowns
+            .iter()
+            .map(|u| opts.tolerance * self.dae.variables[u.var].nominal.abs().max(1e-12))
+            .collect();
+        let cfg = IdaConfig {
+            rtol: opts.tolerance,
+            atol,
+            id: self
+                .differential
+                .iter()
+                .map(|&d| if d { 1.0 } else { 0.0 })
+                .collect(),
+            n_roots: self.roots.len(),
+            pattern: self.pattern.clone(),
+            linear_solver: if n < SPARSE_FROM {
+                LinearSolverKind::Dense
+            } else {
+                LinearSolverKind::Klu
+            },
+            max_steps: 100_000,
+            max_step: 0.0,
+        };
+        let setup_err = |e: IdaError| {
+            SimError::new(SimErrorKind::Integration, format!("cannot set up IDA: {e}")).at(t0)
+        };
+        let mut ida = Ida::new(ev, t0, &y0, &yp0, &cfg).map_err(setup_err)?;
+        let mut k_grid: u64 = 1;
+        let grid = |k: u64| t0 + k as f64 * opts.interval;
+        let end_eps = 1e-12 * (1.0 + opts.stop_time.abs());
+        let mut buf_y = vec![0.0; n];
+        let mut buf_yp = vec![0.0; n];
+        let mut chatter = 0usize;
+        let mut last_event_t = f64::NEG_INFINITY;
+        let mut t = t0;
+        {
+            let ev = ida.problem_mut();
+            ev.run_main();
+            ev.run_indicators();
+            ds.record_indicators(ev);
+        }
+
+        while t < opts.stop_time - end_eps && ds.terminate.is_none() {
+            let next_te = self.next_time_event(ida.problem(), t);
+            let tstop = match &next_te {
+                Some((te, _)) if *te < opts.stop_time => *te,
+                _ => opts.stop_time,
+            };
+            ida.set_stop_time(tstop).map_err(setup_err)?;
+            let reason = match ida.step(tstop) {
+                Ok(r) => r,
+                Err(e) => {
+                    let h = ida.last_step();
+                    let msg = ida.last_message().to_string();
+                    let mut err = err_from_ida(ida.problem(), &e, &msg, h);
+                    let (ty, typ) = (ida.y().to_vec(), ida.yp().to_vec());
+                    let ev = ida.problem_mut();
+                    ev.load(ida_t_or(err.time, t), &ty, &typ);
+                    err.equations = worst_equations(ev, 3);
+                    if let (Some((i, _)), SimErrorKind::DomainError) = (ev.bad_residual, err.kind) {
+                        let info = &self.residual_info[i];
+                        err.equations.retain(|q| q.text != info.text);
+                        err.equations.insert(
+                            0,
+                            EquationResidual {
+                                text: info.text.clone(),
+                                loc: info.loc,
+                                value: f64::NAN,
+                            },
+                        );
+                    }
+                    return Err(err);
+                }
+            };
+            let t_new = ida.t();
+            let h_last = ida.last_step();
+            if h_last.abs() < MIN_STEP * (1.0 + t_new.abs()) && t_new < tstop {
+                let ev = ida.problem_mut();
+                let (kind, message) = match ev.bad_residual {
+                    Some((i, _)) => (
+                        SimErrorKind::DomainError,
+                        format!("the residual of `{}` is not finite and the step size collapsed", self.residual_info[i].text),
+                    ),
+                    None => (SimErrorKind::Integration, format!("the step size collapsed to {h_last:e} (singularity or finite-time blow-up?)")),
+                };
+                let mut err = SimError::new(kind, message).at(t_new);
+                err.last_step = Some(h_last);
+                err.equations = worst_equations(ev, 3);
+                if let Some((i, _)) = ev.bad_residual {
+                    let info = &self.residual_info[i];
+                    err.equations.retain(|q| q.text != info.text);
+                    err.equations.insert(
+                        0,
+                        EquationResidual {
+                            text: info.text.clone(),
+                            loc: info.loc,
+                            value: f64::NAN,
+                        },
+                    );
+                }
+                return Err(err);
+            }
+            ida.problem_mut().bad_residual = None;
+            // Output grid points passed by this step (an event instant gets its own rows).
+            while grid(k_grid) <= t_new + end_eps && grid(k_grid) <= opts.stop_time + end_eps {
+                let tg = grid(k_grid).min(t_new);
+                let at_event = !matches!(reason, StopReason::Tout) && (tg - t_new).abs() <= end_eps;
+                if at_event && t_new < opts.stop_time - end_eps {
+                    k_grid += 1;
+                    continue;
+                }
+                ida.dky(tg, 0, &mut buf_y).map_err(setup_err)?;
+                ida.dky(tg, 1, &mut buf_yp).map_err(setup_err)?;
+                let ev = ida.problem_mut();
+                ev.load(tg, &buf_y, &buf_yp);
+                ev.run_main();
+                out.time.push(tg);
+                out.data.push(self.row(ev));
+                k_grid += 1;
+            }
+            t = t_new;
+            let (yv, ypv) = (ida.y().to_vec(), ida.yp().to_vec());
+            let h = ida.last_step();
+            {
+                let ev = ida.problem_mut();
+                ev.load(t, &yv, &ypv);
+                ev.run_main();
+                ev.run(&self.assertions);
+                if let Some(i) = self.assert_out.iter().position(|&r| ev.reg(r) == 0.0) {
+                    let a = &self.dae.assertions[i];
+                    let mut e = SimError::new(
+                        SimErrorKind::Assertion,
+                        format!("assertion failed: {}", a.message),
+                    )
+                    .at(t);
+                    e.last_step = Some(h);
+                    e.equations.push(EquationResidual {
+                        text: a.message.clone(),
+                        loc: a.loc,
+                        value: 0.0,
+                    });
+                    return Err(e);
+                }
+            }
+            let crossed: Vec<usize> = match &reason {
+                StopReason::Tout => {
+                    let ev = ida.problem_mut();
+                    ev.run_indicators();
+                    ds.record_indicators(ev);
+                    continue;
+                }
+                StopReason::RootFound { roots } => roots
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &r)| r != 0)
+                    .map(|(i, _)| self.roots[i])
+                    .collect(),
+                StopReason::TstopReached => match &next_te {
+                    Some((te, ks)) if (te - t).abs() <= 1e-12 * (1.0 + t.abs()) => ks.clone(),
+                    _ => continue,
+                },
+            };
+            // Event.
+            stats.events += 1;
+            if stats.events as usize > opts.max_events {
+                return Err(SimError::new(
+                    SimErrorKind::TooManyEvents,
+                    format!("more than {} events", opts.max_events),
+                )
+                .at(t));
+            }
+            if t - last_event_t < 1e-10 * (1.0 + t.abs()) {
+                chatter += 1;
+                if chatter >= CHATTER_LIMIT {
+                    let names: Vec<&str> = crossed
+                        .iter()
+                        .map(|&k| self.dae.conditions[k].text.as_str())
+                        .collect();
+                    let mut e = SimError::new(
+                        SimErrorKind::Chattering,
+                        format!(
+                            "{CHATTER_LIMIT} events without time advancing (chattering) on: {}",
+                            names.join(", ")
+                        ),
+                    )
+                    .at(t);
+                    e.last_step = Some(h);
+                    return Err(e);
+                }
+            } else {
+                chatter = 0;
+            }
+            last_event_t = t;
+            event_times.push(t);
+            let ev = ida.problem_mut();
+            out.time.push(t);
+            out.data.push(self.row(ev));
+            handle_event(ev, &mut ds, t, &crossed)?;
+            out.time.push(t);
+            out.data.push(self.row(ev));
+            ev.run_indicators();
+            ds.record_indicators(ev);
+            let (ny, nyp) = (ev.y().to_vec(), ev.yp().to_vec());
+            ida.reinit(t, &ny, &nyp).map_err(setup_err)?;
+        }
+        // Grid points not reached (terminate): none are emitted beyond the final time.
+        if out.time.last().is_some_and(|&tl| tl < t - end_eps) {
+            let ev = ida.problem_mut();
+            ev.run_main();
+            out.time.push(t);
+            out.data.push(self.row(ev));
+        }
+        let s = ida.stats();
+        stats.steps = s.steps;
+        stats.residual_evals = ida.problem().residual_evals;
+        stats.jacobian_evals = ida.problem().jacobian_evals;
+        stats.integration_seconds = int_start.elapsed().as_secs_f64();
+        Ok(SimResult {
+            model: self.dae.name.clone(),
+            columns: self.columns(),
+            time: out.time,
+            data: out.data,
+            event_times,
+            stats,
+        })
+    }
+}
+
+fn ida_t_or(t: Option<f64>, fallback: f64) -> f64 {
+    t.filter(|x| x.is_finite()).unwrap_or(fallback)
+}
