@@ -231,6 +231,9 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
     }
     let result = run_compiled(&c, &opts)?;
     let output = output.unwrap_or_else(|| default_output(&c.dae.name));
+    if !req.vars.is_empty() {
+        select_columns(&result, &req.vars).map_err(|e| CliError::Usage(format!("--vars: {e}")))?;
+    }
     let vars = (!req.vars.is_empty()).then_some(req.vars.as_slice());
     let written = if is_mat(&output)? {
         write_mat(&result, vars, &output)

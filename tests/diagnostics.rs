@@ -25,7 +25,11 @@ fn check_in(dir: &Path, file: &str) -> Output {
 /// Asserts the contract of a model error and returns the rendered diagnostics.
 fn model_error(out: &Output, what: &str) -> String {
     let stderr = String::from_utf8(out.stderr.clone()).expect("UTF-8 stderr");
-    assert_eq!(out.status.code(), Some(1), "{what}: exit code; stderr:\n{stderr}");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{what}: exit code; stderr:\n{stderr}"
+    );
     assert!(out.stdout.is_empty(), "{what}: stdout should be empty");
     stderr
 }
@@ -38,7 +42,10 @@ fn every_error_fixture() {
         .filter(|n| n.ends_with(".hmc"))
         .collect();
     files.sort();
-    assert!(files.len() >= 13, "expected one fixture per error kind, found {files:?}");
+    assert!(
+        files.len() >= 13,
+        "expected one fixture per error kind, found {files:?}"
+    );
     for file in files {
         let text = std::fs::read_to_string(errors_dir().join(&file)).expect("read fixture");
         let code = text
@@ -49,8 +56,14 @@ fn every_error_fixture() {
             .unwrap_or_else(|| panic!("{file}: the first line must be `// EXXXX: ...`"))
             .to_string();
         let stderr = model_error(&check_in(&errors_dir(), &file), &file);
-        assert!(stderr.contains(&format!("error[{code}]")), "{file}: expected {code}, got:\n{stderr}");
-        assert!(stderr.starts_with(&format!("{file}:")), "{file}: the diagnostic should start with FILE:LINE:COL:\n{stderr}");
+        assert!(
+            stderr.contains(&format!("error[{code}]")),
+            "{file}: expected {code}, got:\n{stderr}"
+        );
+        assert!(
+            stderr.starts_with(&format!("{file}:")),
+            "{file}: the diagnostic should start with FILE:LINE:COL:\n{stderr}"
+        );
         let stem = file.trim_end_matches(".hmc");
         insta::assert_snapshot!(format!("error@{stem}"), stderr);
     }
@@ -63,9 +76,17 @@ fn twenty_thousand_nested_parentheses() {
     let dir = std::env::temp_dir().join(format!("hmcc-deep-parens-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     // the parentheses are spread over lines so that the excerpt stays short
-    let open: Vec<String> = (0..DEPTH / PER_LINE).map(|_| "(".repeat(PER_LINE)).collect();
-    let close: Vec<String> = (0..DEPTH / PER_LINE).map(|_| ")".repeat(PER_LINE)).collect();
-    let text = format!("model DeepParens\n  Real x;\nequation\n  x =\n{}\n1\n{};\nend DeepParens;\n", open.join("\n"), close.join("\n"));
+    let open: Vec<String> = (0..DEPTH / PER_LINE)
+        .map(|_| "(".repeat(PER_LINE))
+        .collect();
+    let close: Vec<String> = (0..DEPTH / PER_LINE)
+        .map(|_| ")".repeat(PER_LINE))
+        .collect();
+    let text = format!(
+        "model DeepParens\n  Real x;\nequation\n  x =\n{}\n1\n{};\nend DeepParens;\n",
+        open.join("\n"),
+        close.join("\n")
+    );
     std::fs::write(dir.join("deep_parens.hmc"), text).expect("write fixture");
     let out = check_in(&dir, "deep_parens.hmc");
     let _ = std::fs::remove_dir_all(&dir);

@@ -25,7 +25,9 @@ fn hmc_files(dir: &str) -> Vec<PathBuf> {
 
 /// Runs `hmcc flatten` on a file given relative to the repository root; returns stdout.
 fn flatten(file: &Path, extra: &[&str]) -> String {
-    let rel = file.strip_prefix(root()).expect("file inside the repository");
+    let rel = file
+        .strip_prefix(root())
+        .expect("file inside the repository");
     let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
         .current_dir(root())
         .arg("flatten")
@@ -35,21 +37,39 @@ fn flatten(file: &Path, extra: &[&str]) -> String {
         .output()
         .expect("run hmcc");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "hmcc flatten {} {extra:?} failed:\n{stderr}", rel.display());
-    assert!(stderr.is_empty(), "hmcc flatten {} wrote to stderr:\n{stderr}", rel.display());
+    assert!(
+        out.status.success(),
+        "hmcc flatten {} {extra:?} failed:\n{stderr}",
+        rel.display()
+    );
+    assert!(
+        stderr.is_empty(),
+        "hmcc flatten {} wrote to stderr:\n{stderr}",
+        rel.display()
+    );
     String::from_utf8(out.stdout).expect("UTF-8 output")
 }
 
 fn stem(p: &Path) -> String {
-    p.file_stem().and_then(|s| s.to_str()).expect("file name").to_string()
+    p.file_stem()
+        .and_then(|s| s.to_str())
+        .expect("file name")
+        .to_string()
 }
 
 fn snapshot_flat(dir: &str) {
     for file in hmc_files(dir) {
         let text = flatten(&file, &[]);
         let first = text.lines().next().unwrap_or_default();
-        let name = first.strip_prefix("model ").unwrap_or_else(|| panic!("{}: no `model` header", file.display()));
-        assert_eq!(text.lines().last(), Some(format!("end {name};").as_str()), "{}", file.display());
+        let name = first
+            .strip_prefix("model ")
+            .unwrap_or_else(|| panic!("{}: no `model` header", file.display()));
+        assert_eq!(
+            text.lines().last(),
+            Some(format!("end {name};").as_str()),
+            "{}",
+            file.display()
+        );
         insta::assert_snapshot!(format!("flat@{}", stem(&file)), text);
     }
 }

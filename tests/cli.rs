@@ -1,0 +1,442 @@
+//! End-to-end tests of the `hmcc` binary: exit codes, the JSON form of `flatten`, library
+//! roots, and simulations of the self-contained `tests/data/selfcontained/Drive.hmc` package
+//! checked against closed-form results (momentum balance, reflected inertia of a gear).
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn drive() -> PathBuf {
+    root().join("tests/data/selfcontained/Drive.hmc")
+}
+
+fn hmcc(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .current_dir(dir)
+        .args(args)
+        .env_remove("HMC_PATH")
+        .output()
+        .expect("run hmcc")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A fresh scratch directory for one test.
+fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hmcc-cli-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create scratch dir");
+    d
+}
+
+fn flat_json(model: &str) -> Value {
+    let d = drive();
+    let out = hmcc(
+        root(),
+        &[
+            "flatten",
+            d.to_str().expect("path"),
+            "--model",
+            model,
+            "--format",
+            "json",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    serde_json::from_str(&stdout(&out)).expect("flatten --format json prints JSON")
+}
+
+/// Names of the unknowns (continuous and discrete variables) of a flat JSON model.
+fn unknowns(j: &Value) -> Vec<String> {
+    j["variables"]
+        .as_array()
+        .expect("variables array")
+        .iter()
+        .filter(|v| matches!(v["kind"].as_str(), Some("continuous" | "discrete")))
+        .map(|v| v["name"].as_str().expect("name").to_string())
+        .collect()
+}
+
+/// A CSV result file: header names and rows.
+fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .expect("header")
+        .split(',')
+        .map(|h| h.trim_matches('"').to_string())
+        .collect();
+    let rows = lines
+        .map(|l| {
+            l.split(',')
+                .map(|x| x.parse::<f64>().expect("number"))
+                .collect()
+        })
+        .collect();
+    (header, rows)
+}
+
+fn column(header: &[String], name: &str) -> usize {
+    header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+}
+
+#[test]
+fn usage_errors_exit_with_2() {
+    let no_args = hmcc(root(), &[]);
+    assert_eq!(no_args.status.code(), Some(2));
+    let bad_sub = hmcc(root(), &["frobnicate"]);
+    assert_eq!(bad_sub.status.code(), Some(2));
+    let missing = hmcc(root(), &["check", "no/such/file.hmc"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(
+        stderr(&missing).contains("cannot read no/such/file.hmc"),
+        "{}",
+        stderr(&missing)
+    );
+    let d = drive();
+    let d = d.to_str().expect("path");
+    let bad_set = hmcc(
+        root(),
+        &["simulate", d, "--model", "Drive.Chain", "--set", "J1.J"],
+    );
+    assert_eq!(bad_set.status.code(), Some(2), "{}", stderr(&bad_set));
+    let bad_format = hmcc(root(), &["flatten", d, "--format", "xml"]);
+    assert_eq!(bad_format.status.code(), Some(2));
+    let out = scratch("usage");
+    let bad_ext = hmcc(
+        &out,
+        &["simulate", d, "--model", "Drive.Chain", "-o", "result.txt"],
+    );
+    assert_eq!(bad_ext.status.code(), Some(2), "{}", stderr(&bad_ext));
+    let bad_times = hmcc(
+        &out,
+        &[
+            "simulate",
+            d,
+            "--model",
+            "Drive.Chain",
+            "--start-time",
+            "2",
+            "--stop-time",
+            "1",
+        ],
+    );
+    assert_eq!(bad_times.status.code(), Some(2), "{}", stderr(&bad_times));
+    assert!(
+        std::fs::read_dir(&out).expect("list").next().is_none(),
+        "a usage error must not write results"
+    );
+    let help = hmcc(root(), &["--help"]);
+    assert_eq!(help.status.code(), Some(0));
+    let _ = std::fs::remove_dir_all(out);
+}
+
+#[test]
+fn model_errors_exit_with_1_and_ok_with_0() {
+    let d = drive();
+    let d = d.to_str().expect("path");
+    // several models and no --model
+    let ambiguous = hmcc(root(), &["check", d]);
+    assert_eq!(ambiguous.status.code(), Some(1));
+    assert!(
+        stderr(&ambiguous).contains("error[E0211]"),
+        "{}",
+        stderr(&ambiguous)
+    );
+    let unknown = hmcc(root(), &["check", d, "--model", "Drive.NoSuchModel"]);
+    assert_eq!(unknown.status.code(), Some(1));
+    let ok = hmcc(root(), &["check", d, "--model", "Drive.TwoInertias"]);
+    assert_eq!(ok.status.code(), Some(0), "{}", stderr(&ok));
+    assert_eq!(
+        stdout(&ok).trim(),
+        format!("{d}: ok — 20 variables, 20 equations, 4 states")
+    );
+    let stats = hmcc(
+        root(),
+        &["check", d, "--model", "Drive.TwoInertias", "--stats"],
+    );
+    assert_eq!(stats.status.code(), Some(0));
+    assert!(
+        stdout(&stats).lines().count() > 1,
+        "--stats adds the report:\n{}",
+        stdout(&stats)
+    );
+}
+
+#[test]
+fn flatten_json_has_names_equations_and_origins() {
+    let j = flat_json("Drive.TwoInertias");
+    assert_eq!(j["model"], "Drive.TwoInertias");
+    let names: Vec<&str> = j["variables"]
+        .as_array()
+        .expect("array")
+        .iter()
+        .filter_map(|v| v["name"].as_str())
+        .collect();
+    for n in [
+        "J1.w",
+        "J1.phi",
+        "J2.a.tau",
+        "spring.phi_rel",
+        "source.tau0",
+    ] {
+        assert!(names.contains(&n), "missing {n} in {names:?}");
+    }
+    let eqs = j["equations"].as_array().expect("equations");
+    assert!(!eqs.is_empty());
+    for e in eqs {
+        assert!(e["text"].as_str().is_some_and(|t| t.contains('=')), "{e}");
+        assert!(e["origin"].as_str().is_some_and(|o| !o.is_empty()), "{e}");
+    }
+    // one equation per connection joins the potentials of J1.b and spring.a
+    assert!(
+        eqs.iter().any(|e| e["text"] == "J1.b.phi = spring.a.phi"),
+        "{eqs:?}"
+    );
+}
+
+#[test]
+fn self_contained_package_models_are_balanced() {
+    let expected: [(&str, &[&str]); 3] = [
+        (
+            "Drive.TwoInertias",
+            &[
+                "J1.phi",
+                "J1.w",
+                "J2.phi",
+                "J2.w",
+                "spring.tau",
+                "source.flange.tau",
+                "J2.b.tau",
+            ],
+        ),
+        (
+            "Drive.GearedLoad",
+            &[
+                "rotor.w",
+                "load.w",
+                "gear.a.phi",
+                "gear.b.tau",
+                "motor.flange.phi",
+            ],
+        ),
+        (
+            "Drive.Chain",
+            &["J1.w", "J2.w", "J3.w", "S1.phi_rel", "S2.tau", "J3.b.tau"],
+        ),
+    ];
+    for (model, names) in expected {
+        let j = flat_json(model);
+        let unknowns = unknowns(&j);
+        let n_eq = j["equations"].as_array().expect("equations").len();
+        assert_eq!(
+            unknowns.len(),
+            n_eq,
+            "{model}: {} unknowns, {n_eq} equations",
+            unknowns.len()
+        );
+        for n in names {
+            assert!(
+                unknowns.iter().any(|u| u == n),
+                "{model}: no unknown {n} in {unknowns:?}"
+            );
+        }
+        // every component variable is a dotted name below a component of the model
+        assert!(
+            unknowns.iter().all(|u| u.contains('.')),
+            "{model}: {unknowns:?}"
+        );
+    }
+}
+
+#[test]
+fn library_roots_lib_flag_and_hmc_path() {
+    let lib = scratch("lib");
+    let work = scratch("work");
+    std::fs::copy(drive(), lib.join("Drive.hmc")).expect("copy Drive.hmc");
+    let model = "model UsesDrive\n  Drive.TorqueSource s(tau0 = 3);\n  Drive.Inertia J(J = 2);\nequation\n  connect(s.flange, J.a);\nend UsesDrive;\n";
+    std::fs::write(work.join("uses_drive.hmc"), model).expect("write model");
+    let without = hmcc(&work, &["check", "uses_drive.hmc"]);
+    assert_eq!(without.status.code(), Some(1));
+    assert!(
+        stderr(&without).contains("error[E0201]"),
+        "{}",
+        stderr(&without)
+    );
+    let with = hmcc(
+        &work,
+        &[
+            "--lib",
+            lib.to_str().expect("path"),
+            "check",
+            "uses_drive.hmc",
+        ],
+    );
+    assert_eq!(with.status.code(), Some(0), "{}", stderr(&with));
+    // the flag is global: after the subcommand works too
+    let after = hmcc(
+        &work,
+        &[
+            "check",
+            "uses_drive.hmc",
+            "--lib",
+            lib.to_str().expect("path"),
+        ],
+    );
+    assert_eq!(after.status.code(), Some(0), "{}", stderr(&after));
+    let env = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .current_dir(&work)
+        .args(["check", "uses_drive.hmc"])
+        .env("HMC_PATH", format!("/nonexistent:{}", lib.display()))
+        .output()
+        .expect("run hmcc");
+    assert_eq!(env.status.code(), Some(0), "{}", stderr(&env));
+    // the model's own directory is a root too
+    std::fs::copy(drive(), work.join("Drive.hmc")).expect("copy");
+    let local = hmcc(&work, &["check", "uses_drive.hmc"]);
+    assert_eq!(local.status.code(), Some(0), "{}", stderr(&local));
+    let _ = std::fs::remove_dir_all(lib);
+    let _ = std::fs::remove_dir_all(work);
+}
+
+#[test]
+fn simulate_conserves_momentum_and_applies_set() {
+    // TwoInertias: a constant torque tau0 on J1 (1 kg.m2), coupled by a spring-damper to J2
+    // (2 kg.m2); internal torques cancel, so J1.w + 2*J2.w = tau0 * t exactly.
+    let dir = scratch("momentum");
+    let d = drive();
+    let d = d.to_str().expect("path");
+    for (tau0, set) in [(5.0, None), (10.0, Some("source.tau0=10"))] {
+        let mut args = vec![
+            "simulate",
+            d,
+            "--model",
+            "Drive.TwoInertias",
+            "--stop-time",
+            "2",
+            "-o",
+            "r.csv",
+        ];
+        if let Some(s) = set {
+            args.extend(["--set", s]);
+        }
+        let out = hmcc(&dir, &args);
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        assert!(
+            stderr(&out).contains("steps"),
+            "summary on stderr:\n{}",
+            stderr(&out)
+        );
+        let (h, rows) = read_csv(&dir.join("r.csv"));
+        assert_eq!(h[0], "time");
+        let (t, w1, w2) = (column(&h, "time"), column(&h, "J1.w"), column(&h, "J2.w"));
+        // default interval (stop - start)/500
+        assert_eq!(rows.len(), 501);
+        assert!((rows[rows.len() - 1][t] - 2.0).abs() < 1e-12);
+        for r in &rows {
+            let p = r[w1] + 2.0 * r[w2];
+            assert!(
+                (p - tau0 * r[t]).abs() < 1e-3 * (1.0 + tau0 * r[t]),
+                "t = {}: {p} vs {}",
+                r[t],
+                tau0 * r[t]
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn simulate_geared_load_mat_output_and_var_selection() {
+    // GearedLoad: the load inertia 3 kg.m2 behind a 4:1 gear adds 3/16 to the rotor's 0.1,
+    // so under 2 N.m the rotor accelerates at 2/0.2875 rad/s2 and the load at a quarter of it.
+    let dir = scratch("gear");
+    let d = drive();
+    let d = d.to_str().expect("path");
+    let out = hmcc(
+        &dir,
+        &[
+            "simulate",
+            d,
+            "--model",
+            "Drive.GearedLoad",
+            "--vars",
+            "rotor.w,load.*",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    // default file name: <Model>_res.csv
+    let (h, rows) = read_csv(&dir.join("Drive.GearedLoad_res.csv"));
+    assert!(
+        h.iter()
+            .all(|c| c == "time" || c == "rotor.w" || c.starts_with("load.")),
+        "{h:?}"
+    );
+    let (t, wr, wl) = (
+        column(&h, "time"),
+        column(&h, "rotor.w"),
+        column(&h, "load.w"),
+    );
+    let alpha = 2.0 / (0.1 + 3.0 / 16.0);
+    let last = rows.last().expect("rows");
+    assert!((last[t] - 1.0).abs() < 1e-12, "default stop time 1 s");
+    assert!(
+        (last[wr] - alpha).abs() < 1e-4 * alpha,
+        "{} vs {alpha}",
+        last[wr]
+    );
+    assert!(
+        (last[wl] - alpha / 4.0).abs() < 1e-4 * alpha,
+        "{} vs {}",
+        last[wl],
+        alpha / 4.0
+    );
+    let mat = hmcc(
+        &dir,
+        &[
+            "simulate",
+            d,
+            "--model",
+            "Drive.GearedLoad",
+            "-o",
+            "g.mat",
+            "--interval",
+            "0.01",
+        ],
+    );
+    assert_eq!(mat.status.code(), Some(0), "{}", stderr(&mat));
+    let bytes = std::fs::read(dir.join("g.mat")).expect("mat file");
+    // MAT v4: the first matrix is `Aclass`, a text matrix (type 51) whose name follows the header
+    assert!(
+        bytes.len() > 20 && &bytes[20..26] == b"Aclass",
+        "not a MAT v4 result file"
+    );
+    let bad_vars = hmcc(
+        &dir,
+        &[
+            "simulate",
+            d,
+            "--model",
+            "Drive.GearedLoad",
+            "--vars",
+            "nothing.here",
+        ],
+    );
+    assert_eq!(bad_vars.status.code(), Some(2), "{}", stderr(&bad_vars));
+    let _ = std::fs::remove_dir_all(dir);
+}
