@@ -297,6 +297,12 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
             .num_threads(n)
             .build_global();
     }
+    if study.simulation.atol.is_some() {
+        eprintln!(
+            "warning: {}: `atol` is not used; each unknown's absolute tolerance is rtol × its nominal value",
+            req.study.display()
+        );
+    }
     let runner = ModelRunner {
         session,
         study: &study,

@@ -1,0 +1,146 @@
+//! Scaling benchmark of the whole tool chain on a generated model: a chain of N
+//! `Rotational.Components.Inertia` joined by N − 1 `Rotational.Components.SpringDamper`, the
+//! first inertia displaced at t = 0 (a free, damped oscillation travelling down the chain).
+//!
+//! For N = 100, 1000, 10000 it reports the median time (of 5 runs, 3 for N ≥ 10000) of: parsing
+//! the model text; flattening (`flatten_file`: parse, class resolution, instantiation,
+//! connection expansion, minus the parse time); lowering (`lower`: alias elimination,
+//! Pantelides, dummy derivatives, BLT, DAE construction); and compiling the DAE for the
+//! runtime (`CompiledModel::new`). For N = 10, 100, 1000 it also simulates 1 s. Each table ends
+//! with the ratio t(10N)/t(N) per stage: about 10 means linear scaling, about 100 quadratic.
+//!
+//! Run with `cargo bench --bench scaling`. `HMCC_BENCH_COMPILE=100,1000` and
+//! `HMCC_BENCH_SIMULATE=10,100` choose other sizes (an empty value skips the part).
+//! The standard library is read from `stdlib/` of this repository.
+
+use hmcc_compiler::pipeline::{flatten_file, lower, CompileInput};
+use hmcc_compiler::resolve::SourceLoader;
+use hmcc_lang::SourceId;
+use hmcc_runtime::simulate::{CompiledModel, SimOptions};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Reads top-level packages from the repository's `stdlib/`.
+struct StdlibDir(PathBuf);
+
+impl SourceLoader for StdlibDir {
+    fn load(&mut self, name: &str) -> Option<(String, String)> {
+        let p = self.0.join(format!("{name}.hmc"));
+        std::fs::read_to_string(&p).ok().map(|t| (p.display().to_string(), t))
+    }
+}
+
+/// The `.hmc` text of a chain of `n` inertias.
+fn chain_model(n: usize) -> String {
+    let mut s = format!("model Chain{n} \"{n} inertias joined by spring-dampers\"\n");
+    for i in 1..=n {
+        let phi0 = if i == 1 { 0.1 } else { 0.0 };
+        s.push_str(&format!(
+            "  Rotational.Components.Inertia J{i}(J = 0.1, phi(start = {phi0}, fixed = true), w(start = 0, fixed = true));\n"
+        ));
+    }
+    for i in 1..n {
+        s.push_str(&format!("  Rotational.Components.SpringDamper S{i}(c = 1000, d = 1);\n"));
+    }
+    s.push_str("equation\n");
+    for i in 1..n {
+        s.push_str(&format!("  connect(J{i}.flange_b, S{i}.flange_a);\n"));
+        s.push_str(&format!("  connect(S{i}.flange_b, J{}.flange_a);\n", i + 1));
+    }
+    s.push_str(&format!("end Chain{n};\n"));
+    s
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn sizes(var: &str, default: &[usize]) -> Vec<usize> {
+    match std::env::var(var) {
+        Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
+        Err(_) => default.to_vec(),
+    }
+}
+
+/// Times of one compilation, seconds: parse, flatten, lower, runtime compile.
+fn compile_once(n: usize, text: &str, stdlib: &PathBuf) -> Result<([f64; 4], usize), String> {
+    let t = Instant::now();
+    hmcc_lang::parse(SourceId(0), text).map_err(|e| format!("parse: {e:?}"))?;
+    let parse = t.elapsed().as_secs_f64();
+    let input = CompileInput { file_name: format!("chain{n}.hmc"), text: text.to_string(), model: None, overrides: vec![] };
+    let t = Instant::now();
+    let flat = flatten_file(&mut StdlibDir(stdlib.clone()), &input)
+        .map_err(|f| hmcc_lang::render(&f.sources, &f.diagnostics))?;
+    let flatten = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let (dae, _) = lower(&flat.flat).map_err(|d| hmcc_lang::render(&flat.sources, &d))?;
+    let lowered = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    CompiledModel::new(&dae).map_err(|e| e.message.clone())?;
+    let runtime = t.elapsed().as_secs_f64();
+    Ok(([parse, (flatten - parse).max(0.0), lowered, runtime], flat.flat.variables.len()))
+}
+
+fn ratios(rows: &[(usize, Vec<f64>)], columns: usize) {
+    for w in rows.windows(2) {
+        let ((n0, a), (n1, b)) = (&w[0], &w[1]);
+        let r: Vec<String> = (0..columns).map(|k| format!("{:>10.1}", b[k] / a[k].max(1e-12))).collect();
+        println!("ratio t({n1})/t({n0}) {}", r.join(""));
+    }
+}
+
+fn main() -> Result<(), String> {
+    let stdlib = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("stdlib");
+    let compile_sizes = sizes("HMCC_BENCH_COMPILE", &[100, 1000, 10000]);
+    if !compile_sizes.is_empty() {
+        println!("compile (median seconds)");
+        println!("{:>8} {:>9} {:>10}{:>10}{:>10}{:>10}", "N", "flat vars", "parse", "flatten", "lower", "runtime");
+        let mut rows = vec![];
+        for &n in &compile_sizes {
+            let text = chain_model(n);
+            let runs = if n >= 10_000 { 3 } else { 5 };
+            let mut per_stage = vec![vec![]; 4];
+            let mut vars = 0;
+            for _ in 0..runs {
+                let (t, v) = compile_once(n, &text, &stdlib)?;
+                vars = v;
+                for (k, x) in t.iter().enumerate() {
+                    per_stage[k].push(*x);
+                }
+            }
+            let m: Vec<f64> = per_stage.into_iter().map(median).collect();
+            println!("{n:>8} {vars:>9} {:>10.4}{:>10.4}{:>10.4}{:>10.4}", m[0], m[1], m[2], m[3]);
+            rows.push((n, m));
+        }
+        ratios(&rows, 4);
+    }
+    let sim_sizes = sizes("HMCC_BENCH_SIMULATE", &[10, 100, 1000]);
+    if !sim_sizes.is_empty() {
+        println!("\nsimulate 1 s (median seconds of 3 runs)");
+        println!("{:>8} {:>9} {:>10} {:>8} {:>10}", "N", "unknowns", "simulate", "steps", "res.evals");
+        let mut rows = vec![];
+        for &n in &sim_sizes {
+            let input = CompileInput { file_name: format!("chain{n}.hmc"), text: chain_model(n), model: None, overrides: vec![] };
+            let flat = flatten_file(&mut StdlibDir(stdlib.clone()), &input)
+                .map_err(|f| hmcc_lang::render(&f.sources, &f.diagnostics))?;
+            let (dae, _) = lower(&flat.flat).map_err(|d| hmcc_lang::render(&flat.sources, &d))?;
+            let model = CompiledModel::new(&dae).map_err(|e| e.message.clone())?;
+            let opts = SimOptions { stop_time: 1.0, interval: 1e-3, ..SimOptions::from_experiment(&dae) };
+            let mut times = vec![];
+            let mut stats = None;
+            for _ in 0..3 {
+                let t = Instant::now();
+                let r = model.simulate(&opts).map_err(|e| e.message.clone())?;
+                times.push(t.elapsed().as_secs_f64());
+                stats = Some(r.stats);
+            }
+            let s = stats.unwrap_or_default();
+            let m = median(times);
+            println!("{n:>8} {:>9} {m:>10.4} {:>8} {:>10}", dae.unknowns.len(), s.steps, s.residual_evals);
+            rows.push((n, vec![m]));
+        }
+        ratios(&rows, 1);
+    }
+    Ok(())
+}
