@@ -17,7 +17,7 @@ use hmcc_compiler::pipeline::{flatten_file, lower, CompileInput};
 use hmcc_compiler::resolve::SourceLoader;
 use hmcc_lang::SourceId;
 use hmcc_runtime::simulate::{CompiledModel, SimOptions};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Reads top-level packages from the repository's `stdlib/`.
@@ -26,7 +26,9 @@ struct StdlibDir(PathBuf);
 impl SourceLoader for StdlibDir {
     fn load(&mut self, name: &str) -> Option<(String, String)> {
         let p = self.0.join(format!("{name}.hmc"));
-        std::fs::read_to_string(&p).ok().map(|t| (p.display().to_string(), t))
+        std::fs::read_to_string(&p)
+            .ok()
+            .map(|t| (p.display().to_string(), t))
     }
 }
 
@@ -40,7 +42,9 @@ fn chain_model(n: usize) -> String {
         ));
     }
     for i in 1..n {
-        s.push_str(&format!("  Rotational.Components.SpringDamper S{i}(c = 1000, d = 1);\n"));
+        s.push_str(&format!(
+            "  Rotational.Components.SpringDamper S{i}(c = 1000, d = 1);\n"
+        ));
     }
     s.push_str("equation\n");
     for i in 1..n {
@@ -64,13 +68,18 @@ fn sizes(var: &str, default: &[usize]) -> Vec<usize> {
 }
 
 /// Times of one compilation, seconds: parse, flatten, lower, runtime compile.
-fn compile_once(n: usize, text: &str, stdlib: &PathBuf) -> Result<([f64; 4], usize), String> {
+fn compile_once(n: usize, text: &str, stdlib: &Path) -> Result<([f64; 4], usize), String> {
     let t = Instant::now();
     hmcc_lang::parse(SourceId(0), text).map_err(|e| format!("parse: {e:?}"))?;
     let parse = t.elapsed().as_secs_f64();
-    let input = CompileInput { file_name: format!("chain{n}.hmc"), text: text.to_string(), model: None, overrides: vec![] };
+    let input = CompileInput {
+        file_name: format!("chain{n}.hmc"),
+        text: text.to_string(),
+        model: None,
+        overrides: vec![],
+    };
     let t = Instant::now();
-    let flat = flatten_file(&mut StdlibDir(stdlib.clone()), &input)
+    let flat = flatten_file(&mut StdlibDir(stdlib.to_path_buf()), &input)
         .map_err(|f| hmcc_lang::render(&f.sources, &f.diagnostics))?;
     let flatten = t.elapsed().as_secs_f64();
     let t = Instant::now();
@@ -79,13 +88,18 @@ fn compile_once(n: usize, text: &str, stdlib: &PathBuf) -> Result<([f64; 4], usi
     let t = Instant::now();
     CompiledModel::new(&dae).map_err(|e| e.message.clone())?;
     let runtime = t.elapsed().as_secs_f64();
-    Ok(([parse, (flatten - parse).max(0.0), lowered, runtime], flat.flat.variables.len()))
+    Ok((
+        [parse, (flatten - parse).max(0.0), lowered, runtime],
+        flat.flat.variables.len(),
+    ))
 }
 
 fn ratios(rows: &[(usize, Vec<f64>)], columns: usize) {
     for w in rows.windows(2) {
         let ((n0, a), (n1, b)) = (&w[0], &w[1]);
-        let r: Vec<String> = (0..columns).map(|k| format!("{:>10.1}", b[k] / a[k].max(1e-12))).collect();
+        let r: Vec<String> = (0..columns)
+            .map(|k| format!("{:>10.1}", b[k] / a[k].max(1e-12)))
+            .collect();
         println!("ratio t({n1})/t({n0}) {}", r.join(""));
     }
 }
@@ -95,7 +109,10 @@ fn main() -> Result<(), String> {
     let compile_sizes = sizes("HMCC_BENCH_COMPILE", &[100, 1000, 10000]);
     if !compile_sizes.is_empty() {
         println!("compile (median seconds)");
-        println!("{:>8} {:>9} {:>10}{:>10}{:>10}{:>10}", "N", "flat vars", "parse", "flatten", "lower", "runtime");
+        println!(
+            "{:>8} {:>9} {:>10}{:>10}{:>10}{:>10}",
+            "N", "flat vars", "parse", "flatten", "lower", "runtime"
+        );
         let mut rows = vec![];
         for &n in &compile_sizes {
             let text = chain_model(n);
@@ -110,7 +127,10 @@ fn main() -> Result<(), String> {
                 }
             }
             let m: Vec<f64> = per_stage.into_iter().map(median).collect();
-            println!("{n:>8} {vars:>9} {:>10.4}{:>10.4}{:>10.4}{:>10.4}", m[0], m[1], m[2], m[3]);
+            println!(
+                "{n:>8} {vars:>9} {:>10.4}{:>10.4}{:>10.4}{:>10.4}",
+                m[0], m[1], m[2], m[3]
+            );
             rows.push((n, m));
         }
         ratios(&rows, 4);
@@ -118,15 +138,27 @@ fn main() -> Result<(), String> {
     let sim_sizes = sizes("HMCC_BENCH_SIMULATE", &[10, 100, 1000]);
     if !sim_sizes.is_empty() {
         println!("\nsimulate 1 s (median seconds of 3 runs)");
-        println!("{:>8} {:>9} {:>10} {:>8} {:>10}", "N", "unknowns", "simulate", "steps", "res.evals");
+        println!(
+            "{:>8} {:>9} {:>10} {:>8} {:>10}",
+            "N", "unknowns", "simulate", "steps", "res.evals"
+        );
         let mut rows = vec![];
         for &n in &sim_sizes {
-            let input = CompileInput { file_name: format!("chain{n}.hmc"), text: chain_model(n), model: None, overrides: vec![] };
-            let flat = flatten_file(&mut StdlibDir(stdlib.clone()), &input)
+            let input = CompileInput {
+                file_name: format!("chain{n}.hmc"),
+                text: chain_model(n),
+                model: None,
+                overrides: vec![],
+            };
+            let flat = flatten_file(&mut StdlibDir(stdlib.to_path_buf()), &input)
                 .map_err(|f| hmcc_lang::render(&f.sources, &f.diagnostics))?;
             let (dae, _) = lower(&flat.flat).map_err(|d| hmcc_lang::render(&flat.sources, &d))?;
             let model = CompiledModel::new(&dae).map_err(|e| e.message.clone())?;
-            let opts = SimOptions { stop_time: 1.0, interval: 1e-3, ..SimOptions::from_experiment(&dae) };
+            let opts = SimOptions {
+                stop_time: 1.0,
+                interval: 1e-3,
+                ..SimOptions::from_experiment(&dae)
+            };
             let mut times = vec![];
             let mut stats = None;
             for _ in 0..3 {
@@ -137,7 +169,12 @@ fn main() -> Result<(), String> {
             }
             let s = stats.unwrap_or_default();
             let m = median(times);
-            println!("{n:>8} {:>9} {m:>10.4} {:>8} {:>10}", dae.unknowns.len(), s.steps, s.residual_evals);
+            println!(
+                "{n:>8} {:>9} {m:>10.4} {:>8} {:>10}",
+                dae.unknowns.len(),
+                s.steps,
+                s.residual_evals
+            );
             rows.push((n, vec![m]));
         }
         ratios(&rows, 1);
