@@ -24,14 +24,20 @@ fn main() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../stdlib");
     let mut loader = DirLoader(root);
     let input = CompileInput { file_name: path.clone(), text, model: args.get(2).cloned(), overrides: vec![] };
-    match flatten_file(&mut loader, &input) {
+    let t0 = std::time::Instant::now();
+    let flat = flatten_file(&mut loader, &input);
+    eprintln!("flatten: {:.3} s", t0.elapsed().as_secs_f64());
+    match flat {
         Err(f) => {
             eprint!("{}", hmcc_lang::render(&f.sources, &f.diagnostics));
             std::process::exit(1);
         }
         Ok(fl) => {
             println!("{}", hmcc_compiler::pretty::flat_text(&fl.flat));
-            match lower(&fl.flat) {
+            let t1 = std::time::Instant::now();
+            let lowered = lower(&fl.flat);
+            eprintln!("lower: {:.3} s", t1.elapsed().as_secs_f64());
+            match lowered {
                 Ok((dae, rep)) => {
                     println!("{}", rep.text(&dae));
                     println!("{}", rep.stats());

@@ -32,6 +32,10 @@ pub struct ClassEntry {
     pub children: HashMap<String, ClassId>,
     /// The file it is in.
     pub source: SourceId,
+    /// Its `extends` clauses, in order (kept apart so lookups need not scan every element).
+    pub extends: Vec<ast::Extends>,
+    /// Its imports, in order.
+    pub imports: Vec<Import>,
 }
 
 impl ClassEntry {
@@ -109,7 +113,17 @@ impl<'l> ClassTable<'l> {
             _ => def.name.name.clone(),
         };
         let id = self.classes.len();
-        self.classes.push(ClassEntry { def: def.clone(), full_name, parent, children: HashMap::new(), source });
+        let (mut extends, mut imports) = (vec![], vec![]);
+        if let ClassBody::Parts { elements, .. } = &def.body {
+            for e in elements {
+                match &e.kind {
+                    ElementKind::Extends(x) => extends.push(x.clone()),
+                    ElementKind::Import(i) => imports.push(i.clone()),
+                    _ => {}
+                }
+            }
+        }
+        self.classes.push(ClassEntry { def: def.clone(), full_name, parent, children: HashMap::new(), source, extends, imports });
         if let ClassBody::Parts { elements, end_name, .. } = &def.body {
             if end_name.name != def.name.name {
                 self.diagnostics.push(
@@ -163,15 +177,11 @@ impl<'l> ClassTable<'l> {
 
     /// Base classes named by `extends` in `id`, resolved in `id`'s enclosing scope.
     pub fn extends_of(&mut self, id: ClassId) -> Vec<(ast::Extends, Result<ClassId, Diagnostic>)> {
-        let def = self.classes[id].def.clone();
+        let extends = self.classes[id].extends.clone();
         let mut out = vec![];
-        if let ClassBody::Parts { elements, .. } = &def.body {
-            for e in elements {
-                if let ElementKind::Extends(x) = &e.kind {
-                    let r = self.lookup_name(self.classes[id].parent, &x.base, Some(id), true);
-                    out.push((x.clone(), r));
-                }
-            }
+        for x in extends {
+            let r = self.lookup_name(self.classes[id].parent, &x.base, Some(id), true);
+            out.push((x, r));
         }
         out
     }
@@ -239,10 +249,8 @@ impl<'l> ClassTable<'l> {
     }
 
     fn import_lookup(&mut self, c: ClassId, first: &str) -> Option<ClassId> {
-        let def = self.classes[c].def.clone();
-        let ClassBody::Parts { elements, .. } = &def.body else { return None };
-        for e in elements {
-            let ElementKind::Import(imp) = &e.kind else { continue };
+        let imports = self.classes[c].imports.clone();
+        for imp in &imports {
             match imp {
                 Import::Qualified(n) if n.parts.last().map(|p| p.name.as_str()) == Some(first) => {
                     return self.absolute(n);

@@ -317,22 +317,31 @@ impl Expr {
     }
 
     /// Rebuilds the expression bottom-up, replacing each node by `f(node)` after its children.
-    pub fn map(self, f: &mut impl FnMut(Expr) -> Expr) -> Expr {
-        let e = match self {
-            Expr::Der(a) => Expr::Der(Box::new(a.map(f))),
-            Expr::Neg(a) => Expr::Neg(Box::new(a.map(f))),
-            Expr::Not(a) => Expr::Not(Box::new(a.map(f))),
-            Expr::NoEvent(a) => Expr::NoEvent(Box::new(a.map(f))),
-            Expr::Smooth(n, a) => Expr::Smooth(n, Box::new(a.map(f))),
-            Expr::Interp1 { table, column, x, deriv } => Expr::Interp1 { table, column, x: Box::new(x.map(f)), deriv },
-            Expr::Binary(op, a, b) => Expr::Binary(op, Box::new(a.map(f)), Box::new(b.map(f))),
-            Expr::Sample(a, b) => Expr::Sample(Box::new(a.map(f)), Box::new(b.map(f))),
-            Expr::Interp2 { table, u1, u2, deriv } => Expr::Interp2 { table, u1: Box::new(u1.map(f)), u2: Box::new(u2.map(f)), deriv },
-            Expr::Call(b, args) => Expr::Call(b, args.into_iter().map(|a| a.map(f)).collect()),
-            Expr::If(c, a, b) => Expr::If(Box::new(c.map(f)), Box::new(a.map(f)), Box::new(b.map(f))),
-            leaf => leaf,
-        };
-        f(e)
+    pub fn map(mut self, f: &mut impl FnMut(Expr) -> Expr) -> Expr {
+        self.map_in_place(f);
+        self
+    }
+
+    /// In-place form of [`Expr::map`]: children are rewritten where they are, so unchanged
+    /// nodes keep their allocations.
+    pub fn map_in_place(&mut self, f: &mut impl FnMut(Expr) -> Expr) {
+        match self {
+            Expr::Der(a) | Expr::Neg(a) | Expr::Not(a) | Expr::NoEvent(a) | Expr::Smooth(_, a) => a.map_in_place(f),
+            Expr::Interp1 { x, .. } => x.map_in_place(f),
+            Expr::Binary(_, a, b) | Expr::Sample(a, b) | Expr::Interp2 { u1: a, u2: b, .. } => {
+                a.map_in_place(f);
+                b.map_in_place(f);
+            }
+            Expr::Call(_, args) => args.iter_mut().for_each(|a| a.map_in_place(f)),
+            Expr::If(c, a, b) => {
+                c.map_in_place(f);
+                a.map_in_place(f);
+                b.map_in_place(f);
+            }
+            Expr::Const(_) | Expr::Time | Expr::Var(_) | Expr::Pre(_) | Expr::Initial | Expr::Terminal | Expr::Cond(_) => {}
+        }
+        let e = std::mem::replace(self, Expr::Const(0.0));
+        *self = f(e);
     }
 
     /// Visits every node, parents before children.

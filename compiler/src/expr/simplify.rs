@@ -29,7 +29,7 @@ fn simplify_node(e: Expr) -> Expr {
             Not(b) => *b,
             other => Not(Box::new(other)),
         },
-        Binary(op, a, b) => binary(op, *a, *b),
+        Binary(op, a, b) => binary(op, a, b),
         If(c, a, b) => match c.as_const() {
             Some(v) if v != 0.0 => *a,
             Some(_) => *b,
@@ -113,7 +113,7 @@ pub(crate) fn fold_binary(op: BinOp, x: f64, y: f64) -> f64 {
     }
 }
 
-fn binary(op: BinOp, a: Expr, b: Expr) -> Expr {
+fn binary(op: BinOp, a: Box<Expr>, b: Box<Expr>) -> Expr {
     use Expr::*;
     if let (Some(x), Some(y)) = (a.as_const(), b.as_const()) {
         let r = fold_binary(op, x, y);
@@ -121,6 +121,19 @@ fn binary(op: BinOp, a: Expr, b: Expr) -> Expr {
             return Const(r);
         }
     }
+    // the common case keeps both boxes
+    let trivial = match op {
+        BinOp::Add | BinOp::Sub => !(is(&a, 0.0) || is(&b, 0.0) || a == b || matches!(*a, Neg(_)) || matches!(*b, Neg(_))),
+        BinOp::Mul => a.as_const().is_none() && b.as_const().is_none() && !(matches!(*a, Neg(_)) && matches!(*b, Neg(_))),
+        BinOp::Div => !is(&b, 1.0) && !is(&a, 0.0),
+        BinOp::Pow => !is(&b, 1.0) && !is(&b, 0.0),
+        BinOp::And | BinOp::Or => a.as_const().is_none() && b.as_const().is_none(),
+        _ => true,
+    };
+    if trivial {
+        return Binary(op, a, b);
+    }
+    let (a, b) = (*a, *b);
     match op {
         BinOp::Add => {
             if is(&a, 0.0) {
@@ -130,9 +143,9 @@ fn binary(op: BinOp, a: Expr, b: Expr) -> Expr {
             } else if a == b {
                 Expr::mul(Const(2.0), a)
             } else if let Neg(nb) = b {
-                binary(BinOp::Sub, a, *nb)
+                binary(BinOp::Sub, Box::new(a), nb)
             } else if let Neg(na) = a {
-                binary(BinOp::Sub, b, *na)
+                binary(BinOp::Sub, Box::new(b), na)
             } else {
                 Expr::add(a, b)
             }
@@ -145,7 +158,7 @@ fn binary(op: BinOp, a: Expr, b: Expr) -> Expr {
             } else if a == b {
                 Const(0.0)
             } else if let Neg(nb) = b {
-                binary(BinOp::Add, a, *nb)
+                binary(BinOp::Add, Box::new(a), nb)
             } else {
                 Expr::sub(a, b)
             }
@@ -170,9 +183,9 @@ fn binary(op: BinOp, a: Expr, b: Expr) -> Expr {
                 }
             } else if b.as_const().is_some() && a.as_const().is_none() {
                 // constants first
-                binary(BinOp::Mul, b, a)
+                binary(BinOp::Mul, Box::new(b), Box::new(a))
             } else if let (Neg(na), Neg(nb)) = (&a, &b) {
-                binary(BinOp::Mul, (**na).clone(), (**nb).clone())
+                binary(BinOp::Mul, na.clone(), nb.clone())
             } else {
                 Expr::mul(a, b)
             }

@@ -51,21 +51,29 @@ fn rank(w: &WVar, index: usize) -> (i32, bool, bool, i64, i64) {
     (ss, w.fixed && w.start.is_some(), !w.flow, -dots, -(index as i64))
 }
 
-fn resolve(rel: &HashMap<usize, AliasOf>, v: usize) -> AliasOf {
-    let mut cur = AliasOf { var: Some(v), scale: 1.0, offset: 0.0 };
-    let mut guard = 0;
-    while let Some(r) = cur.var {
-        let Some(a) = rel.get(&r) else { break };
-        cur = AliasOf { var: a.var, scale: cur.scale * a.scale, offset: cur.scale * a.offset + cur.offset };
-        guard += 1;
-        if guard > 1_000_000 {
-            break;
+/// Follows `v` to its representative, compressing the path so later look-ups are short.
+fn resolve(rel: &mut HashMap<usize, AliasOf>, v: usize) -> AliasOf {
+    let mut path = vec![];
+    let mut cur = v;
+    while let Some(a) = rel.get(&cur) {
+        path.push(cur);
+        match a.var {
+            Some(r) => cur = r,
+            None => break,
         }
     }
-    if cur.var.is_none() {
-        cur.scale = 0.0;
+    // compose from the end: each visited variable gets its relation to the final representative
+    let mut acc = AliasOf { var: Some(cur), scale: 1.0, offset: 0.0 };
+    for &p in path.iter().rev() {
+        let a = rel[&p];
+        acc = match a.var {
+            None => AliasOf { var: None, scale: 0.0, offset: a.offset },
+            Some(_) if acc.var.is_none() => AliasOf { var: None, scale: 0.0, offset: a.scale * acc.offset + a.offset },
+            Some(_) => AliasOf { var: acc.var, scale: a.scale * acc.scale, offset: a.scale * acc.offset + a.offset },
+        };
+        rel.insert(p, acc);
     }
-    cur
+    acc
 }
 
 /// Removes alias equations from `eqs`; returns how each eliminated variable follows its representative.
@@ -84,7 +92,7 @@ pub(crate) fn eliminate(wvars: &mut [WVar], eqs: &mut Vec<WEq>) -> HashMap<usize
         // in terms of representatives
         let mut by_rep: Vec<(usize, f64)> = vec![];
         for (v, k) in terms {
-            let a = resolve(&rel, v);
+            let a = resolve(&mut rel, v);
             c += k * a.offset;
             if let Some(r) = a.var {
                 match by_rep.iter_mut().find(|(x, _)| *x == r) {
@@ -121,7 +129,7 @@ pub(crate) fn eliminate(wvars: &mut [WVar], eqs: &mut Vec<WEq>) -> HashMap<usize
     let mut k = keep.into_iter();
     eqs.retain(|_| k.next().unwrap_or(true));
     let all: Vec<usize> = rel.keys().copied().collect();
-    let final_map: HashMap<usize, AliasOf> = all.into_iter().map(|v| (v, resolve(&rel, v))).collect();
+    let final_map: HashMap<usize, AliasOf> = all.into_iter().map(|v| (v, resolve(&mut rel, v))).collect();
     for eq in eqs.iter_mut() {
         eq.expr = crate::expr::simplify(substitute(std::mem::replace(&mut eq.expr, Expr::Const(0.0)), &final_map));
     }

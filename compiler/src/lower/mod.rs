@@ -214,10 +214,11 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let incidence = |e: &Expr, w_to_s: &HashMap<usize, usize>| -> Vec<usize> { e.vars().into_iter().filter_map(|v| w_to_s.get(&v).copied()).collect() };
     let graph = BipartiteGraph::from_incidence(s_to_w.len(), eqs.iter().map(|e| incidence(&e.expr, &w_to_s)).collect());
     let mut s = SystemStructure::new(graph);
+    // each variable has at most one derivative variable and each derivative one base by
+    // construction, so the relation is recorded directly (set_derivative would re-check it
+    // with a linear scan per call)
     for (v, dv) in &derivs {
-        if let Err(e) = s.set_derivative(w_to_s[v], w_to_s[dv]) {
-            return Err(vec![Diagnostic::error(codes::INDEX_REDUCTION, format!("internal structure error: {e}"))]);
-        }
+        s.var_to_diff[w_to_s[v]] = Some(w_to_s[dv]);
     }
     let mut hooks = Hooks { wvars: &mut wvars, eqs: &mut eqs, w_to_s: &mut w_to_s, s_to_w: &mut s_to_w, text_tables: &flat.tables };
     let n_eqs_before = s.n_eqs();
@@ -242,10 +243,11 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let dummies: std::collections::HashSet<usize> = selection.dummies.iter().map(|v| s_to_w[*v]).collect();
     let mut state_of_der: HashMap<usize, usize> = HashMap::new(); // derivative var -> state
     let mut states: Vec<usize> = vec![];
+    let appears = s.graph.var_appears();
     for sv in 0..s.n_vars() {
         if let Some(sd) = s.var_to_diff[sv] {
             let (v, dv) = (s_to_w[sv], s_to_w[sd]);
-            if !dummies.contains(&dv) && s.graph.eq_vars.iter().any(|e| e.contains(&sd)) {
+            if !dummies.contains(&dv) && appears[sd] {
                 states.push(v);
                 state_of_der.insert(dv, v);
             }
