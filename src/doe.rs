@@ -5,7 +5,8 @@
 //! parameters applied as `--set` modifiers, measures the responses, analyses them (range
 //! analysis, ANOVA, comprehensive optimum) and writes the report files (`report.md`,
 //! `runs.csv`, `analysis.csv`, `analysis.json`, `main_effects_*.svg`) to the output directory
-//! (default `<study name>_results/` in the current directory). `--confirm` simulates the
+//! (default `<study name>_results/` in the current directory; a plot that cannot be drawn is a
+//! warning). `--confirm` simulates the
 //! comprehensive optimum once more and adds it to the report. `hmcc doe analyze DATA.csv
 //! --study STUDY.toml` analyses results measured elsewhere. A failed run does not stop the
 //! study: it is listed in the report and left out of the analysis.
@@ -16,7 +17,10 @@ use crate::simulate::{metrics, options, run_compiled, RunSettings};
 use hmcc_compiler::flatten::Override;
 use hmcc_runtime::metrics::ShiftQuality;
 use hmcc_runtime::result::SimResult;
-use hmcc_study::report::{markdown, paper_comparison, paper_reference, write_all};
+use hmcc_study::report::{
+    analysis_csv, analysis_json, main_effects_svg, markdown, paper_comparison, paper_reference,
+    runs_csv,
+};
 use hmcc_study::{
     analyze as analyze_results, analyze_csv, execute, Analysis, Metric, Runner, Study,
 };
@@ -182,6 +186,10 @@ fn paper_section(study: &Study, analysis: &Analysis) -> Option<String> {
     all.then(|| paper_comparison(study, analysis, &paper))
 }
 
+/// Writes the report files into the output directory and prints the Markdown report.
+///
+/// The files are those of `hmcc_study::report::write_all`, written one by one so that a plot
+/// that cannot be drawn (a warning) does not cost the tables.
 fn write_reports(
     study: &Study,
     results: Option<&hmcc_study::StudyResults>,
@@ -194,19 +202,35 @@ fn write_reports(
     if let Some(p) = paper_section(study, analysis) {
         extra.push_str(&p);
     }
-    let written = write_all(
-        &dir,
-        study,
-        results,
-        analysis,
-        (!extra.is_empty()).then_some(extra.as_str()),
-    )
-    .map_err(|e| CliError::Model(e.to_string()))?;
-    print!("{}", markdown(study, analysis));
+    let mut md = markdown(study, analysis);
     if !extra.is_empty() {
-        println!("\n{extra}");
+        md.push('\n');
+        md.push_str(&extra);
     }
-    eprintln!("wrote {} files to {}", written.len(), dir.display());
+    let mut files: Vec<(String, String)> = vec![("report.md".to_string(), md.clone())];
+    if let Some(r) = results {
+        files.push(("runs.csv".to_string(), runs_csv(study, r)));
+    }
+    files.push(("analysis.csv".to_string(), analysis_csv(analysis)));
+    files.push((
+        "analysis.json".to_string(),
+        analysis_json(analysis).map_err(|e| CliError::Model(e.to_string()))?,
+    ));
+    for r in analysis.responses.iter().filter(|r| r.range.is_some()) {
+        match main_effects_svg(study, r) {
+            Ok(svg) => files.push((format!("main_effects_{}.svg", r.name), svg)),
+            Err(e) => eprintln!("warning: no main-effects plot for {}: {e}", r.name),
+        }
+    }
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| CliError::Model(format!("cannot create {}: {e}", dir.display())))?;
+    for (name, text) in &files {
+        let path = dir.join(name);
+        std::fs::write(&path, text)
+            .map_err(|e| CliError::Model(format!("cannot write {}: {e}", path.display())))?;
+    }
+    print!("{md}");
+    eprintln!("wrote {} files to {}", files.len(), dir.display());
     Ok(())
 }
 
