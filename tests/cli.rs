@@ -440,3 +440,111 @@ fn simulate_geared_load_mat_output_and_var_selection() {
     assert_eq!(bad_vars.status.code(), Some(2), "{}", stderr(&bad_vars));
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn doe_runs_every_row_with_its_factor_values_and_analyses_the_csv() {
+    // L4 over (tau0, J2.J) on TwoInertias: each run's final speeds must satisfy the momentum
+    // balance J1.w + J2.J * J2.w = tau0 * t at t = 1 with that run's own factor values.
+    let dir = scratch("doe");
+    std::fs::copy(drive(), dir.join("Drive.hmc")).expect("copy");
+    let study = r#"
+name = "drive_l4"
+model = "Drive.hmc"
+class = "Drive.TwoInertias"
+array = "L4"
+
+[[factor]]
+name = "A"
+parameter = "source.tau0"
+levels = [5.0, 10.0]
+
+[[factor]]
+name = "B"
+parameter = "J2.J"
+levels = [2.0, 4.0]
+
+[[response]]
+name = "w1"
+metric = "final(J1.w)"
+
+[[response]]
+name = "w2"
+metric = "final(J2.w)"
+goal = "larger"
+
+[simulation]
+stop_time = 1.0
+"#;
+    std::fs::write(dir.join("s.toml"), study).expect("write study");
+    let dry = hmcc(&dir, &["doe", "s.toml", "--dry-run"]);
+    assert_eq!(dry.status.code(), Some(0), "{}", stderr(&dry));
+    assert_eq!(
+        stdout(&dry)
+            .lines()
+            .filter(|l| l.starts_with("run "))
+            .count(),
+        4
+    );
+    let out = hmcc(&dir, &["doe", "s.toml", "--out", "res", "-j", "2"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("Comprehensive optimum"),
+        "{}",
+        stdout(&out)
+    );
+    let runs = std::fs::read_to_string(dir.join("res/runs.csv")).expect("runs.csv");
+    let (h, lines) = read_csv_text(&runs);
+    let rows: Vec<Vec<&str>> = lines.iter().map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 4);
+    let (tau0, j2, w1, w2) = (
+        column(&h, "source.tau0"),
+        column(&h, "J2.J"),
+        column(&h, "w1"),
+        column(&h, "w2"),
+    );
+    let num = |r: &Vec<&str>, c: usize| r[c].parse::<f64>().expect("number");
+    let mut seen = vec![];
+    for r in &rows {
+        let p = num(r, w1) + num(r, j2) * num(r, w2);
+        assert!(
+            (p - num(r, tau0)).abs() < 1e-3 * num(r, tau0),
+            "row {r:?}: momentum {p}"
+        );
+        seen.push((num(r, tau0), num(r, j2)));
+    }
+    seen.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
+    assert_eq!(seen, vec![(5.0, 2.0), (5.0, 4.0), (10.0, 2.0), (10.0, 4.0)]);
+    for f in ["report.md", "analysis.csv", "analysis.json"] {
+        assert!(dir.join("res").join(f).is_file(), "missing {f}");
+    }
+    // the same results analysed from the CSV
+    let again = hmcc(
+        &dir,
+        &[
+            "doe",
+            "analyze",
+            "res/runs.csv",
+            "--study",
+            "s.toml",
+            "--out",
+            "res2",
+        ],
+    );
+    assert_eq!(again.status.code(), Some(0), "{}", stderr(&again));
+    assert!(dir.join("res2/report.md").is_file());
+    let missing = hmcc(&dir, &["doe", "nope.toml"]);
+    assert_eq!(missing.status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Header names of a CSV text (quotes removed) and the raw lines after it.
+fn read_csv_text(text: &str) -> (Vec<String>, Vec<String>) {
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .unwrap_or_default()
+        .split(',')
+        .map(|h| h.trim_matches('"').to_string())
+        .collect();
+    (header, lines.map(str::to_string).collect())
+}
