@@ -86,12 +86,13 @@ pub struct ClassTable<'l> {
     pub sources: SourceMap,
     /// Errors met while loading library files.
     pub diagnostics: Vec<Diagnostic>,
+    lookup_cache: HashMap<(Option<ClassId>, bool, String), ClassId>,
 }
 
 impl<'l> ClassTable<'l> {
     /// An empty table loading library classes through `loader`.
     pub fn new(loader: &'l mut dyn SourceLoader, sources: SourceMap) -> Self {
-        ClassTable { classes: vec![], top: HashMap::new(), loader, tried: HashMap::new(), sources, diagnostics: vec![] }
+        ClassTable { classes: vec![], top: HashMap::new(), loader, tried: HashMap::new(), sources, diagnostics: vec![], lookup_cache: HashMap::new() }
     }
 
     /// Registers a parsed file; its top-level classes shadow library classes of the same name.
@@ -210,6 +211,18 @@ impl<'l> ClassTable<'l> {
     /// Resolves a dotted class name written inside class `scope` (or at top level with `None`).
     /// `from` is the class whose own body contains the reference (for imports and members).
     pub fn lookup_name(&mut self, scope: Option<ClassId>, name: &ast::Name, from: Option<ClassId>, skip_from_members: bool) -> Result<ClassId, Diagnostic> {
+        let key = (from, skip_from_members, name_text(name));
+        if let Some(id) = self.lookup_cache.get(&key) {
+            return Ok(*id);
+        }
+        let r = self.lookup_uncached(scope, name, from, skip_from_members);
+        if let Ok(id) = r {
+            self.lookup_cache.insert(key, id);
+        }
+        r
+    }
+
+    fn lookup_uncached(&mut self, scope: Option<ClassId>, name: &ast::Name, from: Option<ClassId>, skip_from_members: bool) -> Result<ClassId, Diagnostic> {
         let first = &name.parts[0].name;
         let mut found = None;
         // the class itself and its enclosing scopes

@@ -119,6 +119,8 @@ pub(super) struct Flattener<'t, 'l> {
     pub pending_bindings: Vec<(usize, Bound)>,
     /// Attribute values (start, nominal, min, max as 0..3) converted once all variables exist.
     pub pending_attrs: Vec<(usize, usize, Bound)>,
+    /// The elements and equations of each class with its bases, as collected once.
+    collected: HashMap<ClassId, (IndexMap<String, Elem>, Vec<PendingEq>)>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -152,6 +154,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             assigned_in_when: HashSet::new(),
             pending_bindings: vec![],
             pending_attrs: vec![],
+            collected: HashMap::new(),
         }
     }
 
@@ -206,9 +209,16 @@ impl<'t, 'l> Flattener<'t, 'l> {
             );
             return None;
         }
-        let mut elements: IndexMap<String, Elem> = IndexMap::new();
-        let mut equations = vec![];
-        self.collect(class, &Modifier::default(), &mut elements, &mut equations, stack);
+        let (mut elements, equations) = match self.collected.get(&class) {
+            Some(c) => c.clone(),
+            None => {
+                let mut elements: IndexMap<String, Elem> = IndexMap::new();
+                let mut equations = vec![];
+                self.collect(class, &Modifier::default(), &mut elements, &mut equations, stack);
+                self.collected.insert(class, (elements.clone(), equations.clone()));
+                (elements, equations)
+            }
+        };
         let is_connector = matches!(self.table.get(class).def.kind, ClassKind::Connector);
         let id = self.nodes.len();
         // apply the outer modifier
