@@ -201,6 +201,12 @@ pub enum Op {
         start: Reg,
         interval: Reg,
     },
+    /// `d = Σ k·x` over `terms[start..start + len]` of the program.
+    Lin {
+        d: Reg,
+        start: u32,
+        len: u32,
+    },
 }
 
 impl Op {
@@ -223,7 +229,8 @@ impl Op {
             | Op::Call2 { d, .. }
             | Op::Interp1 { d, .. }
             | Op::Interp2 { d, .. }
-            | Op::Sample { d, .. } => d,
+            | Op::Sample { d, .. }
+            | Op::Lin { d, .. } => d,
         }
     }
 }
@@ -233,6 +240,8 @@ impl Op {
 pub struct Program {
     /// Instructions in execution order.
     pub ops: Vec<Op>,
+    /// Coefficients and registers of the linear combinations (`Op::Lin`).
+    pub terms: Vec<(f64, Reg)>,
 }
 
 fn truth(x: f64) -> bool {
@@ -453,6 +462,14 @@ impl Program {
                         interp2(t, regs[u1 as usize], regs[u2 as usize], deriv)
                     })
                 }
+                Op::Lin { d, start, len } => {
+                    let (start, len) = (start as usize, len as usize);
+                    let mut acc = 0.0;
+                    for &(k, x) in &self.terms[start..start + len] {
+                        acc += k * regs[x as usize];
+                    }
+                    regs[d as usize] = acc;
+                }
                 Op::Sample { d, start, interval } => {
                     regs[d as usize] = sample(
                         regs[TIME as usize],
@@ -467,8 +484,9 @@ impl Program {
 }
 
 /// Key of a pure operation for common-subexpression sharing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
 enum Key {
+    Lin(Vec<(u64, Reg)>),
     Un(u8, Reg),
     Bin(u8, Reg, Reg),
     Cmp(BinOp, Reg, Reg),
@@ -555,7 +573,7 @@ impl TapeBuilder {
         }
         let d = self.fresh();
         prog.ops.push(make(d));
-        self.memo.insert(key, d);
+        self.memo.insert(key.clone(), d);
         self.last = Some((key, d));
         d
     }
@@ -568,7 +586,7 @@ impl TapeBuilder {
         prog: &mut Program,
     ) -> Result<(), CompileError> {
         let r = self.compile(e, prog)?;
-        if let (Some((key, lr)), Some(last)) = (self.last, prog.ops.last_mut()) {
+        if let (Some((key, lr)), Some(last)) = (self.last.take(), prog.ops.last_mut()) {
             if lr == r && *last.dest_mut() == r {
                 *last.dest_mut() = target;
                 self.memo.insert(key, target);
@@ -627,8 +645,97 @@ impl TapeBuilder {
         }
     }
 
+    /// Adds `scale·e` to a linear form (terms and constant), compiling non-linear parts.
+    fn collect_linear(
+        &mut self,
+        e: &Expr,
+        scale: f64,
+        terms: &mut Vec<(f64, Reg)>,
+        c0: &mut f64,
+        prog: &mut Program,
+    ) -> Result<(), CompileError> {
+        match e {
+            Expr::Binary(BinOp::Add, a, b_) => {
+                self.collect_linear(a, scale, terms, c0, prog)?;
+                self.collect_linear(b_, scale, terms, c0, prog)
+            }
+            Expr::Binary(BinOp::Sub, a, b_) => {
+                self.collect_linear(a, scale, terms, c0, prog)?;
+                self.collect_linear(b_, -scale, terms, c0, prog)
+            }
+            Expr::Neg(a) => self.collect_linear(a, -scale, terms, c0, prog),
+            Expr::Binary(BinOp::Mul, a, b_) if a.as_const().is_some() => {
+                self.collect_linear(b_, scale * a.as_const().unwrap_or(1.0), terms, c0, prog)
+            }
+            Expr::Binary(BinOp::Mul, a, b_) if b_.as_const().is_some() => {
+                self.collect_linear(a, scale * b_.as_const().unwrap_or(1.0), terms, c0, prog)
+            }
+            Expr::Binary(BinOp::Div, a, b_) if b_.as_const().is_some_and(|k| k != 0.0) => {
+                self.collect_linear(a, scale / b_.as_const().unwrap_or(1.0), terms, c0, prog)
+            }
+            _ => {
+                let r = self.compile_node(e, prog)?;
+                match self.cval(r) {
+                    Some(k) => *c0 += scale * k,
+                    None => match terms.iter_mut().find(|t| t.1 == r) {
+                        Some(t) => t.0 += scale,
+                        None => terms.push((scale, r)),
+                    },
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Emits a linear form as the cheapest op: a register, a negation, a sum, a difference or `Lin`.
+    fn emit_linear(&mut self, mut terms: Vec<(f64, Reg)>, c0: f64, prog: &mut Program) -> Reg {
+        terms.retain(|t| t.0 != 0.0);
+        if c0 != 0.0 {
+            let one = self.constant(1.0);
+            terms.push((c0, one));
+        }
+        match terms[..] {
+            [] => self.constant(0.0),
+            [(k, r)] if k == 1.0 => r,
+            [(k, r)] if k == -1.0 => self.neg(prog, r),
+            [(k, r)] => {
+                let kr = self.constant(k);
+                self.mul(prog, kr, r)
+            }
+            [(k1, a), (k2, b_)] if k1 == 1.0 && k2 == 1.0 => self.add(prog, a, b_),
+            [(k1, a), (k2, b_)] if k1 == 1.0 && k2 == -1.0 => self.sub(prog, a, b_),
+            [(k1, a), (k2, b_)] if k1 == -1.0 && k2 == 1.0 => self.sub(prog, b_, a),
+            _ => {
+                let key = Key::Lin(terms.iter().map(|&(k, r)| (k.to_bits(), r)).collect());
+                let start = prog.terms.len() as u32;
+                let len = terms.len() as u32;
+                if self.memo.contains_key(&key) {
+                    return self.emit(prog, key, |_| Op::Lin { d: 0, start, len });
+                }
+                prog.terms.extend_from_slice(&terms);
+                self.emit(prog, key, |d| Op::Lin { d, start, len })
+            }
+        }
+    }
+
     /// Compiles `e`, returning the register that holds its value.
     pub fn compile(&mut self, e: &Expr, prog: &mut Program) -> Result<Reg, CompileError> {
+        let linear_root = match e {
+            Expr::Binary(BinOp::Add | BinOp::Sub, ..) | Expr::Neg(_) => true,
+            Expr::Binary(BinOp::Mul, a, b_) => a.as_const().is_some() || b_.as_const().is_some(),
+            _ => false,
+        };
+        if linear_root {
+            let mut terms = Vec::new();
+            let mut c0 = 0.0;
+            self.collect_linear(e, 1.0, &mut terms, &mut c0, prog)?;
+            return Ok(self.emit_linear(terms, c0, prog));
+        }
+        self.compile_node(e, prog)
+    }
+
+    /// Compiles one node (children through [`TapeBuilder::compile`]).
+    fn compile_node(&mut self, e: &Expr, prog: &mut Program) -> Result<Reg, CompileError> {
         let lay = &self.layout;
         let r = match e {
             Expr::Const(c) => self.constant(*c),
