@@ -179,7 +179,7 @@ fn inertia_accelerated_by_constant_torque() {
 fn spring_damper_free_oscillation() {
     let r = simulate("tests/components/spring_damper.hmc", &[], &[]);
     let wd = 99f64.sqrt();
-    for t in [0.25, 0.5, 1.0, 1.7, 2.5] {
+    for t in [0.25f64, 0.5, 1.0, 1.7, 2.5] {
         let phi = 0.1 * (-t).exp() * ((wd * t).cos() + (wd * t).sin() / wd);
         let w = -0.1 * (-t).exp() * (100.0 / wd) * (wd * t).sin();
         // amplitude 0.1 rad and 1 rad/s; 1e-5 absolute is 1e-4 relative
@@ -337,7 +337,7 @@ fn continuous_and_math_blocks_step_responses() {
     for name in ["firstOrder.y", "pi.y", "integrator.y"] {
         assert_close(name, r.at(name, 0.1), 0.0, 1e-12);
     }
-    for t in [0.45, 0.7, 1.2, 2.0] {
+    for t in [0.45f64, 0.7, 1.2, 2.0] {
         let s = t - 0.2;
         let fo = 2.0 * (1.0 - (-s / 0.5).exp());
         let pi_y = 2.0 + 4.0 * s;
@@ -408,8 +408,7 @@ fn volume_pressure_rise_and_relief_limit() {
 fn engine_governor_holds_set_speed_under_load() {
     let r = simulate("tests/components/engine_steady.hmc", &[], &[]);
     // map point (alpha 0.4, 1000 r/min) = 189 N.m; integral action removes the speed error
-    // except for the 0.04 r/min offset of the smooth limits (see the model's header)
-    assert_close("engine.n", r.last("engine.n"), 1000.0, 0.1);
+    assert_close("engine.n", r.last("engine.n"), 1000.0, 0.01);
     assert_close("engine.tau_e", r.last("engine.tau_e"), 189.0, 0.01);
     assert_close("engine.alpha", r.last("engine.alpha"), 0.4, 1e-4);
     assert_close(
@@ -423,8 +422,8 @@ fn engine_governor_holds_set_speed_under_load() {
 #[test]
 fn wet_clutch_fill_rise_and_dump_timing() {
     let r = simulate("tests/components/wet_clutch_fill.hmc", &[], &[]);
-    let (a, s, q, f0, ks, p_main) = (0.0106, 1.2e-3, 5.0 / 60000.0, 1500.0, 1e5, 3.5e6);
-    let (tau_fill, tau_p, tau_r, cgeo, mu_d, c_v) = (0.02, 0.10, 0.05, 6.0 * 0.073, 0.10, 0.02);
+    let (a, s, q, f0, ks, p_main) = (0.0106f64, 1.2e-3f64, 5.0 / 60000.0, 1500.0, 1e5, 3.5e6f64);
+    let (tau_fill, tau_p, tau_r, cgeo, mu_d, c_v) = (0.02f64, 0.10f64, 0.05f64, 6.0 * 0.073, 0.10, 0.02);
     let t_fill = a * s / q;
     let f_spring = f0 + ks * s;
     let p_touch = f_spring / a;
@@ -557,7 +556,8 @@ fn coupled_clutches_matches_reference() {
 #[test]
 fn h_mode_steady_ratio_follows_eq4() {
     for e in [0.025, 0.05, 0.1] {
-        let r = simulate("models/h_mode.hmc", &[("e", e)], &[]);
+        // start off the steady state (engine at 950 r/min, the rest at the 1000 r/min speeds)
+        let r = simulate("models/h_mode.hmc", &[("e", e), ("engine.n_idle", 950.0)], &["--stop-time", "30"]);
         // Eq. (4) with Table 1: n_o/n_e = e/(i5*i7) = 2.8 e
         let expected = e / (1.0 * 5.0 / 14.0);
         assert_close(
@@ -566,14 +566,14 @@ fn h_mode_steady_ratio_follows_eq4() {
             expected,
             1e-4 * expected,
         );
-        assert_close("engine.n", r.last("engine.n"), 1000.0, 0.5);
+        assert_close("engine.n", r.last("engine.n"), 1000.0, 0.01);
     }
 }
 
 #[test]
 fn hm1_mode_steady_ratio_follows_eq5() {
     for e in [0.1, 0.4, 1.0] {
-        let r = simulate("models/hm1_mode.hmc", &[("e", e)], &[]);
+        let r = simulate("models/hm1_mode.hmc", &[("e", e), ("engine.n_idle", 950.0)], &["--stop-time", "30"]);
         // Eq. (5) with Table 1: (1 + k1) e/(i5 i6 + k1 e) = 3.5 e/(1 + 2.5 e)
         let expected = 3.5 * e / (1.0 + 2.5 * e);
         assert_close(
@@ -582,7 +582,7 @@ fn hm1_mode_steady_ratio_follows_eq5() {
             expected,
             1e-4 * expected,
         );
-        assert_close("engine.n", r.last("engine.n"), 1000.0, 0.5);
+        assert_close("engine.n", r.last("engine.n"), 1000.0, 0.01);
     }
 }
 
