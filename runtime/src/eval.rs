@@ -696,8 +696,8 @@ impl TapeBuilder {
         }
         match terms[..] {
             [] => self.constant(0.0),
-            [(k, r)] if k == 1.0 => r,
-            [(k, r)] if k == -1.0 => self.neg(prog, r),
+            [(1.0, r)] => r,
+            [(-1.0, r)] => self.neg(prog, r),
             [(k, r)] => {
                 let kr = self.constant(k);
                 self.mul(prog, kr, r)

@@ -4,8 +4,8 @@
 //! Contract: between events every condition is held (`Cond(k)` registers). At an event,
 //! [`handle_event`] sets `pre := current`, then loops: re-solve the algebraic unknowns and all
 //! `y'` with the differential `y` fixed; re-evaluate every relation (a condition whose indicator
-//! crossed zero at this event takes the flipped value while its indicator is still within
-//! round-off of zero, so it cannot flip back); run the discrete equations in order; fire each
+//! crossed zero at this event takes the value on the far side of the crossing while its
+//! indicator is still within round-off of zero, so it cannot flip back); run the discrete equations in order; fire each
 //! `when` clause's first branch whose condition rose from its `pre` value; apply `reinit`s.
 //! When nothing changed the event is done; otherwise the changed discrete values, conditions
 //! and when-conditions become the new `pre` values and the loop repeats (at most
@@ -100,7 +100,7 @@ fn truth(x: f64) -> f64 {
 pub fn update_discrete(
     ev: &mut Evaluator,
     ds: &mut DiscreteState,
-    crossed: &[usize],
+    crossed: &[(usize, i32)],
 ) -> Result<Vec<String>, SimError> {
     let m = ev.m;
     ev.run_main();
@@ -108,11 +108,17 @@ pub fn update_discrete(
     ev.run_relations();
     for k in 0..m.cond_reg.len() {
         let mut v = truth(ev.reg(m.rel_out[k]));
-        if crossed.contains(&k) && v == ds.cond_at_event[k] {
-            let g = ev.reg(m.ind_out[k]).abs();
+        if let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k) {
+            let g = ev.reg(m.ind_out[k]);
             let tol = 1e-8 * (1.0 + ds.g_ref.get(k).copied().unwrap_or(0.0));
-            if g <= tol {
-                v = 1.0 - ds.cond_at_event[k];
+            if g == 0.0 || dir == 0 {
+                // Exactly on the switching point (or a time event): the relation has flipped.
+                if g.abs() <= tol && v == ds.cond_at_event[k] {
+                    v = 1.0 - ds.cond_at_event[k];
+                }
+            } else if g * f64::from(dir) < 0.0 && g.abs() <= tol {
+                // Not yet across numerically: take the value on the far side of the crossing.
+                v = 1.0 - v;
             }
         }
         ev.regs[m.cond_reg[k] as usize] = v;
@@ -202,12 +208,13 @@ pub fn algebraic_columns(ev: &Evaluator) -> Vec<Col> {
 }
 
 /// Handles an event at `t` (the point is loaded); `crossed` lists the conditions whose
-/// indicator crossed zero or whose time instant this is.
+/// indicator crossed zero, with the direction (+1 rising, -1 falling), or whose time instant
+/// this is (direction 0).
 pub fn handle_event(
     ev: &mut Evaluator,
     ds: &mut DiscreteState,
     t: f64,
-    crossed: &[usize],
+    crossed: &[(usize, i32)],
 ) -> Result<(), SimError> {
     let m = ev.m;
     ev.set_event(true);

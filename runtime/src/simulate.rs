@@ -22,8 +22,12 @@ use crate::result::{Column, ColumnKind, SimResult, SimStats};
 /// Unknown count from which the sparse (KLU) linear solver is used.
 pub const SPARSE_FROM: usize = 60;
 
-/// Relative step size below which the integration is considered stalled.
+/// Relative step size below which a step counts as tiny.
 pub const MIN_STEP: f64 = 1e-13;
+
+/// Consecutive tiny steps after which the integration is considered stalled (a restart after
+/// an event may legitimately begin with a few tiny steps).
+pub const TINY_STEP_LIMIT: usize = 20;
 
 /// Consecutive events closer than 1e-10·(1+|t|) that count as chattering.
 pub const CHATTER_LIMIT: usize = 50;
@@ -323,6 +327,7 @@ impl CompiledModel {
         let mut buf_y = vec![0.0; n];
         let mut buf_yp = vec![0.0; n];
         let mut chatter = 0usize;
+        let mut tiny_steps = 0usize;
         let mut last_event_t = f64::NEG_INFINITY;
         let mut t = t0;
         {
@@ -366,7 +371,12 @@ impl CompiledModel {
             };
             let t_new = ida.t();
             let h_last = ida.last_step();
-            if h_last.abs() < MIN_STEP * (1.0 + t_new.abs()) && t_new < tstop {
+            if reason == StopReason::Tout && h_last.abs() < MIN_STEP * (1.0 + t_new.abs()) {
+                tiny_steps += 1;
+            } else {
+                tiny_steps = 0;
+            }
+            if tiny_steps > TINY_STEP_LIMIT {
                 let ev = ida.problem_mut();
                 let (kind, message) = match ev.bad_residual {
                     Some((i, _)) => (
@@ -392,7 +402,9 @@ impl CompiledModel {
                 }
                 return Err(err);
             }
-            ida.problem_mut().bad_residual = None;
+            if tiny_steps == 0 {
+                ida.problem_mut().bad_residual = None;
+            }
             // Output grid points passed by this step (an event instant gets its own rows).
             while grid(k_grid) <= t_new + end_eps && grid(k_grid) <= opts.stop_time + end_eps {
                 let tg = grid(k_grid).min(t_new);
@@ -434,7 +446,7 @@ impl CompiledModel {
                     return Err(e);
                 }
             }
-            let crossed: Vec<usize> = match &reason {
+            let crossed: Vec<(usize, i32)> = match &reason {
                 StopReason::Tout => {
                     let ev = ida.problem_mut();
                     ev.run_indicators();
@@ -445,10 +457,12 @@ impl CompiledModel {
                     .iter()
                     .enumerate()
                     .filter(|(_, &r)| r != 0)
-                    .map(|(i, _)| self.roots[i])
+                    .map(|(i, &r)| (self.roots[i], r))
                     .collect(),
                 StopReason::TstopReached => match &next_te {
-                    Some((te, ks)) if (te - t).abs() <= 1e-12 * (1.0 + t.abs()) => ks.clone(),
+                    Some((te, ks)) if (te - t).abs() <= 1e-12 * (1.0 + t.abs()) => {
+                        ks.iter().map(|&k| (k, 0)).collect()
+                    }
                     _ => continue,
                 },
             };
@@ -466,7 +480,7 @@ impl CompiledModel {
                 if chatter >= CHATTER_LIMIT {
                     let names: Vec<&str> = crossed
                         .iter()
-                        .map(|&k| self.dae.conditions[k].text.as_str())
+                        .map(|&(k, _)| self.dae.conditions[k].text.as_str())
                         .collect();
                     let mut e = SimError::new(
                         SimErrorKind::Chattering,
@@ -493,6 +507,8 @@ impl CompiledModel {
             ev.run_indicators();
             ds.record_indicators(ev);
             let (ny, nyp) = (ev.y().to_vec(), ev.yp().to_vec());
+            // IDAReInit resets IDA's counters: bank them first.
+            stats.steps += ida.stats().steps;
             ida.reinit(t, &ny, &nyp).map_err(setup_err)?;
         }
         // Grid points not reached (terminate): none are emitted beyond the final time.
@@ -503,7 +519,7 @@ impl CompiledModel {
             out.data.push(self.row(ev));
         }
         let s = ida.stats();
-        stats.steps = s.steps;
+        stats.steps += s.steps;
         stats.residual_evals = ida.problem().residual_evals;
         stats.jacobian_evals = ida.problem().jacobian_evals;
         stats.integration_seconds = int_start.elapsed().as_secs_f64();
