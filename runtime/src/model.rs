@@ -383,6 +383,7 @@ impl CompiledModel {
             residual_evals: 0,
             jacobian_evals: 0,
             bad_residual: None,
+            root_offset: vec![0.0; self.roots.len()],
         }
     }
 }
@@ -399,6 +400,8 @@ pub struct Evaluator<'m> {
     pub jacobian_evals: u64,
     /// First residual found non-finite: (index, time).
     pub bad_residual: Option<(usize, f64)>,
+    /// Shift of each root function (see [`Evaluator::shift_crossed_roots`]).
+    pub root_offset: Vec<f64>,
 }
 
 impl Evaluator<'_> {
@@ -487,6 +490,27 @@ impl Evaluator<'_> {
     }
 }
 
+impl Evaluator<'_> {
+    /// After an event (indicators evaluated at the restart point): a root function that crossed
+    /// in direction `dir` but is back on its old side by round-off (the algebraic re-solve moved
+    /// it) is shifted to lie just on its new side, so IDA does not report the same crossing again.
+    /// Other crossed roots lose their shift.
+    pub fn shift_crossed_roots(&mut self, crossed: &[(usize, i32)]) {
+        for (i, &k) in self.m.roots.iter().enumerate() {
+            let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k) else {
+                continue;
+            };
+            let g = self.regs[self.m.ind_out[k] as usize];
+            let dir = f64::from(dir);
+            self.root_offset[i] = if dir != 0.0 && g * dir <= 0.0 {
+                g - dir * 1e-12 * (1.0 + g.abs())
+            } else {
+                0.0
+            };
+        }
+    }
+}
+
 impl Problem for Evaluator<'_> {
     fn residual(&mut self, t: f64, y: &[f64], yp: &[f64], r: &mut [f64]) -> CallbackResult {
         self.load(t, y, yp);
@@ -531,8 +555,8 @@ impl Problem for Evaluator<'_> {
         self.load(t, y, yp);
         self.run_main();
         self.run_indicators();
-        for (dst, &k) in g.iter_mut().zip(&self.m.roots) {
-            *dst = self.regs[self.m.ind_out[k] as usize];
+        for ((dst, &k), off) in g.iter_mut().zip(&self.m.roots).zip(&self.root_offset) {
+            *dst = self.regs[self.m.ind_out[k] as usize] - off;
         }
         CallbackResult::Ok
     }

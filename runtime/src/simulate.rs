@@ -506,6 +506,7 @@ impl CompiledModel {
             out.data.push(self.row(ev));
             ev.run_indicators();
             ds.record_indicators(ev);
+            ev.shift_crossed_roots(&crossed);
             let (ny, nyp) = (ev.y().to_vec(), ev.yp().to_vec());
             // IDAReInit resets IDA's counters: bank them first.
             stats.steps += ida.stats().steps;

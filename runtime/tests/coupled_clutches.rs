@@ -51,11 +51,13 @@ fn coupled_clutches_events_and_final_speeds() {
         1.25,
     ] {
         assert!(
-            r.event_times.iter().any(|&e| (e - t).abs() < 1e-5),
+            r.event_times.iter().any(|&e| (e - t).abs() < 1e-6),
             "no event near {t}: {:?}",
             r.event_times
         );
     }
+    // Each crossing is reported once (no duplicates from round-off after the re-solve).
+    assert!(r.event_times.len() <= 20, "{:?}", r.event_times);
     let last = |n: &str| *r.series(n).expect(n).last().expect("rows");
     assert!(
         (last("J1.w") - 3.247058).abs() < 1e-5,
