@@ -245,6 +245,24 @@ fn clutch_locks_up_when_speeds_meet() {
 }
 
 #[test]
+fn clutch_passes_through_when_the_static_limit_is_exceeded() {
+    let r = simulate("tests/components/clutch_pass_through.hmc", &[], &[]);
+    let t0 = 10.0 / 22.0;
+    let w0 = 85.0 / 11.0;
+    for t in [0.2, 0.4] {
+        assert_close("J1.w", r.at("J1.w", t), 17.0 * t, 1e-6);
+        assert_close("J2.w", r.at("J2.w", t), 10.0 - 5.0 * t, 1e-6);
+        assert_close("clutch.mode", r.at("clutch.mode", t), 1.0, 0.0);
+    }
+    for t in [0.6, 1.0] {
+        assert_close("J1.w", r.at("J1.w", t), w0 + 7.0 * (t - t0), 1e-6);
+        assert_close("J2.w", r.at("J2.w", t), w0 + 5.0 * (t - t0), 1e-6);
+        assert_close("clutch.mode", r.at("clutch.mode", t), -1.0, 0.0);
+        assert_close("clutch.tau", r.at("clutch.tau", t), -5.0, 1e-9);
+    }
+}
+
+#[test]
 fn brake_stops_inertia() {
     let r = simulate("tests/components/brake.hmc", &[], &[]);
     assert_close("w(1)", r.at("inertia.w", 1.0), 5.0, 1e-6);
@@ -423,7 +441,8 @@ fn engine_governor_holds_set_speed_under_load() {
 fn wet_clutch_fill_rise_and_dump_timing() {
     let r = simulate("tests/components/wet_clutch_fill.hmc", &[], &[]);
     let (a, s, q, f0, ks, p_main) = (0.0106f64, 1.2e-3f64, 5.0 / 60000.0, 1500.0, 1e5, 3.5e6f64);
-    let (tau_fill, tau_p, tau_r, cgeo, mu_d, c_v) = (0.02f64, 0.10f64, 0.05f64, 6.0 * 0.073, 0.10, 0.02);
+    let (tau_fill, tau_p, tau_r, cgeo, mu_d, c_v) =
+        (0.02f64, 0.10f64, 0.05f64, 6.0 * 0.073, 0.10, 0.02);
     let t_fill = a * s / q;
     let f_spring = f0 + ks * s;
     let p_touch = f_spring / a;
@@ -557,7 +576,11 @@ fn coupled_clutches_matches_reference() {
 fn h_mode_steady_ratio_follows_eq4() {
     for e in [0.025, 0.05, 0.1] {
         // start off the steady state (engine at 950 r/min, the rest at the 1000 r/min speeds)
-        let r = simulate("models/h_mode.hmc", &[("e", e), ("engine.n_idle", 950.0)], &["--stop-time", "30"]);
+        let r = simulate(
+            "models/h_mode.hmc",
+            &[("e", e), ("engine.n_idle", 950.0)],
+            &["--stop-time", "30"],
+        );
         // Eq. (4) with Table 1: n_o/n_e = e/(i5*i7) = 2.8 e
         let expected = e / (1.0 * 5.0 / 14.0);
         assert_close(
@@ -573,7 +596,11 @@ fn h_mode_steady_ratio_follows_eq4() {
 #[test]
 fn hm1_mode_steady_ratio_follows_eq5() {
     for e in [0.1, 0.4, 1.0] {
-        let r = simulate("models/hm1_mode.hmc", &[("e", e), ("engine.n_idle", 950.0)], &["--stop-time", "30"]);
+        let r = simulate(
+            "models/hm1_mode.hmc",
+            &[("e", e), ("engine.n_idle", 950.0)],
+            &["--stop-time", "30"],
+        );
         // Eq. (5) with Table 1: (1 + k1) e/(i5 i6 + k1 e) = 3.5 e/(1 + 2.5 e)
         let expected = 3.5 * e / (1.0 + 2.5 * e);
         assert_close(
