@@ -18,8 +18,8 @@ use hmcc_compiler::flatten::Override;
 use hmcc_runtime::metrics::ShiftQuality;
 use hmcc_runtime::result::SimResult;
 use hmcc_study::report::{
-    analysis_csv, analysis_json, main_effects_svg, markdown, paper_comparison, paper_reference,
-    runs_csv,
+    analysis_csv, analysis_json, level_code, main_effects_svg, markdown, paper_comparison,
+    paper_reference, runs_csv,
 };
 use hmcc_study::{
     analyze as analyze_results, analyze_csv, execute, Analysis, Metric, Runner, Study,
@@ -243,7 +243,7 @@ fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String,
         ));
     };
     let mut params: Vec<(String, f64)> = vec![];
-    let mut code = String::new();
+    let code = level_code(study, &opt.levels, &opt.order);
     for (f, &level) in study.factors.iter().zip(&opt.levels) {
         let value = f
             .levels
@@ -253,7 +253,6 @@ fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String,
                 CliError::Model(format!("--confirm: factor {} has no level {level}", f.name))
             })?;
         params.push((f.parameter.clone(), value));
-        let _ = write!(code, "{}{level}", f.name);
     }
     params.extend(
         study

@@ -254,28 +254,22 @@ fn main() -> ExitCode {
     let result = match outcome {
         Ok(handle) => handle.join().unwrap_or_else(|_| {
             Err(CliError::Model(
-                "error: internal compiler error (panic)".to_string(),
+                "internal compiler error (panic)".to_string(),
             ))
         }),
         Err(e) => Err(CliError::Model(format!(
-            "error: cannot start the compiler thread: {e}"
+            "cannot start the compiler thread: {e}"
         ))),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             let text = e.to_string();
+            // rendered diagnostics end with a newline and carry their own `error[...]` header
             if text.ends_with('\n') {
                 eprint!("{text}");
             } else {
-                eprintln!(
-                    "{}",
-                    if matches!(e, CliError::Usage(_)) {
-                        format!("error: {text}")
-                    } else {
-                        text
-                    }
-                );
+                eprintln!("error: {text}");
             }
             ExitCode::from(e.exit_code())
         }

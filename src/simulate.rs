@@ -6,7 +6,7 @@
 //! compiled, so structural parameters (array sizes, conditional components, `if` equations on
 //! parameters) take effect too. The result goes to `-o FILE` (`.csv` or `.mat`, MAT v4;
 //! default `<Model>_res.csv` in the current directory); `--vars` picks the columns written and
-//! plotted. A summary of the solver statistics goes to stderr. When the model's vendor
+//! plotted (default plot: the shift-quality speed and torque, then states, six at most). A summary of the solver statistics goes to stderr. When the model's vendor
 //! annotation holds `__hmc(shiftQuality(...))`, the shift-quality table is printed to stdout
 //! and, with `--metrics-json`, written as JSON.
 
@@ -155,17 +155,24 @@ fn is_mat(path: &Path) -> Result<bool, CliError> {
     }
 }
 
-/// Columns to plot: the `--vars` selection, else the first few states, else the first few
-/// time-varying columns.
+/// Columns to plot: the `--vars` selection; else the speed and torque named by the
+/// shift-quality annotation, if any, followed by the first states, up to
+/// [`DEFAULT_PLOT_VARS`]; else the first time-varying columns.
 fn plot_columns(
     dae: &DaeSystem,
     result: &SimResult,
     vars: &[String],
+    spec: Option<&ShiftQualitySpec>,
 ) -> Result<Vec<usize>, CliError> {
     if !vars.is_empty() {
         return select_columns(result, vars).map_err(CliError::Usage);
     }
-    let states: Vec<usize> = dae
+    let mut cols: Vec<usize> = spec
+        .into_iter()
+        .flat_map(|s| [s.speed.as_str(), s.torque.as_str()])
+        .filter_map(|n| result.column(n))
+        .collect();
+    let states = dae
         .unknowns
         .iter()
         .filter(|u| u.differential)
@@ -173,20 +180,26 @@ fn plot_columns(
             dae.variables
                 .get(u.var)
                 .and_then(|v| result.column(&v.name))
-        })
-        .take(DEFAULT_PLOT_VARS)
-        .collect();
-    if !states.is_empty() {
-        return Ok(states);
+        });
+    for c in states {
+        if cols.len() >= DEFAULT_PLOT_VARS {
+            break;
+        }
+        if !cols.contains(&c) {
+            cols.push(c);
+        }
     }
-    Ok(result
-        .columns
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.kind == ColumnKind::Variable)
-        .map(|(i, _)| i)
-        .take(DEFAULT_PLOT_VARS)
-        .collect())
+    if cols.is_empty() {
+        cols = result
+            .columns
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.kind == ColumnKind::Variable)
+            .map(|(i, _)| i)
+            .take(DEFAULT_PLOT_VARS)
+            .collect();
+    }
+    Ok(cols)
 }
 
 /// `hmcc simulate`.
@@ -254,7 +267,7 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
         output.display()
     );
     if let Some(p) = &req.plot {
-        let cols = plot_columns(&c.dae, &result, &req.vars)?;
+        let cols = plot_columns(&c.dae, &result, &req.vars, spec.as_ref())?;
         hmcc_runtime::plot::plot(&result, &cols, p, &c.dae.name).map_err(CliError::Model)?;
         eprintln!("  plot written to {}", p.display());
     }
