@@ -548,3 +548,72 @@ fn read_csv_text(text: &str) -> (Vec<String>, Vec<String>) {
         .collect();
     (header, lines.map(str::to_string).collect())
 }
+
+#[test]
+fn simulate_plot_metrics_flag_and_runtime_failure() {
+    let dir = scratch("plot");
+    let d = drive();
+    let d = d.to_str().expect("path");
+    let plot = hmcc(
+        &dir,
+        &[
+            "simulate",
+            d,
+            "--model",
+            "Drive.Chain",
+            "--plot",
+            "chain.svg",
+        ],
+    );
+    assert_eq!(plot.status.code(), Some(0), "{}", stderr(&plot));
+    let svg = std::fs::read_to_string(dir.join("chain.svg")).expect("plot written");
+    assert!(svg.contains("<svg"), "not an SVG file");
+    let bad_plot = hmcc(
+        &dir,
+        &[
+            "simulate",
+            d,
+            "--model",
+            "Drive.Chain",
+            "--plot",
+            "chain.pdf",
+        ],
+    );
+    assert_eq!(bad_plot.status.code(), Some(2));
+    // no shiftQuality annotation: --metrics-json cannot be honoured
+    let metrics = hmcc(
+        &dir,
+        &[
+            "simulate",
+            d,
+            "--model",
+            "Drive.Chain",
+            "--metrics-json",
+            "m.json",
+        ],
+    );
+    assert_eq!(metrics.status.code(), Some(2), "{}", stderr(&metrics));
+    assert!(!dir.join("m.json").exists());
+    // x' = 1/(1 - x) from x(0) = 0 gives (1 - x)^2 = 1 - 2t: x' blows up at t = 0.5, so the
+    // integration must fail there with a runtime error (E04xx) and write no result
+    let model = "model Blowup\n  Real x(start = 0, fixed = true);\nequation\n  der(x) = 1 / (1 - x);\nend Blowup;\n";
+    std::fs::write(dir.join("blowup.hmc"), model).expect("write model");
+    let fail = hmcc(&dir, &["simulate", "blowup.hmc"]);
+    assert_eq!(fail.status.code(), Some(1), "{}", stderr(&fail));
+    let err = stderr(&fail);
+    assert!(err.starts_with("blowup.hmc:4:3: error[E04"), "{err}");
+    let at = err
+        .split("at time ")
+        .nth(1)
+        .and_then(|r| r.split(')').next())
+        .and_then(|x| x.parse::<f64>().ok());
+    assert!(
+        at.is_some_and(|t| (t - 0.5).abs() < 1e-3),
+        "failure time should be 0.5: {err}"
+    );
+    assert!(
+        !dir.join("Blowup_res.csv").exists(),
+        "a failed run writes no result file"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
