@@ -518,6 +518,7 @@ pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<St
     let (y0, y1) = (lo - pad, hi + pad);
     let levels = study.design.array().levels() as usize;
     let width = (220 * nf as u32).max(320) + 60;
+    register_font()?;
     let mut svg = String::new();
     let err = |e: &dyn std::fmt::Display| StudyError::Io(format!("SVG plot: {e}"));
     {
@@ -993,4 +994,24 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
         "Summary: the study agrees with the paper on {agree} of {total} compared items."
     );
     s
+}
+
+/// The font used for plot text: DejaVu Sans, shipped with the runtime crate (Bitstream Vera
+/// licence, see runtime/assets/fonts). plotters measures text with it even for SVG output.
+static FONT: &[u8] = include_bytes!("../../runtime/assets/fonts/DejaVuSans.ttf");
+
+/// Registers the font as `sans-serif` (once per process).
+fn register_font() -> Result<(), StudyError> {
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, FONT)
+            .is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(StudyError::Io(
+            "SVG plot: the embedded font is invalid".into(),
+        ))
+    }
 }

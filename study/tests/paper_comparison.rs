@@ -43,7 +43,7 @@ impl Runner for PaperTables {
 
 #[test]
 fn comparison_reports_agreement_per_item() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/hmcvt_l16.toml");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/hm1_switch_l16.toml");
     let study = Study::from_file(&path).expect("study");
     let tables = vec![
         (

@@ -5,14 +5,14 @@ use hmcc_study::{Metric, Study, StudySpec};
 use std::path::Path;
 
 fn shipped() -> Study {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/hmcvt_l16.toml");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/hm1_switch_l16.toml");
     Study::from_file(&path).expect("the shipped study is valid")
 }
 
 #[test]
 fn shipped_study_is_the_paper_design() {
     let s = shipped();
-    assert_eq!(s.name, "hmcvt_l16");
+    assert_eq!(s.name, "hm1_switch_l16");
     assert!(s.model.ends_with("models/hm1_switch.hmc"));
     assert!(s.model.starts_with(env!("CARGO_MANIFEST_DIR")));
     let cols: Vec<usize> = s.factors.iter().map(|f| f.column).collect();
@@ -133,7 +133,7 @@ fn validation_errors_name_the_problem() {
 fn flags_build_the_same_study_as_the_file() {
     let file = shipped();
     let spec = StudySpec {
-        name: Some("hmcvt_l16".into()),
+        name: Some("hm1_switch_l16".into()),
         model: file.model.display().to_string(),
         array: "L16".into(),
         factors: [
@@ -188,7 +188,7 @@ fn pooling_and_error_options_parse() {
 
 #[test]
 fn spec_round_trips_through_toml() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/hmcvt_l16.toml");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/hm1_switch_l16.toml");
     let spec = StudySpec::from_toml(&std::fs::read_to_string(path).expect("file")).expect("spec");
     let text = spec.to_toml().expect("serialises");
     assert_eq!(StudySpec::from_toml(&text).expect("parses back"), spec);
