@@ -79,6 +79,18 @@ impl DiscreteState {
         self.pre_cond = m.cond_reg.iter().map(|&r| ev.reg(r)).collect();
     }
 
+    /// How close to zero indicator `k` counts as "on the switching point" (round-off level).
+    pub fn crossing_tolerance(&self, k: usize) -> f64 {
+        1e-8 * (1.0 + self.g_ref.get(k).copied().unwrap_or(0.0))
+    }
+
+    /// Crossing tolerances of every condition.
+    pub fn crossing_tolerances(&self) -> Vec<f64> {
+        (0..self.g_ref.len())
+            .map(|k| self.crossing_tolerance(k))
+            .collect()
+    }
+
     /// Records the indicator magnitudes at an accepted step (after `main` and indicators ran).
     pub fn record_indicators(&mut self, ev: &Evaluator) {
         for (g, &r) in self.g_ref.iter_mut().zip(&ev.m.ind_out) {
@@ -110,7 +122,7 @@ pub fn update_discrete(
         let mut v = truth(ev.reg(m.rel_out[k]));
         if let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k) {
             let g = ev.reg(m.ind_out[k]);
-            let tol = 1e-8 * (1.0 + ds.g_ref.get(k).copied().unwrap_or(0.0));
+            let tol = ds.crossing_tolerance(k);
             if g == 0.0 || dir == 0 {
                 // Exactly on the switching point (or a time event): the relation has flipped.
                 if g.abs() <= tol && v == ds.cond_at_event[k] {

@@ -492,21 +492,34 @@ impl Evaluator<'_> {
 
 impl Evaluator<'_> {
     /// After an event (indicators evaluated at the restart point): a root function that crossed
-    /// in direction `dir` but is back on its old side by round-off (the algebraic re-solve moved
-    /// it) is shifted to lie just on its new side, so IDA does not report the same crossing again.
-    /// Other crossed roots lose their shift.
-    pub fn shift_crossed_roots(&mut self, crossed: &[(usize, i32)]) {
+    /// in direction `dir` but is back on its old side within round-off (`|g| <= tol[k]`; the
+    /// algebraic re-solve moved it) is shifted to lie just on its new side, so IDA does not
+    /// report the same crossing again. Other crossed roots lose their shift.
+    pub fn shift_crossed_roots(&mut self, crossed: &[(usize, i32)], tol: &[f64]) {
         for (i, &k) in self.m.roots.iter().enumerate() {
             let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k) else {
                 continue;
             };
             let g = self.regs[self.m.ind_out[k] as usize];
             let dir = f64::from(dir);
-            self.root_offset[i] = if dir != 0.0 && g * dir <= 0.0 {
+            let back =
+                dir != 0.0 && g * dir <= 0.0 && g.abs() <= tol.get(k).copied().unwrap_or(0.0);
+            self.root_offset[i] = if back {
                 g - dir * 1e-12 * (1.0 + g.abs())
             } else {
                 0.0
             };
+        }
+    }
+
+    /// Drops the shifts of root functions that have moved far from zero (indicators evaluated
+    /// at an accepted step), where removing the shift cannot change their sign.
+    pub fn relax_root_shifts(&mut self) {
+        for (i, &k) in self.m.roots.iter().enumerate() {
+            let g = self.regs[self.m.ind_out[k] as usize];
+            if self.root_offset[i] != 0.0 && g.abs() > 1e3 * self.root_offset[i].abs() {
+                self.root_offset[i] = 0.0;
+            }
         }
     }
 }

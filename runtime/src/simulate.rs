@@ -451,6 +451,7 @@ impl CompiledModel {
                     let ev = ida.problem_mut();
                     ev.run_indicators();
                     ds.record_indicators(ev);
+                    ev.relax_root_shifts();
                     continue;
                 }
                 StopReason::RootFound { roots } => roots
@@ -505,8 +506,9 @@ impl CompiledModel {
             out.time.push(t);
             out.data.push(self.row(ev));
             ev.run_indicators();
+            let tol = ds.crossing_tolerances();
+            ev.shift_crossed_roots(&crossed, &tol);
             ds.record_indicators(ev);
-            ev.shift_crossed_roots(&crossed);
             let (ny, nyp) = (ev.y().to_vec(), ev.yp().to_vec());
             // IDAReInit resets IDA's counters: bank them first.
             stats.steps += ida.stats().steps;
