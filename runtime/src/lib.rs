@@ -3,15 +3,15 @@
 //! Only the `ida` module touches FFI. The runtime sees the `DaeSystem` and the expression IR,
 //! nothing of the compiler's stages.
 
-pub mod result;
-pub mod metrics;
-pub mod output;
-pub mod plot;
-pub mod ida;
 pub mod error;
 pub mod eval;
 pub mod events;
+pub mod ida;
 pub mod init;
 pub mod jacobian;
+pub mod metrics;
 pub mod model;
+pub mod output;
+pub mod plot;
+pub mod result;
 pub mod simulate;

@@ -27,7 +27,7 @@ pub const MIN_STEP: f64 = 1e-13;
 
 /// Consecutive tiny steps after which the integration is considered stalled (a restart after
 /// an event may legitimately begin with a few tiny steps).
-pub const TINY_STEP_LIMIT: usize = 20;
+pub const TINY_STEP_LIMIT: usize = 100;
 
 /// Consecutive events closer than 1e-10·(1+|t|) that count as chattering.
 pub const CHATTER_LIMIT: usize = 50;
