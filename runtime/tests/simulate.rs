@@ -347,3 +347,59 @@ fn parameter_overrides_and_bindings() {
     o.parameters = vec![("nope".into(), 1.0)];
     assert_eq!(m.simulate(&o).unwrap_err().kind, SimErrorKind::Parameter);
 }
+
+/// der(x) = if x > 0 then -1 else 1 slides on x = 0: the events pile up without time advancing.
+#[test]
+fn chattering_is_reported_with_the_condition() {
+    let mut b = Builder::new("Chatter");
+    let x = b.var("x", VarRole::State, 0.5);
+    let pos = b.condition(
+        "x > 0",
+        rel(BinOp::Gt, v(x), c(0.0)),
+        v(x),
+        ConditionKind::State,
+    );
+    b.residual(
+        "der(x) = if x > 0 then -1 else 1",
+        Expr::sub(der(x), ite(pos, c(-1.0), c(1.0))),
+    );
+    b.fix(x, 0.5);
+    let err = CompiledModel::new(&b.dae)
+        .unwrap()
+        .simulate(&opts(2.0, 1e-6, 0.1))
+        .unwrap_err();
+    assert_eq!(err.kind, SimErrorKind::Chattering, "{err}");
+    let t = err.time.unwrap();
+    assert!((t - 0.5).abs() < 1e-6, "{err}");
+    assert!(err.message.contains("x > 0"), "{err}");
+    assert_eq!(err.to_diagnostic().code, "E0407");
+}
+
+#[test]
+fn one_compiled_model_runs_on_several_threads() {
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<CompiledModel>();
+    let mut b = Builder::new("Threads");
+    let x = b.var("x", VarRole::State, 1.0);
+    let k = b.var("k", VarRole::Parameter, 1.0);
+    b.residual("der(x) = -k*x", Expr::add(der(x), Expr::mul(v(k), v(x))));
+    b.fix(x, 1.0);
+    let m = CompiledModel::new(&b.dae).unwrap();
+    let results: Vec<f64> = std::thread::scope(|s| {
+        let handles: Vec<_> = [0.5, 1.0, 2.0, 3.0]
+            .into_iter()
+            .map(|kv| {
+                let m = &m;
+                s.spawn(move || {
+                    let mut o = opts(1.0, 1e-8, 0.5);
+                    o.parameters = vec![("k".into(), kv)];
+                    at(&m.simulate(&o).unwrap(), "x", 1.0)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (got, kv) in results.iter().zip([0.5f64, 1.0, 2.0, 3.0]) {
+        assert!(close(*got, (-kv).exp(), 1e-5), "k = {kv}: {got}");
+    }
+}
