@@ -10,7 +10,9 @@ struct DirLoader(std::path::PathBuf);
 impl SourceLoader for DirLoader {
     fn load(&mut self, name: &str) -> Option<(String, String)> {
         let p = self.0.join(format!("{name}.hmc"));
-        std::fs::read_to_string(&p).ok().map(|t| (p.display().to_string(), t))
+        std::fs::read_to_string(&p)
+            .ok()
+            .map(|t| (p.display().to_string(), t))
     }
 }
 
@@ -23,7 +25,12 @@ fn main() {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../stdlib");
     let mut loader = DirLoader(root);
-    let input = CompileInput { file_name: path.clone(), text, model: args.get(2).cloned(), overrides: vec![] };
+    let input = CompileInput {
+        file_name: path.clone(),
+        text,
+        model: args.get(2).cloned(),
+        overrides: vec![],
+    };
     let t0 = std::time::Instant::now();
     let flat = flatten_file(&mut loader, &input);
     eprintln!("flatten: {:.3} s", t0.elapsed().as_secs_f64());

@@ -40,26 +40,50 @@ pub struct Flattened {
 }
 
 /// Parses `input`, finds the model, and flattens it. Library classes come from `loader`.
-pub fn flatten_file(loader: &mut dyn SourceLoader, input: &CompileInput) -> Result<Flattened, Failure> {
+pub fn flatten_file(
+    loader: &mut dyn SourceLoader,
+    input: &CompileInput,
+) -> Result<Flattened, Failure> {
     let mut sources = SourceMap::new();
     let sid = sources.add(input.file_name.clone(), input.text.clone());
     let file = match hmcc_lang::parse(sid, &input.text) {
         Ok(f) => f,
-        Err(e) => return Err(Failure { diagnostics: vec![e.to_diagnostic(sid)], sources }),
+        Err(e) => {
+            return Err(Failure {
+                diagnostics: vec![e.to_diagnostic(sid)],
+                sources,
+            })
+        }
     };
     let mut table = ClassTable::new(loader, sources);
     let tops = table.add_file(sid, &file);
     let model = match &input.model {
         Some(name) => {
-            let parts: Vec<hmcc_lang::ast::Ident> =
-                name.split('.').map(|p| hmcc_lang::ast::Ident { name: p.to_string(), span: Default::default() }).collect();
-            let n = hmcc_lang::ast::Name { parts, span: Default::default() };
+            let parts: Vec<hmcc_lang::ast::Ident> = name
+                .split('.')
+                .map(|p| hmcc_lang::ast::Ident {
+                    name: p.to_string(),
+                    span: Default::default(),
+                })
+                .collect();
+            let n = hmcc_lang::ast::Name {
+                parts,
+                span: Default::default(),
+            };
             match table.absolute(&n) {
                 Some(id) => Some(id),
                 None => {
                     table.diagnostics.push(
-                        Diagnostic::error(codes::NO_MODEL, format!("model `{name}` not found in {} or the library", input.file_name))
-                            .with_hint("give the dotted name of a model class, e.g. `--model Pkg.Model`"),
+                        Diagnostic::error(
+                            codes::NO_MODEL,
+                            format!(
+                                "model `{name}` not found in {} or the library",
+                                input.file_name
+                            ),
+                        )
+                        .with_hint(
+                            "give the dotted name of a model class, e.g. `--model Pkg.Model`",
+                        ),
                     );
                     None
                 }
@@ -87,26 +111,42 @@ pub fn flatten_file(loader: &mut dyn SourceLoader, input: &CompileInput) -> Resu
             if candidates.len() == 1 {
                 Some(candidates[0])
             } else {
-                let names: Vec<String> = candidates.iter().map(|c| table.get(*c).full_name.clone()).collect();
+                let names: Vec<String> = candidates
+                    .iter()
+                    .map(|c| table.get(*c).full_name.clone())
+                    .collect();
                 let msg = if names.is_empty() {
                     format!("{} contains no model to compile", input.file_name)
                 } else {
-                    format!("{} contains several models: {}", input.file_name, names.join(", "))
+                    format!(
+                        "{} contains several models: {}",
+                        input.file_name,
+                        names.join(", ")
+                    )
                 };
-                table.diagnostics.push(Diagnostic::error(codes::NO_MODEL, msg).with_hint("choose one with `--model NAME`"));
+                table.diagnostics.push(
+                    Diagnostic::error(codes::NO_MODEL, msg)
+                        .with_hint("choose one with `--model NAME`"),
+                );
                 None
             }
         }
     };
     let Some(model) = model else {
         let d = std::mem::take(&mut table.diagnostics);
-        return Err(Failure { diagnostics: d, sources: table.sources });
+        return Err(Failure {
+            diagnostics: d,
+            sources: table.sources,
+        });
     };
     let result = flatten(&mut table, model, &input.overrides);
     let sources = std::mem::take(&mut table.sources);
     match result {
         Ok(flat) => Ok(Flattened { flat, sources }),
-        Err(diagnostics) => Err(Failure { diagnostics, sources }),
+        Err(diagnostics) => Err(Failure {
+            diagnostics,
+            sources,
+        }),
     }
 }
 

@@ -6,8 +6,19 @@ use serde_json::{json, Value};
 
 /// Displays an expression of the flat model with its variable names.
 pub fn flat_expr(model: &FlatModel, e: &Expr) -> String {
-    let names = |v: usize| model.variables.get_index(v).map(|(k, _)| k.clone()).unwrap_or_else(|| format!("v{v}"));
-    ExprDisplay { expr: e, names: &names, tables: &model.tables }.to_string()
+    let names = |v: usize| {
+        model
+            .variables
+            .get_index(v)
+            .map(|(k, _)| k.clone())
+            .unwrap_or_else(|| format!("v{v}"))
+    };
+    ExprDisplay {
+        expr: e,
+        names: &names,
+        tables: &model.tables,
+    }
+    .to_string()
 }
 
 fn kind_text(k: VarKind) -> &'static str {
@@ -51,33 +62,63 @@ pub fn flat_text(model: &FlatModel) -> String {
             attrs.push(format!("unit = \"{u}\""));
         }
         if v.state_select != Default::default() {
-            attrs.push(format!("stateSelect = StateSelect.{}", v.state_select.name()));
+            attrs.push(format!(
+                "stateSelect = StateSelect.{}",
+                v.state_select.name()
+            ));
         }
-        let attrs = if attrs.is_empty() { String::new() } else { format!("({})", attrs.join(", ")) };
+        let attrs = if attrs.is_empty() {
+            String::new()
+        } else {
+            format!("({})", attrs.join(", "))
+        };
         let caus = match v.causality {
             Some(Causality::Input) => "input ",
             Some(Causality::Output) => "output ",
             None => "",
         };
         let flow = if v.flow { "flow " } else { "" };
-        let num = |x: f64| if v.ty == ScalarType::Boolean { (x != 0.0).to_string() } else { fmt_number(x) };
+        let num = |x: f64| {
+            if v.ty == ScalarType::Boolean {
+                (x != 0.0).to_string()
+            } else {
+                fmt_number(x)
+            }
+        };
         let binding = match (&v.binding, v.value) {
-            (Some(b), Some(x)) if b.as_const().is_none() => format!(" = {} /* {} */", flat_expr(model, b), num(x)),
+            (Some(b), Some(x)) if b.as_const().is_none() => {
+                format!(" = {} /* {} */", flat_expr(model, b), num(x))
+            }
             (_, Some(x)) => format!(" = {}", num(x)),
             (Some(b), None) => format!(" = {}", flat_expr(model, b)),
             _ => String::new(),
         };
-        out.push_str(&format!("  {caus}{flow}{}{} {}{attrs}{binding};\n", kind_text(v.kind), type_text(v.ty), v.name));
+        out.push_str(&format!(
+            "  {caus}{flow}{}{} {}{attrs}{binding};\n",
+            kind_text(v.kind),
+            type_text(v.ty),
+            v.name
+        ));
     }
     if !model.initial_equations.is_empty() {
         out.push_str("initial equation\n");
         for e in &model.initial_equations {
-            out.push_str(&format!("  {} = {};  // {}\n", flat_expr(model, &e.lhs), flat_expr(model, &e.rhs), e.origin));
+            out.push_str(&format!(
+                "  {} = {};  // {}\n",
+                flat_expr(model, &e.lhs),
+                flat_expr(model, &e.rhs),
+                e.origin
+            ));
         }
     }
     out.push_str("equation\n");
     for e in &model.equations {
-        out.push_str(&format!("  {} = {};  // {}\n", flat_expr(model, &e.lhs), flat_expr(model, &e.rhs), e.origin));
+        out.push_str(&format!(
+            "  {} = {};  // {}\n",
+            flat_expr(model, &e.lhs),
+            flat_expr(model, &e.rhs),
+            e.origin
+        ));
     }
     for w in &model.when_clauses {
         for (i, b) in w.branches.iter().enumerate() {
@@ -90,7 +131,11 @@ pub fn flat_text(model: &FlatModel) -> String {
         out.push_str("  end when;\n");
     }
     for a in &model.assertions {
-        out.push_str(&format!("  assert({}, \"{}\");\n", flat_expr(model, &a.condition), a.message));
+        out.push_str(&format!(
+            "  assert({}, \"{}\");\n",
+            flat_expr(model, &a.condition),
+            a.message
+        ));
     }
     out.push_str(&format!("end {};\n", model.name));
     out
@@ -103,7 +148,11 @@ fn statement_text(model: &FlatModel, s: &crate::flat::WhenStatement) -> String {
         Assign { var, value, .. } => format!("{} = {}", name(var), flat_expr(model, value)),
         Reinit { var, value, .. } => format!("reinit({}, {})", name(var), flat_expr(model, value)),
         Terminate { message, .. } => format!("terminate(\"{message}\")"),
-        Assert(a) => format!("assert({}, \"{}\")", flat_expr(model, &a.condition), a.message),
+        Assert(a) => format!(
+            "assert({}, \"{}\")",
+            flat_expr(model, &a.condition),
+            a.message
+        ),
     }
 }
 

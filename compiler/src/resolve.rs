@@ -92,7 +92,15 @@ pub struct ClassTable<'l> {
 impl<'l> ClassTable<'l> {
     /// An empty table loading library classes through `loader`.
     pub fn new(loader: &'l mut dyn SourceLoader, sources: SourceMap) -> Self {
-        ClassTable { classes: vec![], top: HashMap::new(), loader, tried: HashMap::new(), sources, diagnostics: vec![], lookup_cache: HashMap::new() }
+        ClassTable {
+            classes: vec![],
+            top: HashMap::new(),
+            loader,
+            tried: HashMap::new(),
+            sources,
+            diagnostics: vec![],
+            lookup_cache: HashMap::new(),
+        }
     }
 
     /// Registers a parsed file; its top-level classes shadow library classes of the same name.
@@ -107,7 +115,13 @@ impl<'l> ClassTable<'l> {
         ids
     }
 
-    fn register(&mut self, def: Rc<ClassDef>, parent: Option<ClassId>, source: SourceId, prefix: Option<String>) -> ClassId {
+    fn register(
+        &mut self,
+        def: Rc<ClassDef>,
+        parent: Option<ClassId>,
+        source: SourceId,
+        prefix: Option<String>,
+    ) -> ClassId {
         let full_name = match (parent, prefix) {
             (Some(p), _) => format!("{}.{}", self.classes[p].full_name, def.name.name),
             (None, Some(w)) if !w.is_empty() => format!("{w}.{}", def.name.name),
@@ -124,15 +138,32 @@ impl<'l> ClassTable<'l> {
                 }
             }
         }
-        self.classes.push(ClassEntry { def: def.clone(), full_name, parent, children: HashMap::new(), source, extends, imports });
-        if let ClassBody::Parts { elements, end_name, .. } = &def.body {
+        self.classes.push(ClassEntry {
+            def: def.clone(),
+            full_name,
+            parent,
+            children: HashMap::new(),
+            source,
+            extends,
+            imports,
+        });
+        if let ClassBody::Parts {
+            elements, end_name, ..
+        } = &def.body
+        {
             if end_name.name != def.name.name {
                 self.diagnostics.push(
                     Diagnostic::error(
                         codes::END_NAME,
-                        format!("class `{}` is closed by `end {};`", def.name.name, end_name.name),
+                        format!(
+                            "class `{}` is closed by `end {};`",
+                            def.name.name, end_name.name
+                        ),
                     )
-                    .with_primary(Loc::new(source, end_name.span), "this name must match the class name")
+                    .with_primary(
+                        Loc::new(source, end_name.span),
+                        "this name must match the class name",
+                    )
                     .with_secondary(Loc::new(source, def.name.span), "class opened here")
                     .with_hint(format!("write `end {};`", def.name.name)),
                 );
@@ -210,7 +241,13 @@ impl<'l> ClassTable<'l> {
 
     /// Resolves a dotted class name written inside class `scope` (or at top level with `None`).
     /// `from` is the class whose own body contains the reference (for imports and members).
-    pub fn lookup_name(&mut self, scope: Option<ClassId>, name: &ast::Name, from: Option<ClassId>, skip_from_members: bool) -> Result<ClassId, Diagnostic> {
+    pub fn lookup_name(
+        &mut self,
+        scope: Option<ClassId>,
+        name: &ast::Name,
+        from: Option<ClassId>,
+        skip_from_members: bool,
+    ) -> Result<ClassId, Diagnostic> {
         let key = (from, skip_from_members, name_text(name));
         if let Some(id) = self.lookup_cache.get(&key) {
             return Ok(*id);
@@ -222,7 +259,13 @@ impl<'l> ClassTable<'l> {
         r
     }
 
-    fn lookup_uncached(&mut self, scope: Option<ClassId>, name: &ast::Name, from: Option<ClassId>, skip_from_members: bool) -> Result<ClassId, Diagnostic> {
+    fn lookup_uncached(
+        &mut self,
+        scope: Option<ClassId>,
+        name: &ast::Name,
+        from: Option<ClassId>,
+        skip_from_members: bool,
+    ) -> Result<ClassId, Diagnostic> {
         let first = &name.parts[0].name;
         let mut found = None;
         // the class itself and its enclosing scopes
@@ -291,7 +334,13 @@ impl<'l> ClassTable<'l> {
         Some(id)
     }
 
-    fn unknown_class(&mut self, source: SourceId, name: &ast::Name, at: usize, within: Option<ClassId>) -> Diagnostic {
+    fn unknown_class(
+        &mut self,
+        source: SourceId,
+        name: &ast::Name,
+        at: usize,
+        within: Option<ClassId>,
+    ) -> Diagnostic {
         let part = &name.parts[at];
         let mut candidates: Vec<String> = match within {
             Some(w) if at > 0 => self.classes[w].children.keys().cloned().collect(),
@@ -311,9 +360,14 @@ impl<'l> ClassTable<'l> {
             format!("unknown class `{shown}`")
         } else {
             let owner: Vec<&str> = name.parts[..at].iter().map(|p| p.name.as_str()).collect();
-            format!("class `{}` has no class named `{}`", owner.join("."), part.name)
+            format!(
+                "class `{}` has no class named `{}`",
+                owner.join("."),
+                part.name
+            )
         };
-        let mut d = Diagnostic::error(codes::UNKNOWN_CLASS, msg).with_primary(Loc::new(source, part.span), "not found");
+        let mut d = Diagnostic::error(codes::UNKNOWN_CLASS, msg)
+            .with_primary(Loc::new(source, part.span), "not found");
         if let Some(s) = closest(&part.name, candidates.iter().map(String::as_str)) {
             d = d.with_hint(format!("did you mean `{s}`?"));
         }
@@ -323,7 +377,11 @@ impl<'l> ClassTable<'l> {
 
 /// The dotted text of a name.
 pub fn name_text(n: &ast::Name) -> String {
-    n.parts.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(".")
+    n.parts
+        .iter()
+        .map(|p| p.name.as_str())
+        .collect::<Vec<_>>()
+        .join(".")
 }
 
 /// The candidate closest to `name` by edit distance, if close enough to be a likely typo.

@@ -36,7 +36,9 @@ pub fn time_derivative(e: &Expr, der_of: &mut dyn FnMut(VarId) -> Expr) -> Resul
     let r = chain(e, &mut |leaf| match leaf {
         Expr::Var(v) => Ok(der_of(*v)),
         Expr::Time => Ok(Expr::Const(1.0)),
-        Expr::Der(_) => Err(DiffError::Unsupported("a derivative (second derivatives are introduced as variables)".into())),
+        Expr::Der(_) => Err(DiffError::Unsupported(
+            "a derivative (second derivatives are introduced as variables)".into(),
+        )),
         _ => Ok(Expr::Const(0.0)),
     })?;
     Ok(simplify(r))
@@ -66,12 +68,18 @@ fn chain(e: &Expr, leaf: &mut Leaf<'_>) -> Result<Expr, DiffError> {
             match op {
                 BinOp::Add => Expr::add(chain(a, leaf)?, chain(b, leaf)?),
                 BinOp::Sub => Expr::sub(chain(a, leaf)?, chain(b, leaf)?),
-                BinOp::Mul => Expr::add(Expr::mul(chain(a, leaf)?, b.clone()), Expr::mul(a.clone(), chain(b, leaf)?)),
+                BinOp::Mul => Expr::add(
+                    Expr::mul(chain(a, leaf)?, b.clone()),
+                    Expr::mul(a.clone(), chain(b, leaf)?),
+                ),
                 BinOp::Div => {
                     let da = chain(a, leaf)?;
                     let db = chain(b, leaf)?;
                     // (da*b - a*db) / b^2, written as da/b - a*db/b^2
-                    Expr::sub(Expr::div(da, b.clone()), Expr::div(Expr::mul(a.clone(), db), Expr::pow(b.clone(), c(2.0))))
+                    Expr::sub(
+                        Expr::div(da, b.clone()),
+                        Expr::div(Expr::mul(a.clone(), db), Expr::pow(b.clone(), c(2.0))),
+                    )
                 }
                 BinOp::Pow => {
                     let da = chain(a, leaf)?;
@@ -92,22 +100,57 @@ fn chain(e: &Expr, leaf: &mut Leaf<'_>) -> Result<Expr, DiffError> {
                 _ => c(0.0),
             }
         }
-        If(cond, a, b) => If(cond.clone(), Box::new(chain(a, leaf)?), Box::new(chain(b, leaf)?)),
+        If(cond, a, b) => If(
+            cond.clone(),
+            Box::new(chain(a, leaf)?),
+            Box::new(chain(b, leaf)?),
+        ),
         Call(f, args) => call_derivative(*f, args, leaf)?,
-        Interp1 { table, column, x, deriv } => {
+        Interp1 {
+            table,
+            column,
+            x,
+            deriv,
+        } => {
             if *deriv > 0 {
                 c(0.0)
             } else {
-                Expr::mul(Interp1 { table: *table, column: *column, x: x.clone(), deriv: 1 }, chain(x, leaf)?)
+                Expr::mul(
+                    Interp1 {
+                        table: *table,
+                        column: *column,
+                        x: x.clone(),
+                        deriv: 1,
+                    },
+                    chain(x, leaf)?,
+                )
             }
         }
-        Interp2 { table, u1, u2, deriv } => {
+        Interp2 {
+            table,
+            u1,
+            u2,
+            deriv,
+        } => {
             if *deriv > 0 {
                 c(0.0)
             } else {
-                let d1 = Interp2 { table: *table, u1: u1.clone(), u2: u2.clone(), deriv: 1 };
-                let d2 = Interp2 { table: *table, u1: u1.clone(), u2: u2.clone(), deriv: 2 };
-                Expr::add(Expr::mul(d1, chain(u1, leaf)?), Expr::mul(d2, chain(u2, leaf)?))
+                let d1 = Interp2 {
+                    table: *table,
+                    u1: u1.clone(),
+                    u2: u2.clone(),
+                    deriv: 1,
+                };
+                let d2 = Interp2 {
+                    table: *table,
+                    u1: u1.clone(),
+                    u2: u2.clone(),
+                    deriv: 2,
+                };
+                Expr::add(
+                    Expr::mul(d1, chain(u1, leaf)?),
+                    Expr::mul(d2, chain(u2, leaf)?),
+                )
             }
         }
     })
@@ -142,8 +185,14 @@ fn call_derivative(f: Builtin, args: &[Expr], leaf: &mut Leaf<'_>) -> Result<Exp
                 Sin => one(Cos, &x),
                 Cos => Expr::neg(one(Sin, &x)),
                 Tan => Expr::div(c(1.0), Expr::pow(one(Cos, &x), c(2.0))),
-                Asin => Expr::div(c(1.0), one(Sqrt, &Expr::sub(c(1.0), Expr::pow(x.clone(), c(2.0))))),
-                Acos => Expr::neg(Expr::div(c(1.0), one(Sqrt, &Expr::sub(c(1.0), Expr::pow(x.clone(), c(2.0)))))),
+                Asin => Expr::div(
+                    c(1.0),
+                    one(Sqrt, &Expr::sub(c(1.0), Expr::pow(x.clone(), c(2.0)))),
+                ),
+                Acos => Expr::neg(Expr::div(
+                    c(1.0),
+                    one(Sqrt, &Expr::sub(c(1.0), Expr::pow(x.clone(), c(2.0)))),
+                )),
                 Atan => Expr::div(c(1.0), Expr::add(c(1.0), Expr::pow(x.clone(), c(2.0)))),
                 Sinh => one(Cosh, &x),
                 Cosh => one(Sinh, &x),
@@ -254,7 +303,10 @@ mod tests {
                 let h = 1e-6;
                 let fd = (eval(e, x0 + h) - eval(e, x0 - h)) / (2.0 * h);
                 let an = eval(&d, x0);
-                assert!((fd - an).abs() < 1e-6 * (1.0 + fd.abs()), "{e:?}: fd {fd} vs {an} at {x0}");
+                assert!(
+                    (fd - an).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{e:?}: fd {fd} vs {an} at {x0}"
+                );
             }
         }
     }
@@ -276,11 +328,14 @@ mod tests {
         let e = Expr::add(Expr::pow(Expr::Var(0), c(2.0)), Expr::Time);
         let d = time_derivative(&e, &mut |v| if v == 0 { Expr::Var(5) } else { c(0.0) }).unwrap();
         for &(x, dx) in &[(1.0, 2.0), (-0.5, 3.0)] {
-            let val = eval(&d.clone().map(&mut |n| match n {
-                Expr::Var(5) => c(dx),
-                Expr::Var(0) => c(x),
-                o => o,
-            }), 0.0);
+            let val = eval(
+                &d.clone().map(&mut |n| match n {
+                    Expr::Var(5) => c(dx),
+                    Expr::Var(0) => c(x),
+                    o => o,
+                }),
+                0.0,
+            );
             assert!((val - (2.0 * x * dx + 1.0)).abs() < 1e-12);
         }
         assert!(time_derivative(&Expr::der_var(0), &mut |_| c(0.0)).is_err());

@@ -42,7 +42,11 @@ fn prec(e: &Expr) -> u8 {
 
 impl ExprDisplay<'_> {
     fn sub<'b>(&'b self, e: &'b Expr) -> ExprDisplay<'b> {
-        ExprDisplay { expr: e, names: self.names, tables: self.tables }
+        ExprDisplay {
+            expr: e,
+            names: self.names,
+            tables: self.tables,
+        }
     }
 
     fn child(&self, f: &mut fmt::Formatter<'_>, e: &Expr, min: u8) -> fmt::Result {
@@ -54,7 +58,10 @@ impl ExprDisplay<'_> {
     }
 
     fn table_name(&self, t: usize) -> String {
-        self.tables.get(t).map(|t| t.name.clone()).unwrap_or_else(|| format!("table{t}"))
+        self.tables
+            .get(t)
+            .map(|t| t.name.clone())
+            .unwrap_or_else(|| format!("table{t}"))
     }
 }
 
@@ -112,24 +119,56 @@ impl fmt::Display for ExprDisplay<'_> {
                 write!(f, ")")
             }
             Expr::If(c, a, b) => {
-                write!(f, "if {} then {} else {}", self.sub(c), self.sub(a), self.sub(b))
+                write!(
+                    f,
+                    "if {} then {} else {}",
+                    self.sub(c),
+                    self.sub(a),
+                    self.sub(b)
+                )
             }
             Expr::NoEvent(a) => write!(f, "noEvent({})", self.sub(a)),
             Expr::Smooth(n, a) => write!(f, "smooth({n}, {})", self.sub(a)),
             Expr::Initial => write!(f, "initial()"),
             Expr::Terminal => write!(f, "terminal()"),
             Expr::Sample(a, b) => write!(f, "sample({}, {})", self.sub(a), self.sub(b)),
-            Expr::Interp1 { table, column, x, deriv } => {
-                let name = if *deriv == 0 { "interpolate1D" } else { "interpolate1D_der" };
-                write!(f, "{name}({}, {}, {})", self.table_name(*table), self.sub(x), column + 1)
+            Expr::Interp1 {
+                table,
+                column,
+                x,
+                deriv,
+            } => {
+                let name = if *deriv == 0 {
+                    "interpolate1D"
+                } else {
+                    "interpolate1D_der"
+                };
+                write!(
+                    f,
+                    "{name}({}, {}, {})",
+                    self.table_name(*table),
+                    self.sub(x),
+                    column + 1
+                )
             }
-            Expr::Interp2 { table, u1, u2, deriv } => {
+            Expr::Interp2 {
+                table,
+                u1,
+                u2,
+                deriv,
+            } => {
                 let name = match deriv {
                     0 => "interpolate2D",
                     1 => "interpolate2D_du1",
                     _ => "interpolate2D_du2",
                 };
-                write!(f, "{name}({}, {}, {})", self.table_name(*table), self.sub(u1), self.sub(u2))
+                write!(
+                    f,
+                    "{name}({}, {}, {})",
+                    self.table_name(*table),
+                    self.sub(u1),
+                    self.sub(u2)
+                )
             }
             Expr::Cond(k) => write!(f, "cond[{k}]"),
         }

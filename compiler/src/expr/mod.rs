@@ -59,7 +59,10 @@ pub enum BinOp {
 impl BinOp {
     /// True for `< <= > >= == <>`.
     pub fn is_relation(self) -> bool {
-        matches!(self, BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge | BinOp::Eq | BinOp::Ne)
+        matches!(
+            self,
+            BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge | BinOp::Eq | BinOp::Ne
+        )
     }
 }
 
@@ -269,18 +272,22 @@ pub enum Expr {
 
 impl Expr {
     /// `a + b`
+    #[allow(clippy::should_implement_trait)] // builds a node; not an operator overload
     pub fn add(a: Expr, b: Expr) -> Expr {
         Expr::Binary(BinOp::Add, Box::new(a), Box::new(b))
     }
     /// `a - b`
+    #[allow(clippy::should_implement_trait)] // builds a node; not an operator overload
     pub fn sub(a: Expr, b: Expr) -> Expr {
         Expr::Binary(BinOp::Sub, Box::new(a), Box::new(b))
     }
     /// `a * b`
+    #[allow(clippy::should_implement_trait)] // builds a node; not an operator overload
     pub fn mul(a: Expr, b: Expr) -> Expr {
         Expr::Binary(BinOp::Mul, Box::new(a), Box::new(b))
     }
     /// `a / b`
+    #[allow(clippy::should_implement_trait)] // builds a node; not an operator overload
     pub fn div(a: Expr, b: Expr) -> Expr {
         Expr::Binary(BinOp::Div, Box::new(a), Box::new(b))
     }
@@ -289,6 +296,7 @@ impl Expr {
         Expr::Binary(BinOp::Pow, Box::new(a), Box::new(b))
     }
     /// `-a`
+    #[allow(clippy::should_implement_trait)] // builds a node; not an operator overload
     pub fn neg(a: Expr) -> Expr {
         Expr::Neg(Box::new(a))
     }
@@ -300,8 +308,16 @@ impl Expr {
     /// Calls `f` on every direct child.
     pub fn for_each_child(&self, mut f: impl FnMut(&Expr)) {
         match self {
-            Expr::Const(_) | Expr::Time | Expr::Var(_) | Expr::Pre(_) | Expr::Initial | Expr::Terminal | Expr::Cond(_) => {}
-            Expr::Der(a) | Expr::Neg(a) | Expr::Not(a) | Expr::NoEvent(a) | Expr::Smooth(_, a) => f(a),
+            Expr::Const(_)
+            | Expr::Time
+            | Expr::Var(_)
+            | Expr::Pre(_)
+            | Expr::Initial
+            | Expr::Terminal
+            | Expr::Cond(_) => {}
+            Expr::Der(a) | Expr::Neg(a) | Expr::Not(a) | Expr::NoEvent(a) | Expr::Smooth(_, a) => {
+                f(a)
+            }
             Expr::Interp1 { x, .. } => f(x),
             Expr::Binary(_, a, b) | Expr::Sample(a, b) | Expr::Interp2 { u1: a, u2: b, .. } => {
                 f(a);
@@ -326,7 +342,9 @@ impl Expr {
     /// nodes keep their allocations.
     pub fn map_in_place(&mut self, f: &mut impl FnMut(Expr) -> Expr) {
         match self {
-            Expr::Der(a) | Expr::Neg(a) | Expr::Not(a) | Expr::NoEvent(a) | Expr::Smooth(_, a) => a.map_in_place(f),
+            Expr::Der(a) | Expr::Neg(a) | Expr::Not(a) | Expr::NoEvent(a) | Expr::Smooth(_, a) => {
+                a.map_in_place(f)
+            }
             Expr::Interp1 { x, .. } => x.map_in_place(f),
             Expr::Binary(_, a, b) | Expr::Sample(a, b) | Expr::Interp2 { u1: a, u2: b, .. } => {
                 a.map_in_place(f);
@@ -338,7 +356,13 @@ impl Expr {
                 a.map_in_place(f);
                 b.map_in_place(f);
             }
-            Expr::Const(_) | Expr::Time | Expr::Var(_) | Expr::Pre(_) | Expr::Initial | Expr::Terminal | Expr::Cond(_) => {}
+            Expr::Const(_)
+            | Expr::Time
+            | Expr::Var(_)
+            | Expr::Pre(_)
+            | Expr::Initial
+            | Expr::Terminal
+            | Expr::Cond(_) => {}
         }
         let e = std::mem::replace(self, Expr::Const(0.0));
         *self = f(e);

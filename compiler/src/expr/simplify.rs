@@ -123,8 +123,14 @@ fn binary(op: BinOp, a: Box<Expr>, b: Box<Expr>) -> Expr {
     }
     // the common case keeps both boxes
     let trivial = match op {
-        BinOp::Add | BinOp::Sub => !(is(&a, 0.0) || is(&b, 0.0) || a == b || matches!(*a, Neg(_)) || matches!(*b, Neg(_))),
-        BinOp::Mul => a.as_const().is_none() && b.as_const().is_none() && !(matches!(*a, Neg(_)) && matches!(*b, Neg(_))),
+        BinOp::Add | BinOp::Sub => {
+            !(is(&a, 0.0) || is(&b, 0.0) || a == b || matches!(*a, Neg(_)) || matches!(*b, Neg(_)))
+        }
+        BinOp::Mul => {
+            a.as_const().is_none()
+                && b.as_const().is_none()
+                && !(matches!(*a, Neg(_)) && matches!(*b, Neg(_)))
+        }
         BinOp::Div => !is(&b, 1.0) && !is(&a, 0.0),
         BinOp::Pow => !is(&b, 1.0) && !is(&b, 0.0),
         BinOp::And | BinOp::Or => a.as_const().is_none() && b.as_const().is_none(),
@@ -257,7 +263,12 @@ pub fn solve_for(residual: &Expr, wrt: &Expr) -> Option<Expr> {
     if has_if {
         return None;
     }
-    let rest = simplify(residual.clone().map(&mut |n| if &n == wrt { Expr::Const(0.0) } else { n }));
+    let rest =
+        simplify(
+            residual
+                .clone()
+                .map(&mut |n| if &n == wrt { Expr::Const(0.0) } else { n }),
+        );
     let value = match a.as_const() {
         Some(1.0) => Expr::neg(rest),
         Some(-1.0) => rest,
@@ -273,28 +284,59 @@ mod tests {
     #[test]
     fn folds_and_drops_neutral_elements() {
         let x = Expr::Var(0);
-        assert_eq!(simplify(Expr::add(Expr::mul(Expr::Const(1.0), x.clone()), Expr::Const(0.0))), x);
-        assert_eq!(simplify(Expr::mul(Expr::Const(2.0), Expr::Const(3.5))), Expr::Const(7.0));
+        assert_eq!(
+            simplify(Expr::add(
+                Expr::mul(Expr::Const(1.0), x.clone()),
+                Expr::Const(0.0)
+            )),
+            x
+        );
+        assert_eq!(
+            simplify(Expr::mul(Expr::Const(2.0), Expr::Const(3.5))),
+            Expr::Const(7.0)
+        );
         assert_eq!(simplify(Expr::sub(x.clone(), x.clone())), Expr::Const(0.0));
-        assert_eq!(simplify(Expr::mul(x.clone(), Expr::Const(0.0))), Expr::Const(0.0));
+        assert_eq!(
+            simplify(Expr::mul(x.clone(), Expr::Const(0.0))),
+            Expr::Const(0.0)
+        );
         assert_eq!(simplify(Expr::neg(Expr::neg(x.clone()))), x);
         assert_eq!(simplify(Expr::pow(x.clone(), Expr::Const(1.0))), x);
         assert_eq!(
-            simplify(Expr::If(Box::new(Expr::Const(1.0)), Box::new(x.clone()), Box::new(Expr::Const(3.0)))),
+            simplify(Expr::If(
+                Box::new(Expr::Const(1.0)),
+                Box::new(x.clone()),
+                Box::new(Expr::Const(3.0))
+            )),
             x
         );
         // 1/0 is not folded into inf
-        assert!(matches!(simplify(Expr::div(Expr::Const(1.0), Expr::Const(0.0))), Expr::Binary(..)));
+        assert!(matches!(
+            simplify(Expr::div(Expr::Const(1.0), Expr::Const(0.0))),
+            Expr::Binary(..)
+        ));
     }
 
     #[test]
     fn solves_linear_equations() {
         // 2*x + y - 4 = 0  ->  x = (4 - y)/2
-        let r = Expr::sub(Expr::add(Expr::mul(Expr::Const(2.0), Expr::Var(0)), Expr::Var(1)), Expr::Const(4.0));
+        let r = Expr::sub(
+            Expr::add(Expr::mul(Expr::Const(2.0), Expr::Var(0)), Expr::Var(1)),
+            Expr::Const(4.0),
+        );
         let s = solve_for(&r, &Expr::Var(0)).unwrap();
-        let back = simplify(r.clone().map(&mut |n| if n == Expr::Var(0) { s.clone() } else { n }));
+        let back = simplify(
+            r.clone()
+                .map(&mut |n| if n == Expr::Var(0) { s.clone() } else { n }),
+        );
         // substitute y = 1 and check the residual vanishes
-        let at = simplify(back.map(&mut |n| if n == Expr::Var(1) { Expr::Const(1.0) } else { n }));
+        let at = simplify(back.map(&mut |n| {
+            if n == Expr::Var(1) {
+                Expr::Const(1.0)
+            } else {
+                n
+            }
+        }));
         assert_eq!(at, Expr::Const(0.0));
         // nonlinear: x^2 - 1 = 0 is not solved
         let nl = Expr::sub(Expr::pow(Expr::Var(0), Expr::Const(2.0)), Expr::Const(1.0));

@@ -53,20 +53,35 @@ impl Flattener<'_, '_> {
     fn leaves(&self, node: Option<usize>, scalar: Option<&str>, out: &mut Vec<Leaf>, prefix: &str) {
         if let Some(flat) = scalar {
             if let Some(id) = self.model.var_id(flat) {
-                out.push(Leaf { rel: prefix.to_string(), var: id, flow: self.model.var(id).flow });
+                out.push(Leaf {
+                    rel: prefix.to_string(),
+                    var: id,
+                    flow: self.model.var(id).flow,
+                });
             }
             return;
         }
         let Some(n) = node else { return };
         for (name, e) in &self.nodes[n].elements {
-            if matches!(e.variability, Some(ast::Variability::Parameter | ast::Variability::Constant)) {
+            if matches!(
+                e.variability,
+                Some(ast::Variability::Parameter | ast::Variability::Constant)
+            ) {
                 continue;
             }
-            let rel = if prefix.is_empty() { name.clone() } else { format!("{prefix}.{name}") };
+            let rel = if prefix.is_empty() {
+                name.clone()
+            } else {
+                format!("{prefix}.{name}")
+            };
             match &e.kind {
                 ElemKind::Scalar { .. } => {
                     let path = &self.nodes[n].path;
-                    let flat = if path.is_empty() { name.clone() } else { format!("{path}.{name}") };
+                    let flat = if path.is_empty() {
+                        name.clone()
+                    } else {
+                        format!("{path}.{name}")
+                    };
                     self.leaves(None, Some(&flat), out, &rel);
                 }
                 ElemKind::Composite { node: Some(c), .. } => self.leaves(Some(*c), None, out, &rel),
@@ -76,14 +91,24 @@ impl Flattener<'_, '_> {
     }
 
     /// The scalar leaves of a connector reference, or `None` if removed; `Err` on errors.
-    fn connector_leaves(&mut self, r: &ast::ComponentRef, c: &Connection) -> Result<Option<(Vec<Leaf>, bool)>, Diagnostic> {
+    fn connector_leaves(
+        &mut self,
+        r: &ast::ComponentRef,
+        c: &Connection,
+    ) -> Result<Option<(Vec<Leaf>, bool)>, Diagnostic> {
         let outside = r.parts.len() == 1;
         match self.resolve_ref(r, c.scope, &c.iters) {
             Ok(Resolved::Removed) => Ok(None),
             Ok(Resolved::Composite { node }) => {
                 if !self.nodes[node].is_connector {
-                    return Err(Diagnostic::error(codes::CONNECT, format!("`{}` is not a connector", ref_text(r)))
-                        .with_primary(self.loc_in(c.scope, r.span), "only connectors can be connected"));
+                    return Err(Diagnostic::error(
+                        codes::CONNECT,
+                        format!("`{}` is not a connector", ref_text(r)),
+                    )
+                    .with_primary(
+                        self.loc_in(c.scope, r.span),
+                        "only connectors can be connected",
+                    ));
                 }
                 let mut out = vec![];
                 self.leaves(Some(node), None, &mut out, "");
@@ -94,16 +119,26 @@ impl Flattener<'_, '_> {
                 self.leaves(None, Some(&flat), &mut out, "");
                 Ok(Some((out, outside)))
             }
-            Ok(_) => Err(Diagnostic::error(codes::CONNECT, format!("`{}` is not a connector", ref_text(r))).with_primary(self.loc_in(c.scope, r.span), "here")),
+            Ok(_) => Err(Diagnostic::error(
+                codes::CONNECT,
+                format!("`{}` is not a connector", ref_text(r)),
+            )
+            .with_primary(self.loc_in(c.scope, r.span), "here")),
             Err(EvalError::Error(d)) => Err(d),
-            Err(EvalError::NotConstant(v)) => Err(Diagnostic::error(codes::CONNECT, format!("cannot resolve `{v}`")).with_primary(self.loc_in(c.scope, r.span), "here")),
+            Err(EvalError::NotConstant(v)) => Err(Diagnostic::error(
+                codes::CONNECT,
+                format!("cannot resolve `{v}`"),
+            )
+            .with_primary(self.loc_in(c.scope, r.span), "here")),
         }
     }
 
     /// Turns the collected connections into equations.
     pub fn expand_connections(&mut self) {
         let n = self.model.variables.len();
-        let mut pot = UnionFind { parent: (0..n).collect() };
+        let mut pot = UnionFind {
+            parent: (0..n).collect(),
+        };
         // flow occurrences: (var, outside) -> index
         let mut occ: HashMap<(usize, bool), usize> = HashMap::new();
         let mut occ_list: Vec<(usize, bool, Loc)> = vec![];
@@ -111,7 +146,10 @@ impl Flattener<'_, '_> {
         let mut inside_flows: HashSet<usize> = HashSet::new();
         let conns = std::mem::take(&mut self.connections);
         for c in &conns {
-            let (a, b) = match (self.connector_leaves(&c.a, c), self.connector_leaves(&c.b, c)) {
+            let (a, b) = match (
+                self.connector_leaves(&c.a, c),
+                self.connector_leaves(&c.b, c),
+            ) {
                 (Ok(Some(a)), Ok(Some(b))) => (a, b),
                 (Ok(None), _) | (_, Ok(None)) => continue,
                 (Err(d), _) | (_, Err(d)) => {
@@ -126,25 +164,68 @@ impl Flattener<'_, '_> {
             let kb: Vec<&str> = names_b.keys().copied().collect();
             let flows_match = ka == kb && ka.iter().all(|k| names_a[k].flow == names_b[k].flow);
             if !flows_match {
-                let only_a: Vec<&str> = ka.iter().filter(|k| !names_b.contains_key(*k)).copied().collect();
-                let only_b: Vec<&str> = kb.iter().filter(|k| !names_a.contains_key(*k)).copied().collect();
+                let only_a: Vec<&str> = ka
+                    .iter()
+                    .filter(|k| !names_b.contains_key(*k))
+                    .copied()
+                    .collect();
+                let only_b: Vec<&str> = kb
+                    .iter()
+                    .filter(|k| !names_a.contains_key(*k))
+                    .copied()
+                    .collect();
                 let detail = if only_a.is_empty() && only_b.is_empty() {
                     "a flow variable is connected to a potential variable".to_string()
                 } else {
-                    let show = |v: &[&str]| if v.is_empty() { "nothing".to_string() } else { v.iter().map(|s| if s.is_empty() { "(the value)".to_string() } else { format!("`{s}`") }).collect::<Vec<_>>().join(", ") };
-                    format!("`{}` has {} that `{}` lacks, and `{}` has {}", ref_text(&c.a), show(&only_a), ref_text(&c.b), ref_text(&c.b), show(&only_b))
+                    let show = |v: &[&str]| {
+                        if v.is_empty() {
+                            "nothing".to_string()
+                        } else {
+                            v.iter()
+                                .map(|s| {
+                                    if s.is_empty() {
+                                        "(the value)".to_string()
+                                    } else {
+                                        format!("`{s}`")
+                                    }
+                                })
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        }
+                    };
+                    format!(
+                        "`{}` has {} that `{}` lacks, and `{}` has {}",
+                        ref_text(&c.a),
+                        show(&only_a),
+                        ref_text(&c.b),
+                        ref_text(&c.b),
+                        show(&only_b)
+                    )
                 };
                 self.error(
-                    Diagnostic::error(codes::CONNECT, format!("cannot connect `{}` and `{}`: incompatible connectors", ref_text(&c.a), ref_text(&c.b)))
-                        .with_primary(c.loc, detail)
-                        .with_hint("connect connectors of the same type (e.g. two rotational flanges)"),
+                    Diagnostic::error(
+                        codes::CONNECT,
+                        format!(
+                            "cannot connect `{}` and `{}`: incompatible connectors",
+                            ref_text(&c.a),
+                            ref_text(&c.b)
+                        ),
+                    )
+                    .with_primary(c.loc, detail)
+                    .with_hint("connect connectors of the same type (e.g. two rotational flanges)"),
                 );
                 continue;
             }
             let an = ref_text(&c.a);
             let bn = ref_text(&c.b);
             let prefix = self.nodes[c.scope.node].path.clone();
-            let full = |s: &str| if prefix.is_empty() { s.to_string() } else { format!("{prefix}.{s}") };
+            let full = |s: &str| {
+                if prefix.is_empty() {
+                    s.to_string()
+                } else {
+                    format!("{prefix}.{s}")
+                }
+            };
             for k in &ka {
                 let (x, y) = (names_a[k], names_b[k]);
                 if x.flow {
@@ -184,7 +265,11 @@ impl Flattener<'_, '_> {
             for &i in &set {
                 let (v, outside, _) = occ_list[i];
                 names.push(self.model.var(v).name.clone());
-                let term = if outside { Expr::neg(Expr::Var(v)) } else { Expr::Var(v) };
+                let term = if outside {
+                    Expr::neg(Expr::Var(v))
+                } else {
+                    Expr::Var(v)
+                };
                 sum = Some(match sum {
                     None => term,
                     Some(s) => Expr::add(s, term),
@@ -201,10 +286,18 @@ impl Flattener<'_, '_> {
         // unconnected flows
         for id in 0..n {
             let v = self.model.var(id);
-            if v.flow && !inside_flows.contains(&id) && matches!(v.kind, crate::flat::VarKind::Continuous) {
+            if v.flow
+                && !inside_flows.contains(&id)
+                && matches!(v.kind, crate::flat::VarKind::Continuous)
+            {
                 let name = v.name.clone();
                 let loc = v.loc;
-                self.model.equations.push(FlatEquation { lhs: Expr::Var(id), rhs: Expr::Const(0.0), origin: EquationOrigin::UnconnectedFlow(name), loc });
+                self.model.equations.push(FlatEquation {
+                    lhs: Expr::Var(id),
+                    rhs: Expr::Const(0.0),
+                    origin: EquationOrigin::UnconnectedFlow(name),
+                    loc,
+                });
             }
         }
     }

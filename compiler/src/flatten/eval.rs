@@ -44,7 +44,10 @@ impl Val {
             Val::Arr(items) => items
                 .iter()
                 .map(|r| match r {
-                    Val::Arr(cols) => cols.iter().map(|c| if let Val::Num(x) = c { Some(*x) } else { None }).collect(),
+                    Val::Arr(cols) => cols
+                        .iter()
+                        .map(|c| if let Val::Num(x) = c { Some(*x) } else { None })
+                        .collect(),
                     Val::Num(x) => Some(vec![*x]),
                 })
                 .collect(),
@@ -64,7 +67,11 @@ pub(super) enum EvalError {
 /// What a component reference denotes.
 pub(super) enum Resolved {
     /// A scalar element (maybe an array): its flat name and the element's node/name.
-    Scalar { node: usize, elem: String, flat: String },
+    Scalar {
+        node: usize,
+        elem: String,
+        flat: String,
+    },
     /// An instance of a class.
     Composite { node: usize },
     /// A removed conditional component.
@@ -82,7 +89,12 @@ impl Flattener<'_, '_> {
 
     /// Resolves a component reference written in `scope`. Subscripts other than the last part's
     /// are not supported (no arrays of components).
-    pub fn resolve_ref(&mut self, r: &ast::ComponentRef, scope: Scope, iters: &[(String, f64)]) -> Result<Resolved, EvalError> {
+    pub fn resolve_ref(
+        &mut self,
+        r: &ast::ComponentRef,
+        scope: Scope,
+        iters: &[(String, f64)],
+    ) -> Result<Resolved, EvalError> {
         let first = &r.parts[0].ident.name;
         if r.parts.len() == 1 {
             if let Some((_, v)) = iters.iter().rev().find(|(n, _)| n == first) {
@@ -115,19 +127,39 @@ impl Flattener<'_, '_> {
                         if !last {
                             let d = Diagnostic::error(
                                 codes::UNKNOWN_VARIABLE,
-                                format!("`{}` is a scalar and has no element `{}`", part.ident.name, r.parts[i + 1].ident.name),
+                                format!(
+                                    "`{}` is a scalar and has no element `{}`",
+                                    part.ident.name,
+                                    r.parts[i + 1].ident.name
+                                ),
                             )
-                            .with_primary(self.loc_in(scope, r.parts[i + 1].ident.span), "unknown name");
+                            .with_primary(
+                                self.loc_in(scope, r.parts[i + 1].ident.span),
+                                "unknown name",
+                            );
                             return Err(EvalError::Error(d));
                         }
                         let path = &self.nodes[node].path;
-                        let flat = if path.is_empty() { part.ident.name.clone() } else { format!("{path}.{}", part.ident.name) };
-                        return Ok(Resolved::Scalar { node, elem: part.ident.name.clone(), flat });
+                        let flat = if path.is_empty() {
+                            part.ident.name.clone()
+                        } else {
+                            format!("{path}.{}", part.ident.name)
+                        };
+                        return Ok(Resolved::Scalar {
+                            node,
+                            elem: part.ident.name.clone(),
+                            flat,
+                        });
                     }
-                    ElemKind::Composite { node: Some(child), .. } => {
+                    ElemKind::Composite {
+                        node: Some(child), ..
+                    } => {
                         if !part.subscripts.is_empty() {
-                            let d = Diagnostic::error(codes::UNSUPPORTED, "subscripts on components are not supported")
-                                .with_primary(self.loc_in(scope, part.ident.span), "here");
+                            let d = Diagnostic::error(
+                                codes::UNSUPPORTED,
+                                "subscripts on components are not supported",
+                            )
+                            .with_primary(self.loc_in(scope, part.ident.span), "here");
                             return Err(EvalError::Error(d));
                         }
                         if last {
@@ -145,13 +177,22 @@ impl Flattener<'_, '_> {
         if let Some(v) = self.lexical_constant(r, scope) {
             return Ok(Resolved::Value(v));
         }
-        let mut names: Vec<String> =
-            if scope.node != usize::MAX { self.nodes[scope.node].elements.keys().cloned().collect() } else { vec![] };
+        let mut names: Vec<String> = if scope.node != usize::MAX {
+            self.nodes[scope.node].elements.keys().cloned().collect()
+        } else {
+            vec![]
+        };
         names.extend(iters.iter().map(|(n, _)| n.clone()));
         names.push("time".into());
         let shown: Vec<&str> = r.parts.iter().map(|p| p.ident.name.as_str()).collect();
-        let mut d = Diagnostic::error(codes::UNKNOWN_VARIABLE, format!("unknown variable `{}`", shown.join(".")))
-            .with_primary(self.loc_in(scope, r.parts[0].ident.span), "not declared here");
+        let mut d = Diagnostic::error(
+            codes::UNKNOWN_VARIABLE,
+            format!("unknown variable `{}`", shown.join(".")),
+        )
+        .with_primary(
+            self.loc_in(scope, r.parts[0].ident.span),
+            "not declared here",
+        );
         if let Some(s) = closest(first, names.iter().map(String::as_str)) {
             d = d.with_hint(format!("did you mean `{s}`?"));
         }
@@ -186,17 +227,26 @@ impl Flattener<'_, '_> {
             found?
         } else {
             let n = ast::Name {
-                parts: r.parts[..r.parts.len() - 1].iter().map(|p| p.ident.clone()).collect(),
+                parts: r.parts[..r.parts.len() - 1]
+                    .iter()
+                    .map(|p| p.ident.clone())
+                    .collect(),
                 span: r.span,
             };
             let parent = self.table.get(scope.lexical).parent;
-            let c = self.table.lookup_name(parent, &n, Some(scope.lexical), false).ok()?;
+            let c = self
+                .table
+                .lookup_name(parent, &n, Some(scope.lexical), false)
+                .ok()?;
             let decl = self.class_constant(c, &r.parts.last()?.ident.name)?;
             (c, decl)
         };
         let m = comp.modification.as_ref()?;
         let b = m.binding.as_ref()?;
-        let s = Scope { node: usize::MAX, lexical: class };
+        let s = Scope {
+            node: usize::MAX,
+            lexical: class,
+        };
         self.eval(b, s, &[]).ok()
     }
 
@@ -205,7 +255,9 @@ impl Flattener<'_, '_> {
         if let ast::ClassBody::Parts { elements, .. } = &def.body {
             for e in elements {
                 if let ast::ElementKind::Component(c) = &e.kind {
-                    if c.name.name == name && c.prefixes.variability == Some(ast::Variability::Constant) {
+                    if c.name.name == name
+                        && c.prefixes.variability == Some(ast::Variability::Constant)
+                    {
                         return Some((**c).clone());
                     }
                 }
@@ -262,7 +314,12 @@ impl Flattener<'_, '_> {
             return None;
         }
         let sub = e.map(&mut |n| match n {
-            Expr::Var(v) => Expr::Const(vals.iter().find(|(i, _)| *i == v).map(|(_, x)| *x).unwrap_or(f64::NAN)),
+            Expr::Var(v) => Expr::Const(
+                vals.iter()
+                    .find(|(i, _)| *i == v)
+                    .map(|(_, x)| *x)
+                    .unwrap_or(f64::NAN),
+            ),
             o => o,
         });
         crate::expr::simplify(sub).as_const()
@@ -296,7 +353,8 @@ impl Flattener<'_, '_> {
         match self.eval(e, scope, &[]) {
             Ok(Val::Num(x)) => Some(x),
             Ok(Val::Arr(_)) => {
-                let d = Diagnostic::error(codes::INVALID, "expected a scalar, found an array").with_primary(self.loc_in(scope, e.span), "here");
+                let d = Diagnostic::error(codes::INVALID, "expected a scalar, found an array")
+                    .with_primary(self.loc_in(scope, e.span), "here");
                 self.error(d);
                 None
             }
@@ -320,7 +378,12 @@ impl Flattener<'_, '_> {
     }
 
     /// Evaluates an expression at compile time.
-    pub fn eval(&mut self, e: &ast::Expr, scope: Scope, iters: &[(String, f64)]) -> Result<Val, EvalError> {
+    pub fn eval(
+        &mut self,
+        e: &ast::Expr,
+        scope: Scope,
+        iters: &[(String, f64)],
+    ) -> Result<Val, EvalError> {
         let num = |v: Val| -> Result<f64, EvalError> {
             match v {
                 Val::Num(x) => Ok(x),
@@ -335,22 +398,33 @@ impl Flattener<'_, '_> {
             ExprKind::End => return Err(EvalError::NotConstant("end".into())),
             ExprKind::Ref(r) => {
                 let v = self.ref_value(r, scope, iters)?;
-                let subs = &r.parts.last().map(|p| p.subscripts.clone()).unwrap_or_default();
+                let subs = &r
+                    .parts
+                    .last()
+                    .map(|p| p.subscripts.clone())
+                    .unwrap_or_default();
                 if subs.is_empty() {
                     v
                 } else {
                     let mut idx = vec![];
                     for s in subs {
                         match s {
-                            ast::Subscript::Expr(x) => idx.push(num(self.eval(x, scope, iters)?)? as usize),
-                            ast::Subscript::Colon(_) => return Err(EvalError::NotConstant("a slice".into())),
+                            ast::Subscript::Expr(x) => {
+                                idx.push(num(self.eval(x, scope, iters)?)? as usize)
+                            }
+                            ast::Subscript::Colon(_) => {
+                                return Err(EvalError::NotConstant("a slice".into()))
+                            }
                         }
                     }
                     match v.index(&idx) {
                         Some(x) => Val::Num(x),
                         None => {
-                            let d = Diagnostic::error(codes::INVALID, format!("index {idx:?} is out of bounds (size {:?})", v.shape()))
-                                .with_primary(self.loc_in(scope, e.span), "here");
+                            let d = Diagnostic::error(
+                                codes::INVALID,
+                                format!("index {idx:?} is out of bounds (size {:?})", v.shape()),
+                            )
+                            .with_primary(self.loc_in(scope, e.span), "here");
                             return Err(EvalError::Error(d));
                         }
                     }
@@ -368,11 +442,16 @@ impl Flattener<'_, '_> {
                 let a = self.eval(lhs, scope, iters)?;
                 let b = self.eval(rhs, scope, iters)?;
                 match (a, b) {
-                    (Val::Num(a), Val::Num(b)) => Val::Num(crate::expr::eval_binary(map_op(*op), a, b)),
+                    (Val::Num(a), Val::Num(b)) => {
+                        Val::Num(crate::expr::eval_binary(map_op(*op), a, b))
+                    }
                     _ => return Err(EvalError::NotConstant("array arithmetic".into())),
                 }
             }
-            ExprKind::If { branches, else_value } => {
+            ExprKind::If {
+                branches,
+                else_value,
+            } => {
                 for (c, v) in branches {
                     if num(self.eval(c, scope, iters)?)? != 0.0 {
                         return self.eval(v, scope, iters);
@@ -380,11 +459,19 @@ impl Flattener<'_, '_> {
                 }
                 self.eval(else_value, scope, iters)?
             }
-            ExprKind::Array(items) => Val::Arr(items.iter().map(|i| self.eval(i, scope, iters)).collect::<Result<_, _>>()?),
+            ExprKind::Array(items) => Val::Arr(
+                items
+                    .iter()
+                    .map(|i| self.eval(i, scope, iters))
+                    .collect::<Result<_, _>>()?,
+            ),
             ExprKind::Matrix(rows) => {
                 let mut out = vec![];
                 for row in rows {
-                    let vals: Vec<Val> = row.iter().map(|i| self.eval(i, scope, iters)).collect::<Result<_, _>>()?;
+                    let vals: Vec<Val> = row
+                        .iter()
+                        .map(|i| self.eval(i, scope, iters))
+                        .collect::<Result<_, _>>()?;
                     // [a, b; c, d]: each row concatenates scalars (or row vectors)
                     let mut flat = vec![];
                     for v in vals {
@@ -405,14 +492,25 @@ impl Flattener<'_, '_> {
                 };
                 let b = num(self.eval(stop, scope, iters)?)?;
                 if s == 0.0 || ((b - a) / s) > 1e6 {
-                    let d = Diagnostic::error(codes::INVALID, "range is empty-stepped or too long").with_primary(self.loc_in(scope, e.span), "here");
+                    let d = Diagnostic::error(codes::INVALID, "range is empty-stepped or too long")
+                        .with_primary(self.loc_in(scope, e.span), "here");
                     return Err(EvalError::Error(d));
                 }
                 let n = ((b - a) / s + 1e-9).floor();
-                Val::Arr((0..=(n.max(-1.0) as i64)).map(|k| Val::Num(a + k as f64 * s)).filter(|_| n >= 0.0).collect())
+                Val::Arr(
+                    (0..=(n.max(-1.0) as i64))
+                        .map(|k| Val::Num(a + k as f64 * s))
+                        .filter(|_| n >= 0.0)
+                        .collect(),
+                )
             }
             ExprKind::Call { func, args } => {
-                let fname = func.parts.iter().map(|p| p.ident.name.as_str()).collect::<Vec<_>>().join(".");
+                let fname = func
+                    .parts
+                    .iter()
+                    .map(|p| p.ident.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(".");
                 if fname == "size" {
                     let Some(first) = args.first() else {
                         return Err(EvalError::NotConstant("size()".into()));
@@ -442,39 +540,67 @@ impl Flattener<'_, '_> {
         })
     }
 
-    fn ref_value(&mut self, r: &ast::ComponentRef, scope: Scope, iters: &[(String, f64)]) -> Result<Val, EvalError> {
+    fn ref_value(
+        &mut self,
+        r: &ast::ComponentRef,
+        scope: Scope,
+        iters: &[(String, f64)],
+    ) -> Result<Val, EvalError> {
         match self.resolve_ref(r, scope, iters)? {
             Resolved::Value(v) => Ok(v),
             Resolved::Time => Err(EvalError::NotConstant("time".into())),
-            Resolved::Removed | Resolved::Composite { .. } => Err(EvalError::NotConstant(r.parts[0].ident.name.clone())),
+            Resolved::Removed | Resolved::Composite { .. } => {
+                Err(EvalError::NotConstant(r.parts[0].ident.name.clone()))
+            }
             Resolved::Scalar { node, elem, flat } => {
                 if let Some(v) = self.param_values.get(&flat) {
                     return Ok(v.clone());
                 }
-                let el = self.nodes[node].elements[&elem].clone();
-                if !matches!(el.variability, Some(ast::Variability::Parameter | ast::Variability::Constant)) {
+                let el = std::rc::Rc::clone(&self.nodes[node].elements[&elem]);
+                if !matches!(
+                    el.variability,
+                    Some(ast::Variability::Parameter | ast::Variability::Constant)
+                ) {
                     return Err(EvalError::NotConstant(flat));
                 }
                 if self.evaluating.contains(&flat) {
                     let start = self.evaluating.iter().position(|n| *n == flat).unwrap_or(0);
                     let mut cycle: Vec<String> = self.evaluating[start..].to_vec();
                     cycle.push(flat.clone());
-                    let d = Diagnostic::error(codes::CYCLIC_PARAMETER, format!("cyclic parameter bindings: {}", cycle.join(" -> ")))
-                        .with_primary(el.loc, format!("`{flat}` depends on itself"))
-                        .with_hint("give one of these parameters a literal value");
+                    let d = Diagnostic::error(
+                        codes::CYCLIC_PARAMETER,
+                        format!("cyclic parameter bindings: {}", cycle.join(" -> ")),
+                    )
+                    .with_primary(el.loc, format!("`{flat}` depends on itself"))
+                    .with_hint("give one of these parameters a literal value");
                     return Err(EvalError::Error(d));
                 }
                 let ElemKind::Scalar { type_mods, .. } = &el.kind else {
                     return Err(EvalError::NotConstant(flat));
                 };
-                let m = type_mods.clone();
-                let binding = el.modifier.binding.clone().or(m.binding.clone()).or_else(|| {
-                    el.modifier.subs.get("start").and_then(|s| s.binding.clone()).or(m.subs.get("start").and_then(|s| s.binding.clone()))
-                });
+                let m = std::rc::Rc::clone(type_mods);
+                let binding = el
+                    .modifier
+                    .binding
+                    .clone()
+                    .or(m.binding.clone())
+                    .or_else(|| {
+                        el.modifier
+                            .subs
+                            .get("start")
+                            .and_then(|s| s.binding.clone())
+                            .or(m.subs.get("start").and_then(|s| s.binding.clone()))
+                    });
                 let Some(b) = binding else {
-                    let d = Diagnostic::error(codes::NOT_CONSTANT, format!("parameter `{flat}` has no value"))
-                        .with_primary(el.loc, "declared without a binding")
-                        .with_hint(format!("give it a value, e.g. `{}(... = value)` or `--set {flat}=VALUE`", elem));
+                    let d = Diagnostic::error(
+                        codes::NOT_CONSTANT,
+                        format!("parameter `{flat}` has no value"),
+                    )
+                    .with_primary(el.loc, "declared without a binding")
+                    .with_hint(format!(
+                        "give it a value, e.g. `{}(... = value)` or `--set {flat}=VALUE`",
+                        elem
+                    ));
                     return Err(EvalError::Error(d));
                 };
                 self.evaluating.push(flat.clone());

@@ -31,8 +31,18 @@ impl Flattener<'_, '_> {
         }
     }
 
-    fn flat_var(&mut self, flat: &str, r: &ast::ComponentRef, scope: Scope, iters: &Iters) -> Result<Expr, Diagnostic> {
-        let subs = r.parts.last().map(|p| p.subscripts.clone()).unwrap_or_default();
+    fn flat_var(
+        &mut self,
+        flat: &str,
+        r: &ast::ComponentRef,
+        scope: Scope,
+        iters: &Iters,
+    ) -> Result<Expr, Diagnostic> {
+        let subs = r
+            .parts
+            .last()
+            .map(|p| p.subscripts.clone())
+            .unwrap_or_default();
         let name = if subs.is_empty() {
             flat.to_string()
         } else {
@@ -42,14 +52,23 @@ impl Flattener<'_, '_> {
                     ast::Subscript::Expr(x) => match self.eval(x, scope, iters) {
                         Ok(Val::Num(v)) => idx.push((v as i64).to_string()),
                         Ok(_) | Err(EvalError::NotConstant(_)) => {
-                            return Err(Diagnostic::error(codes::NOT_CONSTANT, "subscripts must be known at compile time")
-                                .with_primary(self.loc_in(scope, x.span), "not a parameter expression"))
+                            return Err(Diagnostic::error(
+                                codes::NOT_CONSTANT,
+                                "subscripts must be known at compile time",
+                            )
+                            .with_primary(
+                                self.loc_in(scope, x.span),
+                                "not a parameter expression",
+                            ))
                         }
                         Err(EvalError::Error(d)) => return Err(d),
                     },
                     ast::Subscript::Colon(span) => {
-                        return Err(Diagnostic::error(codes::UNSUPPORTED, "array slices are not supported in equations")
-                            .with_primary(self.loc_in(scope, *span), "slice"))
+                        return Err(Diagnostic::error(
+                            codes::UNSUPPORTED,
+                            "array slices are not supported in equations",
+                        )
+                        .with_primary(self.loc_in(scope, *span), "slice"))
                     }
                 }
             }
@@ -58,42 +77,68 @@ impl Flattener<'_, '_> {
         match self.model.var_id(&name) {
             Some(id) => Ok(Expr::Var(id)),
             None => {
-                let is_array = self.model.variables.keys().any(|k| k.starts_with(&format!("{flat}[")));
+                let is_array = self
+                    .model
+                    .variables
+                    .keys()
+                    .any(|k| k.starts_with(&format!("{flat}[")));
                 let msg = if is_array {
                     format!("`{name}` is an array (or the index is out of range); index it, e.g. `{flat}[1]`")
                 } else {
                     format!("unknown variable `{name}`")
                 };
-                Err(Diagnostic::error(codes::UNKNOWN_VARIABLE, msg).with_primary(self.loc_in(scope, r.span), "here"))
+                Err(Diagnostic::error(codes::UNKNOWN_VARIABLE, msg)
+                    .with_primary(self.loc_in(scope, r.span), "here"))
             }
         }
     }
 
     /// Converts an expression written in `scope`.
-    pub fn convert(&mut self, e: &ast::Expr, scope: Scope, iters: &Iters) -> Result<Expr, Diagnostic> {
+    pub fn convert(
+        &mut self,
+        e: &ast::Expr,
+        scope: Scope,
+        iters: &Iters,
+    ) -> Result<Expr, Diagnostic> {
         Ok(match &e.kind {
             ExprKind::Integer(i) => Expr::Const(*i as f64),
             ExprKind::Real(r) => Expr::Const(*r),
             ExprKind::Bool(b) => Expr::Const(if *b { 1.0 } else { 0.0 }),
             ExprKind::String(_) => {
-                return Err(Diagnostic::error(codes::INVALID, "a string cannot be used as a value here").with_primary(self.loc_in(scope, e.span), "string"))
+                return Err(Diagnostic::error(
+                    codes::INVALID,
+                    "a string cannot be used as a value here",
+                )
+                .with_primary(self.loc_in(scope, e.span), "string"))
             }
             ExprKind::End | ExprKind::Range { .. } | ExprKind::Array(_) | ExprKind::Matrix(_) => {
-                return Err(Diagnostic::error(codes::UNSUPPORTED, "array expressions are only supported in parameter bindings")
-                    .with_primary(self.loc_in(scope, e.span), "array expression")
-                    .with_hint("write scalar equations, using a `for` loop for arrays"))
+                return Err(Diagnostic::error(
+                    codes::UNSUPPORTED,
+                    "array expressions are only supported in parameter bindings",
+                )
+                .with_primary(self.loc_in(scope, e.span), "array expression")
+                .with_hint("write scalar equations, using a `for` loop for arrays"))
             }
             ExprKind::Ref(r) => match self.resolve_ref(r, scope, iters) {
                 Ok(Resolved::Time) => Expr::Time,
                 Ok(Resolved::Value(Val::Num(v))) => Expr::Const(v),
-                Ok(Resolved::Value(Val::Arr(_))) | Ok(Resolved::Composite { .. }) | Ok(Resolved::Removed) => {
-                    return Err(Diagnostic::error(codes::INVALID, format!("`{}` is not a scalar", ref_text(r)))
-                        .with_primary(self.loc_in(scope, r.span), "expected a scalar variable"))
+                Ok(Resolved::Value(Val::Arr(_)))
+                | Ok(Resolved::Composite { .. })
+                | Ok(Resolved::Removed) => {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        format!("`{}` is not a scalar", ref_text(r)),
+                    )
+                    .with_primary(self.loc_in(scope, r.span), "expected a scalar variable"))
                 }
                 Ok(Resolved::Scalar { flat, .. }) => self.flat_var(&flat, r, scope, iters)?,
                 Err(EvalError::Error(d)) => return Err(d),
                 Err(EvalError::NotConstant(v)) => {
-                    return Err(Diagnostic::error(codes::UNKNOWN_VARIABLE, format!("cannot resolve `{v}`")).with_primary(self.loc_in(scope, r.span), "here"))
+                    return Err(Diagnostic::error(
+                        codes::UNKNOWN_VARIABLE,
+                        format!("cannot resolve `{v}`"),
+                    )
+                    .with_primary(self.loc_in(scope, r.span), "here"))
                 }
             },
             ExprKind::Unary { op, operand } => {
@@ -109,7 +154,10 @@ impl Flattener<'_, '_> {
                 let b = self.convert(rhs, scope, iters)?;
                 Expr::Binary(super::eval::map_op(*op), Box::new(a), Box::new(b))
             }
-            ExprKind::If { branches, else_value } => {
+            ExprKind::If {
+                branches,
+                else_value,
+            } => {
                 let mut out = self.convert(else_value, scope, iters)?;
                 for (c, v) in branches.iter().rev() {
                     let c = self.convert(c, scope, iters)?;
@@ -122,20 +170,35 @@ impl Flattener<'_, '_> {
         })
     }
 
-    fn convert_call(&mut self, e: &ast::Expr, func: &ast::ComponentRef, args: &[ast::FunctionArg], scope: Scope, iters: &Iters) -> Result<Expr, Diagnostic> {
+    fn convert_call(
+        &mut self,
+        e: &ast::Expr,
+        func: &ast::ComponentRef,
+        args: &[ast::FunctionArg],
+        scope: Scope,
+        iters: &Iters,
+    ) -> Result<Expr, Diagnostic> {
         let name = ref_text(func);
         let loc = self.loc_in(scope, e.span);
         let arity = |n: usize| -> Result<(), Diagnostic> {
             if args.len() == n {
                 Ok(())
             } else {
-                Err(Diagnostic::error(codes::INVALID, format!("`{name}` takes {n} argument(s), {} given", args.len())).with_primary(loc, "here"))
+                Err(Diagnostic::error(
+                    codes::INVALID,
+                    format!("`{name}` takes {n} argument(s), {} given", args.len()),
+                )
+                .with_primary(loc, "here"))
             }
         };
         let var_of = |me: &mut Self, a: &ast::Expr| -> Result<usize, Diagnostic> {
             match me.convert(a, scope, iters)? {
                 Expr::Var(v) => Ok(v),
-                _ => Err(Diagnostic::error(codes::INVALID, format!("the argument of `{name}` must be a variable")).with_primary(me.loc_in(scope, a.span), "here")),
+                _ => Err(Diagnostic::error(
+                    codes::INVALID,
+                    format!("the argument of `{name}` must be a variable"),
+                )
+                .with_primary(me.loc_in(scope, a.span), "here")),
             }
         };
         Ok(match name.as_str() {
@@ -150,7 +213,11 @@ impl Flattener<'_, '_> {
             "edge" => {
                 arity(1)?;
                 let v = var_of(self, &args[0].value)?;
-                Expr::Binary(BinOp::And, Box::new(Expr::Var(v)), Box::new(Expr::Not(Box::new(Expr::Pre(v)))))
+                Expr::Binary(
+                    BinOp::And,
+                    Box::new(Expr::Var(v)),
+                    Box::new(Expr::Not(Box::new(Expr::Pre(v)))),
+                )
             }
             "change" => {
                 arity(1)?;
@@ -166,7 +233,10 @@ impl Flattener<'_, '_> {
             "smooth" => {
                 arity(2)?;
                 let n = self.eval_num(&args[0].value, scope).unwrap_or(0.0);
-                Expr::Smooth(n as u32, Box::new(self.convert(&args[1].value, scope, iters)?))
+                Expr::Smooth(
+                    n as u32,
+                    Box::new(self.convert(&args[1].value, scope, iters)?),
+                )
             }
             "homotopy" => {
                 if args.is_empty() {
@@ -182,13 +252,24 @@ impl Flattener<'_, '_> {
             }
             "size" => match self.eval(e, scope, iters) {
                 Ok(Val::Num(x)) => Expr::Const(x),
-                Ok(_) => return Err(Diagnostic::error(codes::INVALID, "size(A) without a dimension is an array").with_primary(loc, "give the dimension: size(A, 1)")),
+                Ok(_) => {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        "size(A) without a dimension is an array",
+                    )
+                    .with_primary(loc, "give the dimension: size(A, 1)"))
+                }
                 Err(EvalError::Error(d)) => return Err(d),
-                Err(EvalError::NotConstant(v)) => return Err(Diagnostic::error(codes::NOT_CONSTANT, format!("size of `{v}` is not known")).with_primary(loc, "here")),
+                Err(EvalError::NotConstant(v)) => {
+                    return Err(Diagnostic::error(
+                        codes::NOT_CONSTANT,
+                        format!("size of `{v}` is not known"),
+                    )
+                    .with_primary(loc, "here"))
+                }
             },
             "interpolate1D" | "interpolate2D" => {
-                let n = if name == "interpolate1D" { 3 } else { 3 };
-                arity(n)?;
+                arity(3)?;
                 let (table_name, rows) = self.table_arg(&args[0].value, scope, iters)?;
                 let t = self.table_for(&table_name, rows.clone());
                 let u = self.convert(&args[1].value, scope, iters)?;
@@ -199,21 +280,56 @@ impl Flattener<'_, '_> {
                         return Err(Diagnostic::error(codes::INVALID, format!("column {col} is outside the table `{table_name}` (columns 2..{width} hold values)"))
                             .with_primary(self.loc_in(scope, args[2].value.span), "column index"));
                     }
-                    Expr::Interp1 { table: t, column: col - 1, x: Box::new(u), deriv: 0 }
+                    Expr::Interp1 {
+                        table: t,
+                        column: col - 1,
+                        x: Box::new(u),
+                        deriv: 0,
+                    }
                 } else {
                     let u2 = self.convert(&args[2].value, scope, iters)?;
-                    Expr::Interp2 { table: t, u1: Box::new(u), u2: Box::new(u2), deriv: 0 }
+                    Expr::Interp2 {
+                        table: t,
+                        u1: Box::new(u),
+                        u2: Box::new(u2),
+                        deriv: 0,
+                    }
                 }
             }
             _ => match Builtin::from_name(&name) {
                 Some(b) => {
                     arity(b.arity())?;
-                    let xs = args.iter().map(|a| self.convert(&a.value, scope, iters)).collect::<Result<Vec<_>, _>>()?;
+                    let xs = args
+                        .iter()
+                        .map(|a| self.convert(&a.value, scope, iters))
+                        .collect::<Result<Vec<_>, _>>()?;
                     Expr::Call(b, xs)
                 }
                 None => {
-                    let known = ["der", "pre", "edge", "change", "noEvent", "smooth", "sample", "size", "interpolate1D", "interpolate2D", "sin", "cos", "exp", "sqrt", "abs", "max", "min"];
-                    let mut d = Diagnostic::error(codes::UNKNOWN_FUNCTION, format!("unknown function `{name}`")).with_primary(self.loc_in(scope, func.span), "not a built-in function");
+                    let known = [
+                        "der",
+                        "pre",
+                        "edge",
+                        "change",
+                        "noEvent",
+                        "smooth",
+                        "sample",
+                        "size",
+                        "interpolate1D",
+                        "interpolate2D",
+                        "sin",
+                        "cos",
+                        "exp",
+                        "sqrt",
+                        "abs",
+                        "max",
+                        "min",
+                    ];
+                    let mut d = Diagnostic::error(
+                        codes::UNKNOWN_FUNCTION,
+                        format!("unknown function `{name}`"),
+                    )
+                    .with_primary(self.loc_in(scope, func.span), "not a built-in function");
                     if let Some(s) = crate::resolve::closest(&name, known.iter().copied()) {
                         d = d.with_hint(format!("did you mean `{s}`?"));
                     }
@@ -223,7 +339,12 @@ impl Flattener<'_, '_> {
         })
     }
 
-    fn table_arg(&mut self, a: &ast::Expr, scope: Scope, iters: &Iters) -> Result<(String, Vec<Vec<f64>>), Diagnostic> {
+    fn table_arg(
+        &mut self,
+        a: &ast::Expr,
+        scope: Scope,
+        iters: &Iters,
+    ) -> Result<(String, Vec<Vec<f64>>), Diagnostic> {
         let name = match &a.kind {
             ExprKind::Ref(r) => match self.resolve_ref(r, scope, iters) {
                 Ok(Resolved::Scalar { flat, .. }) => flat,
@@ -233,16 +354,33 @@ impl Flattener<'_, '_> {
         };
         match self.eval(a, scope, iters) {
             Ok(v) => match v.rows() {
-                Some(rows) if !rows.is_empty() && rows.iter().all(|r| r.len() == rows[0].len()) => Ok((name, rows)),
-                _ => Err(Diagnostic::error(codes::INVALID, format!("`{name}` is not a rectangular table")).with_primary(self.loc_in(scope, a.span), "here")),
+                Some(rows) if !rows.is_empty() && rows.iter().all(|r| r.len() == rows[0].len()) => {
+                    Ok((name, rows))
+                }
+                _ => Err(Diagnostic::error(
+                    codes::INVALID,
+                    format!("`{name}` is not a rectangular table"),
+                )
+                .with_primary(self.loc_in(scope, a.span), "here")),
             },
             Err(EvalError::Error(d)) => Err(d),
-            Err(EvalError::NotConstant(v)) => Err(Diagnostic::error(codes::NOT_CONSTANT, format!("table `{name}` must be a parameter (depends on `{v}`)")).with_primary(self.loc_in(scope, a.span), "here")),
+            Err(EvalError::NotConstant(v)) => Err(Diagnostic::error(
+                codes::NOT_CONSTANT,
+                format!("table `{name}` must be a parameter (depends on `{v}`)"),
+            )
+            .with_primary(self.loc_in(scope, a.span), "here")),
         }
     }
 
     /// Flattens one equation into `out` (or into the model when `out` is the model list).
-    pub fn flatten_equation(&mut self, eq: &ast::Equation, scope: Scope, initial: bool, path: &str, iters: &mut Iters) {
+    pub fn flatten_equation(
+        &mut self,
+        eq: &ast::Equation,
+        scope: Scope,
+        initial: bool,
+        path: &str,
+        iters: &mut Iters,
+    ) {
         let mut list = vec![];
         self.equation_into(eq, scope, initial, path, iters, &mut list, false);
         if initial {
@@ -253,7 +391,16 @@ impl Flattener<'_, '_> {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn equation_into(&mut self, eq: &ast::Equation, scope: Scope, initial: bool, path: &str, iters: &mut Iters, out: &mut Vec<FlatEquation>, in_branch: bool) {
+    fn equation_into(
+        &mut self,
+        eq: &ast::Equation,
+        scope: Scope,
+        initial: bool,
+        path: &str,
+        iters: &mut Iters,
+        out: &mut Vec<FlatEquation>,
+        in_branch: bool,
+    ) {
         let loc = self.loc_in(scope, eq.span);
         let origin = EquationOrigin::Component(path.to_string());
         match &eq.kind {
@@ -261,19 +408,41 @@ impl Flattener<'_, '_> {
                 let l = self.convert(lhs, scope, iters);
                 let r = self.convert(rhs, scope, iters);
                 match (l, r) {
-                    (Ok(l), Ok(r)) => out.push(FlatEquation { lhs: l, rhs: r, origin, loc }),
+                    (Ok(l), Ok(r)) => out.push(FlatEquation {
+                        lhs: l,
+                        rhs: r,
+                        origin,
+                        loc,
+                    }),
                     (Err(d), _) | (_, Err(d)) => self.error(d),
                 }
             }
             EquationKind::Connect { a, b } => {
                 if in_branch {
-                    self.error(Diagnostic::error(codes::UNSUPPORTED, "`connect` inside a non-parameter `if` or `when` is not allowed").with_primary(loc, "here"));
+                    self.error(
+                        Diagnostic::error(
+                            codes::UNSUPPORTED,
+                            "`connect` inside a non-parameter `if` or `when` is not allowed",
+                        )
+                        .with_primary(loc, "here"),
+                    );
                     return;
                 }
-                self.connections.push(Connection { a: a.clone(), b: b.clone(), scope, iters: iters.clone(), loc });
+                self.connections.push(Connection {
+                    a: a.clone(),
+                    b: b.clone(),
+                    scope,
+                    iters: iters.clone(),
+                    loc,
+                });
             }
-            EquationKind::For { iterators, body } => self.for_loop(iterators, 0, body, scope, initial, path, iters, out, in_branch),
-            EquationKind::If { branches, else_branch } => {
+            EquationKind::For { iterators, body } => self.for_loop(
+                iterators, 0, body, scope, initial, path, iters, out, in_branch,
+            ),
+            EquationKind::If {
+                branches,
+                else_branch,
+            } => {
                 // parameter conditions choose a branch now
                 let mut structural = true;
                 let mut chosen = None;
@@ -342,24 +511,48 @@ impl Flattener<'_, '_> {
                     let pick = |f: &dyn Fn(&FlatEquation) -> Expr| {
                         let mut acc = f(&lists[lists.len() - 1][k]);
                         for (i, c) in conds.iter().enumerate().rev() {
-                            acc = Expr::If(Box::new(c.clone()), Box::new(f(&lists[i][k])), Box::new(acc));
+                            acc = Expr::If(
+                                Box::new(c.clone()),
+                                Box::new(f(&lists[i][k])),
+                                Box::new(acc),
+                            );
                         }
                         acc
                     };
                     let (lhs, rhs) = if same_lhs {
-                        (lists[0][k].lhs.clone(), pick(&|e: &FlatEquation| e.rhs.clone()))
+                        (
+                            lists[0][k].lhs.clone(),
+                            pick(&|e: &FlatEquation| e.rhs.clone()),
+                        )
                     } else {
-                        (Expr::Const(0.0), pick(&|e: &FlatEquation| Expr::sub(e.lhs.clone(), e.rhs.clone())))
+                        (
+                            Expr::Const(0.0),
+                            pick(&|e: &FlatEquation| Expr::sub(e.lhs.clone(), e.rhs.clone())),
+                        )
                     };
-                    out.push(FlatEquation { lhs, rhs, origin: origin.clone(), loc: lists[0][k].loc });
+                    out.push(FlatEquation {
+                        lhs,
+                        rhs,
+                        origin: origin.clone(),
+                        loc: lists[0][k].loc,
+                    });
                 }
             }
             EquationKind::When { branches } => {
                 if initial {
-                    self.error(Diagnostic::error(codes::INVALID, "`when` is not allowed in an initial equation section").with_primary(loc, "here"));
+                    self.error(
+                        Diagnostic::error(
+                            codes::INVALID,
+                            "`when` is not allowed in an initial equation section",
+                        )
+                        .with_primary(loc, "here"),
+                    );
                     return;
                 }
-                let mut clause = WhenClause { branches: vec![], loc };
+                let mut clause = WhenClause {
+                    branches: vec![],
+                    loc,
+                };
                 for (c, body) in branches {
                     let condition = match self.convert(c, scope, iters) {
                         Ok(x) => x,
@@ -372,7 +565,10 @@ impl Flattener<'_, '_> {
                     for e in body {
                         self.when_statement(e, scope, iters, &mut statements);
                     }
-                    clause.branches.push(WhenBranch { condition, statements });
+                    clause.branches.push(WhenBranch {
+                        condition,
+                        statements,
+                    });
                 }
                 self.model.when_clauses.push(clause);
             }
@@ -384,15 +580,35 @@ impl Flattener<'_, '_> {
                             self.model.assertions.push(a);
                         }
                     }
-                    "reinit" => self.error(Diagnostic::error(codes::INVALID, "`reinit` is only allowed inside `when`").with_primary(loc, "here")),
-                    _ => self.error(Diagnostic::error(codes::UNKNOWN_FUNCTION, format!("`{fname}(...)` cannot be used as an equation")).with_primary(loc, "here")),
+                    "reinit" => self.error(
+                        Diagnostic::error(codes::INVALID, "`reinit` is only allowed inside `when`")
+                            .with_primary(loc, "here"),
+                    ),
+                    _ => self.error(
+                        Diagnostic::error(
+                            codes::UNKNOWN_FUNCTION,
+                            format!("`{fname}(...)` cannot be used as an equation"),
+                        )
+                        .with_primary(loc, "here"),
+                    ),
                 }
             }
         }
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn for_loop(&mut self, its: &[ast::ForIterator], k: usize, body: &[ast::Equation], scope: Scope, initial: bool, path: &str, iters: &mut Iters, out: &mut Vec<FlatEquation>, in_branch: bool) {
+    fn for_loop(
+        &mut self,
+        its: &[ast::ForIterator],
+        k: usize,
+        body: &[ast::Equation],
+        scope: Scope,
+        initial: bool,
+        path: &str,
+        iters: &mut Iters,
+        out: &mut Vec<FlatEquation>,
+        in_branch: bool,
+    ) {
         if k == its.len() {
             for e in body {
                 self.equation_into(e, scope, initial, path, iters, out, in_branch);
@@ -401,25 +617,50 @@ impl Flattener<'_, '_> {
         }
         let it = &its[k];
         let values = match self.eval(&it.range, scope, iters) {
-            Ok(Val::Arr(items)) => items.into_iter().filter_map(|v| if let Val::Num(x) = v { Some(x) } else { None }).collect::<Vec<_>>(),
+            Ok(Val::Arr(items)) => items
+                .into_iter()
+                .filter_map(|v| if let Val::Num(x) = v { Some(x) } else { None })
+                .collect::<Vec<_>>(),
             Ok(Val::Num(x)) => vec![x],
             Err(EvalError::Error(d)) => {
                 self.error(d);
                 return;
             }
             Err(EvalError::NotConstant(v)) => {
-                self.error(Diagnostic::error(codes::NOT_CONSTANT, format!("a `for` range must be known at compile time (depends on `{v}`)")).with_primary(self.loc_in(scope, it.range.span), "range"));
+                self.error(
+                    Diagnostic::error(
+                        codes::NOT_CONSTANT,
+                        format!("a `for` range must be known at compile time (depends on `{v}`)"),
+                    )
+                    .with_primary(self.loc_in(scope, it.range.span), "range"),
+                );
                 return;
             }
         };
         for v in values {
             iters.push((it.name.name.clone(), v));
-            self.for_loop(its, k + 1, body, scope, initial, path, iters, out, in_branch);
+            self.for_loop(
+                its,
+                k + 1,
+                body,
+                scope,
+                initial,
+                path,
+                iters,
+                out,
+                in_branch,
+            );
             iters.pop();
         }
     }
 
-    fn assertion(&mut self, args: &[ast::FunctionArg], scope: Scope, iters: &Iters, loc: Loc) -> Option<Assertion> {
+    fn assertion(
+        &mut self,
+        args: &[ast::FunctionArg],
+        scope: Scope,
+        iters: &Iters,
+        loc: Loc,
+    ) -> Option<Assertion> {
         let cond = args.first()?;
         let condition = match self.convert(&cond.value, scope, iters) {
             Ok(c) => c,
@@ -432,10 +673,20 @@ impl Flattener<'_, '_> {
             Some(ExprKind::String(s)) => s.clone(),
             _ => "assertion failed".to_string(),
         };
-        Some(Assertion { condition, message, loc })
+        Some(Assertion {
+            condition,
+            message,
+            loc,
+        })
     }
 
-    fn when_statement(&mut self, e: &ast::Equation, scope: Scope, iters: &mut Iters, out: &mut Vec<WhenStatement>) {
+    fn when_statement(
+        &mut self,
+        e: &ast::Equation,
+        scope: Scope,
+        iters: &mut Iters,
+        out: &mut Vec<WhenStatement>,
+    ) {
         let loc = self.loc_in(scope, e.span);
         match &e.kind {
             EquationKind::Simple { lhs, rhs } => {
@@ -499,5 +750,9 @@ impl Flattener<'_, '_> {
 
 /// The dotted text of a component reference (subscripts omitted).
 pub(super) fn ref_text(r: &ast::ComponentRef) -> String {
-    r.parts.iter().map(|p| p.ident.name.as_str()).collect::<Vec<_>>().join(".")
+    r.parts
+        .iter()
+        .map(|p| p.ident.name.as_str())
+        .collect::<Vec<_>>()
+        .join(".")
 }

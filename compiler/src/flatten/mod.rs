@@ -25,13 +25,23 @@ pub struct Override {
 }
 
 /// Flattens the model class `model`, applying `overrides` as top-level modifiers.
-pub fn flatten(table: &mut ClassTable<'_>, model: ClassId, overrides: &[Override]) -> Result<FlatModel, Vec<Diagnostic>> {
+pub fn flatten(
+    table: &mut ClassTable<'_>,
+    model: ClassId,
+    overrides: &[Override],
+) -> Result<FlatModel, Vec<Diagnostic>> {
     let mut f = tree::Flattener::new(table);
     let result = f.run(model, overrides);
     let mut diags = std::mem::take(&mut f.table.diagnostics);
     diags.extend(f.diagnostics);
     match result {
-        Some(m) if diags.iter().all(|d| d.severity != hmcc_lang::Severity::Error) => Ok(m),
+        Some(m)
+            if diags
+                .iter()
+                .all(|d| d.severity != hmcc_lang::Severity::Error) =>
+        {
+            Ok(m)
+        }
         _ => Err(diags),
     }
 }

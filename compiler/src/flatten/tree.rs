@@ -3,8 +3,8 @@
 use super::Override;
 use crate::expr::{Expr, Table};
 use crate::flat::{
-    AnnotationValue, Causality, EquationOrigin, Experiment, FlatEquation, FlatModel, FlatVariable, ScalarType,
-    StateSelect, VarKind,
+    AnnotationValue, Causality, EquationOrigin, Experiment, FlatEquation, FlatModel, FlatVariable,
+    ScalarType, StateSelect, VarKind,
 };
 use crate::resolve::{closest, codes, name_text, ClassId, ClassTable};
 use hmcc_lang::ast::{self, ClassBody, ClassKind, ElementKind, Visibility};
@@ -66,7 +66,10 @@ pub(super) enum Base {
 #[derive(Debug, Clone)]
 pub(super) enum ElemKind {
     /// A scalar (or array of scalars) of a built-in type.
-    Scalar { base: Base, type_mods: Modifier },
+    Scalar {
+        base: Base,
+        type_mods: Rc<Modifier>,
+    },
     /// A component of a class (model, connector, record...).
     Composite { class: ClassId, node: Option<usize> },
     /// A conditional component whose condition is false.
@@ -79,7 +82,7 @@ pub(super) struct Elem {
     pub name: String,
     pub decl: Rc<ast::Component>,
     pub lexical: ClassId,
-    pub modifier: Modifier,
+    pub modifier: Rc<Modifier>,
     pub kind: ElemKind,
     pub variability: Option<ast::Variability>,
     pub causality: Option<ast::Causality>,
@@ -95,12 +98,16 @@ pub(super) struct PendingEq {
     pub initial: bool,
 }
 
+/// The elements of an instance. Elements and their modifiers are shared with the class's
+/// collected template and copied only when an instance changes them.
+pub(super) type Elements = IndexMap<String, Rc<Elem>>;
+
 /// One instance of a class.
 #[derive(Debug, Clone)]
 pub(super) struct Node {
     pub path: String,
-    pub elements: IndexMap<String, Elem>,
-    pub equations: Vec<PendingEq>,
+    pub elements: Elements,
+    pub equations: Rc<Vec<PendingEq>>,
     pub is_connector: bool,
 }
 
@@ -120,7 +127,7 @@ pub(super) struct Flattener<'t, 'l> {
     /// Attribute values (start, nominal, min, max as 0..3) converted once all variables exist.
     pub pending_attrs: Vec<(usize, usize, Bound)>,
     /// The elements and equations of each class with its bases, as collected once.
-    collected: HashMap<ClassId, (IndexMap<String, Elem>, Vec<PendingEq>)>,
+    collected: HashMap<ClassId, (Elements, Rc<Vec<PendingEq>>)>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -198,24 +205,42 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     /// Builds the instance of `class` at `path` with the outer modifier `m`.
-    fn instantiate(&mut self, class: ClassId, path: String, m: Modifier, depth: usize, stack: &mut Vec<ClassId>) -> Option<usize> {
+    fn instantiate(
+        &mut self,
+        class: ClassId,
+        path: String,
+        m: Modifier,
+        depth: usize,
+        stack: &mut Vec<ClassId>,
+    ) -> Option<usize> {
         if depth > MAX_DEPTH {
             let e = self.table.get(class);
             let loc = e.loc(e.def.name.span);
             self.error(
-                Diagnostic::error(codes::INVALID, format!("component nesting deeper than {MAX_DEPTH} levels at `{path}`"))
-                    .with_primary(loc, "instantiated here")
-                    .with_hint("a class probably contains a component of its own type"),
+                Diagnostic::error(
+                    codes::INVALID,
+                    format!("component nesting deeper than {MAX_DEPTH} levels at `{path}`"),
+                )
+                .with_primary(loc, "instantiated here")
+                .with_hint("a class probably contains a component of its own type"),
             );
             return None;
         }
         let (mut elements, equations) = match self.collected.get(&class) {
             Some(c) => c.clone(),
             None => {
-                let mut elements: IndexMap<String, Elem> = IndexMap::new();
+                let mut elements: Elements = IndexMap::new();
                 let mut equations = vec![];
-                self.collect(class, &Modifier::default(), &mut elements, &mut equations, stack);
-                self.collected.insert(class, (elements.clone(), equations.clone()));
+                self.collect(
+                    class,
+                    &Modifier::default(),
+                    &mut elements,
+                    &mut equations,
+                    stack,
+                );
+                let equations = Rc::new(equations);
+                self.collected
+                    .insert(class, (elements.clone(), equations.clone()));
                 (elements, equations)
             }
         };
@@ -224,12 +249,23 @@ impl<'t, 'l> Flattener<'t, 'l> {
         // apply the outer modifier
         for (name, sub) in &m.subs {
             match elements.get_mut(name) {
-                Some(e) => e.modifier = std::mem::take(&mut e.modifier).merged(sub),
+                Some(e) => {
+                    let e = Rc::make_mut(e);
+                    let inner = Rc::unwrap_or_clone(std::mem::take(&mut e.modifier));
+                    e.modifier = Rc::new(inner.merged(sub));
+                }
                 None => {
-                    let loc = sub.loc.unwrap_or_else(|| self.table.get(class).loc(self.table.get(class).def.name.span));
+                    let loc = sub.loc.unwrap_or_else(|| {
+                        self.table
+                            .get(class)
+                            .loc(self.table.get(class).def.name.span)
+                    });
                     let cname = self.table.get(class).full_name.clone();
-                    let mut d = Diagnostic::error(codes::UNKNOWN_MODIFIER, format!("`{cname}` has no element `{name}` to modify"))
-                        .with_primary(loc, "unknown modifier");
+                    let mut d = Diagnostic::error(
+                        codes::UNKNOWN_MODIFIER,
+                        format!("`{cname}` has no element `{name}` to modify"),
+                    )
+                    .with_primary(loc, "unknown modifier");
                     if let Some(s) = closest(name, elements.keys().map(String::as_str)) {
                         d = d.with_hint(format!("did you mean `{s}`?"));
                     }
@@ -238,12 +274,29 @@ impl<'t, 'l> Flattener<'t, 'l> {
             }
         }
         for e in elements.values_mut() {
-            Self::fix_scopes(&mut e.modifier, id);
+            let scalar_unfixed = match &e.kind {
+                ElemKind::Scalar { type_mods, .. } => Self::unfixed(type_mods),
+                _ => false,
+            };
+            if !scalar_unfixed && !Self::unfixed(&e.modifier) {
+                continue;
+            }
+            let e = Rc::make_mut(e);
+            if Self::unfixed(&e.modifier) {
+                Self::fix_scopes(Rc::make_mut(&mut e.modifier), id);
+            }
             if let ElemKind::Scalar { type_mods, .. } = &mut e.kind {
-                Self::fix_scopes(type_mods, id);
+                if Self::unfixed(type_mods) {
+                    Self::fix_scopes(Rc::make_mut(type_mods), id);
+                }
             }
         }
-        self.nodes.push(Node { path: path.clone(), elements, equations, is_connector });
+        self.nodes.push(Node {
+            path: path.clone(),
+            elements,
+            equations,
+            is_connector,
+        });
         // resolve element types and expand children
         let names: Vec<String> = self.nodes[id].elements.keys().cloned().collect();
         for name in names {
@@ -254,19 +307,26 @@ impl<'t, 'l> Flattener<'t, 'l> {
 
     /// Resolves the type of element `name` of node `id` and instantiates composites.
     fn expand_element(&mut self, id: usize, name: &str, depth: usize, stack: &mut Vec<ClassId>) {
-        let elem = self.nodes[id].elements[name].clone();
-        let scope = Scope { node: id, lexical: elem.lexical };
+        let elem = Rc::clone(&self.nodes[id].elements[name]);
+        let scope = Scope {
+            node: id,
+            lexical: elem.lexical,
+        };
         if let Some(cond) = &elem.decl.condition {
             match self.eval_bool(cond, scope) {
                 Some(true) => {}
                 Some(false) => {
-                    self.nodes[id].elements[name].kind = ElemKind::Removed;
+                    Rc::make_mut(&mut self.nodes[id].elements[name]).kind = ElemKind::Removed;
                     return;
                 }
                 None => return,
             }
         }
-        let child_path = if self.nodes[id].path.is_empty() { name.to_string() } else { format!("{}.{name}", self.nodes[id].path) };
+        let child_path = if self.nodes[id].path.is_empty() {
+            name.to_string()
+        } else {
+            format!("{}.{name}", self.nodes[id].path)
+        };
         match &elem.kind {
             ElemKind::Composite { class, .. } => {
                 let class = *class;
@@ -275,14 +335,22 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
                 if !elem.decl.subscripts.is_empty() || !elem.decl.type_subscripts.is_empty() {
                     self.error(
-                        Diagnostic::error(codes::UNSUPPORTED, format!("arrays of components (`{child_path}`) are not supported yet"))
-                            .with_primary(elem.loc, "array of components")
-                            .with_hint("declare the components one by one"),
+                        Diagnostic::error(
+                            codes::UNSUPPORTED,
+                            format!("arrays of components (`{child_path}`) are not supported yet"),
+                        )
+                        .with_primary(elem.loc, "array of components")
+                        .with_hint("declare the components one by one"),
                     );
                     return;
                 }
-                if let Some(child) = self.instantiate(class, child_path, elem.modifier.clone(), depth + 1, stack) {
-                    self.nodes[id].elements[name].kind = ElemKind::Composite { class, node: Some(child) };
+                let outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
+                if let Some(child) = self.instantiate(class, child_path, outer, depth + 1, stack)
+                {
+                    Rc::make_mut(&mut self.nodes[id].elements[name]).kind = ElemKind::Composite {
+                        class,
+                        node: Some(child),
+                    };
                 }
             }
             ElemKind::Scalar { .. } => {
@@ -293,7 +361,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     /// Gathers the elements and equations of `class` and its bases into `elements`/`equations`.
-    fn collect(&mut self, class: ClassId, ext_mod: &Modifier, elements: &mut IndexMap<String, Elem>, equations: &mut Vec<PendingEq>, stack: &mut Vec<ClassId>) {
+    fn collect(
+        &mut self,
+        class: ClassId,
+        ext_mod: &Modifier,
+        elements: &mut Elements,
+        equations: &mut Vec<PendingEq>,
+        stack: &mut Vec<ClassId>,
+    ) {
         if stack.contains(&class) {
             let e = self.table.get(class);
             let loc = e.loc(e.def.name.span);
@@ -304,9 +379,12 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 .chain(std::iter::once(e.full_name.clone()))
                 .collect();
             self.error(
-                Diagnostic::error(codes::RECURSIVE_EXTENDS, format!("recursive extends: {}", cycle.join(" extends ")))
-                    .with_primary(loc, "this class extends itself")
-                    .with_hint("remove one `extends` of the cycle"),
+                Diagnostic::error(
+                    codes::RECURSIVE_EXTENDS,
+                    format!("recursive extends: {}", cycle.join(" extends ")),
+                )
+                .with_primary(loc, "this class extends itself")
+                .with_hint("remove one `extends` of the cycle"),
             );
             return;
         }
@@ -314,17 +392,31 @@ impl<'t, 'l> Flattener<'t, 'l> {
         let entry = self.table.get(class).clone();
         let def = entry.def.clone();
         match &def.body {
-            ClassBody::Parts { elements: elems, equations: eqs, .. } => {
+            ClassBody::Parts {
+                elements: elems,
+                equations: eqs,
+                ..
+            } => {
                 for el in elems {
                     match &el.kind {
                         ElementKind::Extends(x) => {
-                            let base = self.table.lookup_name(entry.parent, &x.base, Some(class), true);
+                            let base =
+                                self.table
+                                    .lookup_name(entry.parent, &x.base, Some(class), true);
                             match base {
                                 Ok(b) => {
                                     let m = x
                                         .modification
                                         .as_ref()
-                                        .map(|m| self.modifier_from_ast(m, Scope { node: usize::MAX, lexical: class }))
+                                        .map(|m| {
+                                            self.modifier_from_ast(
+                                                m,
+                                                Scope {
+                                                    node: usize::MAX,
+                                                    lexical: class,
+                                                },
+                                            )
+                                        })
                                         .unwrap_or_default();
                                     let m = m.merged(ext_mod);
                                     if let ClassBody::Short { .. } = &self.table.get(b).def.body {
@@ -340,27 +432,37 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             let decl_mod = c
                                 .modification
                                 .as_ref()
-                                .map(|m| self.modifier_from_ast(m, Scope { node: usize::MAX, lexical: class }))
+                                .map(|m| {
+                                    self.modifier_from_ast(
+                                        m,
+                                        Scope {
+                                            node: usize::MAX,
+                                            lexical: class,
+                                        },
+                                    )
+                                })
                                 .unwrap_or_default();
                             let modifier = match ext_mod.subs.get(&c.name.name) {
                                 Some(o) => decl_mod.merged(o),
                                 None => decl_mod,
                             };
-                            let Some((kind, var, caus)) = self.element_type(c, class, loc) else { continue };
+                            let Some((kind, var, caus)) = self.element_type(c, class, loc) else {
+                                continue;
+                            };
                             let _ = el.visibility == Visibility::Protected;
                             elements.insert(
                                 c.name.name.clone(),
-                                Elem {
+                                Rc::new(Elem {
                                     name: c.name.name.clone(),
                                     decl: Rc::new((**c).clone()),
                                     lexical: class,
-                                    modifier,
+                                    modifier: Rc::new(modifier),
                                     kind,
                                     variability: c.prefixes.variability.or(var),
                                     causality: c.prefixes.causality.or(caus),
                                     flow: c.prefixes.flow,
                                     loc,
-                                },
+                                }),
                             );
                         }
                         ElementKind::Class(_) | ElementKind::Import(_) => {}
@@ -368,7 +470,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
                 for sec in eqs {
                     for eq in &sec.equations {
-                        equations.push(PendingEq { eq: Rc::new(eq.clone()), lexical: class, initial: sec.initial });
+                        equations.push(PendingEq {
+                            eq: Rc::new(eq.clone()),
+                            lexical: class,
+                            initial: sec.initial,
+                        });
                     }
                 }
                 // modifiers of the extends clause naming nothing inherited
@@ -379,7 +485,10 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
             ClassBody::Short { base, .. } => {
-                if let Ok(b) = self.table.lookup_name(entry.parent, base, Some(class), true) {
+                if let Ok(b) = self
+                    .table
+                    .lookup_name(entry.parent, base, Some(class), true)
+                {
                     self.collect(b, ext_mod, elements, equations, stack);
                 }
             }
@@ -388,12 +497,27 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     /// The kind of a declared component and the prefixes its type contributes.
-    fn element_type(&mut self, c: &ast::Component, lexical: ClassId, loc: Loc) -> Option<(ElemKind, Option<ast::Variability>, Option<ast::Causality>)> {
+    fn element_type(
+        &mut self,
+        c: &ast::Component,
+        lexical: ClassId,
+        loc: Loc,
+    ) -> Option<(ElemKind, Option<ast::Variability>, Option<ast::Causality>)> {
         if let Some(b) = builtin_base(&c.type_name) {
-            return Some((ElemKind::Scalar { base: b, type_mods: Modifier::default() }, None, None));
+            return Some((
+                ElemKind::Scalar {
+                    base: b,
+                    type_mods: Rc::default(),
+                },
+                None,
+                None,
+            ));
         }
         let parent = self.table.get(lexical).parent;
-        let mut class = match self.table.lookup_name(parent, &c.type_name, Some(lexical), false) {
+        let mut class = match self
+            .table
+            .lookup_name(parent, &c.type_name, Some(lexical), false)
+        {
             Ok(x) => x,
             Err(d) => {
                 self.error(d);
@@ -408,18 +532,41 @@ impl<'t, 'l> Flattener<'t, 'l> {
         for _ in 0..32 {
             let entry = self.table.get(class).clone();
             match &entry.def.body {
-                ClassBody::Short { prefixes, base, modification, .. } => {
+                ClassBody::Short {
+                    prefixes,
+                    base,
+                    modification,
+                    ..
+                } => {
                     var = var.or(prefixes.variability);
                     caus = caus.or(prefixes.causality);
                     let m = modification
                         .as_ref()
-                        .map(|m| self.modifier_from_ast(m, Scope { node: usize::MAX, lexical: class }))
+                        .map(|m| {
+                            self.modifier_from_ast(
+                                m,
+                                Scope {
+                                    node: usize::MAX,
+                                    lexical: class,
+                                },
+                            )
+                        })
                         .unwrap_or_default();
                     mods = m.merged(&mods);
                     if let Some(b) = builtin_base(base) {
-                        return Some((ElemKind::Scalar { base: b, type_mods: mods }, var, caus));
+                        return Some((
+                            ElemKind::Scalar {
+                                base: b,
+                                type_mods: Rc::new(mods),
+                            },
+                            var,
+                            caus,
+                        ));
                     }
-                    match self.table.lookup_name(entry.parent, base, Some(class), true) {
+                    match self
+                        .table
+                        .lookup_name(entry.parent, base, Some(class), true)
+                    {
                         Ok(b) => class = b,
                         Err(d) => {
                             self.error(d);
@@ -429,7 +576,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
                 ClassBody::Parts { .. } => {
                     if matches!(entry.def.kind, ClassKind::Type) {
-                        return Some((ElemKind::Scalar { base: Base::Real, type_mods: mods }, var, caus));
+                        return Some((
+                            ElemKind::Scalar {
+                                base: Base::Real,
+                                type_mods: Rc::new(mods),
+                            },
+                            var,
+                            caus,
+                        ));
                     }
                     return Some((ElemKind::Composite { class, node: None }, var, caus));
                 }
@@ -441,12 +595,20 @@ impl<'t, 'l> Flattener<'t, 'l> {
     /// Converts an AST modification into a [`Modifier`] whose expressions are evaluated in `scope`.
     pub fn modifier_from_ast(&mut self, m: &ast::Modification, scope: Scope) -> Modifier {
         let source = self.source_of(scope.lexical);
-        let mut out = Modifier { binding: None, subs: IndexMap::new(), loc: Some(Loc::new(source, m.span)) };
+        let mut out = Modifier {
+            binding: None,
+            subs: IndexMap::new(),
+            loc: Some(Loc::new(source, m.span)),
+        };
         if let Some(b) = &m.binding {
             out.binding = Some(Bound::Ast(Rc::new(b.clone()), scope));
         }
         for a in &m.args {
-            let mut sub = a.modification.as_ref().map(|mm| self.modifier_from_ast(mm, scope)).unwrap_or_default();
+            let mut sub = a
+                .modification
+                .as_ref()
+                .map(|mm| self.modifier_from_ast(mm, scope))
+                .unwrap_or_default();
             sub.loc = Some(Loc::new(source, a.span));
             // dotted names `w.start = 1` nest
             let parts: Vec<&str> = a.name.parts.iter().map(|p| p.name.as_str()).collect();
@@ -459,6 +621,12 @@ impl<'t, 'l> Flattener<'t, 'l> {
             target.subs.insert(last, prev.merged(&sub));
         }
         out
+    }
+
+    /// Whether `m` holds a binding whose scope node is not yet known.
+    fn unfixed(m: &Modifier) -> bool {
+        matches!(&m.binding, Some(Bound::Ast(_, s)) if s.node == usize::MAX)
+            || m.subs.values().any(Self::unfixed)
     }
 
     /// Gives modifiers collected from a class body (scope node not yet known) the node of the
@@ -480,29 +648,52 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     fn declare_node(&mut self, id: usize) {
-        let names: Vec<String> = self.nodes[id].elements.keys().cloned().collect();
-        for n in names {
-            let elem = self.nodes[id].elements[&n].clone();
+        for k in 0..self.nodes[id].elements.len() {
+            let elem = Rc::clone(&self.nodes[id].elements[k]);
             match &elem.kind {
-                ElemKind::Composite { node: Some(child), .. } => self.declare_node(*child),
-                ElemKind::Scalar { base, type_mods } => self.declare_scalar(id, &elem, *base, type_mods),
+                ElemKind::Composite {
+                    node: Some(child), ..
+                } => self.declare_node(*child),
+                ElemKind::Scalar { base, type_mods } => {
+                    self.declare_scalar(id, &elem, *base, type_mods)
+                }
                 _ => {}
             }
         }
     }
 
     fn declare_scalar(&mut self, node: usize, elem: &Elem, base: Base, type_mods: &Modifier) {
-        let scope = Scope { node, lexical: elem.lexical };
+        let scope = Scope {
+            node,
+            lexical: elem.lexical,
+        };
         let path = &self.nodes[node].path;
-        let full = if path.is_empty() { elem.name.clone() } else { format!("{path}.{}", elem.name) };
-        let m = type_mods.clone().merged(&elem.modifier);
+        let full = if path.is_empty() {
+            elem.name.clone()
+        } else {
+            format!("{path}.{}", elem.name)
+        };
+        let m = Modifier::clone(type_mods).merged(&elem.modifier);
         // attributes
-        const ATTRS: [&str; 9] = ["start", "fixed", "nominal", "min", "max", "unit", "displayUnit", "stateSelect", "quantity"];
+        const ATTRS: [&str; 9] = [
+            "start",
+            "fixed",
+            "nominal",
+            "min",
+            "max",
+            "unit",
+            "displayUnit",
+            "stateSelect",
+            "quantity",
+        ];
         for (k, v) in &m.subs {
             if !ATTRS.contains(&k.as_str()) {
                 let loc = v.loc.unwrap_or(elem.loc);
-                let mut d = Diagnostic::error(codes::UNKNOWN_MODIFIER, format!("`{full}` is a scalar and has no attribute `{k}`"))
-                    .with_primary(loc, "unknown modifier");
+                let mut d = Diagnostic::error(
+                    codes::UNKNOWN_MODIFIER,
+                    format!("`{full}` is a scalar and has no attribute `{k}`"),
+                )
+                .with_primary(loc, "unknown modifier");
                 if let Some(s) = closest(k, ATTRS.iter().copied()) {
                     d = d.with_hint(format!("did you mean `{s}`?"));
                 }
@@ -535,19 +726,34 @@ impl<'t, 'l> Flattener<'t, 'l> {
             None
         };
         let unit = m.subs.get("unit").and_then(|u| self.string_attr(u));
-        let state_select = m.subs.get("stateSelect").and_then(|s| self.state_select(s)).unwrap_or_default();
-        let fixed = m.subs.get("fixed").and_then(|f| f.binding.clone()).and_then(|b| self.eval_bound_bool(&b));
+        let state_select = m
+            .subs
+            .get("stateSelect")
+            .and_then(|s| self.state_select(s))
+            .unwrap_or_default();
+        let fixed = m
+            .subs
+            .get("fixed")
+            .and_then(|f| f.binding.clone())
+            .and_then(|b| self.eval_bound_bool(&b));
         let indices = expand_indices(&dims);
-        let array_value = if dims.is_empty() || !matches!(kind, VarKind::Parameter | VarKind::Constant) {
-            None
-        } else {
-            m.binding.as_ref().map(|b| self.eval_bound(b))
-        };
+        let array_value =
+            if dims.is_empty() || !matches!(kind, VarKind::Parameter | VarKind::Constant) {
+                None
+            } else {
+                m.binding.as_ref().map(|b| self.eval_bound(b))
+            };
         for idx in indices {
             let name = if idx.is_empty() {
                 full.clone()
             } else {
-                format!("{full}[{}]", idx.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(","))
+                format!(
+                    "{full}[{}]",
+                    idx.iter()
+                        .map(|i| i.to_string())
+                        .collect::<Vec<_>>()
+                        .join(",")
+                )
             };
             let v = FlatVariable {
                 name: name.clone(),
@@ -585,9 +791,12 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     }
                 } else if !matches!(kind, VarKind::Parameter | VarKind::Constant) {
                     self.error(
-                        Diagnostic::error(codes::UNSUPPORTED, format!("array binding of `{full}` is not supported"))
-                            .with_primary(elem.loc, "array variable with a binding")
-                            .with_hint("write the elements' equations in a `for` loop"),
+                        Diagnostic::error(
+                            codes::UNSUPPORTED,
+                            format!("array binding of `{full}` is not supported"),
+                        )
+                        .with_primary(elem.loc, "array variable with a binding")
+                        .with_hint("write the elements' equations in a `for` loop"),
                     );
                     return;
                 }
@@ -596,7 +805,13 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     fn dims(&mut self, elem: &Elem, scope: Scope, binding: Option<&Bound>) -> Option<Vec<usize>> {
-        let subs: Vec<ast::Subscript> = elem.decl.type_subscripts.iter().chain(elem.decl.subscripts.iter()).cloned().collect();
+        let subs: Vec<ast::Subscript> = elem
+            .decl
+            .type_subscripts
+            .iter()
+            .chain(elem.decl.subscripts.iter())
+            .cloned()
+            .collect();
         if subs.is_empty() {
             return Some(vec![]);
         }
@@ -614,8 +829,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     None => {
                         let loc = Loc::new(self.source_of(elem.lexical), *span);
                         self.error(
-                            Diagnostic::error(codes::NOT_CONSTANT, format!("the size of `{}` cannot be inferred", elem.name))
-                                .with_primary(loc, "`:` needs a binding whose size is known at compile time"),
+                            Diagnostic::error(
+                                codes::NOT_CONSTANT,
+                                format!("the size of `{}` cannot be inferred", elem.name),
+                            )
+                            .with_primary(
+                                loc,
+                                "`:` needs a binding whose size is known at compile time",
+                            ),
                         );
                         return None;
                     }
@@ -624,7 +845,13 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     let n = self.eval_num(e, scope)?;
                     if n < 0.0 || n.fract() != 0.0 || n > 1e6 {
                         let loc = Loc::new(self.source_of(elem.lexical), e.span);
-                        self.error(Diagnostic::error(codes::INVALID, format!("array size {n} is not a valid size")).with_primary(loc, "here"));
+                        self.error(
+                            Diagnostic::error(
+                                codes::INVALID,
+                                format!("array size {n} is not a valid size"),
+                            )
+                            .with_primary(loc, "here"),
+                        );
                         return None;
                     }
                     dims.push(n as usize);
@@ -645,15 +872,23 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     fn state_select(&mut self, m: &Modifier) -> Option<StateSelect> {
-        let Some(Bound::Ast(e, scope)) = &m.binding else { return None };
+        let Some(Bound::Ast(e, scope)) = &m.binding else {
+            return None;
+        };
         let literal = matches!(&e.kind, ast::ExprKind::Ref(r) if r.parts.len() == 2 && r.parts[0].ident.name == "StateSelect");
         if !literal {
             // a parameter of type StateSelect
             let v = self.eval_bound(&Bound::Ast(e.clone(), *scope))?;
             return match v {
-                super::eval::Val::Num(x) => [StateSelect::Never, StateSelect::Avoid, StateSelect::Default, StateSelect::Prefer, StateSelect::Always]
-                    .get((x as usize).wrapping_sub(1))
-                    .copied(),
+                super::eval::Val::Num(x) => [
+                    StateSelect::Never,
+                    StateSelect::Avoid,
+                    StateSelect::Default,
+                    StateSelect::Prefer,
+                    StateSelect::Always,
+                ]
+                .get((x as usize).wrapping_sub(1))
+                .copied(),
                 _ => None,
             };
         }
@@ -668,9 +903,12 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 _ => {
                     let loc = Loc::new(self.source_of(scope.lexical), e.span);
                     self.error(
-                        Diagnostic::error(codes::INVALID, format!("`{last}` is not a StateSelect value"))
-                            .with_primary(loc, "here")
-                            .with_hint("use StateSelect.never, avoid, default, prefer or always"),
+                        Diagnostic::error(
+                            codes::INVALID,
+                            format!("`{last}` is not a StateSelect value"),
+                        )
+                        .with_primary(loc, "here")
+                        .with_hint("use StateSelect.never, avoid, default, prefer or always"),
                     );
                     return None;
                 }
@@ -707,7 +945,12 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     Bound::Ast(x, s) => Loc::new(self.source_of(s.lexical), x.span),
                     Bound::Value(_) => var.loc,
                 };
-                self.model.equations.push(FlatEquation { lhs: Expr::Var(id), rhs: e, origin: EquationOrigin::Binding(name), loc });
+                self.model.equations.push(FlatEquation {
+                    lhs: Expr::Var(id),
+                    rhs: e,
+                    origin: EquationOrigin::Binding(name),
+                    loc,
+                });
             }
         }
         // parameter values
@@ -723,15 +966,20 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     fn convert_equations(&mut self, id: usize) {
-        let eqs = self.nodes[id].equations.clone();
-        for pe in &eqs {
-            let scope = Scope { node: id, lexical: pe.lexical };
+        let eqs = Rc::clone(&self.nodes[id].equations);
+        for pe in eqs.iter() {
+            let scope = Scope {
+                node: id,
+                lexical: pe.lexical,
+            };
             let path = self.nodes[id].path.clone();
             self.flatten_equation(&pe.eq, scope, pe.initial, &path, &mut vec![]);
         }
-        let names: Vec<String> = self.nodes[id].elements.keys().cloned().collect();
-        for n in names {
-            if let ElemKind::Composite { node: Some(child), .. } = self.nodes[id].elements[&n].kind {
+        for k in 0..self.nodes[id].elements.len() {
+            if let ElemKind::Composite {
+                node: Some(child), ..
+            } = self.nodes[id].elements[k].kind
+            {
                 self.convert_equations(child);
             }
         }
@@ -752,14 +1000,23 @@ impl<'t, 'l> Flattener<'t, 'l> {
             return *id;
         }
         let id = self.model.tables.len();
-        self.model.tables.push(Table { name: name.to_string(), rows });
+        self.model.tables.push(Table {
+            name: name.to_string(),
+            rows,
+        });
         self.table_ids.insert(name.to_string(), id);
         id
     }
 
     fn read_annotation(&mut self, model: ClassId) {
         let def = self.table.get(model).def.clone();
-        let ClassBody::Parts { annotation: Some(a), .. } = &def.body else { return };
+        let ClassBody::Parts {
+            annotation: Some(a),
+            ..
+        } = &def.body
+        else {
+            return;
+        };
         for arg in &a.modification.args {
             let key = name_text(&arg.name);
             let Some(m) = &arg.modification else { continue };
@@ -767,7 +1024,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 "experiment" => {
                     let mut ex = Experiment::default();
                     for a in &m.args {
-                        let v = a.modification.as_ref().and_then(|mm| mm.binding.as_ref()).and_then(literal_number);
+                        let v = a
+                            .modification
+                            .as_ref()
+                            .and_then(|mm| mm.binding.as_ref())
+                            .and_then(literal_number);
                         match name_text(&a.name).as_str() {
                             "StartTime" => ex.start_time = v,
                             "StopTime" => ex.stop_time = v,
@@ -791,7 +1052,10 @@ fn literal_number(e: &ast::Expr) -> Option<f64> {
     match &e.kind {
         ast::ExprKind::Integer(i) => Some(*i as f64),
         ast::ExprKind::Real(r) => Some(*r),
-        ast::ExprKind::Unary { op: ast::UnaryOp::Neg, operand } => literal_number(operand).map(|x| -x),
+        ast::ExprKind::Unary {
+            op: ast::UnaryOp::Neg,
+            operand,
+        } => literal_number(operand).map(|x| -x),
         _ => None,
     }
 }

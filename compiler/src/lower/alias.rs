@@ -30,8 +30,12 @@ fn linear(e: &Expr, wvars: &[WVar], out: &mut Vec<(usize, f64)>, k: f64, c: &mut
             true
         }
         Expr::Neg(a) => linear(a, wvars, out, -k, c),
-        Expr::Binary(BinOp::Add, a, b) => linear(a, wvars, out, k, c) && linear(b, wvars, out, k, c),
-        Expr::Binary(BinOp::Sub, a, b) => linear(a, wvars, out, k, c) && linear(b, wvars, out, -k, c),
+        Expr::Binary(BinOp::Add, a, b) => {
+            linear(a, wvars, out, k, c) && linear(b, wvars, out, k, c)
+        }
+        Expr::Binary(BinOp::Sub, a, b) => {
+            linear(a, wvars, out, k, c) && linear(b, wvars, out, -k, c)
+        }
         Expr::Binary(BinOp::Mul, a, b) => match (a.as_const(), b.as_const()) {
             (Some(x), _) => linear(b, wvars, out, k * x, c),
             (_, Some(x)) => linear(a, wvars, out, k * x, c),
@@ -48,7 +52,13 @@ fn linear(e: &Expr, wvars: &[WVar], out: &mut Vec<(usize, f64)>, k: f64, c: &mut
 fn rank(w: &WVar, index: usize) -> (i32, bool, bool, i64, i64) {
     let ss = w.state_select as i32;
     let dots = w.name.matches('.').count() as i64;
-    (ss, w.fixed && w.start.is_some(), !w.flow, -dots, -(index as i64))
+    (
+        ss,
+        w.fixed && w.start.is_some(),
+        !w.flow,
+        -dots,
+        -(index as i64),
+    )
 }
 
 /// Follows `v` to its representative, compressing the path so later look-ups are short.
@@ -63,13 +73,29 @@ fn resolve(rel: &mut HashMap<usize, AliasOf>, v: usize) -> AliasOf {
         }
     }
     // compose from the end: each visited variable gets its relation to the final representative
-    let mut acc = AliasOf { var: Some(cur), scale: 1.0, offset: 0.0 };
+    let mut acc = AliasOf {
+        var: Some(cur),
+        scale: 1.0,
+        offset: 0.0,
+    };
     for &p in path.iter().rev() {
         let a = rel[&p];
         acc = match a.var {
-            None => AliasOf { var: None, scale: 0.0, offset: a.offset },
-            Some(_) if acc.var.is_none() => AliasOf { var: None, scale: 0.0, offset: a.scale * acc.offset + a.offset },
-            Some(_) => AliasOf { var: acc.var, scale: a.scale * acc.scale, offset: a.scale * acc.offset + a.offset },
+            None => AliasOf {
+                var: None,
+                scale: 0.0,
+                offset: a.offset,
+            },
+            Some(_) if acc.var.is_none() => AliasOf {
+                var: None,
+                scale: 0.0,
+                offset: a.scale * acc.offset + a.offset,
+            },
+            Some(_) => AliasOf {
+                var: acc.var,
+                scale: a.scale * acc.scale,
+                offset: a.scale * acc.offset + a.offset,
+            },
         };
         rel.insert(p, acc);
     }
@@ -104,13 +130,28 @@ pub(crate) fn eliminate(wvars: &mut [WVar], eqs: &mut Vec<WEq>) -> HashMap<usize
         by_rep.retain(|(_, k)| *k != 0.0);
         match by_rep.as_slice() {
             [(r, a)] => {
-                rel.insert(*r, AliasOf { var: None, scale: 0.0, offset: -c / a });
+                rel.insert(
+                    *r,
+                    AliasOf {
+                        var: None,
+                        scale: 0.0,
+                        offset: -c / a,
+                    },
+                );
                 keep[i] = false;
             }
             [(r1, a1), (r2, a2)] => {
-                let (elim, ae, kept, ak) = if rank(&wvars[*r1], *r1) >= rank(&wvars[*r2], *r2) { (*r2, *a2, *r1, *a1) } else { (*r1, *a1, *r2, *a2) };
+                let (elim, ae, kept, ak) = if rank(&wvars[*r1], *r1) >= rank(&wvars[*r2], *r2) {
+                    (*r2, *a2, *r1, *a1)
+                } else {
+                    (*r1, *a1, *r2, *a2)
+                };
                 // ae*elim + ak*kept + c = 0
-                let a = AliasOf { var: Some(kept), scale: -ak / ae, offset: -c / ae };
+                let a = AliasOf {
+                    var: Some(kept),
+                    scale: -ak / ae,
+                    offset: -c / ae,
+                };
                 // carry start values over to the representative
                 if wvars[kept].start.is_none() {
                     if let Some(s) = wvars[elim].start {
@@ -129,9 +170,13 @@ pub(crate) fn eliminate(wvars: &mut [WVar], eqs: &mut Vec<WEq>) -> HashMap<usize
     let mut k = keep.into_iter();
     eqs.retain(|_| k.next().unwrap_or(true));
     let all: Vec<usize> = rel.keys().copied().collect();
-    let final_map: HashMap<usize, AliasOf> = all.into_iter().map(|v| (v, resolve(&mut rel, v))).collect();
+    let final_map: HashMap<usize, AliasOf> =
+        all.into_iter().map(|v| (v, resolve(&mut rel, v))).collect();
     for eq in eqs.iter_mut() {
-        eq.expr = crate::expr::simplify(substitute(std::mem::replace(&mut eq.expr, Expr::Const(0.0)), &final_map));
+        eq.expr = crate::expr::simplify(substitute(
+            std::mem::replace(&mut eq.expr, Expr::Const(0.0)),
+            &final_map,
+        ));
     }
     final_map
 }
@@ -139,7 +184,11 @@ pub(crate) fn eliminate(wvars: &mut [WVar], eqs: &mut Vec<WEq>) -> HashMap<usize
 /// Replaces eliminated variables by their representatives.
 pub(crate) fn substitute(e: Expr, aliases: &HashMap<usize, AliasOf>) -> Expr {
     let lin = |r: Expr, a: &AliasOf| {
-        let scaled = if a.scale == 1.0 { r } else { Expr::mul(Expr::Const(a.scale), r) };
+        let scaled = if a.scale == 1.0 {
+            r
+        } else {
+            Expr::mul(Expr::Const(a.scale), r)
+        };
         if a.offset == 0.0 {
             scaled
         } else {

@@ -17,7 +17,12 @@ impl Extractor<'_> {
         let mut cont = false;
         let mut time = false;
         e.walk(&mut |n| match n {
-            Expr::Var(v) => cont |= matches!(self.roles[*v], VarRole::State | VarRole::Algebraic | VarRole::Observed),
+            Expr::Var(v) => {
+                cont |= matches!(
+                    self.roles[*v],
+                    VarRole::State | VarRole::Algebraic | VarRole::Observed
+                )
+            }
             Expr::Der(_) => cont = true,
             Expr::Time => time = true,
             _ => {}
@@ -27,7 +32,12 @@ impl Extractor<'_> {
 
     fn text(&self, e: &Expr) -> String {
         let f = |v: usize| self.names.get(v).cloned().unwrap_or_default();
-        ExprDisplay { expr: e, names: &f, tables: self.tables }.to_string()
+        ExprDisplay {
+            expr: e,
+            names: &f,
+            tables: self.tables,
+        }
+        .to_string()
     }
 
     fn cond(&mut self, relation: Expr, kind: ConditionKind, indicator: Expr) -> Expr {
@@ -35,7 +45,12 @@ impl Extractor<'_> {
             return Expr::Cond(k);
         }
         let text = self.text(&relation);
-        self.conds.push(Condition { relation, indicator, kind, text });
+        self.conds.push(Condition {
+            relation,
+            indicator,
+            kind,
+            text,
+        });
         Expr::Cond(self.conds.len() - 1)
     }
 
@@ -44,7 +59,14 @@ impl Extractor<'_> {
             Expr::NoEvent(_) => e,
             Expr::Sample(a, b) => {
                 let rel = Expr::Sample(a.clone(), b.clone());
-                self.cond(rel, ConditionKind::Sample { start: *a, interval: *b }, Expr::Time)
+                self.cond(
+                    rel,
+                    ConditionKind::Sample {
+                        start: *a,
+                        interval: *b,
+                    },
+                    Expr::Time,
+                )
             }
             Expr::Binary(op, a, b) if op.is_relation() => {
                 let rel = Expr::Binary(op, a.clone(), b.clone());
@@ -63,14 +85,42 @@ impl Extractor<'_> {
                 };
                 self.cond(rel, kind, indicator)
             }
-            Expr::Binary(op, a, b) => Expr::Binary(op, Box::new(self.rewrite(*a)), Box::new(self.rewrite(*b))),
+            Expr::Binary(op, a, b) => {
+                Expr::Binary(op, Box::new(self.rewrite(*a)), Box::new(self.rewrite(*b)))
+            }
             Expr::Neg(a) => Expr::Neg(Box::new(self.rewrite(*a))),
             Expr::Not(a) => Expr::Not(Box::new(self.rewrite(*a))),
-            Expr::If(c, a, b) => Expr::If(Box::new(self.rewrite(*c)), Box::new(self.rewrite(*a)), Box::new(self.rewrite(*b))),
-            Expr::Call(f, args) => Expr::Call(f, args.into_iter().map(|x| self.rewrite(x)).collect()),
+            Expr::If(c, a, b) => Expr::If(
+                Box::new(self.rewrite(*c)),
+                Box::new(self.rewrite(*a)),
+                Box::new(self.rewrite(*b)),
+            ),
+            Expr::Call(f, args) => {
+                Expr::Call(f, args.into_iter().map(|x| self.rewrite(x)).collect())
+            }
             Expr::Smooth(n, a) => Expr::Smooth(n, Box::new(self.rewrite(*a))),
-            Expr::Interp1 { table, column, x, deriv } => Expr::Interp1 { table, column, x: Box::new(self.rewrite(*x)), deriv },
-            Expr::Interp2 { table, u1, u2, deriv } => Expr::Interp2 { table, u1: Box::new(self.rewrite(*u1)), u2: Box::new(self.rewrite(*u2)), deriv },
+            Expr::Interp1 {
+                table,
+                column,
+                x,
+                deriv,
+            } => Expr::Interp1 {
+                table,
+                column,
+                x: Box::new(self.rewrite(*x)),
+                deriv,
+            },
+            Expr::Interp2 {
+                table,
+                u1,
+                u2,
+                deriv,
+            } => Expr::Interp2 {
+                table,
+                u1: Box::new(self.rewrite(*u1)),
+                u2: Box::new(self.rewrite(*u2)),
+                deriv,
+            },
             other => other,
         }
     }
@@ -98,7 +148,8 @@ pub(crate) fn extract(dae: &mut DaeSystem) {
         for b in &mut w.branches {
             b.condition = x.rewrite(take(&mut b.condition));
             for s in &mut b.statements {
-                if let WhenStatement::Assign { value, .. } | WhenStatement::Reinit { value, .. } = s {
+                if let WhenStatement::Assign { value, .. } | WhenStatement::Reinit { value, .. } = s
+                {
                     *value = x.rewrite(take(value));
                 }
             }

@@ -14,7 +14,9 @@ pub use report::StructuralReport;
 use crate::dae::{Assignment, DaeSystem, DaeVariable, Residual, Unknown, VarRole};
 use crate::expr::{simplify, solve_for, time_derivative, Expr, ExprDisplay, VarId};
 use crate::flat::{FlatModel, ScalarType, StateSelect, VarKind, WhenStatement};
-use crate::structure::{self, BipartiteGraph, BltBlock, StructuralError, StructuralHooks, SystemStructure};
+use crate::structure::{
+    self, BipartiteGraph, BltBlock, StructuralError, StructuralHooks, SystemStructure,
+};
 use hmcc_lang::{Diagnostic, Loc};
 use std::collections::HashMap;
 
@@ -73,7 +75,9 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             kind: v.kind,
             ty: v.ty,
             start: None,
-            fixed: v.fixed.unwrap_or(matches!(v.kind, VarKind::Parameter | VarKind::Constant)),
+            fixed: v
+                .fixed
+                .unwrap_or(matches!(v.kind, VarKind::Parameter | VarKind::Constant)),
             nominal: 1.0,
             unit: v.unit.clone(),
             state_select: v.state_select,
@@ -95,17 +99,31 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     };
     for (i, v) in flat.variables.values().enumerate() {
         wvars[i].start = v.start.as_ref().and_then(eval);
-        wvars[i].nominal = v.nominal.as_ref().and_then(eval).map(f64::abs).filter(|x| *x > 0.0).unwrap_or(1.0);
+        wvars[i].nominal = v
+            .nominal
+            .as_ref()
+            .and_then(eval)
+            .map(f64::abs)
+            .filter(|x| *x > 0.0)
+            .unwrap_or(1.0);
     }
     let names: Vec<String> = wvars.iter().map(|v| v.name.clone()).collect();
     let text_of = |e: &Expr| -> String {
         let f = |v: usize| names.get(v).cloned().unwrap_or_else(|| format!("v{v}"));
-        ExprDisplay { expr: e, names: &f, tables: &flat.tables }.to_string()
+        ExprDisplay {
+            expr: e,
+            names: &f,
+            tables: &flat.tables,
+        }
+        .to_string()
     };
     // constants and structural parameters are folded
     let fold = |e: Expr| -> Expr {
         simplify(e.map(&mut |n| match n {
-            Expr::Var(v) if matches!(flat.var(v).kind, VarKind::Constant) || (flat.var(v).structural && flat.var(v).kind == VarKind::Parameter) => {
+            Expr::Var(v)
+                if matches!(flat.var(v).kind, VarKind::Constant)
+                    || (flat.var(v).structural && flat.var(v).kind == VarKind::Parameter) =>
+            {
                 flat.var(v).value.map(Expr::Const).unwrap_or(Expr::Var(v))
             }
             o => o,
@@ -115,7 +133,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     // continuous and discrete equations
     let mut eqs: Vec<WEq> = vec![];
     let mut discrete: Vec<(VarId, Expr, Loc)> = vec![];
-    let is_discrete = |e: &Expr| matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete);
+    let is_discrete =
+        |e: &Expr| matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete);
     for e in &flat.equations {
         let text = format!("{} = {}", text_of(&e.lhs), text_of(&e.rhs));
         let (lhs, rhs) = (fold(e.lhs.clone()), fold(e.rhs.clone()));
@@ -125,16 +144,30 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 continue;
             }
         }
-        if is_discrete(&rhs) && !lhs.vars().iter().any(|v| flat.var(*v).kind == VarKind::Discrete) {
+        if is_discrete(&rhs)
+            && !lhs
+                .vars()
+                .iter()
+                .any(|v| flat.var(*v).kind == VarKind::Discrete)
+        {
             if let Expr::Var(v) = rhs {
                 discrete.push((v, lhs, e.loc));
                 continue;
             }
         }
         let expr = simplify(Expr::sub(lhs, rhs));
-        let has_unknown = expr.vars().iter().any(|v| flat.var(*v).kind == VarKind::Continuous) || expr.has_der();
+        let has_unknown = expr
+            .vars()
+            .iter()
+            .any(|v| flat.var(*v).kind == VarKind::Continuous)
+            || expr.has_der();
         if !has_unknown {
-            let discrete_vars: Vec<String> = expr.vars().into_iter().filter(|v| flat.var(*v).kind == VarKind::Discrete).map(|v| flat.var(v).name.clone()).collect();
+            let discrete_vars: Vec<String> = expr
+                .vars()
+                .into_iter()
+                .filter(|v| flat.var(*v).kind == VarKind::Discrete)
+                .map(|v| flat.var(v).name.clone())
+                .collect();
             if !discrete_vars.is_empty() {
                 diags.push(
                     Diagnostic::error(codes::DISCRETE, format!("the discrete equation `{text}` must have a discrete variable alone on one side"))
@@ -144,16 +177,26 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 continue;
             }
         }
-        eqs.push(WEq { expr, text, loc: e.loc });
+        eqs.push(WEq {
+            expr,
+            text,
+            loc: e.loc,
+        });
     }
     let n_flat = wvars.len();
-    let unknowns_before = wvars.iter().filter(|v| v.kind == VarKind::Continuous).count();
+    let unknowns_before = wvars
+        .iter()
+        .filter(|v| v.kind == VarKind::Continuous)
+        .count();
     report.stage("flat", unknowns_before, eqs.len());
     // der() of expressions
     for eq in &mut eqs {
         match expand_der(&eq.expr, &wvars) {
             Ok(x) => eq.expr = x,
-            Err(m) => diags.push(Diagnostic::error(codes::INDEX_REDUCTION, m).with_primary(eq.loc, "in this equation")),
+            Err(m) => diags.push(
+                Diagnostic::error(codes::INDEX_REDUCTION, m)
+                    .with_primary(eq.loc, "in this equation"),
+            ),
         }
     }
     // balance, with der(x) counted as x, before anything is eliminated: names the culprits
@@ -166,7 +209,9 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     for d in &mut discrete {
         d.1 = alias_subst(d.1.clone());
     }
-    let n_unknown = (0..n_flat).filter(|&v| wvars[v].kind == VarKind::Continuous && !aliases.contains_key(&v)).count();
+    let n_unknown = (0..n_flat)
+        .filter(|&v| wvars[v].kind == VarKind::Continuous && !aliases.contains_key(&v))
+        .count();
     report.stage("alias", n_unknown, eqs.len());
     report.aliases = aliases.len();
     if !diags.is_empty() {
@@ -176,8 +221,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     // ---- structure: working index <-> structural index
     let mut w_to_s: HashMap<usize, usize> = HashMap::new();
     let mut s_to_w: Vec<usize> = vec![];
-    for v in 0..n_flat {
-        if wvars[v].kind == VarKind::Continuous && !aliases.contains_key(&v) {
+    for (v, wv) in wvars.iter().enumerate().take(n_flat) {
+        if wv.kind == VarKind::Continuous && !aliases.contains_key(&v) {
             w_to_s.insert(v, s_to_w.len());
             s_to_w.push(v);
         }
@@ -211,8 +256,16 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         w_to_s.insert(*dv, s_to_w.len());
         s_to_w.push(*dv);
     }
-    let incidence = |e: &Expr, w_to_s: &HashMap<usize, usize>| -> Vec<usize> { e.vars().into_iter().filter_map(|v| w_to_s.get(&v).copied()).collect() };
-    let graph = BipartiteGraph::from_incidence(s_to_w.len(), eqs.iter().map(|e| incidence(&e.expr, &w_to_s)).collect());
+    let incidence = |e: &Expr, w_to_s: &HashMap<usize, usize>| -> Vec<usize> {
+        e.vars()
+            .into_iter()
+            .filter_map(|v| w_to_s.get(&v).copied())
+            .collect()
+    };
+    let graph = BipartiteGraph::from_incidence(
+        s_to_w.len(),
+        eqs.iter().map(|e| incidence(&e.expr, &w_to_s)).collect(),
+    );
     let mut s = SystemStructure::new(graph);
     // each variable has at most one derivative variable and each derivative one base by
     // construction, so the relation is recorded directly (set_derivative would re-check it
@@ -220,7 +273,13 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     for (v, dv) in &derivs {
         s.var_to_diff[w_to_s[v]] = Some(w_to_s[dv]);
     }
-    let mut hooks = Hooks { wvars: &mut wvars, eqs: &mut eqs, w_to_s: &mut w_to_s, s_to_w: &mut s_to_w, text_tables: &flat.tables };
+    let mut hooks = Hooks {
+        wvars: &mut wvars,
+        eqs: &mut eqs,
+        w_to_s: &mut w_to_s,
+        s_to_w: &mut s_to_w,
+        text_tables: &flat.tables,
+    };
     let n_eqs_before = s.n_eqs();
     let matching = structure::pantelides(&mut s, &mut hooks, structure::DEFAULT_MAX_ITERS);
     let matching = match matching {
@@ -240,7 +299,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         Err(e) => return Err(vec![structural_diagnostic(&e, &eqs, &wvars, &s_to_w)]),
     };
     // roles: a state is a variable whose derivative variable is not a dummy
-    let dummies: std::collections::HashSet<usize> = selection.dummies.iter().map(|v| s_to_w[*v]).collect();
+    let dummies: std::collections::HashSet<usize> =
+        selection.dummies.iter().map(|v| s_to_w[*v]).collect();
     let mut state_of_der: HashMap<usize, usize> = HashMap::new(); // derivative var -> state
     let mut states: Vec<usize> = vec![];
     let appears = s.graph.var_appears();
@@ -255,12 +315,18 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     }
     let state_set: std::collections::HashSet<usize> = states.iter().copied().collect();
     report.states = states.iter().map(|v| wvars[*v].name.clone()).collect();
-    report.dummy_derivatives = selection.dummies.iter().map(|v| wvars[s_to_w[*v]].name.clone()).collect();
+    report.dummy_derivatives = selection
+        .dummies
+        .iter()
+        .map(|v| wvars[s_to_w[*v]].name.clone())
+        .collect();
     // replace derivative variables of states by der(state); link chains
     let mut residuals: Vec<WEq> = vec![];
     for e in &eqs {
         let expr = e.expr.clone().map(&mut |n| match n {
-            Expr::Var(v) if state_of_der.contains_key(&v) && !state_set.contains(&v) => Expr::Der(Box::new(Expr::Var(state_of_der[&v]))),
+            Expr::Var(v) if state_of_der.contains_key(&v) && !state_set.contains(&v) => {
+                Expr::Der(Box::new(Expr::Var(state_of_der[&v])))
+            }
             o => o,
         });
         residuals.push(WEq { expr, ..e.clone() });
@@ -268,7 +334,11 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     for (dv, v) in &state_of_der {
         if state_set.contains(dv) {
             let expr = Expr::sub(Expr::Der(Box::new(Expr::Var(*v))), Expr::Var(*dv));
-            residuals.push(WEq { text: format!("der({}) = {}", wvars[*v].name, wvars[*dv].name), expr, loc: wvars[*v].loc });
+            residuals.push(WEq {
+                text: format!("der({}) = {}", wvars[*v].name, wvars[*dv].name),
+                expr,
+                loc: wvars[*v].loc,
+            });
         }
     }
     // IDA unknowns: states and the algebraic variables; for BLT, a state stands for its derivative
@@ -278,7 +348,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             unknowns.push(w);
         }
     }
-    let u_index: HashMap<usize, usize> = unknowns.iter().enumerate().map(|(i, w)| (*w, i)).collect();
+    let u_index: HashMap<usize, usize> =
+        unknowns.iter().enumerate().map(|(i, w)| (*w, i)).collect();
     let blt_incidence = |e: &Expr| -> Vec<usize> {
         let mut out = vec![];
         e.walk(&mut |n| match n {
@@ -300,7 +371,10 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         out.dedup();
         out
     };
-    let g2 = BipartiteGraph::from_incidence(unknowns.len(), residuals.iter().map(|e| blt_incidence(&e.expr)).collect());
+    let g2 = BipartiteGraph::from_incidence(
+        unknowns.len(),
+        residuals.iter().map(|e| blt_incidence(&e.expr)).collect(),
+    );
     let m2 = structure::maximum_matching(&g2, |_, _| true);
     if let Err(e) = structure::check_balance(&g2, &m2) {
         let map: Vec<usize> = unknowns.clone();
@@ -314,36 +388,72 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         match b {
             BltBlock::Scalar { eq, var } => {
                 let w = unknowns[*var];
-                let solved = if state_set.contains(&w) { None } else { solve_for(&residuals[*eq].expr, &Expr::Var(w)) };
+                let solved = if state_set.contains(&w) {
+                    None
+                } else {
+                    solve_for(&residuals[*eq].expr, &Expr::Var(w))
+                };
                 match solved {
                     Some(x) => {
-                        report.blocks.push(format!("{} := {}    // from {}", wvars[w].name, text_of_w(&x, &wvars, &flat.tables), residuals[*eq].text));
+                        report.blocks.push(format!(
+                            "{} := {}    // from {}",
+                            wvars[w].name,
+                            text_of_w(&x, &wvars, &flat.tables),
+                            residuals[*eq].text
+                        ));
                         assignments.push((w, x));
                     }
                     None => {
-                        let shown = if state_set.contains(&w) { format!("der({})", wvars[w].name) } else { wvars[w].name.clone() };
-                        report.blocks.push(format!("solve {} from {}", shown, residuals[*eq].text));
+                        let shown = if state_set.contains(&w) {
+                            format!("der({})", wvars[w].name)
+                        } else {
+                            wvars[w].name.clone()
+                        };
+                        report
+                            .blocks
+                            .push(format!("solve {} from {}", shown, residuals[*eq].text));
                         ida_eqs.push(*eq);
                         ida_vars.push(w);
                     }
                 }
             }
             BltBlock::AlgebraicLoop { eqs: es, vars } => {
-                let shown: Vec<String> = vars.iter().map(|v| {
-                    let w = unknowns[*v];
-                    if state_set.contains(&w) { format!("der({})", wvars[w].name) } else { wvars[w].name.clone() }
-                }).collect();
-                report.blocks.push(format!("loop of {} equations in {}", es.len(), shown.join(", ")));
+                let shown: Vec<String> = vars
+                    .iter()
+                    .map(|v| {
+                        let w = unknowns[*v];
+                        if state_set.contains(&w) {
+                            format!("der({})", wvars[w].name)
+                        } else {
+                            wvars[w].name.clone()
+                        }
+                    })
+                    .collect();
+                report.blocks.push(format!(
+                    "loop of {} equations in {}",
+                    es.len(),
+                    shown.join(", ")
+                ));
                 ida_eqs.extend(es.iter().copied());
                 ida_vars.extend(vars.iter().map(|v| unknowns[*v]));
             }
         }
     }
-    report.stage("reduced", ida_vars.len() + assignments.len(), residuals.len());
+    report.stage(
+        "reduced",
+        ida_vars.len() + assignments.len(),
+        residuals.len(),
+    );
     report.stage("ida", ida_vars.len(), ida_eqs.len());
 
     // ---- the DAE's own variable table
-    let mut dae = DaeSystem { name: flat.name.clone(), tables: flat.tables.clone(), experiment: flat.experiment, vendor_annotation: flat.vendor_annotation.clone(), ..Default::default() };
+    let mut dae = DaeSystem {
+        name: flat.name.clone(),
+        tables: flat.tables.clone(),
+        experiment: flat.experiment,
+        vendor_annotation: flat.vendor_annotation.clone(),
+        ..Default::default()
+    };
     let mut new_id: HashMap<usize, usize> = HashMap::new();
     let mut add = |dae: &mut DaeSystem, w: usize, role: VarRole| {
         let v = &wvars[w];
@@ -352,18 +462,33 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             VarRole::Parameter => v.value.or(v.start).unwrap_or(0.0),
             _ => v.start.unwrap_or(0.0),
         };
-        dae.variables.push(DaeVariable { name: v.name.clone(), role, ty: v.ty, start, nominal: v.nominal, unit: v.unit.clone() });
+        dae.variables.push(DaeVariable {
+            name: v.name.clone(),
+            role,
+            ty: v.ty,
+            start,
+            nominal: v.nominal,
+            unit: v.unit.clone(),
+        });
     };
     for &w in &ida_vars {
-        add(&mut dae, w, if state_set.contains(&w) { VarRole::State } else { VarRole::Algebraic });
+        add(
+            &mut dae,
+            w,
+            if state_set.contains(&w) {
+                VarRole::State
+            } else {
+                VarRole::Algebraic
+            },
+        );
     }
     for (w, _) in &assignments {
         add(&mut dae, *w, VarRole::Observed);
     }
-    for w in 0..n_flat {
-        match wvars[w].kind {
+    for (w, wv) in wvars.iter().enumerate().take(n_flat) {
+        match wv.kind {
             VarKind::Discrete if !aliases.contains_key(&w) => add(&mut dae, w, VarRole::Discrete),
-            VarKind::Parameter if !wvars[w].structural => add(&mut dae, w, VarRole::Parameter),
+            VarKind::Parameter if !wv.structural => add(&mut dae, w, VarRole::Parameter),
             _ => {}
         }
     }
@@ -372,7 +497,10 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         e.clone().map(&mut |n| match n {
             Expr::Var(v) => match new_id.get(&v) {
                 Some(i) => Expr::Var(*i),
-                None => wvars[v].value.map(Expr::Const).unwrap_or(Expr::Const(f64::NAN)),
+                None => wvars[v]
+                    .value
+                    .map(Expr::Const)
+                    .unwrap_or(Expr::Const(f64::NAN)),
             },
             Expr::Pre(v) => match new_id.get(&v) {
                 Some(i) => Expr::Pre(*i),
@@ -382,18 +510,39 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         })
     };
     for &e in &ida_eqs {
-        dae.residuals.push(Residual { expr: simplify(remap(&residuals[e].expr, &new_id)), text: residuals[e].text.clone(), loc: residuals[e].loc });
+        dae.residuals.push(Residual {
+            expr: simplify(remap(&residuals[e].expr, &new_id)),
+            text: residuals[e].text.clone(),
+            loc: residuals[e].loc,
+        });
     }
     for &w in &ida_vars {
-        dae.unknowns.push(Unknown { var: new_id[&w], differential: state_set.contains(&w) });
+        dae.unknowns.push(Unknown {
+            var: new_id[&w],
+            differential: state_set.contains(&w),
+        });
     }
     for (w, x) in &assignments {
-        dae.assignments.push(Assignment { var: new_id[w], expr: simplify(remap(x, &new_id)) });
+        dae.assignments.push(Assignment {
+            var: new_id[w],
+            expr: simplify(remap(x, &new_id)),
+        });
     }
     // discrete equations in dependency order
-    let mut disc: Vec<(usize, Expr)> = discrete.iter().map(|(v, e, _)| (new_id.get(v).copied().unwrap_or(usize::MAX), simplify(remap(e, &new_id)))).collect();
+    let mut disc: Vec<(usize, Expr)> = discrete
+        .iter()
+        .map(|(v, e, _)| {
+            (
+                new_id.get(v).copied().unwrap_or(usize::MAX),
+                simplify(remap(e, &new_id)),
+            )
+        })
+        .collect();
     disc.retain(|(v, _)| *v != usize::MAX);
-    dae.discrete_equations = topo_sort(disc).into_iter().map(|(var, expr)| Assignment { var, expr }).collect();
+    dae.discrete_equations = topo_sort(disc)
+        .into_iter()
+        .map(|(var, expr)| Assignment { var, expr })
+        .collect();
     // when clauses
     for w in &flat.when_clauses {
         let mut c = w.clone();
@@ -401,11 +550,15 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             b.condition = simplify(remap(&alias_subst(fold(b.condition.clone())), &new_id));
             for st in &mut b.statements {
                 match st {
-                    WhenStatement::Assign { var, value, .. } | WhenStatement::Reinit { var, value, .. } => {
+                    WhenStatement::Assign { var, value, .. }
+                    | WhenStatement::Reinit { var, value, .. } => {
                         *value = simplify(remap(&alias_subst(fold(value.clone())), &new_id));
                         *var = new_id.get(var).copied().unwrap_or(*var);
                     }
-                    WhenStatement::Assert(a) => a.condition = simplify(remap(&alias_subst(fold(a.condition.clone())), &new_id)),
+                    WhenStatement::Assert(a) => {
+                        a.condition =
+                            simplify(remap(&alias_subst(fold(a.condition.clone())), &new_id))
+                    }
                     WhenStatement::Terminate { .. } => {}
                 }
             }
@@ -429,7 +582,10 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             }
         }
     }
-    dae.parameter_bindings = topo_sort(pb).into_iter().map(|(var, expr)| Assignment { var, expr }).collect();
+    dae.parameter_bindings = topo_sort(pb)
+        .into_iter()
+        .map(|(var, expr)| Assignment { var, expr })
+        .collect();
     // initial equations: written ones, then fixed start values
     let der_map = |e: Expr| -> Result<Expr, String> {
         let mut err = None;
@@ -439,7 +595,10 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 Expr::Var(v) => match der_of.get(&v) {
                     Some(dv) => Expr::Var(*dv),
                     None => {
-                        err = Some(format!("der({}) does not occur in the model equations", wvars[v].name));
+                        err = Some(format!(
+                            "der({}) does not occur in the model equations",
+                            wvars[v].name
+                        ));
                         Expr::Const(0.0)
                     }
                 },
@@ -455,10 +614,18 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let mut init_diags = vec![];
     for e in &flat.initial_equations {
         let text = format!("{} = {}", text_of(&e.lhs), text_of(&e.rhs));
-        let r = expand_der(&fold(Expr::sub(e.lhs.clone(), e.rhs.clone())), &wvars).and_then(|x| der_map(alias_subst(x)));
+        let r = expand_der(&fold(Expr::sub(e.lhs.clone(), e.rhs.clone())), &wvars)
+            .and_then(|x| der_map(alias_subst(x)));
         match r {
-            Ok(x) => dae.initial_equations.push(Residual { expr: simplify(remap(&x, &new_id)), text, loc: e.loc }),
-            Err(m) => init_diags.push(Diagnostic::error(codes::INITIAL, m).with_primary(e.loc, "in this initial equation")),
+            Ok(x) => dae.initial_equations.push(Residual {
+                expr: simplify(remap(&x, &new_id)),
+                text,
+                loc: e.loc,
+            }),
+            Err(m) => init_diags.push(
+                Diagnostic::error(codes::INITIAL, m)
+                    .with_primary(e.loc, "in this initial equation"),
+            ),
         }
     }
     for (w, v) in wvars.iter().enumerate().take(n_flat) {
@@ -469,7 +636,15 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             if expr.as_const().is_some() {
                 continue; // an alias of a constant: nothing to initialise
             }
-            dae.initial_equations.push(Residual { expr, text: format!("{} = {} (fixed start)", v.name, crate::expr::fmt_number(start)), loc: v.loc });
+            dae.initial_equations.push(Residual {
+                expr,
+                text: format!(
+                    "{} = {} (fixed start)",
+                    v.name,
+                    crate::expr::fmt_number(start)
+                ),
+                loc: v.loc,
+            });
         }
     }
     if !init_diags.is_empty() {
@@ -489,14 +664,27 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             if u.differential && !covered.contains(&u.var) {
                 let v = &dae.variables[u.var];
                 report.defaulted_starts.push(v.name.clone());
-                dae.initial_equations.push(Residual { expr: Expr::sub(Expr::Var(u.var), Expr::Const(v.start)), text: format!("{} = {} (start value, not fixed)", v.name, crate::expr::fmt_number(v.start)), loc: Loc::default() });
+                dae.initial_equations.push(Residual {
+                    expr: Expr::sub(Expr::Var(u.var), Expr::Const(v.start)),
+                    text: format!(
+                        "{} = {} (start value, not fixed)",
+                        v.name,
+                        crate::expr::fmt_number(v.start)
+                    ),
+                    loc: Loc::default(),
+                });
             }
         }
     }
     // aliases for output
     for (w, a) in &aliases {
         let target = a.var.and_then(|r| new_id.get(&r).copied());
-        dae.aliases.push(crate::dae::Alias { name: wvars[*w].name.clone(), var: target, scale: if target.is_some() { a.scale } else { 0.0 }, offset: a.offset });
+        dae.aliases.push(crate::dae::Alias {
+            name: wvars[*w].name.clone(),
+            var: target,
+            scale: if target.is_some() { a.scale } else { 0.0 },
+            offset: a.offset,
+        });
     }
     dae.aliases.sort_by(|a, b| a.name.cmp(&b.name));
     conditions::extract(&mut dae);
@@ -504,13 +692,27 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
 }
 
 fn text_of_w(e: &Expr, wvars: &[WVar], tables: &[crate::expr::Table]) -> String {
-    let f = |v: usize| wvars.get(v).map(|w| w.name.clone()).unwrap_or_else(|| format!("v{v}"));
-    ExprDisplay { expr: e, names: &f, tables }.to_string()
+    let f = |v: usize| {
+        wvars
+            .get(v)
+            .map(|w| w.name.clone())
+            .unwrap_or_else(|| format!("v{v}"))
+    };
+    ExprDisplay {
+        expr: e,
+        names: &f,
+        tables,
+    }
+    .to_string()
 }
 
 /// Sorts assignments so that each uses only variables assigned before it (stable otherwise).
 fn topo_sort(items: Vec<(usize, Expr)>) -> Vec<(usize, Expr)> {
-    let defined: HashMap<usize, usize> = items.iter().enumerate().map(|(i, (v, _))| (*v, i)).collect();
+    let defined: HashMap<usize, usize> = items
+        .iter()
+        .enumerate()
+        .map(|(i, (v, _))| (*v, i))
+        .collect();
     let mut state = vec![0u8; items.len()];
     let mut order = vec![];
     for start in 0..items.len() {
@@ -520,7 +722,13 @@ fn topo_sort(items: Vec<(usize, Expr)>) -> Vec<(usize, Expr)> {
         let mut stack = vec![(start, 0usize)];
         state[start] = 1;
         while let Some((i, k)) = stack.pop() {
-            let deps: Vec<usize> = items[i].1.vars().into_iter().filter_map(|v| defined.get(&v).copied()).filter(|&j| j != i).collect();
+            let deps: Vec<usize> = items[i]
+                .1
+                .vars()
+                .into_iter()
+                .filter_map(|v| defined.get(&v).copied())
+                .filter(|&j| j != i)
+                .collect();
             if k < deps.len() {
                 stack.push((i, k + 1));
                 let j = deps[k];
@@ -554,7 +762,9 @@ fn expand_der(e: &Expr, wvars: &[WVar]) -> Result<Expr, String> {
             }) {
                 Ok(x) => x,
                 Err(m) => {
-                    err = Some(format!("{m}: write an auxiliary variable for the inner derivative"));
+                    err = Some(format!(
+                        "{m}: write an auxiliary variable for the inner derivative"
+                    ));
                     Expr::Const(0.0)
                 }
             },
@@ -577,7 +787,11 @@ struct Hooks<'a> {
 }
 
 impl StructuralHooks for Hooks<'_> {
-    fn differentiate_equation(&mut self, s: &mut SystemStructure, eq: usize) -> Result<Vec<usize>, String> {
+    fn differentiate_equation(
+        &mut self,
+        s: &mut SystemStructure,
+        eq: usize,
+    ) -> Result<Vec<usize>, String> {
         let e = self.eqs[eq].clone();
         let w_to_s = &*self.w_to_s;
         let s_to_w = &*self.s_to_w;
@@ -594,9 +808,17 @@ impl StructuralHooks for Hooks<'_> {
             None => format!("der({})", e.text),
         };
         let _ = self.text_tables;
-        let mut inc: Vec<usize> = d.vars().into_iter().filter_map(|v| self.w_to_s.get(&v).copied()).collect();
+        let mut inc: Vec<usize> = d
+            .vars()
+            .into_iter()
+            .filter_map(|v| self.w_to_s.get(&v).copied())
+            .collect();
         inc.sort_unstable();
-        self.eqs.push(WEq { expr: d, text, loc: e.loc });
+        self.eqs.push(WEq {
+            expr: d,
+            text,
+            loc: e.loc,
+        });
         Ok(inc)
     }
 
@@ -622,11 +844,20 @@ impl StructuralHooks for Hooks<'_> {
 /// Checks that the equations can determine the continuous unknowns (a derivative counting as
 /// its variable) and, where not, names the over- and under-determined parts.
 fn balance_check(eqs: &[WEq], wvars: &[WVar]) -> Result<(), Diagnostic> {
-    let unknowns: Vec<usize> = (0..wvars.len()).filter(|&v| wvars[v].kind == VarKind::Continuous).collect();
+    let unknowns: Vec<usize> = (0..wvars.len())
+        .filter(|&v| wvars[v].kind == VarKind::Continuous)
+        .collect();
     let index: HashMap<usize, usize> = unknowns.iter().enumerate().map(|(i, v)| (*v, i)).collect();
     let inc: Vec<Vec<usize>> = eqs
         .iter()
-        .map(|e| e.expr.vars().into_iter().chain(e.expr.der_vars()).filter_map(|v| index.get(&v).copied()).collect())
+        .map(|e| {
+            e.expr
+                .vars()
+                .into_iter()
+                .chain(e.expr.der_vars())
+                .filter_map(|v| index.get(&v).copied())
+                .collect()
+        })
         .collect();
     let g = BipartiteGraph::from_incidence(unknowns.len(), inc);
     let m = structure::maximum_matching(&g, |_, _| true);
@@ -639,18 +870,47 @@ fn balance_check(eqs: &[WEq], wvars: &[WVar]) -> Result<(), Diagnostic> {
     let join = |items: Vec<String>| match items.len() {
         0 => String::new(),
         1 => items[0].clone(),
-        _ => format!("{} and {}", items[..items.len() - 1].join(", "), items[items.len() - 1]),
+        _ => format!(
+            "{} and {}",
+            items[..items.len() - 1].join(", "),
+            items[items.len() - 1]
+        ),
     };
     let mut parts = vec![];
     if !dm.over_eqs.is_empty() {
-        let verb = if dm.over_eqs.len() == 2 { "both determine" } else if dm.over_eqs.len() == 1 { "determines" } else { "all determine" };
-        let what = if dm.over_vars.is_empty() { "nothing: they contain no unknown".to_string() } else { join(dm.over_vars.iter().map(name).collect()) };
-        parts.push(format!("{} {verb} {what}", join(dm.over_eqs.iter().map(eq_text).collect())));
+        let verb = if dm.over_eqs.len() == 2 {
+            "both determine"
+        } else if dm.over_eqs.len() == 1 {
+            "determines"
+        } else {
+            "all determine"
+        };
+        let what = if dm.over_vars.is_empty() {
+            "nothing: they contain no unknown".to_string()
+        } else {
+            join(dm.over_vars.iter().map(name).collect())
+        };
+        parts.push(format!(
+            "{} {verb} {what}",
+            join(dm.over_eqs.iter().map(eq_text).collect())
+        ));
     }
-    let unmatched_under: Vec<usize> = dm.under_vars.iter().copied().filter(|v| m.var_to_eq[*v].is_none()).collect();
+    let unmatched_under: Vec<usize> = dm
+        .under_vars
+        .iter()
+        .copied()
+        .filter(|v| m.var_to_eq[*v].is_none())
+        .collect();
     if !dm.under_vars.is_empty() {
-        let shown = if unmatched_under.is_empty() { &dm.under_vars } else { &unmatched_under };
-        parts.push(format!("no equation determines {}", join(shown.iter().map(name).collect())));
+        let shown = if unmatched_under.is_empty() {
+            &dm.under_vars
+        } else {
+            &unmatched_under
+        };
+        parts.push(format!(
+            "no equation determines {}",
+            join(shown.iter().map(name).collect())
+        ));
     }
     let code = match (dm.over_eqs.is_empty(), dm.under_vars.is_empty()) {
         (false, true) => codes::OVER_DETERMINED,
@@ -661,14 +921,26 @@ fn balance_check(eqs: &[WEq], wvars: &[WVar]) -> Result<(), Diagnostic> {
     let mut first = true;
     for e in &dm.over_eqs {
         let msg = eqs[*e].text.clone();
-        d = if first { d.with_primary(eqs[*e].loc, msg) } else { d.with_secondary(eqs[*e].loc, msg) };
+        d = if first {
+            d.with_primary(eqs[*e].loc, msg)
+        } else {
+            d.with_secondary(eqs[*e].loc, msg)
+        };
         first = false;
     }
-    let shown_under = if unmatched_under.is_empty() { dm.under_vars.clone() } else { unmatched_under };
+    let shown_under = if unmatched_under.is_empty() {
+        dm.under_vars.clone()
+    } else {
+        unmatched_under
+    };
     for v in shown_under.iter().take(12) {
         let w = &wvars[unknowns[*v]];
         let msg = format!("`{}` declared here", w.name);
-        d = if first { d.with_primary(w.loc, msg) } else { d.with_secondary(w.loc, msg) };
+        d = if first {
+            d.with_primary(w.loc, msg)
+        } else {
+            d.with_secondary(w.loc, msg)
+        };
         first = false;
     }
     let hint = match code {
@@ -680,14 +952,36 @@ fn balance_check(eqs: &[WEq], wvars: &[WVar]) -> Result<(), Diagnostic> {
 }
 
 /// Renders a structural error with the names and locations of its equations and variables.
-fn structural_diagnostic(e: &StructuralError, eqs: &[WEq], wvars: &[WVar], map: &[usize]) -> Diagnostic {
-    let vname = |v: &usize| map.get(*v).map(|w| wvars[*w].name.clone()).unwrap_or_else(|| format!("#{v}"));
-    let list_vars = |vs: &[usize]| vs.iter().map(|v| format!("`{}`", vname(v))).collect::<Vec<_>>().join(", ");
-    let eq_desc = |i: &usize| eqs.get(*i).map(|e| format!("`{}`", e.text)).unwrap_or_else(|| format!("#{i}"));
+fn structural_diagnostic(
+    e: &StructuralError,
+    eqs: &[WEq],
+    wvars: &[WVar],
+    map: &[usize],
+) -> Diagnostic {
+    let vname = |v: &usize| {
+        map.get(*v)
+            .map(|w| wvars[*w].name.clone())
+            .unwrap_or_else(|| format!("#{v}"))
+    };
+    let list_vars = |vs: &[usize]| {
+        vs.iter()
+            .map(|v| format!("`{}`", vname(v)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let eq_desc = |i: &usize| {
+        eqs.get(*i)
+            .map(|e| format!("`{}`", e.text))
+            .unwrap_or_else(|| format!("#{i}"))
+    };
     let with_eqs = |mut d: Diagnostic, es: &[usize]| {
         for (k, i) in es.iter().enumerate().take(12) {
             if let Some(e) = eqs.get(*i) {
-                d = if k == 0 { d.with_primary(e.loc, e.text.clone()) } else { d.with_secondary(e.loc, e.text.clone()) };
+                d = if k == 0 {
+                    d.with_primary(e.loc, e.text.clone())
+                } else {
+                    d.with_secondary(e.loc, e.text.clone())
+                };
             }
         }
         d
@@ -696,7 +990,11 @@ fn structural_diagnostic(e: &StructuralError, eqs: &[WEq], wvars: &[WVar], map: 
         for (k, v) in vs.iter().enumerate().take(12) {
             if let Some(w) = map.get(*v) {
                 let msg = format!("`{}` declared here", wvars[*w].name);
-                d = if k == 0 && primary { d.with_primary(wvars[*w].loc, msg) } else { d.with_secondary(wvars[*w].loc, msg) };
+                d = if k == 0 && primary {
+                    d.with_primary(wvars[*w].loc, msg)
+                } else {
+                    d.with_secondary(wvars[*w].loc, msg)
+                };
             }
         }
         d
@@ -706,7 +1004,17 @@ fn structural_diagnostic(e: &StructuralError, eqs: &[WEq], wvars: &[WVar], map: 
             let names: Vec<String> = es.iter().map(eq_desc).collect();
             let d = Diagnostic::error(
                 codes::OVER_DETERMINED,
-                format!("too many equations: {} all determine {} ({} equations for {} variables)", names.join(" and "), if vars.is_empty() { "no unknown".to_string() } else { list_vars(vars) }, es.len(), vars.len()),
+                format!(
+                    "too many equations: {} all determine {} ({} equations for {} variables)",
+                    names.join(" and "),
+                    if vars.is_empty() {
+                        "no unknown".to_string()
+                    } else {
+                        list_vars(vars)
+                    },
+                    es.len(),
+                    vars.len()
+                ),
             );
             with_eqs(d, es).with_hint("remove one of these equations or declare one more variable")
         }
@@ -716,15 +1024,22 @@ fn structural_diagnostic(e: &StructuralError, eqs: &[WEq], wvars: &[WVar], map: 
                 format!("too few equations: no equation determines {} ({} variables, {} equations in this part)", list_vars(vars), vars.len(), es.len()),
             );
             let d = with_vars(d, vars, true);
-            with_eqs(d, es).with_hint("add an equation for each of these variables, or connect the unconnected inputs")
+            with_eqs(d, es).with_hint(
+                "add an equation for each of these variables, or connect the unconnected inputs",
+            )
         }
         StructuralError::Singular { eqs: es, vars } => {
             let names: Vec<String> = es.iter().map(eq_desc).collect();
             let d = Diagnostic::error(
                 codes::SINGULAR,
-                format!("structurally singular: the equations {} cannot determine {}", names.join(", "), list_vars(vars)),
+                format!(
+                    "structurally singular: the equations {} cannot determine {}",
+                    names.join(", "),
+                    list_vars(vars)
+                ),
             );
-            with_vars(with_eqs(d, es), vars, false).with_hint("some equations determine the same variables while others have none")
+            with_vars(with_eqs(d, es), vars, false)
+                .with_hint("some equations determine the same variables while others have none")
         }
         StructuralError::NeedsDynamicStateSelection { eqs: es, vars } => {
             let d = Diagnostic::error(
@@ -733,6 +1048,9 @@ fn structural_diagnostic(e: &StructuralError, eqs: &[WEq], wvars: &[WVar], map: 
             );
             with_vars(with_eqs(d, es), vars, false).with_hint("use stateSelect = StateSelect.prefer on these variables, or always on only one of them")
         }
-        other => Diagnostic::error(codes::INDEX_REDUCTION, format!("index reduction failed: {other}")),
+        other => Diagnostic::error(
+            codes::INDEX_REDUCTION,
+            format!("index reduction failed: {other}"),
+        ),
     }
 }

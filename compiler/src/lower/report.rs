@@ -35,7 +35,12 @@ impl StructuralReport {
         for (s, u, e) in &self.stages {
             out.push_str(&format!("{s:<10} {u:>8}  {e:>9}\n"));
         }
-        out.push_str(&format!("aliases removed: {}\ndifferentiated equations: {}\nstates: {}\n", self.aliases, self.differentiated.len(), self.states.len()));
+        out.push_str(&format!(
+            "aliases removed: {}\ndifferentiated equations: {}\nstates: {}\n",
+            self.aliases,
+            self.differentiated.len(),
+            self.states.len()
+        ));
         out
     }
 
@@ -43,14 +48,39 @@ impl StructuralReport {
     pub fn text(&self, dae: &DaeSystem) -> String {
         let names: Vec<String> = dae.variables.iter().map(|v| v.name.clone()).collect();
         let f = |v: usize| names.get(v).cloned().unwrap_or_default();
-        let show = |e: &Expr| ExprDisplay { expr: e, names: &f, tables: &dae.tables }.to_string();
+        let show = |e: &Expr| {
+            ExprDisplay {
+                expr: e,
+                names: &f,
+                tables: &dae.tables,
+            }
+            .to_string()
+        };
         let mut out = format!("model {} (reduced)\n", dae.name);
-        let list = |role: VarRole| dae.variables.iter().filter(|v| v.role == role).map(|v| v.name.clone()).collect::<Vec<_>>();
+        let list = |role: VarRole| {
+            dae.variables
+                .iter()
+                .filter(|v| v.role == role)
+                .map(|v| v.name.clone())
+                .collect::<Vec<_>>()
+        };
         out.push_str(&format!("states: {}\n", list(VarRole::State).join(", ")));
-        out.push_str(&format!("algebraic: {}\n", list(VarRole::Algebraic).join(", ")));
-        out.push_str(&format!("observed: {}\n", list(VarRole::Observed).join(", ")));
-        out.push_str(&format!("discrete: {}\n", list(VarRole::Discrete).join(", ")));
-        out.push_str(&format!("dummy derivatives: {}\n", self.dummy_derivatives.join(", ")));
+        out.push_str(&format!(
+            "algebraic: {}\n",
+            list(VarRole::Algebraic).join(", ")
+        ));
+        out.push_str(&format!(
+            "observed: {}\n",
+            list(VarRole::Observed).join(", ")
+        ));
+        out.push_str(&format!(
+            "discrete: {}\n",
+            list(VarRole::Discrete).join(", ")
+        ));
+        out.push_str(&format!(
+            "dummy derivatives: {}\n",
+            self.dummy_derivatives.join(", ")
+        ));
         out.push_str("differentiated equations:\n");
         for d in &self.differentiated {
             out.push_str(&format!("  [differentiated] {d}\n"));
@@ -90,7 +120,14 @@ impl StructuralReport {
     pub fn json(&self, dae: &DaeSystem) -> Value {
         let names: Vec<String> = dae.variables.iter().map(|v| v.name.clone()).collect();
         let f = |v: usize| names.get(v).cloned().unwrap_or_default();
-        let show = |e: &Expr| ExprDisplay { expr: e, names: &f, tables: &dae.tables }.to_string();
+        let show = |e: &Expr| {
+            ExprDisplay {
+                expr: e,
+                names: &f,
+                tables: &dae.tables,
+            }
+            .to_string()
+        };
         json!({
             "model": dae.name,
             "variables": dae.variables.iter().map(|v| json!({"name": v.name, "role": format!("{:?}", v.role).to_lowercase(), "start": v.start})).collect::<Vec<_>>(),
