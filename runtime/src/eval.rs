@@ -464,11 +464,17 @@ impl Program {
                 }
                 Op::Lin { d, start, len } => {
                     let (start, len) = (start as usize, len as usize);
-                    let mut acc = 0.0;
-                    for &(k, x) in &self.terms[start..start + len] {
-                        acc += k * regs[x as usize];
+                    // Two accumulators halve the chain of dependent additions.
+                    let (mut a0, mut a1) = (0.0, 0.0);
+                    let mut pairs = self.terms[start..start + len].chunks_exact(2);
+                    for p in &mut pairs {
+                        a0 += p[0].0 * regs[p[0].1 as usize];
+                        a1 += p[1].0 * regs[p[1].1 as usize];
                     }
-                    regs[d as usize] = acc;
+                    if let [(k, x)] = pairs.remainder() {
+                        a0 += k * regs[*x as usize];
+                    }
+                    regs[d as usize] = a0 + a1;
                 }
                 Op::Sample { d, start, interval } => {
                     regs[d as usize] = sample(
