@@ -211,6 +211,7 @@ fn main() {
             },
             max_steps: 100_000,
             max_step: 0.0,
+            suppress_algebraic: true,
         };
         let t = Instant::now();
         let mut ida = Ida::new(hand, 0.0, &vec![0.0; m], &yp0, &cfg).expect("ida");

@@ -316,6 +316,10 @@ impl CompiledModel {
             },
             max_steps: 100_000,
             max_step: 0.0,
+            // Algebraic unknowns (accelerations, torques, constraint angles) follow from the
+            // states; testing their local error only makes IDA chase round-off in poorly
+            // scaled constraints.
+            suppress_algebraic: true,
         };
         let setup_err = |e: IdaError| {
             SimError::new(SimErrorKind::Integration, format!("cannot set up IDA: {e}")).at(t0)

@@ -102,6 +102,8 @@ pub struct IdaConfig {
     pub max_steps: i64,
     /// Largest step size (0 = unlimited).
     pub max_step: f64,
+    /// Leave the algebraic unknowns out of the local error test (`IDASetSuppressAlg`).
+    pub suppress_algebraic: bool,
 }
 
 /// Why a call to IDA returned successfully.
@@ -512,6 +514,9 @@ impl<P: Problem> Ida<P> {
             )?;
             check("IDASetUserData", sys::IDASetUserData(ida.mem, user))?;
             check("IDASetId", sys::IDASetId(ida.mem, ida.id))?;
+            if cfg.suppress_algebraic {
+                check("IDASetSuppressAlg", sys::IDASetSuppressAlg(ida.mem, 1))?;
+            }
             check(
                 "IDASetMaxNumSteps",
                 sys::IDASetMaxNumSteps(ida.mem, cfg.max_steps as c_long),
@@ -791,6 +796,7 @@ mod tests {
             linear_solver: kind,
             max_steps: 10_000,
             max_step: 0.0,
+            suppress_algebraic: false,
         }
     }
 
