@@ -122,7 +122,11 @@ mod tests {
             "package Rotational end Rotational;",
         )
         .expect("write");
-        let mut l = LibraryLoader::new(&[a.clone()], Some(&format!(":{}", b.display())), None);
+        let mut l = LibraryLoader::new(
+            std::slice::from_ref(&a),
+            Some(&format!(":{}", b.display())),
+            None,
+        );
         assert_eq!(
             l.load("Lib").map(|x| x.0),
             Some(a.join("Lib.hmc").display().to_string())
