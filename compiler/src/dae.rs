@@ -10,6 +10,8 @@
 //! - `discrete_equations` define Boolean, Integer and discrete Real variables outside `when`,
 //!   sorted so each uses only values computed before it (or `pre` values).
 //! - No matching, BLT or graph data lives here; that goes in the structural report.
+//! - Variables whose name starts with `$` are internal (the dummy state of a model without
+//!   unknowns, which IDA needs) and are not written to results.
 
 use crate::expr::{Expr, Table, VarId};
 use crate::flat::{AnnotationValue, Assertion, Experiment, ScalarType, WhenClause};
@@ -155,6 +157,9 @@ pub struct DaeSystem {
     /// The `__hmc(...)` vendor annotation of the model.
     pub vendor_annotation: IndexMap<String, AnnotationValue>,
 }
+
+/// Name of the internal state added to a model that has no unknowns for IDA to carry.
+pub const DUMMY_STATE: &str = "$dummy";
 
 impl DaeSystem {
     /// Index of a variable by name.

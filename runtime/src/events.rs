@@ -137,13 +137,25 @@ pub fn update_discrete(
     }
     ev.run_main();
     ev.run(&m.discrete);
+    // During initialization a `when` is active only through `initial()`: a condition that is
+    // already true without it does not fire (its value becomes the `pre` value instead).
+    let without_initial: Option<Vec<bool>> = if ev.is_initial() {
+        ev.set_initial(false);
+        ev.run(&m.when_conditions);
+        let v = m.when_out.iter().map(|&r| ev.reg(r) != 0.0).collect();
+        ev.set_initial(true);
+        Some(v)
+    } else {
+        None
+    };
     ev.run(&m.when_conditions);
     let mut changed = Vec::new();
     for branches in &m.whens {
-        let Some(br) = branches
-            .iter()
-            .find(|b| ev.reg(m.when_out[b.cond]) != 0.0 && !ds.pre_when[b.cond])
-        else {
+        let Some(br) = branches.iter().find(|b| {
+            ev.reg(m.when_out[b.cond]) != 0.0
+                && !ds.pre_when[b.cond]
+                && without_initial.as_ref().is_none_or(|w| !w[b.cond])
+        }) else {
             continue;
         };
         for s in &br.statements {

@@ -428,6 +428,11 @@ impl Evaluator<'_> {
         self.regs[INITIAL as usize] = if on { 1.0 } else { 0.0 };
     }
 
+    /// True while `initial()` is set.
+    pub fn is_initial(&self) -> bool {
+        self.regs[INITIAL as usize] != 0.0
+    }
+
     /// Sets the event flag.
     pub fn set_event(&mut self, on: bool) {
         self.regs[EVENT as usize] = if on { 1.0 } else { 0.0 };

@@ -154,7 +154,9 @@ impl CompiledModel {
             kind,
         };
         for v in d.variables.iter().filter(|v| v.role != VarRole::Parameter) {
-            cols.push(col(&v.name, &v.unit, ColumnKind::Variable));
+            if !v.name.starts_with('$') {
+                cols.push(col(&v.name, &v.unit, ColumnKind::Variable));
+            }
         }
         for a in &d.aliases {
             let (unit, kind) = match a.var.and_then(|v| d.variables.get(v)) {
@@ -175,7 +177,7 @@ impl CompiledModel {
         let mut r = Vec::with_capacity(d.variables.len() + d.aliases.len());
         r.extend(
             (0..d.variables.len())
-                .filter(|&v| d.variables[v].role != VarRole::Parameter)
+                .filter(|&v| d.variables[v].role != VarRole::Parameter && !d.variables[v].name.starts_with('$'))
                 .map(|v| ev.var(v)),
         );
         r.extend(

@@ -18,7 +18,7 @@ use crate::structure::{
     self, BipartiteGraph, BltBlock, StructuralError, StructuralHooks, SystemStructure,
 };
 use hmcc_lang::{Diagnostic, Loc};
-use std::collections::HashMap;
+use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 
 /// Stable codes of the structural stage.
 pub mod codes {
@@ -219,7 +219,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     }
 
     // ---- structure: working index <-> structural index
-    let mut w_to_s: HashMap<usize, usize> = HashMap::new();
+    let mut w_to_s: HashMap<usize, usize> = HashMap::default();
     let mut s_to_w: Vec<usize> = vec![];
     for (v, wv) in wvars.iter().enumerate().take(n_flat) {
         if wv.kind == VarKind::Continuous && !aliases.contains_key(&v) {
@@ -228,7 +228,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         }
     }
     // derivative variables for der(x)
-    let mut der_of: HashMap<usize, usize> = HashMap::new(); // working var -> its working derivative var
+    let mut der_of: HashMap<usize, usize> = HashMap::default(); // working var -> its working derivative var
     for eq in &mut eqs {
         eq.expr = std::mem::replace(&mut eq.expr, Expr::Const(0.0)).map(&mut |n| match n {
             Expr::Der(inner) => match *inner {
@@ -299,9 +299,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         Err(e) => return Err(vec![structural_diagnostic(&e, &eqs, &wvars, &s_to_w)]),
     };
     // roles: a state is a variable whose derivative variable is not a dummy
-    let dummies: std::collections::HashSet<usize> =
-        selection.dummies.iter().map(|v| s_to_w[*v]).collect();
-    let mut state_of_der: HashMap<usize, usize> = HashMap::new(); // derivative var -> state
+    let dummies: HashSet<usize> = selection.dummies.iter().map(|v| s_to_w[*v]).collect();
+    let mut state_of_der: HashMap<usize, usize> = HashMap::default(); // derivative var -> state
     let mut states: Vec<usize> = vec![];
     let appears = s.graph.var_appears();
     for sv in 0..s.n_vars() {
@@ -313,7 +312,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             }
         }
     }
-    let state_set: std::collections::HashSet<usize> = states.iter().copied().collect();
+    let state_set: HashSet<usize> = states.iter().copied().collect();
     report.states = states.iter().map(|v| wvars[*v].name.clone()).collect();
     report.dummy_derivatives = selection
         .dummies
@@ -454,7 +453,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         vendor_annotation: flat.vendor_annotation.clone(),
         ..Default::default()
     };
-    let mut new_id: HashMap<usize, usize> = HashMap::new();
+    let mut new_id: HashMap<usize, usize> = HashMap::default();
     let mut add = |dae: &mut DaeSystem, w: usize, role: VarRole| {
         let v = &wvars[w];
         new_id.insert(w, dae.variables.len());
@@ -509,6 +508,14 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             o => o,
         })
     };
+    if ida_vars.is_empty() {
+        // IDA needs at least one unknown: der($dummy) = 0, as Modelica tools do
+        let id = dae.variables.len();
+        dae.variables.push(DaeVariable { name: crate::dae::DUMMY_STATE.into(), role: VarRole::State, ty: ScalarType::Real, start: 0.0, nominal: 1.0, unit: None });
+        dae.unknowns.push(Unknown { var: id, differential: true });
+        dae.residuals.push(Residual { expr: Expr::Der(Box::new(Expr::Var(id))), text: format!("der({}) = 0", crate::dae::DUMMY_STATE), loc: Loc::default() });
+        dae.initial_equations.push(Residual { expr: Expr::Var(id), text: format!("{} = 0", crate::dae::DUMMY_STATE), loc: Loc::default() });
+    }
     for &e in &ida_eqs {
         dae.residuals.push(Residual {
             expr: simplify(remap(&residuals[e].expr, &new_id)),
@@ -653,7 +660,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     // too few initial conditions: take the start values of the remaining states
     let n_states = dae.unknowns.iter().filter(|u| u.differential).count();
     if dae.initial_equations.len() < n_states {
-        let mut covered: std::collections::HashSet<usize> = std::collections::HashSet::new();
+        let mut covered: HashSet<usize> = HashSet::default();
         for r in &dae.initial_equations {
             covered.extend(r.expr.vars());
         }
