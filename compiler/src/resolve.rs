@@ -81,12 +81,12 @@ pub struct ClassTable<'l> {
     pub classes: Vec<ClassEntry>,
     top: HashMap<String, ClassId>,
     loader: &'l mut dyn SourceLoader,
-    tried: HashMap<String, bool>,
+    tried: rustc_hash::FxHashMap<String, bool>,
     /// Source texts of every loaded file.
     pub sources: SourceMap,
     /// Errors met while loading library files.
     pub diagnostics: Vec<Diagnostic>,
-    lookup_cache: HashMap<(Option<ClassId>, bool, String), ClassId>,
+    lookup_cache: rustc_hash::FxHashMap<(Option<ClassId>, bool, String), ClassId>,
 }
 
 impl<'l> ClassTable<'l> {
@@ -96,10 +96,10 @@ impl<'l> ClassTable<'l> {
             classes: vec![],
             top: HashMap::new(),
             loader,
-            tried: HashMap::new(),
+            tried: Default::default(),
             sources,
             diagnostics: vec![],
-            lookup_cache: HashMap::new(),
+            lookup_cache: Default::default(),
         }
     }
 

@@ -8,7 +8,8 @@ use crate::flat::{EquationOrigin, FlatEquation};
 use crate::resolve::codes;
 use hmcc_lang::ast;
 use hmcc_lang::{Diagnostic, Loc};
-use std::collections::{BTreeMap, HashMap, HashSet};
+use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
+use std::collections::BTreeMap;
 
 /// One `connect(a, b)` waiting to be expanded.
 #[derive(Debug, Clone)]
@@ -140,10 +141,10 @@ impl Flattener<'_, '_> {
             parent: (0..n).collect(),
         };
         // flow occurrences: (var, outside) -> index
-        let mut occ: HashMap<(usize, bool), usize> = HashMap::new();
+        let mut occ: HashMap<(usize, bool), usize> = HashMap::default();
         let mut occ_list: Vec<(usize, bool, Loc)> = vec![];
         let mut flow_uf = UnionFind { parent: vec![] };
-        let mut inside_flows: HashSet<usize> = HashSet::new();
+        let mut inside_flows: HashSet<usize> = HashSet::default();
         let conns = std::mem::take(&mut self.connections);
         for c in &conns {
             let (a, b) = match (

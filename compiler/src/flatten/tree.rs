@@ -10,7 +10,8 @@ use crate::resolve::{closest, codes, name_text, ClassId, ClassTable};
 use hmcc_lang::ast::{self, ClassBody, ClassKind, ElementKind, Visibility};
 use hmcc_lang::{Diagnostic, Loc, SourceId};
 use indexmap::IndexMap;
-use std::collections::{HashMap, HashSet};
+use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet, FxHasher};
+use std::hash::BuildHasherDefault;
 use std::rc::Rc;
 
 /// Where an expression is written: the instance whose names it sees and the class whose
@@ -32,7 +33,7 @@ pub(super) enum Bound {
 #[derive(Debug, Clone, Default)]
 pub(super) struct Modifier {
     pub binding: Option<Bound>,
-    pub subs: IndexMap<String, Modifier>,
+    pub subs: FxIndexMap<String, Modifier>,
     pub loc: Option<Loc>,
 }
 
@@ -66,10 +67,7 @@ pub(super) enum Base {
 #[derive(Debug, Clone)]
 pub(super) enum ElemKind {
     /// A scalar (or array of scalars) of a built-in type.
-    Scalar {
-        base: Base,
-        type_mods: Rc<Modifier>,
-    },
+    Scalar { base: Base, type_mods: Rc<Modifier> },
     /// A component of a class (model, connector, record...).
     Composite { class: ClassId, node: Option<usize> },
     /// A conditional component whose condition is false.
@@ -100,7 +98,10 @@ pub(super) struct PendingEq {
 
 /// The elements of an instance. Elements and their modifiers are shared with the class's
 /// collected template and copied only when an instance changes them.
-pub(super) type Elements = IndexMap<String, Rc<Elem>>;
+pub(super) type Elements = FxIndexMap<String, Rc<Elem>>;
+
+/// An insertion-ordered map with the Fx hash (keys are short internal names).
+pub(super) type FxIndexMap<K, V> = IndexMap<K, V, BuildHasherDefault<FxHasher>>;
 
 /// One instance of a class.
 #[derive(Debug, Clone)]
@@ -154,14 +155,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
             nodes: vec![],
             diagnostics: vec![],
             model: FlatModel::default(),
-            param_values: HashMap::new(),
+            param_values: HashMap::default(),
             evaluating: vec![],
-            table_ids: HashMap::new(),
+            table_ids: HashMap::default(),
             connections: vec![],
-            assigned_in_when: HashSet::new(),
+            assigned_in_when: HashSet::default(),
             pending_bindings: vec![],
             pending_attrs: vec![],
-            collected: HashMap::new(),
+            collected: HashMap::default(),
         }
     }
 
@@ -229,7 +230,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
         let (mut elements, equations) = match self.collected.get(&class) {
             Some(c) => c.clone(),
             None => {
-                let mut elements: Elements = IndexMap::new();
+                let mut elements = Elements::default();
                 let mut equations = vec![];
                 self.collect(
                     class,
@@ -345,8 +346,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     return;
                 }
                 let outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
-                if let Some(child) = self.instantiate(class, child_path, outer, depth + 1, stack)
-                {
+                if let Some(child) = self.instantiate(class, child_path, outer, depth + 1, stack) {
                     Rc::make_mut(&mut self.nodes[id].elements[name]).kind = ElemKind::Composite {
                         class,
                         node: Some(child),
@@ -597,7 +597,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
         let source = self.source_of(scope.lexical);
         let mut out = Modifier {
             binding: None,
-            subs: IndexMap::new(),
+            subs: FxIndexMap::default(),
             loc: Some(Loc::new(source, m.span)),
         };
         if let Some(b) = &m.binding {

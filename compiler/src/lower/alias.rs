@@ -8,7 +8,7 @@
 use super::{WEq, WVar};
 use crate::expr::{BinOp, Expr};
 use crate::flat::VarKind;
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 
 /// `x = scale * var + offset`, or a constant when `var` is `None`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -104,7 +104,7 @@ fn resolve(rel: &mut HashMap<usize, AliasOf>, v: usize) -> AliasOf {
 
 /// Removes alias equations from `eqs`; returns how each eliminated variable follows its representative.
 pub(crate) fn eliminate(wvars: &mut [WVar], eqs: &mut Vec<WEq>) -> HashMap<usize, AliasOf> {
-    let mut rel: HashMap<usize, AliasOf> = HashMap::new();
+    let mut rel: HashMap<usize, AliasOf> = HashMap::default();
     let mut keep = vec![true; eqs.len()];
     for (i, eq) in eqs.iter().enumerate() {
         if eq.expr.has_der() {
