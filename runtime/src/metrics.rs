@@ -63,6 +63,9 @@ pub struct ShiftQualitySpec {
     pub torque: String,
     /// Time of the first clutch command of the switch, s.
     pub switch_time: f64,
+    /// A result column (usually a parameter such as `tSwitch = min(tC1, tC2, ...)`) whose
+    /// value at the start replaces `switch_time`, so the windows follow parameter changes.
+    pub switch_time_from: Option<String>,
     /// Steady output torque T̄_o; `None`: the mean torque of the pre-switch window.
     pub nominal_torque: Option<f64>,
     /// Driving-wheel radius r_q, m.
@@ -92,6 +95,7 @@ impl ShiftQualitySpec {
             speed: speed.to_string(),
             torque: torque.to_string(),
             switch_time,
+            switch_time_from: None,
             nominal_torque: None,
             wheel_radius,
             axle_ratio,
@@ -140,11 +144,19 @@ impl ShiftQualitySpec {
         let required = |k: &str| format!("shiftQuality: `{k}` is required");
         let speed = string("speed")?.ok_or_else(|| required("speed"))?;
         let torque = string("torque")?.ok_or_else(|| required("torque"))?;
-        let switch_time = number("switchTime")?.ok_or_else(|| required("switchTime"))?;
+        // `switchTime` is a number, or the name of a result column (a parameter) that holds it
+        let (switch_time, switch_time_from) = match record.get("switchTime") {
+            Some(AnnotationValue::String(s)) => (0.0, Some(s.clone())),
+            _ => (
+                number("switchTime")?.ok_or_else(|| required("switchTime"))?,
+                None,
+            ),
+        };
         let wheel_radius = number("wheelRadius")?.ok_or_else(|| required("wheelRadius"))?;
         let axle_ratio = number("axleRatio")?.ok_or_else(|| required("axleRatio"))?;
         let mut spec =
             ShiftQualitySpec::new(&speed, &torque, switch_time, wheel_radius, axle_ratio);
+        spec.switch_time_from = switch_time_from;
         spec.nominal_torque = number("nominalTorque")?;
         if let Some(x) = number("preWindow")? {
             spec.pre_window = x;
@@ -322,7 +334,10 @@ pub fn shift_quality(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Shif
     let torque = column(result, &spec.torque)?;
 
     let (t0, t_end) = (t[0], t[t.len() - 1]);
-    let ts = spec.switch_time;
+    let ts = match &spec.switch_time_from {
+        Some(c) => column(result, c)?.first().copied().unwrap_or(f64::NAN),
+        None => spec.switch_time,
+    };
     if !(ts > t0 && ts < t_end) {
         return Err(format!(
             "shift quality: switch time {ts} is not inside the run ({t0}, {t_end})"

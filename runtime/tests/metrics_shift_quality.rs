@@ -292,7 +292,9 @@ fn annotation_record_is_parsed_and_checked() {
     assert!(with("speedUnit", s("deg/s")).is_err());
     assert!(with("settleFraction", n(1.5)).is_err());
     assert!(with("wheelRadius", n(-1.0)).is_err());
-    assert!(with("switchTime", s("20")).is_err());
+    // a string names a column (checked when the metrics are computed); a Boolean is wrong
+    assert!(with("switchTime", s("tSwitch")).is_ok());
+    assert!(with("switchTime", AnnotationValue::Bool(true)).is_err());
     assert!(with("switchtime", n(20.0))
         .unwrap_err()
         .contains("switchtime"));
@@ -301,4 +303,50 @@ fn annotation_record_is_parsed_and_checked() {
     assert!(ShiftQualitySpec::from_annotation(&missing)
         .unwrap_err()
         .contains("torque"));
+}
+
+#[test]
+fn switch_time_can_come_from_a_parameter_column() {
+    // the dip sits 1 s after a switch at 3 s, given by the parameter column `tSwitch`
+    let (w0, a, ts) = (100.0, 0.15, 3.0);
+    let mut r = result(
+        |t| w0 * (1.0 - a * gauss(t, ts + 1.0, 0.2)),
+        |_| 100.0,
+        None,
+    );
+    r.columns.push(Column {
+        name: "tSwitch".to_string(),
+        unit: Some("s".to_string()),
+        description: None,
+        kind: ColumnKind::Parameter,
+    });
+    for row in &mut r.data {
+        row.push(ts);
+    }
+    let mut rec = IndexMap::new();
+    rec.insert("speed".to_string(), AnnotationValue::String("out.w".into()));
+    rec.insert(
+        "torque".to_string(),
+        AnnotationValue::String("out.tau".into()),
+    );
+    rec.insert(
+        "switchTime".to_string(),
+        AnnotationValue::String("tSwitch".into()),
+    );
+    rec.insert("wheelRadius".to_string(), AnnotationValue::Number(0.8));
+    rec.insert("axleRatio".to_string(), AnnotationValue::Number(20.0));
+    let spec = ShiftQualitySpec::from_annotation(&rec).unwrap();
+    let q = shift_quality(&r, &spec).unwrap();
+    assert!(
+        (q.velocity_drop - a).abs() < 1e-3,
+        "δ = {}",
+        q.velocity_drop
+    );
+    // a name that is not a column is an error, not a panic
+    rec.insert(
+        "switchTime".to_string(),
+        AnnotationValue::String("nope".into()),
+    );
+    let spec = ShiftQualitySpec::from_annotation(&rec).unwrap();
+    assert!(shift_quality(&r, &spec).is_err());
 }
