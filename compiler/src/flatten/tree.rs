@@ -673,7 +673,18 @@ impl<'t, 'l> Flattener<'t, 'l> {
         } else {
             format!("{path}.{}", elem.name)
         };
-        let m = Modifier::clone(type_mods).merged(&elem.modifier);
+        // the type's modifier with the declaration's on top; most declarations change nothing
+        // of their type's attributes, or their type has none, and then one side is the result
+        let is_empty = |m: &Modifier| m.binding.is_none() && m.subs.is_empty();
+        let merged;
+        let m: &Modifier = if is_empty(&elem.modifier) {
+            type_mods
+        } else if is_empty(type_mods) {
+            &elem.modifier
+        } else {
+            merged = Modifier::clone(type_mods).merged(&elem.modifier);
+            &merged
+        };
         // attributes
         const ATTRS: [&str; 9] = [
             "start",
