@@ -20,6 +20,9 @@ use hmcc_compiler::flatten::Override;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Compiles and simulates acausal `.hmc` models (a Modelica subset) with SUNDIALS IDA.
 #[derive(Debug, Parser)]
 #[command(name = "hmcc", version, about, propagate_version = true)]
