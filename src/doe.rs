@@ -234,7 +234,8 @@ fn write_reports(
     Ok(())
 }
 
-/// The confirmation run: the comprehensive optimum, simulated and compared with the array rows.
+/// The confirmation run: the comprehensive optimum and the baseline (the model's own values),
+/// simulated and shown side by side with the array rows, as the paper's Table 7 does.
 fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String, CliError> {
     let study = runner.study;
     let Some(opt) = &analysis.comprehensive else {
@@ -264,9 +265,20 @@ fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String,
     let values = runner
         .measure(&params)
         .map_err(|e| CliError::Model(format!("--confirm run {code} failed:\n{e}")))?;
+    // the baseline is the model as written: its own parameter values for every factor
+    let base_params: Vec<(String, f64)> = study
+        .simulation
+        .parameters
+        .iter()
+        .map(|(k, v)| (k.clone(), *v))
+        .collect();
+    let baseline = runner
+        .measure(&base_params)
+        .map_err(|e| CliError::Model(format!("--confirm baseline run failed:\n{e}")))?;
     let mut s = format!("## Confirmation run at the comprehensive optimum {code}\n\n");
+    s.push_str("The baseline is the model with its own parameter values (no factor changed).\n\n");
     s.push_str(
-        "| response | optimum run | best array row | mean of the array rows |\n|---|---|---|---|\n",
+        "| response | baseline | optimum run | change | best array row | mean of the array rows |\n|---|---|---|---|---|---|\n",
     );
     for r in &analysis.responses {
         let v = values.iter().find(|(n, _)| *n == r.name).map(|x| x.1);
@@ -281,7 +293,19 @@ fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String,
             .then(|| means.iter().map(|x| x.1).sum::<f64>() / means.len() as f64);
         let num = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{x:.6}"));
         let best = best.map_or("–".to_string(), |(row, x)| format!("{x:.6} (row {row})"));
-        let _ = writeln!(s, "| {} | {} | {best} | {} |", r.name, num(v), num(mean));
+        let b = baseline.iter().find(|(n, _)| *n == r.name).map(|x| x.1);
+        let change = match (b, v) {
+            (Some(b), Some(v)) if b != 0.0 => format!("{:+.1} %", 100.0 * (v - b) / b.abs()),
+            _ => "–".to_string(),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {change} | {best} | {} |",
+            r.name,
+            num(b),
+            num(v),
+            num(mean)
+        );
     }
     s.push('\n');
     Ok(s)
