@@ -76,11 +76,7 @@ pub fn parse(_source: SourceId, text: &str) -> Result<File> {
     let mut pairs = match HmcParser::parse(Rule::file, text) {
         Ok(pairs) => pairs,
         Err(first) => {
-            // Parse again with pest's detailed tracking of expected tokens, which costs about
-            // as much as the parse itself and is only needed for the message. The switch is
-            // process-wide and only ever turned on, so concurrent parses cannot lose it.
-            pest::set_error_detail(true);
-            let detailed = HmcParser::parse(Rule::file, text).err().unwrap_or(first);
+            let detailed = detailed_error(text).unwrap_or(first);
             return Err(convert_pest_error(text, &detailed));
         }
     };
@@ -93,6 +89,30 @@ pub fn parse(_source: SourceId, text: &str) -> Result<File> {
         nesting: 0,
     }
     .file(file)
+}
+
+/// Failed parses currently re-running with pest's detailed error tracking.
+static DETAILED_PARSES: std::sync::Mutex<usize> = std::sync::Mutex::new(0);
+
+/// Parses `text` again with pest's detailed tracking of expected tokens, which costs about as
+/// much as the parse itself and is only needed for the message. The switch is process-wide
+/// (read when a parse starts): it is on while at least one such re-parse runs, counted under a
+/// lock so that concurrent failing parses keep it, and off again afterwards so that later
+/// successful parses do not pay for the tracking.
+fn detailed_error(text: &str) -> Option<pest::error::Error<Rule>> {
+    let lock = || DETAILED_PARSES.lock().unwrap_or_else(|e| e.into_inner());
+    {
+        let mut n = lock();
+        *n += 1;
+        pest::set_error_detail(true);
+    }
+    let result = HmcParser::parse(Rule::file, text).err();
+    let mut n = lock();
+    *n -= 1;
+    if *n == 0 {
+        pest::set_error_detail(false);
+    }
+    result
 }
 
 // ------------------------------------------------------------------------------------------
