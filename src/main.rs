@@ -138,7 +138,7 @@ struct DoeArgs {
     /// The study file (TOML).
     #[arg(value_name = "STUDY.toml", required = true)]
     study: Option<PathBuf>,
-    /// Also simulate the comprehensive optimum and the all-level-2 baseline and compare them.
+    /// Also simulate the comprehensive optimum and the baseline (the model as written).
     #[arg(long)]
     confirm: bool,
     /// Directory for the report files (default: <study>_results next to the study file).
