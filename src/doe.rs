@@ -6,17 +6,19 @@
 //! analysis, ANOVA, comprehensive optimum) and writes the report files (`report.md`,
 //! `runs.csv`, `analysis.csv`, `analysis.json`, `main_effects_*.svg`) to the output directory
 //! (default `<study name>_results/` in the current directory; a plot that cannot be drawn is a
-//! warning). `--confirm` simulates the
-//! comprehensive optimum once more and adds it to the report. `hmcc doe analyze DATA.csv
-//! --study STUDY.toml` analyses results measured elsewhere. A failed run does not stop the
+//! warning). `--confirm` simulates the comprehensive optimum and the baseline (the model's own
+//! values) and adds both to the report. `hmcc doe analyze DATA.csv --study STUDY.toml`
+//! analyses results measured elsewhere. A failed run does not stop the
 //! study: it is listed in the report and left out of the analysis.
 
-use crate::compile::{read_input, Session};
+use crate::compile::{read_input, Compiled, Session};
 use crate::error::CliError;
 use crate::simulate::{metrics, options, run_compiled, RunSettings};
+use hmcc_compiler::dae::VarRole;
 use hmcc_compiler::flatten::Override;
 use hmcc_runtime::metrics::ShiftQuality;
 use hmcc_runtime::result::SimResult;
+use hmcc_runtime::simulate::CompiledModel;
 use hmcc_study::report::{
     analysis_csv, analysis_json, level_code, main_effects_svg, markdown, paper_comparison,
     paper_reference, runs_csv,
@@ -48,10 +50,13 @@ fn load_study(path: &Path) -> Result<Study, CliError> {
     Study::from_file(path).map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))
 }
 
-/// Simulates one run of a study: the model compiled with the run's parameters.
+/// Simulates one run of a study. The model is compiled once; a run whose parameters are all
+/// run-time parameters of that compilation only changes their values, any other run (a
+/// structural parameter) is compiled with its values.
 struct ModelRunner<'a> {
     session: &'a Session,
     study: &'a Study,
+    base: Option<(Compiled, CompiledModel)>,
 }
 
 impl ModelRunner<'_> {
@@ -74,13 +79,34 @@ impl ModelRunner<'_> {
                 value: *v,
             })
             .collect();
-        let c = self
-            .session
-            .compile(&self.study.model, self.study.class.as_deref(), &overrides)
-            .map_err(|e| e.to_string())?;
-        let opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
-        let result = run_compiled(&c, &opts).map_err(|e| e.to_string())?;
-        let quality = metrics(&c.dae, &result);
+        let reusable = self.base.as_ref().filter(|(c, _)| {
+            params.iter().all(|(n, _)| {
+                c.dae
+                    .var_id(n)
+                    .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
+            })
+        });
+        let (result, quality) = match reusable {
+            Some((c, model)) => {
+                let mut opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
+                opts.parameters = params.to_vec();
+                let r = model
+                    .simulate(&opts)
+                    .map_err(|e| hmcc_lang::render(&c.flattened.sources, &[e.to_diagnostic()]))?;
+                let q = metrics(&c.dae, &r);
+                (r, q)
+            }
+            None => {
+                let c = self
+                    .session
+                    .compile(&self.study.model, self.study.class.as_deref(), &overrides)
+                    .map_err(|e| e.to_string())?;
+                let opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
+                let r = run_compiled(&c, &opts).map_err(|e| e.to_string())?;
+                let q = metrics(&c.dae, &r);
+                (r, q)
+            }
+        };
         self.study
             .responses
             .iter()
@@ -350,9 +376,14 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
             req.study.display()
         );
     }
+    let base = session
+        .compile(&study.model, study.class.as_deref(), &[])
+        .ok()
+        .and_then(|c| CompiledModel::new(&c.dae).ok().map(|m| (c, m)));
     let runner = ModelRunner {
         session,
         study: &study,
+        base,
     };
     let results = execute(&study, &runner, std::io::stderr().is_terminal());
     let failed = results.runs.iter().filter(|r| r.error.is_some()).count();
