@@ -293,22 +293,22 @@ impl<'t, 'l> Flattener<'t, 'l> {
             }
         }
         self.nodes.push(Node {
-            path: path.clone(),
+            path,
             elements,
             equations,
             is_connector,
         });
         // resolve element types and expand children
-        let names: Vec<String> = self.nodes[id].elements.keys().cloned().collect();
-        for name in names {
-            self.expand_element(id, &name, depth, stack);
+        for k in 0..self.nodes[id].elements.len() {
+            self.expand_element(id, k, depth, stack);
         }
         Some(id)
     }
 
-    /// Resolves the type of element `name` of node `id` and instantiates composites.
-    fn expand_element(&mut self, id: usize, name: &str, depth: usize, stack: &mut Vec<ClassId>) {
-        let elem = Rc::clone(&self.nodes[id].elements[name]);
+    /// Resolves the type of the `k`-th element of node `id` and instantiates composites.
+    fn expand_element(&mut self, id: usize, k: usize, depth: usize, stack: &mut Vec<ClassId>) {
+        let elem = Rc::clone(&self.nodes[id].elements[k]);
+        let name = elem.name.as_str();
         let scope = Scope {
             node: id,
             lexical: elem.lexical,
@@ -317,20 +317,20 @@ impl<'t, 'l> Flattener<'t, 'l> {
             match self.eval_bool(cond, scope) {
                 Some(true) => {}
                 Some(false) => {
-                    Rc::make_mut(&mut self.nodes[id].elements[name]).kind = ElemKind::Removed;
+                    Rc::make_mut(&mut self.nodes[id].elements[k]).kind = ElemKind::Removed;
                     return;
                 }
                 None => return,
             }
         }
-        let child_path = if self.nodes[id].path.is_empty() {
-            name.to_string()
-        } else {
-            format!("{}.{name}", self.nodes[id].path)
-        };
         match &elem.kind {
             ElemKind::Composite { class, .. } => {
                 let class = *class;
+                let child_path = if self.nodes[id].path.is_empty() {
+                    name.to_string()
+                } else {
+                    format!("{}.{name}", self.nodes[id].path)
+                };
                 if stack.contains(&class) && stack.len() > MAX_DEPTH {
                     return;
                 }
@@ -347,7 +347,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
                 let outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
                 if let Some(child) = self.instantiate(class, child_path, outer, depth + 1, stack) {
-                    Rc::make_mut(&mut self.nodes[id].elements[name]).kind = ElemKind::Composite {
+                    Rc::make_mut(&mut self.nodes[id].elements[k]).kind = ElemKind::Composite {
                         class,
                         node: Some(child),
                     };
