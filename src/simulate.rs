@@ -267,8 +267,31 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
         output.display()
     );
     if let Some(p) = &req.plot {
-        let cols = plot_columns(&c.dae, &result, &req.vars, spec.as_ref())?;
-        hmcc_runtime::plot::plot(&result, &cols, p, &c.dae.name).map_err(CliError::Model)?;
+        let mut cols = plot_columns(&c.dae, &result, &req.vars, spec.as_ref())?;
+        // with a shift-quality annotation and no --vars, the filtered jerk joins speed and
+        // torque (the paper's Figure 19)
+        let jerk = match (&spec, req.vars.is_empty()) {
+            (Some(s), true) => hmcc_runtime::metrics::jerk_series(&result, s).ok(),
+            _ => None,
+        };
+        let plotted = match jerk {
+            Some(j) => {
+                let mut r = result.clone();
+                r.columns.push(hmcc_runtime::result::Column {
+                    name: "jerk (filtered)".to_string(),
+                    unit: Some("m/s3".to_string()),
+                    description: None,
+                    kind: ColumnKind::Variable,
+                });
+                for (row, x) in r.data.iter_mut().zip(j) {
+                    row.push(x);
+                }
+                cols.insert(2.min(cols.len()), r.columns.len() - 1);
+                std::borrow::Cow::Owned(r)
+            }
+            None => std::borrow::Cow::Borrowed(&result),
+        };
+        hmcc_runtime::plot::plot(&plotted, &cols, p, &c.dae.name).map_err(CliError::Model)?;
         eprintln!("  plot written to {}", p.display());
     }
     if let Some(spec) = spec {

@@ -312,25 +312,7 @@ pub fn shift_quality(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Shif
     if t.iter().any(|x| !x.is_finite()) || t.windows(2).any(|w| w[1] < w[0]) {
         return Err("shift quality: time must be finite and non-decreasing".to_string());
     }
-    let speed_col = result
-        .column(&spec.speed)
-        .ok_or_else(|| format!("shift quality: no column `{}`", spec.speed))?;
-    let unit = match spec.speed_unit {
-        Some(u) => u,
-        None => match result.columns[speed_col].unit.as_deref() {
-            None | Some("") => SpeedUnit::RadPerSec,
-            Some(u) => SpeedUnit::parse(u).ok_or_else(|| {
-                format!(
-                    "shift quality: unit `{u}` of `{}` is not a speed unit; set speedUnit",
-                    spec.speed
-                )
-            })?,
-        },
-    };
-    let w: Vec<f64> = column(result, &spec.speed)?
-        .into_iter()
-        .map(|x| x * unit.to_rad_per_sec())
-        .collect();
+    let w = speed_rad_per_sec(result, spec)?;
     let torque = column(result, &spec.torque)?;
 
     let (t0, t_end) = (t[0], t[t.len() - 1]);
@@ -458,6 +440,20 @@ fn left_limit(t: &[f64], y: &[f64], x: f64) -> f64 {
 /// Grid step: the median positive step of the result, but at most 1/(20·fc), so the cut-off
 /// stays well below the Nyquist frequency.
 fn max_abs_second_derivative(t: &[f64], y: &[f64], fc: f64, from: f64) -> Result<f64, String> {
+    let (grid, d2) = filtered_second_derivative(t, y, fc)?;
+    Ok(grid
+        .iter()
+        .zip(&d2)
+        .filter(|(g, _)| **g >= from)
+        .fold(0.0f64, |m, (_, d)| m.max(d.abs())))
+}
+
+/// d²y/dt² on the uniform grid described at [`max_abs_second_derivative`] (interior points).
+fn filtered_second_derivative(
+    t: &[f64],
+    y: &[f64],
+    fc: f64,
+) -> Result<(Vec<f64>, Vec<f64>), String> {
     let (t0, t_end) = (t[0], t[t.len() - 1]);
     let mut steps: Vec<f64> = t
         .windows(2)
@@ -488,14 +484,49 @@ fn max_abs_second_derivative(t: &[f64], y: &[f64], fc: f64, from: f64) -> Result
     let grid: Vec<f64> = (0..n).map(|i| t0 + i as f64 * dt).collect();
     let samples: Vec<f64> = grid.iter().map(|&x| interpolate(t, y, x)).collect();
     let smooth = filtfilt_butter2(&samples, fc * dt);
-    let mut best = 0.0f64;
-    for i in 1..n - 1 {
-        if grid[i] >= from {
-            let d2 = (smooth[i + 1] - 2.0 * smooth[i] + smooth[i - 1]) / (dt * dt);
-            best = best.max(d2.abs());
-        }
+    let d2 = (1..n - 1)
+        .map(|i| (smooth[i + 1] - 2.0 * smooth[i] + smooth[i - 1]) / (dt * dt))
+        .collect();
+    Ok((grid[1..n - 1].to_vec(), d2))
+}
+
+/// The speed column in rad/s (its unit from `speedUnit`, else the column's own unit).
+fn speed_rad_per_sec(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Vec<f64>, String> {
+    let speed_col = result
+        .column(&spec.speed)
+        .ok_or_else(|| format!("shift quality: no column `{}`", spec.speed))?;
+    let unit = match spec.speed_unit {
+        Some(u) => u,
+        None => match result.columns[speed_col].unit.as_deref() {
+            None | Some("") => SpeedUnit::RadPerSec,
+            Some(u) => SpeedUnit::parse(u).ok_or_else(|| {
+                format!(
+                    "shift quality: unit `{u}` of `{}` is not a speed unit; set speedUnit",
+                    spec.speed
+                )
+            })?,
+        },
+    };
+    Ok(column(result, &spec.speed)?
+        .into_iter()
+        .map(|x| x * unit.to_rad_per_sec())
+        .collect())
+}
+
+/// The jerk (r_q/i_r)·d²ω/dt² in m/s³ at each row time of `result`, from the filtered speed as
+/// the impact strength uses it (for plots such as the paper's Figure 19).
+pub fn jerk_series(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Vec<f64>, String> {
+    let w = speed_rad_per_sec(result, spec)?;
+    if result.time.len() < 5 {
+        return Err("shift quality: too few samples for the jerk".to_string());
     }
-    Ok(best)
+    let (grid, d2) = filtered_second_derivative(&result.time, &w, spec.filter_hz)?;
+    let k = spec.wheel_radius / spec.axle_ratio;
+    Ok(result
+        .time
+        .iter()
+        .map(|&t| k * interpolate(&grid, &d2, t))
+        .collect())
 }
 
 /// Zero-phase low-pass: a 2nd-order Butterworth section (bilinear transform with pre-warped
