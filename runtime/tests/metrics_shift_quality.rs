@@ -350,3 +350,23 @@ fn switch_time_can_come_from_a_parameter_column() {
     let spec = ShiftQualitySpec::from_annotation(&rec).unwrap();
     assert!(shift_quality(&r, &spec).is_err());
 }
+
+#[test]
+fn jerk_series_is_the_scaled_second_derivative_of_the_speed() {
+    // ω = A sin(2π f t), well below the filter: jerk = (r/i)·(−A (2πf)² sin(2π f t))
+    let (amp, f) = (2.0, 0.5);
+    let r = result(|t| amp * (2.0 * PI * f * t).sin(), |_| 100.0, None);
+    let s = spec();
+    let j = hmcc_runtime::metrics::jerk_series(&r, &s).unwrap();
+    let k = s.wheel_radius / s.axle_ratio;
+    for (i, &t) in r.time.iter().enumerate() {
+        if t > 1.0 && t < T_END - 1.0 {
+            let exact = -k * amp * (2.0 * PI * f).powi(2) * (2.0 * PI * f * t).sin();
+            assert!(
+                (j[i] - exact).abs() < 1e-3 * k * amp * (2.0 * PI * f).powi(2),
+                "t = {t}: {} vs {exact}",
+                j[i]
+            );
+        }
+    }
+}
