@@ -1,15 +1,16 @@
 //! `hmcc doe`: run an orthogonal-array study through the simulator, or analyse given results.
 //!
 //! Contract: `hmcc doe STUDY.toml` reads the study (hmcc-study), simulates every array row ×
-//! repeat in parallel, each run compiled afresh with the factor values and the study's fixed
-//! parameters applied as `--set` modifiers, measures the responses, analyses them (range
+//! repeat in parallel on one compilation of the model, with the factor values and the study's
+//! fixed parameters as run-time parameters (a run that sets a structural parameter is compiled
+//! afresh with them as `--set` modifiers), measures the responses, analyses them (range
 //! analysis, ANOVA, comprehensive optimum) and writes the report files (`report.md`,
 //! `runs.csv`, `analysis.csv`, `analysis.json`, `main_effects_*.svg`) to the output directory
 //! (default `<study name>_results/` in the current directory; a plot that cannot be drawn is a
 //! warning). `--confirm` simulates the comprehensive optimum and the baseline (the model's own
 //! values) and adds both to the report. `hmcc doe analyze DATA.csv --study STUDY.toml`
-//! analyses results measured elsewhere. A failed run does not stop the
-//! study: it is listed in the report and left out of the analysis.
+//! analyses results measured elsewhere. A failed run does not stop the study: it is listed in
+//! the report and left out of the analysis.
 
 use crate::compile::{read_input, Compiled, Session};
 use crate::error::CliError;
