@@ -69,3 +69,24 @@ fn when_does_not_fire_at_the_start_unless_through_initial() {
     let n = column(&csv, "n");
     assert_eq!(*n.last().unwrap(), 0.5);
 }
+
+#[test]
+fn a_non_finite_observed_variable_stops_the_run_and_writes_nothing() {
+    let dir = std::env::temp_dir().join(format!("hmcc-sem-{}-nan", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("nan.hmc");
+    let model = "model Nan\n  Real x(start = 0, fixed = true);\n  Real y;\nequation\n  der(x) = 1;\n  y = sqrt(0.5 - x);\nend Nan;\n";
+    std::fs::write(&file, model).unwrap();
+    let out = dir.join("nan.csv");
+    let o = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .arg("simulate")
+        .arg(&file)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("`y` is NaN"), "{err}");
+    assert!(!out.exists());
+}

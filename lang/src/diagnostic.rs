@@ -44,23 +44,43 @@ pub struct Diagnostic {
 impl Diagnostic {
     /// An error with a code and message.
     pub fn error(code: &'static str, message: impl Into<String>) -> Self {
-        Diagnostic { severity: Severity::Error, code, message: message.into(), labels: vec![], hints: vec![] }
+        Diagnostic {
+            severity: Severity::Error,
+            code,
+            message: message.into(),
+            labels: vec![],
+            hints: vec![],
+        }
     }
 
     /// A warning with a code and message.
     pub fn warning(code: &'static str, message: impl Into<String>) -> Self {
-        Diagnostic { severity: Severity::Warning, code, message: message.into(), labels: vec![], hints: vec![] }
+        Diagnostic {
+            severity: Severity::Warning,
+            code,
+            message: message.into(),
+            labels: vec![],
+            hints: vec![],
+        }
     }
 
     /// Adds the primary label.
     pub fn with_primary(mut self, loc: Loc, message: impl Into<String>) -> Self {
-        self.labels.push(Label { loc, message: message.into(), primary: true });
+        self.labels.push(Label {
+            loc,
+            message: message.into(),
+            primary: true,
+        });
         self
     }
 
     /// Adds a secondary label.
     pub fn with_secondary(mut self, loc: Loc, message: impl Into<String>) -> Self {
-        self.labels.push(Label { loc, message: message.into(), primary: false });
+        self.labels.push(Label {
+            loc,
+            message: message.into(),
+            primary: false,
+        });
         self
     }
 
@@ -90,7 +110,13 @@ fn render_one(sources: &SourceMap, d: &Diagnostic, out: &mut String) {
     let primary = d.labels.iter().find(|l| l.primary).or(d.labels.first());
     match primary {
         Some(l) => {
-            let _ = writeln!(out, "{}: {sev}[{}]: {}", sources.describe(l.loc), d.code, d.message);
+            let _ = writeln!(
+                out,
+                "{}: {sev}[{}]: {}",
+                sources.describe(l.loc),
+                d.code,
+                d.message
+            );
         }
         None => {
             let _ = writeln!(out, "{sev}[{}]: {}", d.code, d.message);
@@ -117,7 +143,14 @@ fn render_one(sources: &SourceMap, d: &Diagnostic, out: &mut String) {
         let width = span_chars.min(avail);
         let mark = if l.primary { '^' } else { '-' };
         let marks: String = std::iter::repeat_n(mark, width).collect();
-        let _ = writeln!(out, "{:gutter$} | {:pad$}{marks} {}", "", "", l.message, pad = col - 1);
+        let _ = writeln!(
+            out,
+            "{:gutter$} | {:pad$}{marks} {}",
+            "",
+            "",
+            l.message,
+            pad = col - 1
+        );
     }
     for h in &d.hints {
         let _ = writeln!(out, "  = help: {h}");

@@ -16,12 +16,18 @@ pub struct Span {
 impl Span {
     /// The span `start..end`.
     pub fn new(start: usize, end: usize) -> Self {
-        Span { start: start as u32, end: end as u32 }
+        Span {
+            start: start as u32,
+            end: end as u32,
+        }
     }
 
     /// The smallest span covering both.
     pub fn to(self, other: Span) -> Span {
-        Span { start: self.start.min(other.start), end: self.end.max(other.end) }
+        Span {
+            start: self.start.min(other.start),
+            end: self.end.max(other.end),
+        }
     }
 }
 
@@ -72,7 +78,11 @@ impl SourceMap {
                 line_starts.push(i as u32 + 1);
             }
         }
-        self.files.push(SourceFile { name: name.into(), text, line_starts });
+        self.files.push(SourceFile {
+            name: name.into(),
+            text,
+            line_starts,
+        });
         SourceId(self.files.len() as u32 - 1)
     }
 
@@ -93,7 +103,10 @@ impl SourceMap {
 
     /// All sources with their ids.
     pub fn iter(&self) -> impl Iterator<Item = (SourceId, &SourceFile)> {
-        self.files.iter().enumerate().map(|(i, f)| (SourceId(i as u32), f))
+        self.files
+            .iter()
+            .enumerate()
+            .map(|(i, f)| (SourceId(i as u32), f))
     }
 
     /// 1-based line and column (in characters) of a byte offset.
@@ -106,7 +119,11 @@ impl SourceMap {
         };
         let start = f.line_starts[line] as usize;
         let end = (offset as usize).max(start);
-        let col = f.text.get(start..end).map(|s| s.chars().count()).unwrap_or(end - start);
+        let col = f
+            .text
+            .get(start..end)
+            .map(|s| s.chars().count())
+            .unwrap_or(end - start);
         (line + 1, col + 1)
     }
 
@@ -119,6 +136,7 @@ impl SourceMap {
     /// The source text covered by a location.
     pub fn snippet(&self, loc: Loc) -> &str {
         let t = self.text(loc.source);
-        t.get(loc.span.start as usize..loc.span.end as usize).unwrap_or("")
+        t.get(loc.span.start as usize..loc.span.end as usize)
+            .unwrap_or("")
     }
 }

@@ -172,12 +172,36 @@ impl CompiledModel {
         cols
     }
 
+    /// A result row; a value that is not finite (an observed variable out of its domain, such
+    /// as `sqrt` of a negative number) stops the run with the variable's name.
+    fn checked_row(&self, ev: &Evaluator, t: f64) -> Result<Vec<f64>, SimError> {
+        let r = self.row(ev);
+        match r.iter().position(|x| !x.is_finite()) {
+            None => Ok(r),
+            Some(i) => {
+                let name = self
+                    .columns()
+                    .get(i)
+                    .map(|c| c.name.clone())
+                    .unwrap_or_default();
+                Err(SimError::new(
+                    SimErrorKind::DomainError,
+                    format!("`{name}` is {} at t = {t}: an expression left its domain (for example sqrt or log of a negative number)", r[i]),
+                )
+                .at(t))
+            }
+        }
+    }
+
     fn row(&self, ev: &Evaluator) -> Vec<f64> {
         let d = &self.dae;
         let mut r = Vec::with_capacity(d.variables.len() + d.aliases.len());
         r.extend(
             (0..d.variables.len())
-                .filter(|&v| d.variables[v].role != VarRole::Parameter && !d.variables[v].name.starts_with('$'))
+                .filter(|&v| {
+                    d.variables[v].role != VarRole::Parameter
+                        && !d.variables[v].name.starts_with('$')
+                })
                 .map(|v| ev.var(v)),
         );
         r.extend(
@@ -284,7 +308,7 @@ impl CompiledModel {
         };
         ev.run_main();
         out.time.push(t0);
-        out.data.push(self.row(&ev));
+        out.data.push(self.checked_row(&ev, t0)?);
         let mut stats = SimStats {
             init_seconds,
             ..Default::default()
@@ -425,7 +449,7 @@ impl CompiledModel {
                 ev.load(tg, &buf_y, &buf_yp);
                 ev.run_main();
                 out.time.push(tg);
-                out.data.push(self.row(ev));
+                out.data.push(self.checked_row(ev, tg)?);
                 k_grid += 1;
             }
             t = t_new;
@@ -507,10 +531,10 @@ impl CompiledModel {
             event_times.push(t);
             let ev = ida.problem_mut();
             out.time.push(t);
-            out.data.push(self.row(ev));
+            out.data.push(self.checked_row(ev, t)?);
             handle_event(ev, &mut ds, t, &crossed)?;
             out.time.push(t);
-            out.data.push(self.row(ev));
+            out.data.push(self.checked_row(ev, t)?);
             ev.run_indicators();
             let tol = ds.crossing_tolerances();
             ev.shift_crossed_roots(&crossed, &tol);
@@ -525,7 +549,7 @@ impl CompiledModel {
             let ev = ida.problem_mut();
             ev.run_main();
             out.time.push(t);
-            out.data.push(self.row(ev));
+            out.data.push(self.checked_row(ev, t)?);
         }
         let s = ida.stats();
         stats.steps += s.steps;
