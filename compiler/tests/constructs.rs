@@ -18,14 +18,11 @@ fn last_model(text: &str) -> Option<String> {
         l.strip_prefix("package ")
             .map(|r| r.split_whitespace().next().unwrap_or("").to_string())
     })?;
-    let model = text
-        .lines()
-        .rev()
-        .find_map(|l| {
-            l.trim()
-                .strip_prefix("model ")
-                .map(|r| r.split_whitespace().next().unwrap_or("").to_string())
-        })?;
+    let model = text.lines().rev().find_map(|l| {
+        l.trim()
+            .strip_prefix("model ")
+            .map(|r| r.split_whitespace().next().unwrap_or("").to_string())
+    })?;
     Some(format!("{pkg}.{model}"))
 }
 

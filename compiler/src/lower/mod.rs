@@ -511,10 +511,28 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     if ida_vars.is_empty() {
         // IDA needs at least one unknown: der($dummy) = 0, as Modelica tools do
         let id = dae.variables.len();
-        dae.variables.push(DaeVariable { name: crate::dae::DUMMY_STATE.into(), role: VarRole::State, ty: ScalarType::Real, start: 0.0, nominal: 1.0, unit: None });
-        dae.unknowns.push(Unknown { var: id, differential: true });
-        dae.residuals.push(Residual { expr: Expr::Der(Box::new(Expr::Var(id))), text: format!("der({}) = 0", crate::dae::DUMMY_STATE), loc: Loc::default() });
-        dae.initial_equations.push(Residual { expr: Expr::Var(id), text: format!("{} = 0", crate::dae::DUMMY_STATE), loc: Loc::default() });
+        dae.variables.push(DaeVariable {
+            name: crate::dae::DUMMY_STATE.into(),
+            role: VarRole::State,
+            ty: ScalarType::Real,
+            start: 0.0,
+            nominal: 1.0,
+            unit: None,
+        });
+        dae.unknowns.push(Unknown {
+            var: id,
+            differential: true,
+        });
+        dae.residuals.push(Residual {
+            expr: Expr::Der(Box::new(Expr::Var(id))),
+            text: format!("der({}) = 0", crate::dae::DUMMY_STATE),
+            loc: Loc::default(),
+        });
+        dae.initial_equations.push(Residual {
+            expr: Expr::Var(id),
+            text: format!("{} = 0", crate::dae::DUMMY_STATE),
+            loc: Loc::default(),
+        });
     }
     for &e in &ida_eqs {
         dae.residuals.push(Residual {
