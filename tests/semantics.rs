@@ -90,3 +90,41 @@ fn a_non_finite_observed_variable_stops_the_run_and_writes_nothing() {
     assert!(err.contains("`y` is NaN"), "{err}");
     assert!(!out.exists());
 }
+
+/// θ'' = −(g/L) sin θ by classical RK4 with a small step: an independent reference for the
+/// index-3 Cartesian pendulum (θ from the downward vertical, x = L sin θ, y = −L cos θ).
+fn pendulum_reference(theta0: f64, t_end: f64, g: f64, l: f64) -> (f64, f64) {
+    let f = |th: f64| -(g / l) * th.sin();
+    let (mut th, mut om) = (theta0, 0.0);
+    let n = 200_000;
+    let h = t_end / n as f64;
+    for _ in 0..n {
+        let (k1t, k1o) = (om, f(th));
+        let (k2t, k2o) = (om + 0.5 * h * k1o, f(th + 0.5 * h * k1t));
+        let (k3t, k3o) = (om + 0.5 * h * k2o, f(th + 0.5 * h * k2t));
+        let (k4t, k4o) = (om + h * k3o, f(th + h * k3t));
+        th += h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t);
+        om += h / 6.0 * (k1o + 2.0 * k2o + 2.0 * k3o + k4o);
+    }
+    (l * th.sin(), -l * th.cos())
+}
+
+#[test]
+fn cartesian_pendulum_index_three_matches_the_angle_formulation() {
+    let model = "model P\n  parameter Real L = 1;\n  parameter Real g = 9.81;\n  Real x(start = 0.6, fixed = true);\n  Real y(start = -0.8);\n  Real vx(start = 0, fixed = true);\n  Real vy;\n  Real lambda;\n  Real drift = x ^ 2 + y ^ 2 - L ^ 2;\nequation\n  der(x) = vx;\n  der(y) = vy;\n  der(vx) = -lambda * x;\n  der(vy) = -lambda * y - g;\n  x ^ 2 + y ^ 2 = L ^ 2;\n  annotation(experiment(StopTime = 3, Interval = 0.01, Tolerance = 1e-8));\nend P;\n";
+    let (csv, _) = run("pendulum", model);
+    let (x, y, drift) = (column(&csv, "x"), column(&csv, "y"), column(&csv, "drift"));
+    let (xr, yr) = pendulum_reference(0.6f64.asin(), 3.0, 9.81, 1.0);
+    let (xe, ye) = (*x.last().unwrap(), *y.last().unwrap());
+    assert!(
+        (xe - xr).abs() < 1e-5 && (ye - yr).abs() < 1e-5,
+        "({xe}, {ye}) vs ({xr}, {yr})"
+    );
+    // the position constraint stays at the solver's tolerance level and does not grow: the
+    // constraint itself is one of the equations after index reduction
+    let worst = drift.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+    assert!(worst < 1e-6, "constraint drift {worst}");
+    let half = drift.len() / 2;
+    let late = drift[half..].iter().fold(0.0f64, |m, d| m.max(d.abs()));
+    assert!(late <= 10.0 * worst.max(1e-12), "drift grows: {late} after {worst}");
+}
