@@ -125,6 +125,7 @@ fn cartesian_pendulum_index_three_matches_the_angle_formulation() {
     let worst = drift.iter().fold(0.0f64, |m, d| m.max(d.abs()));
     assert!(worst < 1e-6, "constraint drift {worst}");
     let half = drift.len() / 2;
+    let early = drift[..half].iter().fold(0.0f64, |m, d| m.max(d.abs()));
     let late = drift[half..].iter().fold(0.0f64, |m, d| m.max(d.abs()));
-    assert!(late <= 10.0 * worst.max(1e-12), "drift grows: {late} after {worst}");
+    assert!(late <= 10.0 * early.max(1e-10), "drift grows: {late} late, {early} early");
 }
