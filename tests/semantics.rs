@@ -127,5 +127,8 @@ fn cartesian_pendulum_index_three_matches_the_angle_formulation() {
     let half = drift.len() / 2;
     let early = drift[..half].iter().fold(0.0f64, |m, d| m.max(d.abs()));
     let late = drift[half..].iter().fold(0.0f64, |m, d| m.max(d.abs()));
-    assert!(late <= 10.0 * early.max(1e-10), "drift grows: {late} late, {early} early");
+    assert!(
+        late <= 10.0 * early.max(1e-10),
+        "drift grows: {late} late, {early} early"
+    );
 }
