@@ -1749,7 +1749,7 @@ impl Builder<'_> {
                     {
                         return Err(ParseError::new(
                             "E0101",
-                            format!("`not` after `{}` must be put in parentheses", bin_text(op)),
+                            format!("`not` after `{}` must be put in parentheses", op.text()),
                             span_of(&x),
                         ));
                     }
@@ -1761,8 +1761,8 @@ impl Builder<'_> {
                             "E0101",
                             format!(
                                 "a sign after `{}` must be put in parentheses: write `a {} ({}b)`",
-                                bin_text(op),
-                                bin_text(op),
+                                op.text(),
+                                op.text(),
                                 x.as_str()
                             ),
                             span_of(&x),
@@ -2005,24 +2005,6 @@ fn binary_prec(op: BinaryOp) -> u8 {
 
 fn is_relation(op: BinaryOp) -> bool {
     binary_prec(op) == 4
-}
-
-fn bin_text(op: BinaryOp) -> &'static str {
-    match op {
-        BinaryOp::Add => "+",
-        BinaryOp::Sub => "-",
-        BinaryOp::Mul => "*",
-        BinaryOp::Div => "/",
-        BinaryOp::Pow => "^",
-        BinaryOp::And => "and",
-        BinaryOp::Or => "or",
-        BinaryOp::Lt => "<",
-        BinaryOp::Le => "<=",
-        BinaryOp::Gt => ">",
-        BinaryOp::Ge => ">=",
-        BinaryOp::Eq => "==",
-        BinaryOp::Ne => "<>",
-    }
 }
 
 fn binary_op(rule: Rule, op: &str) -> BinaryOp {

@@ -375,21 +375,7 @@ pub fn expr(e: &Expr) -> String {
 
 /// Operator text as written in `.hmc`.
 pub fn binop(op: BinaryOp) -> &'static str {
-    match op {
-        BinaryOp::Add => "+",
-        BinaryOp::Sub => "-",
-        BinaryOp::Mul => "*",
-        BinaryOp::Div => "/",
-        BinaryOp::Pow => "^",
-        BinaryOp::And => "and",
-        BinaryOp::Or => "or",
-        BinaryOp::Lt => "<",
-        BinaryOp::Le => "<=",
-        BinaryOp::Gt => ">",
-        BinaryOp::Ge => ">=",
-        BinaryOp::Eq => "==",
-        BinaryOp::Ne => "<>",
-    }
+    op.text()
 }
 
 /// Checks spans against the text: every identifier's span holds its name, every name's span
