@@ -179,5 +179,63 @@ fn main() -> Result<(), String> {
         }
         ratios(&rows, 1);
     }
+    if std::env::var("HMCC_BENCH_MODELS").map_or(true, |v| !v.is_empty()) {
+        shipped_models(&stdlib)?;
+    }
+    Ok(())
+}
+
+/// Compile (parse to `CompiledModel`) and simulate time of each shipped model over its own
+/// experiment, median of 3 runs; the 25 s `hm1_switch` scenario is the one with a floor (0.5 s).
+fn shipped_models(stdlib: &Path) -> Result<(), String> {
+    println!("\nshipped models (median seconds of 3 runs, experiment annotation settings)");
+    println!(
+        "{:>18} {:>10} {:>10} {:>8} {:>8}",
+        "model", "compile", "simulate", "steps", "events"
+    );
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map_err(|e| e.to_string())?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "hmc"))
+        .collect();
+    files.sort();
+    for f in files {
+        let text = std::fs::read_to_string(&f).map_err(|e| e.to_string())?;
+        let (mut tc, mut ts) = (vec![], vec![]);
+        let mut stats = None;
+        for _ in 0..3 {
+            let t0 = Instant::now();
+            let input = CompileInput {
+                file_name: f.display().to_string(),
+                text: text.clone(),
+                model: None,
+                overrides: vec![],
+            };
+            let flat = flatten_file(&mut StdlibDir(stdlib.to_path_buf()), &input)
+                .map_err(|e| hmcc_lang::render(&e.sources, &e.diagnostics))?;
+            let (dae, _) = lower(&flat.flat).map_err(|d| hmcc_lang::render(&flat.sources, &d))?;
+            let model = CompiledModel::new(&dae).map_err(|e| e.message.clone())?;
+            tc.push(t0.elapsed().as_secs_f64());
+            let t1 = Instant::now();
+            let r = model
+                .simulate(&SimOptions::from_experiment(&dae))
+                .map_err(|e| e.message.clone())?;
+            ts.push(t1.elapsed().as_secs_f64());
+            stats = Some(r.stats);
+        }
+        let s = stats.unwrap_or_default();
+        let name = f
+            .file_stem()
+            .map(|x| x.to_string_lossy().to_string())
+            .unwrap_or_default();
+        println!(
+            "{name:>18} {:>10.4} {:>10.4} {:>8} {:>8}",
+            median(tc),
+            median(ts),
+            s.steps,
+            s.events
+        );
+    }
     Ok(())
 }
