@@ -14,10 +14,10 @@
 
 use crate::compile::{read_input, Compiled, Session};
 use crate::error::CliError;
-use crate::simulate::{metrics, options, run_compiled, RunSettings};
+use crate::simulate::{metrics, options, run_compiled, shift_quality_spec, RunSettings};
 use hmcc_compiler::dae::VarRole;
 use hmcc_compiler::flatten::Override;
-use hmcc_runtime::metrics::ShiftQuality;
+use hmcc_runtime::metrics::{jerk_series, ShiftQuality, ShiftQualitySpec};
 use hmcc_runtime::result::SimResult;
 use hmcc_runtime::simulate::CompiledModel;
 use hmcc_study::report::{
@@ -38,6 +38,8 @@ pub struct DoeRequest {
     pub study: PathBuf,
     /// `--confirm`: simulate the comprehensive optimum.
     pub confirm: bool,
+    /// `--plot`: with `--confirm`, Figure 19 (speed, torque, jerk before and after).
+    pub plot: Option<PathBuf>,
     /// `--out`: report directory.
     pub out: Option<PathBuf>,
     /// `--dry-run`: list the runs only.
@@ -49,6 +51,13 @@ pub struct DoeRequest {
 fn load_study(path: &Path) -> Result<Study, CliError> {
     read_input(path)?;
     Study::from_file(path).map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))
+}
+
+/// One simulated run: response values, trajectories, and the model's shift-quality spec.
+struct Measured {
+    values: Vec<(String, f64)>,
+    result: SimResult,
+    spec: Option<ShiftQualitySpec>,
 }
 
 /// Simulates one run of a study. The model is compiled once; a run whose parameters are all
@@ -73,6 +82,11 @@ impl ModelRunner<'_> {
 
     /// Compiles and simulates with `params`; returns each response's value.
     fn measure(&self, params: &[(String, f64)]) -> Result<Vec<(String, f64)>, String> {
+        self.measure_full(params).map(|m| m.values)
+    }
+
+    /// As [`ModelRunner::measure`], also returning the trajectories and the shift-quality spec.
+    fn measure_full(&self, params: &[(String, f64)]) -> Result<Measured, String> {
         let overrides: Vec<Override> = params
             .iter()
             .map(|(n, v)| Override {
@@ -87,7 +101,7 @@ impl ModelRunner<'_> {
                     .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
             })
         });
-        let (result, quality) = match reusable {
+        let (result, quality, spec) = match reusable {
             Some((c, model)) => {
                 let mut opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
                 opts.parameters = params.to_vec();
@@ -95,7 +109,7 @@ impl ModelRunner<'_> {
                     .simulate(&opts)
                     .map_err(|e| hmcc_lang::render(&c.flattened.sources, &[e.to_diagnostic()]))?;
                 let q = metrics(&c.dae, &r);
-                (r, q)
+                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
             }
             None => {
                 let c = self
@@ -105,10 +119,11 @@ impl ModelRunner<'_> {
                 let opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
                 let r = run_compiled(&c, &opts).map_err(|e| e.to_string())?;
                 let q = metrics(&c.dae, &r);
-                (r, q)
+                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
             }
         };
-        self.study
+        let values = self
+            .study
             .responses
             .iter()
             .map(|r| {
@@ -117,7 +132,12 @@ impl ModelRunner<'_> {
                     metric_value(&r.metric, &result, quality.as_ref())?,
                 ))
             })
-            .collect()
+            .collect::<Result<Vec<_>, String>>()?;
+        Ok(Measured {
+            values,
+            result,
+            spec,
+        })
     }
 }
 
@@ -263,7 +283,11 @@ fn write_reports(
 
 /// The confirmation run: the comprehensive optimum and the baseline (the model's own values),
 /// simulated and shown side by side with the array rows, as the paper's Table 7 does.
-fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String, CliError> {
+fn confirmation(
+    runner: &ModelRunner<'_>,
+    analysis: &Analysis,
+    plot: Option<&Path>,
+) -> Result<String, CliError> {
     let study = runner.study;
     let Some(opt) = &analysis.comprehensive else {
         return Err(CliError::Model(
@@ -289,8 +313,12 @@ fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String,
             .iter()
             .map(|(k, v)| (k.clone(), *v)),
     );
-    let values = runner
-        .measure(&params)
+    let Measured {
+        values,
+        result: opt_result,
+        spec,
+    } = runner
+        .measure_full(&params)
         .map_err(|e| CliError::Model(format!("--confirm run {code} failed:\n{e}")))?;
     // the baseline is the model as written: its own parameter values for every factor
     let base_params: Vec<(String, f64)> = study
@@ -299,9 +327,20 @@ fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String,
         .iter()
         .map(|(k, v)| (k.clone(), *v))
         .collect();
-    let baseline = runner
-        .measure(&base_params)
+    let Measured {
+        values: baseline,
+        result: base_result,
+        ..
+    } = runner
+        .measure_full(&base_params)
         .map_err(|e| CliError::Model(format!("--confirm baseline run failed:\n{e}")))?;
+    if let Some(path) = plot {
+        let spec = spec.ok_or_else(|| {
+            CliError::Model("--plot: the model declares no shiftQuality annotation".to_string())
+        })?;
+        figure19(&base_result, &opt_result, &spec, &code, path)?;
+        eprintln!("  plot written to {}", path.display());
+    }
     let mut s = format!("## Confirmation run at the comprehensive optimum {code}\n\n");
     s.push_str("The baseline is the model with its own parameter values (no factor changed).\n\n");
     s.push_str(
@@ -336,6 +375,70 @@ fn confirmation(runner: &ModelRunner<'_>, analysis: &Analysis) -> Result<String,
     }
     s.push('\n');
     Ok(s)
+}
+
+/// Output speed, torque and filtered jerk of the baseline and of the optimum on one time grid,
+/// one panel each (the paper's Figure 19).
+fn figure19(
+    base: &SimResult,
+    opt: &SimResult,
+    spec: &ShiftQualitySpec,
+    code: &str,
+    path: &Path,
+) -> Result<(), CliError> {
+    use hmcc_runtime::result::{Column, ColumnKind};
+    let err = |e: String| CliError::Model(format!("--plot: {e}"));
+    let series = |r: &SimResult| -> Result<[Vec<f64>; 3], String> {
+        let col = |n: &str| r.series(n).ok_or_else(|| format!("no column `{n}`"));
+        Ok([col(&spec.speed)?, col(&spec.torque)?, jerk_series(r, spec)?])
+    };
+    let (b, o) = (series(base).map_err(err)?, series(opt).map_err(err)?);
+    // the baseline's output times; the optimum is interpolated onto them
+    let at = |t: &[f64], y: &[f64], x: f64| -> f64 {
+        let i = t.partition_point(|&s| s < x).min(t.len() - 1);
+        if i == 0 || t[i] == x {
+            return y[i];
+        }
+        let w = (x - t[i - 1]) / (t[i] - t[i - 1]);
+        y[i - 1] + w * (y[i] - y[i - 1])
+    };
+    let names = [
+        (format!("baseline: {}", spec.speed), None),
+        (format!("{code}: {}", spec.speed), None),
+        (format!("baseline: {}", spec.torque), Some("N.m")),
+        (format!("{code}: {}", spec.torque), Some("N.m")),
+        ("baseline: jerk (filtered)".to_string(), Some("m/s3")),
+        (format!("{code}: jerk (filtered)"), Some("m/s3")),
+    ];
+    let columns = names
+        .iter()
+        .map(|(n, u)| Column {
+            name: n.clone(),
+            unit: u.map(str::to_string),
+            description: None,
+            kind: ColumnKind::Variable,
+        })
+        .collect();
+    let data = base
+        .time
+        .iter()
+        .enumerate()
+        .map(|(i, &t)| {
+            (0..3)
+                .flat_map(|k| [b[k][i], at(&opt.time, &o[k], t)])
+                .collect()
+        })
+        .collect();
+    let fig = SimResult {
+        model: base.model.clone(),
+        columns,
+        time: base.time.clone(),
+        data,
+        ..SimResult::default()
+    };
+    let cols: Vec<usize> = (0..6).collect();
+    let title = format!("{}: baseline and optimum {code}", base.model);
+    hmcc_runtime::plot::plot(&fig, &cols, path, &title).map_err(CliError::Model)
 }
 
 /// `hmcc doe STUDY.toml`.
@@ -405,7 +508,7 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
     }
     let analysis = analyze_results(&study, &results);
     let extra = if req.confirm {
-        confirmation(&runner, &analysis)?
+        confirmation(&runner, &analysis, req.plot.as_deref())?
     } else {
         String::new()
     };

@@ -144,6 +144,10 @@ struct DoeArgs {
     /// Directory for the report files (default: <study>_results next to the study file).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// With `--confirm`: plot output speed, torque and jerk of the baseline and the optimum
+    /// (the paper's Figure 19) to an `.svg` or `.png` file.
+    #[arg(long, value_name = "FILE", requires = "confirm")]
+    plot: Option<PathBuf>,
     /// Print the planned runs and stop.
     #[arg(long)]
     dry_run: bool,
@@ -232,6 +236,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
                     &doe::DoeRequest {
                         study,
                         confirm: a.confirm,
+                        plot: a.plot,
                         out: a.out,
                         dry_run: a.dry_run,
                         jobs: a.jobs,

@@ -132,3 +132,31 @@ fn cartesian_pendulum_index_three_matches_the_angle_formulation() {
         "drift grows: {late} late, {early} early"
     );
 }
+
+#[test]
+fn doe_confirm_plots_baseline_and_optimum() {
+    let dir = std::env::temp_dir().join(format!("hmcc-sem-{}-fig", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // a speed dip of depth a and a torque peak of height b, one second after the switch at 2 s
+    let model = "model Dip\n  parameter Real a = 1;\n  parameter Real b = 10;\n  Real w = 10 - a * exp(-((time - 3) / 0.2) ^ 2);\n  Real tau = 100 + b * exp(-((time - 3) / 0.2) ^ 2);\n  annotation(experiment(StopTime = 5, Interval = 0.001),\n    __hmc(shiftQuality(speed = \"w\", torque = \"tau\", switchTime = 2, wheelRadius = 1, axleRatio = 1)));\nend Dip;\n";
+    std::fs::write(dir.join("dip.hmc"), model).unwrap();
+    let study = "model = \"dip.hmc\"\narray = \"L4\"\n[[factor]]\nname = \"A\"\nparameter = \"a\"\nlevels = [0.5, 1.0]\n[[factor]]\nname = \"B\"\nparameter = \"b\"\nlevels = [10.0, 20.0]\n[[response]]\nname = \"delta\"\nmetric = \"velocity_drop\"\ngoal = \"smaller\"\n[[response]]\nname = \"gamma\"\nmetric = \"dynamic_load_coefficient\"\ngoal = \"smaller\"\n";
+    std::fs::write(dir.join("dip.toml"), study).unwrap();
+    let fig = dir.join("fig19.svg");
+    let o = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .args(["doe", "--confirm", "--plot"])
+        .arg(&fig)
+        .arg(dir.join("dip.toml"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = String::from_utf8_lossy(&o.stdout);
+    // the optimum is the smaller dip and peak: a = 0.5 (δ = 0.05), b = 10 (γ = 1.1); the
+    // baseline is the model as written (a = 1, b = 10: δ = 0.1)
+    assert!(
+        report.contains("| delta | 0.100000 | 0.050000 | -50.0 % |"),
+        "{report}"
+    );
+    let svg = std::fs::read_to_string(&fig).unwrap();
+    assert!(svg.contains("baseline: w") && svg.contains("jerk (filtered)"));
+}
