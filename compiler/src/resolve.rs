@@ -212,7 +212,7 @@ impl<'l> ClassTable<'l> {
         let extends = self.classes[id].extends.clone();
         let mut out = vec![];
         for x in extends {
-            let r = self.lookup_name(self.classes[id].parent, &x.base, Some(id), true);
+            let r = self.lookup_name(&x.base, Some(id), true);
             out.push((x, r));
         }
         out
@@ -243,7 +243,6 @@ impl<'l> ClassTable<'l> {
     /// `from` is the class whose own body contains the reference (for imports and members).
     pub fn lookup_name(
         &mut self,
-        scope: Option<ClassId>,
         name: &ast::Name,
         from: Option<ClassId>,
         skip_from_members: bool,
@@ -252,7 +251,7 @@ impl<'l> ClassTable<'l> {
         if let Some(id) = self.lookup_cache.get(&key) {
             return Ok(*id);
         }
-        let r = self.lookup_uncached(scope, name, from, skip_from_members);
+        let r = self.lookup_uncached(name, from, skip_from_members);
         if let Ok(id) = r {
             self.lookup_cache.insert(key, id);
         }
@@ -261,7 +260,6 @@ impl<'l> ClassTable<'l> {
 
     fn lookup_uncached(
         &mut self,
-        scope: Option<ClassId>,
         name: &ast::Name,
         from: Option<ClassId>,
         skip_from_members: bool,
@@ -289,7 +287,6 @@ impl<'l> ClassTable<'l> {
             first_scope = false;
             cur = self.classes[c].parent;
         }
-        let _ = scope;
         if found.is_none() {
             found = self.top_level(first);
         }

@@ -233,10 +233,9 @@ impl Flattener<'_, '_> {
                     .collect(),
                 span: r.span,
             };
-            let parent = self.table.get(scope.lexical).parent;
             let c = self
                 .table
-                .lookup_name(parent, &n, Some(scope.lexical), false)
+                .lookup_name(&n, Some(scope.lexical), false)
                 .ok()?;
             let decl = self.class_constant(c, &r.parts.last()?.ident.name)?;
             (c, decl)
@@ -264,8 +263,7 @@ impl Flattener<'_, '_> {
             }
             for e in elements {
                 if let ast::ElementKind::Extends(x) = &e.kind {
-                    let parent = self.table.get(class).parent;
-                    if let Ok(b) = self.table.lookup_name(parent, &x.base, Some(class), true) {
+                    if let Ok(b) = self.table.lookup_name(&x.base, Some(class), true) {
                         if b != class {
                             if let Some(c) = self.class_constant(b, name) {
                                 return Some(c);

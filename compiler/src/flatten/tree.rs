@@ -7,7 +7,7 @@ use crate::flat::{
     ScalarType, StateSelect, VarKind,
 };
 use crate::resolve::{closest, codes, name_text, ClassId, ClassTable};
-use hmcc_lang::ast::{self, ClassBody, ClassKind, ElementKind, Visibility};
+use hmcc_lang::ast::{self, ClassBody, ClassKind, ElementKind};
 use hmcc_lang::{Diagnostic, Loc, SourceId};
 use indexmap::IndexMap;
 use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet, FxHasher};
@@ -400,9 +400,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 for el in elems {
                     match &el.kind {
                         ElementKind::Extends(x) => {
-                            let base =
-                                self.table
-                                    .lookup_name(entry.parent, &x.base, Some(class), true);
+                            let base = self.table.lookup_name(&x.base, Some(class), true);
                             match base {
                                 Ok(b) => {
                                     let m = x
@@ -419,9 +417,6 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                         })
                                         .unwrap_or_default();
                                     let m = m.merged(ext_mod);
-                                    if let ClassBody::Short { .. } = &self.table.get(b).def.body {
-                                        // extends of a short class (e.g. a type): not meaningful for models
-                                    }
                                     self.collect(b, &m, elements, equations, stack);
                                 }
                                 Err(d) => self.error(d),
@@ -446,10 +441,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                 Some(o) => decl_mod.merged(o),
                                 None => decl_mod,
                             };
-                            let Some((kind, var, caus)) = self.element_type(c, class, loc) else {
+                            let Some((kind, var, caus)) = self.element_type(c, class) else {
                                 continue;
                             };
-                            let _ = el.visibility == Visibility::Protected;
                             elements.insert(
                                 c.name.name.clone(),
                                 Rc::new(Elem {
@@ -477,18 +471,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         });
                     }
                 }
-                // modifiers of the extends clause naming nothing inherited
-                for (k, v) in &ext_mod.subs {
-                    if !elements.contains_key(k) && stack.len() == 1 {
-                        let _ = v;
-                    }
-                }
             }
             ClassBody::Short { base, .. } => {
-                if let Ok(b) = self
-                    .table
-                    .lookup_name(entry.parent, base, Some(class), true)
-                {
+                if let Ok(b) = self.table.lookup_name(base, Some(class), true) {
                     self.collect(b, ext_mod, elements, equations, stack);
                 }
             }
@@ -501,7 +486,6 @@ impl<'t, 'l> Flattener<'t, 'l> {
         &mut self,
         c: &ast::Component,
         lexical: ClassId,
-        loc: Loc,
     ) -> Option<(ElemKind, Option<ast::Variability>, Option<ast::Causality>)> {
         if let Some(b) = builtin_base(&c.type_name) {
             return Some((
@@ -513,18 +497,13 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 None,
             ));
         }
-        let parent = self.table.get(lexical).parent;
-        let mut class = match self
-            .table
-            .lookup_name(parent, &c.type_name, Some(lexical), false)
-        {
+        let mut class = match self.table.lookup_name(&c.type_name, Some(lexical), false) {
             Ok(x) => x,
             Err(d) => {
                 self.error(d);
                 return None;
             }
         };
-        let _ = loc;
         // follow short class definitions down to a built-in type or a full class
         let mut mods = Modifier::default();
         let mut var = None;
@@ -563,10 +542,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             caus,
                         ));
                     }
-                    match self
-                        .table
-                        .lookup_name(entry.parent, base, Some(class), true)
-                    {
+                    match self.table.lookup_name(base, Some(class), true) {
                         Ok(b) => class = b,
                         Err(d) => {
                             self.error(d);

@@ -278,7 +278,6 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         eqs: &mut eqs,
         w_to_s: &mut w_to_s,
         s_to_w: &mut s_to_w,
-        text_tables: &flat.tables,
     };
     let n_eqs_before = s.n_eqs();
     let matching = structure::pantelides(&mut s, &mut hooks, structure::DEFAULT_MAX_ITERS);
@@ -808,7 +807,6 @@ struct Hooks<'a> {
     eqs: &'a mut Vec<WEq>,
     w_to_s: &'a mut HashMap<usize, usize>,
     s_to_w: &'a mut Vec<usize>,
-    text_tables: &'a [crate::expr::Table],
 }
 
 impl StructuralHooks for Hooks<'_> {
@@ -832,7 +830,6 @@ impl StructuralHooks for Hooks<'_> {
             Some((l, r)) => format!("der({l}) = der({r})"),
             None => format!("der({})", e.text),
         };
-        let _ = self.text_tables;
         let mut inc: Vec<usize> = d
             .vars()
             .into_iter()
