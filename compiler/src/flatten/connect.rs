@@ -51,19 +51,9 @@ impl UnionFind {
 }
 
 impl Flattener<'_, '_> {
-    fn leaves(&self, node: Option<usize>, scalar: Option<&str>, out: &mut Vec<Leaf>, prefix: &str) {
-        if let Some(flat) = scalar {
-            if let Some(id) = self.model.var_id(flat) {
-                out.push(Leaf {
-                    rel: prefix.to_string(),
-                    var: id,
-                    flow: self.model.var(id).flow,
-                });
-            }
-            return;
-        }
-        let Some(n) = node else { return };
-        for (name, e) in &self.nodes[n].elements {
+    /// Appends the scalar leaves of the connector instance `n`, named relative to it below `prefix`.
+    fn leaves(&self, n: usize, out: &mut Vec<Leaf>, prefix: &str) {
+        for (k, e) in self.nodes[n].elements.iter().enumerate() {
             if matches!(
                 e.variability,
                 Some(ast::Variability::Parameter | ast::Variability::Constant)
@@ -71,23 +61,26 @@ impl Flattener<'_, '_> {
                 continue;
             }
             let rel = if prefix.is_empty() {
-                name.clone()
+                e.name.clone()
             } else {
-                format!("{prefix}.{name}")
+                format!("{prefix}.{}", e.name)
             };
             match &e.kind {
-                ElemKind::Scalar { .. } => {
-                    let path = &self.nodes[n].path;
-                    let flat = if path.is_empty() {
-                        name.clone()
-                    } else {
-                        format!("{path}.{name}")
-                    };
-                    self.leaves(None, Some(&flat), out, &rel);
-                }
-                ElemKind::Composite { node: Some(c), .. } => self.leaves(Some(*c), None, out, &rel),
+                ElemKind::Scalar { .. } => self.scalar_leaf(n, k, out, rel),
+                ElemKind::Composite { node: Some(c), .. } => self.leaves(*c, out, &rel),
                 _ => {}
             }
+        }
+    }
+
+    /// Appends the leaf of the scalar element `elem` of node `node`, if it is a declared variable.
+    fn scalar_leaf(&self, node: usize, elem: usize, out: &mut Vec<Leaf>, rel: String) {
+        if let Some(id) = self.scalar_var(node, elem) {
+            out.push(Leaf {
+                rel,
+                var: id,
+                flow: self.model.var(id).flow,
+            });
         }
     }
 
@@ -112,12 +105,12 @@ impl Flattener<'_, '_> {
                     ));
                 }
                 let mut out = vec![];
-                self.leaves(Some(node), None, &mut out, "");
+                self.leaves(node, &mut out, "");
                 Ok(Some((out, outside)))
             }
-            Ok(Resolved::Scalar { flat, .. }) => {
+            Ok(Resolved::Scalar { node, elem }) => {
                 let mut out = vec![];
-                self.leaves(None, Some(&flat), &mut out, "");
+                self.scalar_leaf(node, elem, &mut out, String::new());
                 Ok(Some((out, outside)))
             }
             Ok(_) => Err(Diagnostic::error(

@@ -66,12 +66,8 @@ pub(super) enum EvalError {
 
 /// What a component reference denotes.
 pub(super) enum Resolved {
-    /// A scalar element (maybe an array): its flat name and the element's node/name.
-    Scalar {
-        node: usize,
-        elem: String,
-        flat: String,
-    },
+    /// A scalar element (maybe an array): the node and the element's position in it.
+    Scalar { node: usize, elem: usize },
     /// An instance of a class.
     Composite { node: usize },
     /// A removed conditional component.
@@ -85,6 +81,22 @@ pub(super) enum Resolved {
 impl Flattener<'_, '_> {
     pub fn loc_in(&self, scope: Scope, span: hmcc_lang::Span) -> Loc {
         Loc::new(self.source_of(scope.lexical), span)
+    }
+
+    /// The flat variable of the scalar (dimensionless) element `elem` of node `node`.
+    pub fn scalar_var(&self, node: usize, elem: usize) -> Option<usize> {
+        self.nodes[node].scalar_vars[elem]
+    }
+
+    /// The dotted flat name of the element at position `elem` of node `node`.
+    pub fn flat_name(&self, node: usize, elem: usize) -> String {
+        let path = &self.nodes[node].path;
+        let name = &self.nodes[node].elements.at(elem).name;
+        if path.is_empty() {
+            name.clone()
+        } else {
+            format!("{path}.{name}")
+        }
     }
 
     /// Resolves a component reference written in `scope`. Subscripts other than the last part's
@@ -104,12 +116,16 @@ impl Flattener<'_, '_> {
                 return Ok(Resolved::Time);
             }
         }
-        if scope.node != usize::MAX && self.nodes[scope.node].elements.contains_key(first) {
+        if scope.node != usize::MAX && self.nodes[scope.node].elements.position(first).is_some() {
             let mut node = scope.node;
             for (i, part) in r.parts.iter().enumerate() {
-                let Some(elem) = self.nodes[node].elements.get(&part.ident.name) else {
+                let Some(k) = self.nodes[node].elements.position(&part.ident.name) else {
                     let owner = self.nodes[node].path.clone();
-                    let names: Vec<String> = self.nodes[node].elements.keys().cloned().collect();
+                    let names: Vec<String> = self.nodes[node]
+                        .elements
+                        .names()
+                        .map(str::to_string)
+                        .collect();
                     let mut d = Diagnostic::error(
                         codes::UNKNOWN_VARIABLE,
                         format!("`{owner}` has no element `{}`", part.ident.name),
@@ -121,7 +137,7 @@ impl Flattener<'_, '_> {
                     return Err(EvalError::Error(d));
                 };
                 let last = i + 1 == r.parts.len();
-                match &elem.kind {
+                match &self.nodes[node].elements.at(k).kind {
                     ElemKind::Removed => return Ok(Resolved::Removed),
                     ElemKind::Scalar { .. } => {
                         if !last {
@@ -139,17 +155,7 @@ impl Flattener<'_, '_> {
                             );
                             return Err(EvalError::Error(d));
                         }
-                        let path = &self.nodes[node].path;
-                        let flat = if path.is_empty() {
-                            part.ident.name.clone()
-                        } else {
-                            format!("{path}.{}", part.ident.name)
-                        };
-                        return Ok(Resolved::Scalar {
-                            node,
-                            elem: part.ident.name.clone(),
-                            flat,
-                        });
+                        return Ok(Resolved::Scalar { node, elem: k });
                     }
                     ElemKind::Composite {
                         node: Some(child), ..
@@ -178,7 +184,11 @@ impl Flattener<'_, '_> {
             return Ok(Resolved::Value(v));
         }
         let mut names: Vec<String> = if scope.node != usize::MAX {
-            self.nodes[scope.node].elements.keys().cloned().collect()
+            self.nodes[scope.node]
+                .elements
+                .names()
+                .map(str::to_string)
+                .collect()
         } else {
             vec![]
         };
@@ -550,11 +560,12 @@ impl Flattener<'_, '_> {
             Resolved::Removed | Resolved::Composite { .. } => {
                 Err(EvalError::NotConstant(r.parts[0].ident.name.clone()))
             }
-            Resolved::Scalar { node, elem, flat } => {
+            Resolved::Scalar { node, elem } => {
+                let flat = self.flat_name(node, elem);
                 if let Some(v) = self.param_values.get(&flat) {
                     return Ok(v.clone());
                 }
-                let el = std::rc::Rc::clone(&self.nodes[node].elements[&elem]);
+                let el = std::rc::Rc::clone(self.nodes[node].elements.at(elem));
                 if !matches!(
                     el.variability,
                     Some(ast::Variability::Parameter | ast::Variability::Constant)
@@ -597,7 +608,7 @@ impl Flattener<'_, '_> {
                     .with_primary(el.loc, "declared without a binding")
                     .with_hint(format!(
                         "give it a value, e.g. `{}(... = value)` or `--set {flat}=VALUE`",
-                        elem
+                        el.name
                     ));
                     return Err(EvalError::Error(d));
                 };

@@ -31,9 +31,11 @@ impl Flattener<'_, '_> {
         }
     }
 
+    /// The variable that `r`, resolved to the scalar element `elem` of node `node`, denotes
+    /// (an array element when `r` has subscripts).
     fn flat_var(
         &mut self,
-        flat: &str,
+        (node, elem): (usize, usize),
         r: &ast::ComponentRef,
         scope: Scope,
         iters: &Iters,
@@ -43,8 +45,14 @@ impl Flattener<'_, '_> {
             .last()
             .map(|p| p.subscripts.clone())
             .unwrap_or_default();
+        if subs.is_empty() {
+            if let Some(id) = self.scalar_var(node, elem) {
+                return Ok(Expr::Var(id));
+            }
+        }
+        let flat = self.flat_name(node, elem);
         let name = if subs.is_empty() {
-            flat.to_string()
+            flat.clone()
         } else {
             let mut idx = vec![];
             for s in &subs {
@@ -131,7 +139,9 @@ impl Flattener<'_, '_> {
                     )
                     .with_primary(self.loc_in(scope, r.span), "expected a scalar variable"))
                 }
-                Ok(Resolved::Scalar { flat, .. }) => self.flat_var(&flat, r, scope, iters)?,
+                Ok(Resolved::Scalar { node, elem }) => {
+                    self.flat_var((node, elem), r, scope, iters)?
+                }
                 Err(EvalError::Error(d)) => return Err(d),
                 Err(EvalError::NotConstant(v)) => {
                     return Err(Diagnostic::error(
@@ -347,7 +357,7 @@ impl Flattener<'_, '_> {
     ) -> Result<(String, Vec<Vec<f64>>), Diagnostic> {
         let name = match &a.kind {
             ExprKind::Ref(r) => match self.resolve_ref(r, scope, iters) {
-                Ok(Resolved::Scalar { flat, .. }) => flat,
+                Ok(Resolved::Scalar { node, elem }) => self.flat_name(node, elem),
                 _ => ref_text(r),
             },
             _ => "table".to_string(),

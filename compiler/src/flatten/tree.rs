@@ -96,9 +96,59 @@ pub(super) struct PendingEq {
     pub initial: bool,
 }
 
-/// The elements of an instance. Elements and their modifiers are shared with the class's
-/// collected template and copied only when an instance changes them.
-pub(super) type Elements = FxIndexMap<String, Rc<Elem>>;
+/// The elements of an instance in declaration order. Elements and their modifiers are shared
+/// with the class's collected template and copied only when an instance changes them; the
+/// index by name is shared by every instance of the class.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Elements {
+    /// Position of each element by name.
+    index: Rc<HashMap<String, usize>>,
+    /// The elements.
+    list: Vec<Rc<Elem>>,
+}
+
+impl Elements {
+    /// Adds `elem`, or replaces the element of the same name in its place.
+    fn insert(&mut self, elem: Rc<Elem>) {
+        match self.index.get(&elem.name) {
+            Some(&k) => self.list[k] = elem,
+            None => {
+                Rc::make_mut(&mut self.index).insert(elem.name.clone(), self.list.len());
+                self.list.push(elem);
+            }
+        }
+    }
+
+    /// Position of the element called `name`.
+    pub fn position(&self, name: &str) -> Option<usize> {
+        self.index.get(name).copied()
+    }
+
+    /// The element at position `k`.
+    pub fn at(&self, k: usize) -> &Rc<Elem> {
+        &self.list[k]
+    }
+
+    /// The element at position `k`, to change it.
+    fn at_mut(&mut self, k: usize) -> &mut Rc<Elem> {
+        &mut self.list[k]
+    }
+
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        self.list.len()
+    }
+
+    /// The elements in declaration order.
+    pub fn iter(&self) -> std::slice::Iter<'_, Rc<Elem>> {
+        self.list.iter()
+    }
+
+    /// The element names in declaration order.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.list.iter().map(|e| e.name.as_str())
+    }
+}
 
 /// An insertion-ordered map with the Fx hash (keys are short internal names).
 pub(super) type FxIndexMap<K, V> = IndexMap<K, V, BuildHasherDefault<FxHasher>>;
@@ -110,6 +160,9 @@ pub(super) struct Node {
     pub elements: Elements,
     pub equations: Rc<Vec<PendingEq>>,
     pub is_connector: bool,
+    /// The flat variable of each scalar element without dimensions, by element position
+    /// (set when the variables are declared).
+    pub scalar_vars: Vec<Option<usize>>,
 }
 
 /// The flattener's state.
@@ -249,9 +302,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
         let id = self.nodes.len();
         // apply the outer modifier
         for (name, sub) in &m.subs {
-            match elements.get_mut(name) {
-                Some(e) => {
-                    let e = Rc::make_mut(e);
+            match elements.position(name) {
+                Some(k) => {
+                    let e = Rc::make_mut(elements.at_mut(k));
                     let inner = Rc::unwrap_or_clone(std::mem::take(&mut e.modifier));
                     e.modifier = Rc::new(inner.merged(sub));
                 }
@@ -267,14 +320,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         format!("`{cname}` has no element `{name}` to modify"),
                     )
                     .with_primary(loc, "unknown modifier");
-                    if let Some(s) = closest(name, elements.keys().map(String::as_str)) {
+                    if let Some(s) = closest(name, elements.names()) {
                         d = d.with_hint(format!("did you mean `{s}`?"));
                     }
                     self.error(d);
                 }
             }
         }
-        for e in elements.values_mut() {
+        for e in elements.list.iter_mut() {
             let scalar_unfixed = match &e.kind {
                 ElemKind::Scalar { type_mods, .. } => Self::unfixed(type_mods),
                 _ => false,
@@ -294,6 +347,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
         }
         self.nodes.push(Node {
             path,
+            scalar_vars: vec![None; elements.len()],
             elements,
             equations,
             is_connector,
@@ -307,7 +361,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
 
     /// Resolves the type of the `k`-th element of node `id` and instantiates composites.
     fn expand_element(&mut self, id: usize, k: usize, depth: usize, stack: &mut Vec<ClassId>) {
-        let elem = Rc::clone(&self.nodes[id].elements[k]);
+        let elem = Rc::clone(self.nodes[id].elements.at(k));
         let name = elem.name.as_str();
         let scope = Scope {
             node: id,
@@ -317,7 +371,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             match self.eval_bool(cond, scope) {
                 Some(true) => {}
                 Some(false) => {
-                    Rc::make_mut(&mut self.nodes[id].elements[k]).kind = ElemKind::Removed;
+                    Rc::make_mut(self.nodes[id].elements.at_mut(k)).kind = ElemKind::Removed;
                     return;
                 }
                 None => return,
@@ -347,7 +401,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
                 let outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
                 if let Some(child) = self.instantiate(class, child_path, outer, depth + 1, stack) {
-                    Rc::make_mut(&mut self.nodes[id].elements[k]).kind = ElemKind::Composite {
+                    Rc::make_mut(self.nodes[id].elements.at_mut(k)).kind = ElemKind::Composite {
                         class,
                         node: Some(child),
                     };
@@ -444,20 +498,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             let Some((kind, var, caus)) = self.element_type(c, class) else {
                                 continue;
                             };
-                            elements.insert(
-                                c.name.name.clone(),
-                                Rc::new(Elem {
-                                    name: c.name.name.clone(),
-                                    decl: Rc::new((**c).clone()),
-                                    lexical: class,
-                                    modifier: Rc::new(modifier),
-                                    kind,
-                                    variability: c.prefixes.variability.or(var),
-                                    causality: c.prefixes.causality.or(caus),
-                                    flow: c.prefixes.flow,
-                                    loc,
-                                }),
-                            );
+                            elements.insert(Rc::new(Elem {
+                                name: c.name.name.clone(),
+                                decl: Rc::new((**c).clone()),
+                                lexical: class,
+                                modifier: Rc::new(modifier),
+                                kind,
+                                variability: c.prefixes.variability.or(var),
+                                causality: c.prefixes.causality.or(caus),
+                                flow: c.prefixes.flow,
+                                loc,
+                            }));
                         }
                         ElementKind::Class(_) | ElementKind::Import(_) => {}
                     }
@@ -625,20 +676,28 @@ impl<'t, 'l> Flattener<'t, 'l> {
 
     fn declare_node(&mut self, id: usize) {
         for k in 0..self.nodes[id].elements.len() {
-            let elem = Rc::clone(&self.nodes[id].elements[k]);
+            let elem = Rc::clone(self.nodes[id].elements.at(k));
             match &elem.kind {
                 ElemKind::Composite {
                     node: Some(child), ..
                 } => self.declare_node(*child),
                 ElemKind::Scalar { base, type_mods } => {
-                    self.declare_scalar(id, &elem, *base, type_mods)
+                    self.declare_scalar(id, k, &elem, *base, type_mods)
                 }
                 _ => {}
             }
         }
     }
 
-    fn declare_scalar(&mut self, node: usize, elem: &Elem, base: Base, type_mods: &Modifier) {
+    /// Declares the variables of the scalar element `elem` (position `pos`) of node `node`.
+    fn declare_scalar(
+        &mut self,
+        node: usize,
+        pos: usize,
+        elem: &Elem,
+        base: Base,
+        type_mods: &Modifier,
+    ) {
         let scope = Scope {
             node,
             lexical: elem.lexical,
@@ -763,6 +822,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
             };
             let id = self.model.variables.len();
             self.model.variables.insert(name.clone(), v);
+            if idx.is_empty() {
+                self.nodes[node].scalar_vars[pos] = Some(id);
+            }
             for (k, key) in ["start", "nominal", "min", "max"].iter().enumerate() {
                 if let Some(b) = m.subs.get(*key).and_then(|a| a.binding.clone()) {
                     self.pending_attrs.push((id, k, b));
@@ -965,7 +1027,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
         for k in 0..self.nodes[id].elements.len() {
             if let ElemKind::Composite {
                 node: Some(child), ..
-            } = self.nodes[id].elements[k].kind
+            } = self.nodes[id].elements.at(k).kind
             {
                 self.convert_equations(child);
             }

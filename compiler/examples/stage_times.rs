@@ -1,0 +1,66 @@
+//! Times flattening and lowering of one `.hmc` file (library root `stdlib/`), printing the
+//! median of several runs per stage; a profiling driver for compiler developers:
+//! `cargo run --release -p hmcc-compiler --example stage_times -- FILE [RUNS]`.
+//! The flatten time includes parsing the file, as `pipeline::flatten_file` does.
+
+use hmcc_compiler::pipeline::{flatten_file, lower, CompileInput};
+use hmcc_compiler::resolve::SourceLoader;
+use std::time::Instant;
+
+/// Reads top-level packages from a directory of `.hmc` files.
+struct DirLoader(std::path::PathBuf);
+
+impl SourceLoader for DirLoader {
+    fn load(&mut self, name: &str) -> Option<(String, String)> {
+        let p = self.0.join(format!("{name}.hmc"));
+        std::fs::read_to_string(&p)
+            .ok()
+            .map(|t| (p.display().to_string(), t))
+    }
+}
+
+/// The middle value of `v` (the upper one of an even count).
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let Some(path) = args.get(1) else {
+        eprintln!("usage: stage_times FILE [RUNS]");
+        std::process::exit(2);
+    };
+    let runs: usize = args.get(2).and_then(|r| r.parse().ok()).unwrap_or(3);
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../stdlib");
+    let input = CompileInput {
+        file_name: path.clone(),
+        text,
+        model: None,
+        overrides: vec![],
+    };
+    let (mut flatten_times, mut lower_times) = (vec![], vec![]);
+    for _ in 0..runs.max(1) {
+        let t = Instant::now();
+        let flat = match flatten_file(&mut DirLoader(root.clone()), &input) {
+            Ok(f) => f,
+            Err(f) => {
+                eprint!("{}", hmcc_lang::render(&f.sources, &f.diagnostics));
+                std::process::exit(1);
+            }
+        };
+        flatten_times.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        if let Err(d) = lower(&flat.flat) {
+            eprint!("{}", hmcc_lang::render(&flat.sources, &d));
+            std::process::exit(1);
+        }
+        lower_times.push(t.elapsed().as_secs_f64());
+    }
+    println!(
+        "flatten (with parse) {:.3} s, lower {:.3} s (median of {runs})",
+        median(flatten_times),
+        median(lower_times)
+    );
+}
