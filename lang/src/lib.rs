@@ -6,6 +6,8 @@
 
 pub mod ast;
 pub mod diagnostic;
+mod fast;
+mod lexer;
 pub mod parser;
 pub mod source;
 

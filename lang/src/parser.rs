@@ -9,6 +9,8 @@
 //! deep for the recursive `Drop`, `Clone` and passes that consume it). pest checks the
 //! remaining native stack at its checkpoints and so does the tree builder, so a thread with a
 //! small stack gets E0102 rather than a crash.
+//! [`parse`] first tries the faster hand-written parser of `fast.rs`, which builds the same
+//! tree for every input this module accepts and hands every other input back to it.
 //! Error codes: E0101 syntax error, E0102 nesting too deep, E0103 bad number literal,
 //! E0104 bad string/comment, E0105 unsupported Modelica construct.
 
@@ -71,8 +73,37 @@ impl ParseError {
 type Result<T> = std::result::Result<T, ParseError>;
 
 /// Parses one `.hmc` text into its AST.
+///
+/// The hand-written parser of [`crate::fast`] builds the tree; whenever it cannot (any syntax
+/// error, a check of the tree builder failing, or nesting deep enough that stack limits may
+/// matter) the pest grammar decides, so that results and every error are those of
+/// [`parse_with_pest`].
 pub fn parse(_source: SourceId, text: &str) -> Result<File> {
     lexical_check(text)?;
+    match crate::fast::parse(text) {
+        Some(file) => Ok(file),
+        None => pest_parse(text),
+    }
+}
+
+/// [`parse`] using only the pest grammar and its tree builder: the reference that the fast
+/// parser must agree with. Exposed for the equivalence tests; use [`parse`].
+#[doc(hidden)]
+pub fn parse_with_pest(_source: SourceId, text: &str) -> Result<File> {
+    lexical_check(text)?;
+    pest_parse(text)
+}
+
+/// [`parse`] using only the fast parser: `None` wherever [`parse`] would fall back to pest.
+/// Exposed for the equivalence tests; use [`parse`].
+#[doc(hidden)]
+pub fn parse_fast(text: &str) -> Option<File> {
+    lexical_check(text).ok()?;
+    crate::fast::parse(text)
+}
+
+/// The pest grammar and tree builder, after the lexical pre-pass.
+fn pest_parse(text: &str) -> Result<File> {
     let mut pairs = match HmcParser::parse(Rule::file, text) {
         Ok(pairs) => pairs,
         Err(first) => {
@@ -730,14 +761,11 @@ struct Builder<'t> {
 
 /// Whether the current thread has the native stack reserve that pest itself requires at each
 /// of its checkpoints (pest measures the real stack bounds of the thread).
-fn stack_available() -> bool {
+pub(crate) fn stack_available() -> bool {
     pest::ParserState::<Rule>::new("")
         .check_stack_limit()
         .is_ok()
 }
-
-/// An expression together with the depth of its tree.
-type Deep = (Expr, u32);
 
 impl Builder<'_> {
     /// Error with a message pointing at the token starting at or after `pos`.
@@ -1211,39 +1239,7 @@ impl Builder<'_> {
 
     /// Decodes a string literal pair (quotes included).
     fn string(&self, p: Pair<Rule>) -> Result<String> {
-        let raw = p.as_str();
-        let start = p.as_span().start();
-        let inner = raw.get(1..raw.len().saturating_sub(1)).unwrap_or("");
-        let mut out = String::with_capacity(inner.len());
-        let mut chars = inner.char_indices();
-        while let Some((i, ch)) = chars.next() {
-            if ch != '\\' {
-                out.push(ch);
-                continue;
-            }
-            let decoded = match chars.next() {
-                Some((_, c @ ('"' | '\\' | '\'' | '?'))) => c,
-                Some((_, 'n')) => '\n',
-                Some((_, 't')) => '\t',
-                Some((_, 'r')) => '\r',
-                Some((_, 'a')) => '\u{07}',
-                Some((_, 'b')) => '\u{08}',
-                Some((_, 'f')) => '\u{0C}',
-                Some((_, 'v')) => '\u{0B}',
-                other => {
-                    let at = start + 1 + i;
-                    let len = 1 + other.map_or(0, |(_, c)| c.len_utf8());
-                    let seq = &self.text[at..at + len];
-                    return Err(ParseError::new(
-                        "E0104",
-                        format!("unknown escape sequence `{seq}` in string"),
-                        Span::new(at, at + len),
-                    ));
-                }
-            };
-            out.push(decoded);
-        }
-        Ok(out)
+        decode_string(self.text, p.as_span().start(), p.as_span().end())
     }
 
     // -------------------------------------------------------------------------- equations
@@ -1391,10 +1387,7 @@ impl Builder<'_> {
     // -------------------------------------------------------------------------- expressions
 
     fn depth_check(&self, depth: u32, p: &Pair<Rule>) -> Result<()> {
-        match depth > MAX_EXPR_DEPTH {
-            true => Err(self.too_deep(p.as_span().start())),
-            false => Ok(()),
-        }
+        check_depth(depth, p.as_span().start())
     }
 
     /// Converts any expression-level pair (see [`Builder::expr_inner`]).
@@ -1437,7 +1430,7 @@ impl Builder<'_> {
                 Rule::simple_expression => self.range(p),
                 Rule::operation => self.operation(p),
                 Rule::operand => self.single_operand(p),
-                Rule::number => self.number(&p).map(|kind| {
+                Rule::number => number_literal(p.as_str(), span_of(&p)).map(|kind| {
                     (
                         Expr {
                             kind,
@@ -1526,14 +1519,10 @@ impl Builder<'_> {
 
     /// An operand with a prefix or a power, outside any binary operation.
     fn single_operand(&mut self, p: Pair<Rule>) -> Result<Deep> {
-        let mut out = Vec::new();
-        let mut ops = Vec::new();
-        self.operand(p.clone(), None, &mut out, &mut ops)?;
-        while let Some(top) = ops.pop() {
-            self.apply(top, &mut out, &p)?;
-        }
-        out.pop()
-            .ok_or_else(|| ParseError::new("E0101", "malformed expression", span_of(&p)))
+        let malformed = span_of(&p);
+        let mut folder = Folder::default();
+        self.operand(p, &mut folder)?;
+        folder.finish(malformed)
     }
 
     /// `der(...)` and `initial()`.
@@ -1682,99 +1671,30 @@ impl Builder<'_> {
     }
 
     /// Arranges the flat `operand (op operand)*` sequence of an `operation` by precedence
-    /// (shunting-yard, no recursion per operand). Checks the Modelica rules that the flat
-    /// grammar leaves open: comparisons do not chain, `not` starts a logical factor and a
-    /// unary sign starts an arithmetic expression.
+    /// (see [`Folder`]).
     fn operation(&mut self, p: Pair<Rule>) -> Result<Deep> {
-        let mut out: Vec<Deep> = Vec::new();
-        let mut ops: Vec<PendingOp> = Vec::new();
-        let mut prev: Option<(BinaryOp, Span)> = None;
-        for c in p.clone().into_inner() {
+        let malformed = span_of(&p);
+        let mut folder = Folder::default();
+        for c in p.into_inner() {
             let rule = c.as_rule();
             if rule == Rule::operand {
-                self.operand(c, prev, &mut out, &mut ops)?;
+                self.operand(c, &mut folder)?;
                 continue;
             }
-            let op_span = span_of(&c);
             let op = binary_op(rule, c.as_str());
-            let prec = binary_prec(op);
-            while let Some(top) = ops.last() {
-                let top_prec = top.prec();
-                if top_prec == prec && is_relation(op) {
-                    return Err(ParseError::new(
-                        "E0101",
-                        format!("comparisons cannot be chained: `{}` follows another comparison; combine them with `and`", c.as_str()),
-                        op_span,
-                    ));
-                }
-                if top_prec < prec {
-                    break;
-                }
-                let top = *top;
-                ops.pop();
-                self.apply(top, &mut out, &p)?;
-            }
-            ops.push(PendingOp::Binary(op, prec));
-            prev = Some((op, op_span));
+            folder.binary(op, c.as_str(), span_of(&c), malformed)?;
         }
-        while let Some(top) = ops.pop() {
-            self.apply(top, &mut out, &p)?;
-        }
-        match (out.pop(), out.is_empty()) {
-            (Some(e), true) => Ok(e),
-            _ => Err(ParseError::new(
-                "E0101",
-                "malformed expression",
-                span_of(&p),
-            )),
-        }
+        folder.finish(malformed)
     }
 
-    /// Pushes one operand (with its prefix operators) of an `operation`.
-    fn operand(
-        &mut self,
-        c: Pair<Rule>,
-        prev: Option<(BinaryOp, Span)>,
-        out: &mut Vec<Deep>,
-        ops: &mut Vec<PendingOp>,
-    ) -> Result<()> {
+    /// Feeds one operand (with its prefix operators and power) of an `operation` to `folder`.
+    fn operand(&mut self, c: Pair<Rule>, folder: &mut Folder) -> Result<()> {
         let operand_span = span_of(&c);
         let mut primaries = Vec::new();
         for x in c.into_inner() {
-            let start = x.as_span().start();
             match x.as_rule() {
-                Rule::K_NOT => {
-                    if let Some((op, _)) =
-                        prev.filter(|(op, _)| !matches!(op, BinaryOp::And | BinaryOp::Or))
-                    {
-                        return Err(ParseError::new(
-                            "E0101",
-                            format!("`not` after `{}` must be put in parentheses", op.text()),
-                            span_of(&x),
-                        ));
-                    }
-                    ops.push(PendingOp::Prefix(UnaryOp::Not, NOT_PREC, start));
-                }
-                Rule::add_op => {
-                    if let Some((op, _)) = prev.filter(|(op, _)| binary_prec(*op) >= ADD_PREC) {
-                        return Err(ParseError::new(
-                            "E0101",
-                            format!(
-                                "a sign after `{}` must be put in parentheses: write `a {} ({}b)`",
-                                op.text(),
-                                op.text(),
-                                x.as_str()
-                            ),
-                            span_of(&x),
-                        ));
-                    }
-                    let op = if x.as_str().ends_with('-') {
-                        UnaryOp::Neg
-                    } else {
-                        UnaryOp::Plus
-                    };
-                    ops.push(PendingOp::Prefix(op, ADD_PREC, start));
-                }
+                Rule::K_NOT => folder.not(span_of(&x))?,
+                Rule::add_op => folder.sign(x.as_str(), span_of(&x))?,
                 Rule::primary => primaries.push(x),
                 _ => {}
             }
@@ -1783,95 +1703,12 @@ impl Builder<'_> {
         let Some(base) = it.next() else {
             return Err(ParseError::new("E0101", "missing operand", operand_span));
         };
-        let (base, db) = self.expr(base)?;
-        match it.next() {
-            None => out.push((base, db)),
-            Some(exponent) => {
-                let (exponent, de) = self.expr(exponent)?;
-                let span = base.span.to(exponent.span);
-                let d = db.max(de) + 1;
-                if d > MAX_EXPR_DEPTH {
-                    return Err(self.too_deep(span.start as usize));
-                }
-                let kind = ExprKind::Binary {
-                    op: BinaryOp::Pow,
-                    lhs: Box::new(base),
-                    rhs: Box::new(exponent),
-                };
-                out.push((Expr { kind, span }, d));
-            }
-        }
-        Ok(())
-    }
-
-    /// Applies a pending operator to the operand stack.
-    fn apply(&self, op: PendingOp, out: &mut Vec<Deep>, p: &Pair<Rule>) -> Result<()> {
-        let malformed = || ParseError::new("E0101", "malformed expression", span_of(p));
-        let (kind, span, depth) = match op {
-            PendingOp::Binary(op, _) => {
-                let (rhs, dr) = out.pop().ok_or_else(malformed)?;
-                let (lhs, dl) = out.pop().ok_or_else(malformed)?;
-                let span = lhs.span.to(rhs.span);
-                (
-                    ExprKind::Binary {
-                        op,
-                        lhs: Box::new(lhs),
-                        rhs: Box::new(rhs),
-                    },
-                    span,
-                    dl.max(dr) + 1,
-                )
-            }
-            PendingOp::Prefix(op, _, start) => {
-                let (operand, d) = out.pop().ok_or_else(malformed)?;
-                let span = Span::new(start, operand.span.end as usize);
-                (
-                    ExprKind::Unary {
-                        op,
-                        operand: Box::new(operand),
-                    },
-                    span,
-                    d + 1,
-                )
-            }
+        let base = self.expr(base)?;
+        let exponent = match it.next() {
+            Some(e) => Some(self.expr(e)?),
+            None => None,
         };
-        if depth > MAX_EXPR_DEPTH {
-            return Err(self.too_deep(span.start as usize));
-        }
-        out.push((Expr { kind, span }, depth));
-        Ok(())
-    }
-
-    fn too_deep(&self, at: usize) -> ParseError {
-        ParseError::new(
-            "E0102",
-            format!(
-                "expression too deep (more than {MAX_EXPR_DEPTH} nested operations); split it using intermediate variables"
-            ),
-            Span::new(at, at + 1),
-        )
-    }
-
-    fn number(&self, p: &Pair<Rule>) -> Result<ExprKind> {
-        let s = p.as_str();
-        let span = span_of(p);
-        if s.bytes().all(|b| b.is_ascii_digit()) {
-            return s.parse::<i64>().map(ExprKind::Integer).map_err(|_| {
-                ParseError::new(
-                    "E0103",
-                    format!("integer literal `{s}` does not fit in 64 bits"),
-                    span,
-                )
-            });
-        }
-        match s.parse::<f64>() {
-            Ok(v) if v.is_finite() => Ok(ExprKind::Real(v)),
-            _ => Err(ParseError::new(
-                "E0103",
-                format!("real literal `{s}` is out of range"),
-                span,
-            )),
-        }
+        folder.operand(base, exponent)
     }
 
     fn call_args(&mut self, p: Pair<Rule>) -> Result<(Vec<FunctionArg>, u32)> {
@@ -2021,5 +1858,246 @@ fn binary_op(rule: Rule, op: &str) -> BinaryOp {
         (_, ">=") => BinaryOp::Ge,
         (_, "==") => BinaryOp::Eq,
         _ => BinaryOp::Ne,
+    }
+}
+
+// ------------------------------------------------------------------------------------------
+// Pieces shared by the tree builder above and the fast parser (`crate::fast`), so that both
+// apply the same literal, depth and operator rules.
+
+/// An expression together with the depth of its tree.
+pub(crate) type Deep = (Expr, u32);
+
+/// The E0102 error for an expression tree deeper than [`MAX_EXPR_DEPTH`], at byte `at`.
+fn too_deep(at: usize) -> ParseError {
+    ParseError::new(
+        "E0102",
+        format!(
+            "expression too deep (more than {MAX_EXPR_DEPTH} nested operations); split it using intermediate variables"
+        ),
+        Span::new(at, at + 1),
+    )
+}
+
+/// Rejects an expression of depth `depth` starting at byte `at` if it exceeds the limit.
+pub(crate) fn check_depth(depth: u32, at: usize) -> Result<()> {
+    match depth > MAX_EXPR_DEPTH {
+        true => Err(too_deep(at)),
+        false => Ok(()),
+    }
+}
+
+/// The value of a number literal `s` (already matched by the grammar) found at `span`.
+pub(crate) fn number_literal(s: &str, span: Span) -> Result<ExprKind> {
+    if s.bytes().all(|b| b.is_ascii_digit()) {
+        return s.parse::<i64>().map(ExprKind::Integer).map_err(|_| {
+            ParseError::new(
+                "E0103",
+                format!("integer literal `{s}` does not fit in 64 bits"),
+                span,
+            )
+        });
+    }
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(ExprKind::Real(v)),
+        _ => Err(ParseError::new(
+            "E0103",
+            format!("real literal `{s}` is out of range"),
+            span,
+        )),
+    }
+}
+
+/// Decodes the string literal `text[start..end]` (quotes included, already matched by the
+/// grammar), resolving escapes.
+pub(crate) fn decode_string(text: &str, start: usize, end: usize) -> Result<String> {
+    let raw = &text[start..end];
+    let inner = raw.get(1..raw.len().saturating_sub(1)).unwrap_or("");
+    let mut out = String::with_capacity(inner.len());
+    let mut chars = inner.char_indices();
+    while let Some((i, ch)) = chars.next() {
+        if ch != '\\' {
+            out.push(ch);
+            continue;
+        }
+        let decoded = match chars.next() {
+            Some((_, c @ ('"' | '\\' | '\'' | '?'))) => c,
+            Some((_, 'n')) => '\n',
+            Some((_, 't')) => '\t',
+            Some((_, 'r')) => '\r',
+            Some((_, 'a')) => '\u{07}',
+            Some((_, 'b')) => '\u{08}',
+            Some((_, 'f')) => '\u{0C}',
+            Some((_, 'v')) => '\u{0B}',
+            other => {
+                let at = start + 1 + i;
+                let len = 1 + other.map_or(0, |(_, c)| c.len_utf8());
+                let seq = &text[at..at + len];
+                return Err(ParseError::new(
+                    "E0104",
+                    format!("unknown escape sequence `{seq}` in string"),
+                    Span::new(at, at + len),
+                ));
+            }
+        };
+        out.push(decoded);
+    }
+    Ok(out)
+}
+
+/// Arranges the flat `operand (op operand)*` sequence of an operation by precedence
+/// (shunting-yard, no recursion per operand). Feed it, in source order, each operand's
+/// prefixes ([`Folder::not`], [`Folder::sign`]) and value ([`Folder::operand`]) and the binary
+/// operators between operands ([`Folder::binary`]); [`Folder::finish`] returns the tree. It
+/// checks the Modelica rules that the flat grammar leaves open: comparisons do not chain,
+/// `not` starts a logical factor and a unary sign starts an arithmetic expression.
+#[derive(Default)]
+pub(crate) struct Folder {
+    /// Operand stack.
+    out: Vec<Deep>,
+    /// Operator stack.
+    ops: Vec<PendingOp>,
+    /// The binary operator before the current operand, if any.
+    prev: Option<BinaryOp>,
+}
+
+impl Folder {
+    /// A `not` prefix at `span`.
+    pub(crate) fn not(&mut self, span: Span) -> Result<()> {
+        if let Some(op) = self
+            .prev
+            .filter(|op| !matches!(op, BinaryOp::And | BinaryOp::Or))
+        {
+            return Err(ParseError::new(
+                "E0101",
+                format!("`not` after `{}` must be put in parentheses", op.text()),
+                span,
+            ));
+        }
+        self.ops
+            .push(PendingOp::Prefix(UnaryOp::Not, NOT_PREC, span.start as usize));
+        Ok(())
+    }
+
+    /// A sign prefix (`text` is `+`, `-`, `.+` or `.-`) at `span`.
+    pub(crate) fn sign(&mut self, text: &str, span: Span) -> Result<()> {
+        if let Some(op) = self.prev.filter(|op| binary_prec(*op) >= ADD_PREC) {
+            return Err(ParseError::new(
+                "E0101",
+                format!(
+                    "a sign after `{}` must be put in parentheses: write `a {} ({}b)`",
+                    op.text(),
+                    op.text(),
+                    text
+                ),
+                span,
+            ));
+        }
+        let op = if text.ends_with('-') {
+            UnaryOp::Neg
+        } else {
+            UnaryOp::Plus
+        };
+        self.ops
+            .push(PendingOp::Prefix(op, ADD_PREC, span.start as usize));
+        Ok(())
+    }
+
+    /// The value of an operand: its primary and, for `a ^ b`, the exponent.
+    pub(crate) fn operand(&mut self, base: Deep, exponent: Option<Deep>) -> Result<()> {
+        let (base, db) = base;
+        match exponent {
+            None => self.out.push((base, db)),
+            Some((exponent, de)) => {
+                let span = base.span.to(exponent.span);
+                let d = db.max(de) + 1;
+                check_depth(d, span.start as usize)?;
+                let kind = ExprKind::Binary {
+                    op: BinaryOp::Pow,
+                    lhs: Box::new(base),
+                    rhs: Box::new(exponent),
+                };
+                self.out.push((Expr { kind, span }, d));
+            }
+        }
+        Ok(())
+    }
+
+    /// A binary operator `op` written `text` at `span`; `malformed` locates the whole
+    /// operation for internal errors.
+    pub(crate) fn binary(
+        &mut self,
+        op: BinaryOp,
+        text: &str,
+        span: Span,
+        malformed: Span,
+    ) -> Result<()> {
+        let prec = binary_prec(op);
+        while let Some(top) = self.ops.last() {
+            let top_prec = top.prec();
+            if top_prec == prec && is_relation(op) {
+                return Err(ParseError::new(
+                    "E0101",
+                    format!("comparisons cannot be chained: `{text}` follows another comparison; combine them with `and`"),
+                    span,
+                ));
+            }
+            if top_prec < prec {
+                break;
+            }
+            let top = *top;
+            self.ops.pop();
+            self.apply(top, malformed)?;
+        }
+        self.ops.push(PendingOp::Binary(op, prec));
+        self.prev = Some(op);
+        Ok(())
+    }
+
+    /// Applies the remaining operators and returns the single resulting tree.
+    pub(crate) fn finish(mut self, malformed: Span) -> Result<Deep> {
+        while let Some(top) = self.ops.pop() {
+            self.apply(top, malformed)?;
+        }
+        match (self.out.pop(), self.out.is_empty()) {
+            (Some(e), true) => Ok(e),
+            _ => Err(ParseError::new("E0101", "malformed expression", malformed)),
+        }
+    }
+
+    /// Applies a pending operator to the operand stack.
+    fn apply(&mut self, op: PendingOp, malformed: Span) -> Result<()> {
+        let malformed = || ParseError::new("E0101", "malformed expression", malformed);
+        let (kind, span, depth) = match op {
+            PendingOp::Binary(op, _) => {
+                let (rhs, dr) = self.out.pop().ok_or_else(malformed)?;
+                let (lhs, dl) = self.out.pop().ok_or_else(malformed)?;
+                let span = lhs.span.to(rhs.span);
+                (
+                    ExprKind::Binary {
+                        op,
+                        lhs: Box::new(lhs),
+                        rhs: Box::new(rhs),
+                    },
+                    span,
+                    dl.max(dr) + 1,
+                )
+            }
+            PendingOp::Prefix(op, _, start) => {
+                let (operand, d) = self.out.pop().ok_or_else(malformed)?;
+                let span = Span::new(start, operand.span.end as usize);
+                (
+                    ExprKind::Unary {
+                        op,
+                        operand: Box::new(operand),
+                    },
+                    span,
+                    d + 1,
+                )
+            }
+        };
+        check_depth(depth, span.start as usize)?;
+        self.out.push((Expr { kind, span }, depth));
+        Ok(())
     }
 }
