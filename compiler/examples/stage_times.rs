@@ -1,7 +1,9 @@
 //! Times flattening and lowering of one `.hmc` file (library root `stdlib/`), printing the
 //! median of several runs per stage; a profiling driver for compiler developers:
 //! `cargo run --release -p hmcc-compiler --example stage_times -- FILE [RUNS]`.
-//! The flatten time includes parsing the file, as `pipeline::flatten_file` does.
+//! The flatten time includes parsing the file, as `pipeline::flatten_file` does. Besides wall
+//! time it reports the CPU time of the thread (from `/proc/thread-self/schedstat`), which is
+//! steadier on a shared machine.
 
 use hmcc_compiler::pipeline::{flatten_file, lower, CompileInput};
 use hmcc_compiler::resolve::SourceLoader;
@@ -19,10 +21,29 @@ impl SourceLoader for DirLoader {
     }
 }
 
+/// CPU time of this thread so far, seconds (0 where `/proc` does not tell).
+fn cpu_time() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
+        .map_or(0.0, |ns| ns * 1e-9)
+}
+
+/// Wall and CPU seconds since `(wall, cpu)`.
+fn since((wall, cpu): (Instant, f64)) -> (f64, f64) {
+    (wall.elapsed().as_secs_f64(), cpu_time() - cpu)
+}
+
 /// The middle value of `v` (the upper one of an even count).
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
+}
+
+/// `wall s (cpu s)`: the medians of a stage's times.
+fn show(times: Vec<(f64, f64)>) -> String {
+    let (wall, cpu): (Vec<f64>, Vec<f64>) = times.into_iter().unzip();
+    format!("{:.3} s (cpu {:.3} s)", median(wall), median(cpu))
 }
 
 fn main() {
@@ -42,7 +63,7 @@ fn main() {
     };
     let (mut flatten_times, mut lower_times) = (vec![], vec![]);
     for _ in 0..runs.max(1) {
-        let t = Instant::now();
+        let t = (Instant::now(), cpu_time());
         let flat = match flatten_file(&mut DirLoader(root.clone()), &input) {
             Ok(f) => f,
             Err(f) => {
@@ -50,17 +71,17 @@ fn main() {
                 std::process::exit(1);
             }
         };
-        flatten_times.push(t.elapsed().as_secs_f64());
-        let t = Instant::now();
+        flatten_times.push(since(t));
+        let t = (Instant::now(), cpu_time());
         if let Err(d) = lower(&flat.flat) {
             eprint!("{}", hmcc_lang::render(&flat.sources, &d));
             std::process::exit(1);
         }
-        lower_times.push(t.elapsed().as_secs_f64());
+        lower_times.push(since(t));
     }
     println!(
-        "flatten (with parse) {:.3} s, lower {:.3} s (median of {runs})",
-        median(flatten_times),
-        median(lower_times)
+        "flatten (with parse) {}, lower {} (median of {runs})",
+        show(flatten_times),
+        show(lower_times)
     );
 }

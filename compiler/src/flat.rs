@@ -7,6 +7,12 @@
 use crate::expr::{Expr, Table, VarId};
 use hmcc_lang::Loc;
 use indexmap::IndexMap;
+use rustc_hash::FxHasher;
+use std::hash::BuildHasherDefault;
+
+/// The variable table of a flat model: variables by dotted name, in declaration order (hashed
+/// with the Fx hash: the names are many and short).
+pub type VariableTable = IndexMap<String, FlatVariable, BuildHasherDefault<FxHasher>>;
 
 /// Whether a variable varies continuously, at events only, or not at all.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -243,7 +249,7 @@ pub struct FlatModel {
     /// Dotted name of the model class.
     pub name: String,
     /// All scalar variables, parameters and constants, in declaration order.
-    pub variables: IndexMap<String, FlatVariable>,
+    pub variables: VariableTable,
     /// Continuous and discrete equations (not `when`).
     pub equations: Vec<FlatEquation>,
     /// `initial equation` sections.

@@ -613,7 +613,7 @@ impl Flattener<'_, '_> {
                     return Err(EvalError::Error(d));
                 };
                 self.evaluating.push(flat.clone());
-                let v = match &b {
+                let v = match &b.at(node) {
                     Bound::Value(x) => Ok(Val::Num(*x)),
                     Bound::Ast(x, s) => self.eval(&x.clone(), *s, &[]),
                 };

@@ -23,10 +23,29 @@ pub(super) struct Scope {
 }
 
 /// A modifier value written somewhere: an AST expression with the scope to evaluate it in.
+/// Modifiers collected from a class body leave the scope's node open (`usize::MAX`): it is
+/// the instance that holds the modified element, filled in by [`Bound::at`] where the value
+/// is used, so that the class's template is shared by all its instances.
 #[derive(Debug, Clone)]
 pub(super) enum Bound {
     Ast(Rc<ast::Expr>, Scope),
     Value(f64),
+}
+
+impl Bound {
+    /// This value as used in the instance `node`: an open scope node becomes `node`.
+    pub fn at(&self, node: usize) -> Bound {
+        match self {
+            Bound::Ast(e, s) if s.node == usize::MAX => Bound::Ast(
+                Rc::clone(e),
+                Scope {
+                    node,
+                    lexical: s.lexical,
+                },
+            ),
+            other => other.clone(),
+        }
+    }
 }
 
 /// Merged modification of one element.
@@ -78,7 +97,12 @@ pub(super) enum ElemKind {
 #[derive(Debug, Clone)]
 pub(super) struct Elem {
     pub name: String,
-    pub decl: Rc<ast::Component>,
+    /// The declared dimensions: those after the type, then those after the name.
+    pub dims: Vec<ast::Subscript>,
+    /// The condition of a conditional component.
+    pub condition: Option<Rc<ast::Expr>>,
+    /// The description string.
+    pub description: Option<String>,
     pub lexical: ClassId,
     pub modifier: Rc<Modifier>,
     pub kind: ElemKind,
@@ -88,12 +112,26 @@ pub(super) struct Elem {
     pub loc: Loc,
 }
 
-/// An equation to flatten, with the class it was written in.
+/// An equation to flatten: its place in the definition of the class it was written in.
 #[derive(Debug, Clone)]
 pub(super) struct PendingEq {
-    pub eq: Rc<ast::Equation>,
+    pub def: Rc<ast::ClassDef>,
+    pub section: usize,
+    pub index: usize,
     pub lexical: ClassId,
     pub initial: bool,
+}
+
+impl PendingEq {
+    /// The equation's AST.
+    fn equation(&self) -> Option<&ast::Equation> {
+        match &self.def.body {
+            ClassBody::Parts { equations, .. } => {
+                equations.get(self.section)?.equations.get(self.index)
+            }
+            ClassBody::Short { .. } => None,
+        }
+    }
 }
 
 /// The elements of an instance in declaration order. Elements and their modifiers are shared
@@ -327,24 +365,6 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
         }
-        for e in elements.list.iter_mut() {
-            let scalar_unfixed = match &e.kind {
-                ElemKind::Scalar { type_mods, .. } => Self::unfixed(type_mods),
-                _ => false,
-            };
-            if !scalar_unfixed && !Self::unfixed(&e.modifier) {
-                continue;
-            }
-            let e = Rc::make_mut(e);
-            if Self::unfixed(&e.modifier) {
-                Self::fix_scopes(Rc::make_mut(&mut e.modifier), id);
-            }
-            if let ElemKind::Scalar { type_mods, .. } = &mut e.kind {
-                if Self::unfixed(type_mods) {
-                    Self::fix_scopes(Rc::make_mut(type_mods), id);
-                }
-            }
-        }
         self.nodes.push(Node {
             path,
             scalar_vars: vec![None; elements.len()],
@@ -367,7 +387,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             node: id,
             lexical: elem.lexical,
         };
-        if let Some(cond) = &elem.decl.condition {
+        if let Some(cond) = &elem.condition {
             match self.eval_bool(cond, scope) {
                 Some(true) => {}
                 Some(false) => {
@@ -388,7 +408,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 if stack.contains(&class) && stack.len() > MAX_DEPTH {
                     return;
                 }
-                if !elem.decl.subscripts.is_empty() || !elem.decl.type_subscripts.is_empty() {
+                if !elem.dims.is_empty() {
                     self.error(
                         Diagnostic::error(
                             codes::UNSUPPORTED,
@@ -399,7 +419,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     );
                     return;
                 }
-                let outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
+                let mut outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
+                Self::fix_scopes(&mut outer, id);
                 if let Some(child) = self.instantiate(class, child_path, outer, depth + 1, stack) {
                     Rc::make_mut(self.nodes[id].elements.at_mut(k)).kind = ElemKind::Composite {
                         class,
@@ -500,7 +521,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             };
                             elements.insert(Rc::new(Elem {
                                 name: c.name.name.clone(),
-                                decl: Rc::new((**c).clone()),
+                                dims: c
+                                    .type_subscripts
+                                    .iter()
+                                    .chain(&c.subscripts)
+                                    .cloned()
+                                    .collect(),
+                                condition: c.condition.clone().map(Rc::new),
+                                description: c.description.as_ref().map(|d| d.value.clone()),
                                 lexical: class,
                                 modifier: Rc::new(modifier),
                                 kind,
@@ -513,10 +541,12 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         ElementKind::Class(_) | ElementKind::Import(_) => {}
                     }
                 }
-                for sec in eqs {
-                    for eq in &sec.equations {
+                for (section, sec) in eqs.iter().enumerate() {
+                    for index in 0..sec.equations.len() {
                         equations.push(PendingEq {
-                            eq: Rc::new(eq.clone()),
+                            def: Rc::clone(&def),
+                            section,
+                            index,
                             lexical: class,
                             initial: sec.initial,
                         });
@@ -650,14 +680,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
         out
     }
 
-    /// Whether `m` holds a binding whose scope node is not yet known.
-    fn unfixed(m: &Modifier) -> bool {
-        matches!(&m.binding, Some(Bound::Ast(_, s)) if s.node == usize::MAX)
-            || m.subs.values().any(Self::unfixed)
-    }
-
     /// Gives modifiers collected from a class body (scope node not yet known) the node of the
-    /// instance they were written in. Outer modifiers arrive with their scope already set.
+    /// instance they were written in, before they are passed down to a component's instance.
+    /// Outer modifiers arrive with their scope already set.
     fn fix_scopes(m: &mut Modifier, node: usize) {
         if let Some(Bound::Ast(_, s)) = &mut m.binding {
             if s.node == usize::MAX {
@@ -703,7 +728,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             lexical: elem.lexical,
         };
         let path = &self.nodes[node].path;
-        let full = if path.is_empty() {
+        let mut full = if path.is_empty() {
             elem.name.clone()
         } else {
             format!("{path}.{}", elem.name)
@@ -746,7 +771,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 self.error(d);
             }
         }
-        let dims = self.dims(elem, scope, m.binding.as_ref());
+        let binding = m.binding.as_ref().map(|b| b.at(node));
+        let dims = self.dims(elem, scope, binding.as_ref());
         let Some(dims) = dims else { return };
         if base == Base::String {
             return;
@@ -775,23 +801,24 @@ impl<'t, 'l> Flattener<'t, 'l> {
         let state_select = m
             .subs
             .get("stateSelect")
-            .and_then(|s| self.state_select(s))
+            .and_then(|s| self.state_select(s, node))
             .unwrap_or_default();
         let fixed = m
             .subs
             .get("fixed")
-            .and_then(|f| f.binding.clone())
-            .and_then(|b| self.eval_bound_bool(&b));
+            .and_then(|f| f.binding.as_ref())
+            .and_then(|b| self.eval_bound_bool(&b.at(node)));
         let indices = expand_indices(&dims);
         let array_value =
             if dims.is_empty() || !matches!(kind, VarKind::Parameter | VarKind::Constant) {
                 None
             } else {
-                m.binding.as_ref().map(|b| self.eval_bound(b))
+                binding.as_ref().map(|b| self.eval_bound(b))
             };
         for idx in indices {
             let name = if idx.is_empty() {
-                full.clone()
+                // the only index tuple of a scalar: its name is the element's
+                std::mem::take(&mut full)
             } else {
                 format!(
                     "{full}[{}]",
@@ -802,7 +829,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 )
             };
             let v = FlatVariable {
-                name: name.clone(),
+                name,
                 kind,
                 ty,
                 causality,
@@ -817,20 +844,20 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 binding: None,
                 value: None,
                 structural: !dims.is_empty(),
-                description: elem.decl.description.as_ref().map(|d| d.value.clone()),
+                description: elem.description.clone(),
                 loc: elem.loc,
             };
             let id = self.model.variables.len();
-            self.model.variables.insert(name.clone(), v);
+            self.model.variables.insert(v.name.clone(), v);
             if idx.is_empty() {
                 self.nodes[node].scalar_vars[pos] = Some(id);
             }
             for (k, key) in ["start", "nominal", "min", "max"].iter().enumerate() {
-                if let Some(b) = m.subs.get(*key).and_then(|a| a.binding.clone()) {
-                    self.pending_attrs.push((id, k, b));
+                if let Some(b) = m.subs.get(*key).and_then(|a| a.binding.as_ref()) {
+                    self.pending_attrs.push((id, k, b.at(node)));
                 }
             }
-            if let Some(b) = &m.binding {
+            if let Some(b) = &binding {
                 if idx.is_empty() {
                     self.pending_bindings.push((id, b.clone()));
                 } else if let Some(Some(val)) = &array_value {
@@ -854,13 +881,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     fn dims(&mut self, elem: &Elem, scope: Scope, binding: Option<&Bound>) -> Option<Vec<usize>> {
-        let subs: Vec<ast::Subscript> = elem
-            .decl
-            .type_subscripts
-            .iter()
-            .chain(elem.decl.subscripts.iter())
-            .cloned()
-            .collect();
+        let subs = &elem.dims;
         if subs.is_empty() {
             return Some(vec![]);
         }
@@ -920,14 +941,15 @@ impl<'t, 'l> Flattener<'t, 'l> {
         }
     }
 
-    fn state_select(&mut self, m: &Modifier) -> Option<StateSelect> {
-        let Some(Bound::Ast(e, scope)) = &m.binding else {
+    /// The `stateSelect` attribute `m` of a variable of the instance `node`.
+    fn state_select(&mut self, m: &Modifier, node: usize) -> Option<StateSelect> {
+        let Some(Bound::Ast(e, scope)) = m.binding.as_ref().map(|b| b.at(node)) else {
             return None;
         };
         let literal = matches!(&e.kind, ast::ExprKind::Ref(r) if r.parts.len() == 2 && r.parts[0].ident.name == "StateSelect");
         if !literal {
             // a parameter of type StateSelect
-            let v = self.eval_bound(&Bound::Ast(e.clone(), *scope))?;
+            let v = self.eval_bound(&Bound::Ast(e.clone(), scope))?;
             return match v {
                 super::eval::Val::Num(x) => [
                     StateSelect::Never,
@@ -1016,13 +1038,15 @@ impl<'t, 'l> Flattener<'t, 'l> {
 
     fn convert_equations(&mut self, id: usize) {
         let eqs = Rc::clone(&self.nodes[id].equations);
+        let path = self.nodes[id].path.clone();
         for pe in eqs.iter() {
             let scope = Scope {
                 node: id,
                 lexical: pe.lexical,
             };
-            let path = self.nodes[id].path.clone();
-            self.flatten_equation(&pe.eq, scope, pe.initial, &path, &mut vec![]);
+            if let Some(eq) = pe.equation() {
+                self.flatten_equation(eq, scope, pe.initial, &path, &mut vec![]);
+            }
         }
         for k in 0..self.nodes[id].elements.len() {
             if let ElemKind::Composite {
