@@ -14,12 +14,14 @@
 
 use crate::compile::{read_input, Compiled, Session};
 use crate::error::CliError;
-use crate::simulate::{metrics, options, run_compiled, shift_quality_spec, RunSettings};
+use crate::simulate::{
+    metrics, options, recorded_columns, run_compiled, shift_quality_spec, RunSettings,
+};
 use hmcc_compiler::dae::VarRole;
 use hmcc_compiler::flatten::Override;
 use hmcc_runtime::metrics::{jerk_series, ShiftQuality, ShiftQualitySpec};
 use hmcc_runtime::result::SimResult;
-use hmcc_runtime::simulate::CompiledModel;
+use hmcc_runtime::simulate::{result_columns, CompiledModel};
 use hmcc_study::report::{
     analysis_csv, analysis_json, level_code, main_effects_svg, markdown, paper_comparison,
     paper_reference, runs_csv,
@@ -80,6 +82,28 @@ impl ModelRunner<'_> {
         }
     }
 
+    /// The columns a run of `dae` records: the variables the responses read and the
+    /// shift-quality columns (a name the model lacks is left to the response's own error).
+    fn outputs(&self, dae: &hmcc_compiler::dae::DaeSystem) -> Vec<String> {
+        let cols = result_columns(dae);
+        let selected: Vec<usize> = self
+            .study
+            .responses
+            .iter()
+            .filter_map(|r| match &r.metric {
+                Metric::Max(v) | Metric::Min(v) | Metric::Final(v) => Some(v.as_str()),
+                Metric::Mean { var, .. } => Some(var.as_str()),
+                Metric::VelocityDrop
+                | Metric::DynamicLoadCoefficient
+                | Metric::ImpactStrength
+                | Metric::SwitchingTime => None,
+            })
+            .filter_map(|v| cols.iter().position(|c| c.name == v))
+            .collect();
+        let spec = shift_quality_spec(dae).and_then(Result::ok);
+        recorded_columns(dae, &selected, spec.as_ref())
+    }
+
     /// Compiles and simulates with `params`; returns each response's value.
     fn measure(&self, params: &[(String, f64)]) -> Result<Vec<(String, f64)>, String> {
         self.measure_full(params).map(|m| m.values)
@@ -105,6 +129,7 @@ impl ModelRunner<'_> {
             Some((c, model)) => {
                 let mut opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
                 opts.parameters = params.to_vec();
+                opts.outputs = Some(self.outputs(&c.dae));
                 let r = model
                     .simulate(&opts)
                     .map_err(|e| hmcc_lang::render(&c.flattened.sources, &[e.to_diagnostic()]))?;
@@ -116,7 +141,8 @@ impl ModelRunner<'_> {
                     .session
                     .compile(&self.study.model, self.study.class.as_deref(), &overrides)
                     .map_err(|e| e.to_string())?;
-                let opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
+                let mut opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
+                opts.outputs = Some(self.outputs(&c.dae));
                 let r = run_compiled(&c, &opts).map_err(|e| e.to_string())?;
                 let q = metrics(&c.dae, &r);
                 (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))

@@ -18,7 +18,7 @@ use hmcc_compiler::flatten::Override;
 use hmcc_runtime::metrics::{shift_quality, ShiftQuality, ShiftQualitySpec};
 use hmcc_runtime::output::{csv::write_csv, mat::write_mat, select_columns};
 use hmcc_runtime::result::{ColumnKind, SimResult};
-use hmcc_runtime::simulate::{CompiledModel, SimOptions};
+use hmcc_runtime::simulate::{result_columns, CompiledModel, SimOptions};
 use std::path::{Path, PathBuf};
 
 /// Largest number of variables plotted when `--vars` is not given.
@@ -100,6 +100,23 @@ pub fn options(dae: &DaeSystem, s: RunSettings) -> Result<SimOptions, CliError> 
     })
 }
 
+/// Names of the columns a run records: the columns `selected` (indices into
+/// [`result_columns`]) and those of them or of the shift-quality metrics (`spec`) that exist.
+pub fn recorded_columns(
+    dae: &DaeSystem,
+    selected: &[usize],
+    spec: Option<&ShiftQualitySpec>,
+) -> Vec<String> {
+    let cols = result_columns(dae);
+    let mut names: Vec<String> = selected.iter().map(|&i| cols[i].name.clone()).collect();
+    for n in spec.iter().flat_map(|s| s.columns()) {
+        if cols.iter().any(|c| c.name == n) {
+            names.push(n.to_string());
+        }
+    }
+    names
+}
+
 /// Compiles the DAE for the runtime and simulates it; errors are rendered against `c`'s sources.
 pub fn run_compiled(c: &Compiled, opts: &SimOptions) -> Result<SimResult, CliError> {
     let sources = &c.flattened.sources;
@@ -165,7 +182,7 @@ fn plot_columns(
     spec: Option<&ShiftQualitySpec>,
 ) -> Result<Vec<usize>, CliError> {
     if !vars.is_empty() {
-        return select_columns(result, vars).map_err(CliError::Usage);
+        return select_columns(&result.columns, vars).map_err(CliError::Usage);
     }
     let mut cols: Vec<usize> = spec
         .into_iter()
@@ -231,7 +248,7 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
         tolerance: req.tolerance,
         interval: req.interval,
     };
-    let opts = options(&c.dae, settings)?;
+    let mut opts = options(&c.dae, settings)?;
     // a malformed metrics annotation is reported before the (possibly long) run
     let spec = shift_quality_spec(&c.dae)
         .transpose()
@@ -242,11 +259,13 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
             c.dae.name
         )));
     }
+    if !req.vars.is_empty() {
+        let names = select_columns(&result_columns(&c.dae), &req.vars)
+            .map_err(|e| CliError::Usage(format!("--vars: {e}")))?;
+        opts.outputs = Some(recorded_columns(&c.dae, &names, spec.as_ref()));
+    }
     let result = run_compiled(&c, &opts)?;
     let output = output.unwrap_or_else(|| default_output(&c.dae.name));
-    if !req.vars.is_empty() {
-        select_columns(&result, &req.vars).map_err(|e| CliError::Usage(format!("--vars: {e}")))?;
-    }
     let vars = (!req.vars.is_empty()).then_some(req.vars.as_slice());
     let written = if is_mat(&output)? {
         write_mat(&result, vars, &output)

@@ -12,7 +12,7 @@
 //! to the table range. A `sample(start, interval)` outside a `Cond` is true only while the
 //! event flag is set and `time` is within 1e-9·(1+|t|) of `start + k·interval`, k ≥ 0.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 use hmcc_compiler::dae::DaeSystem;
 use hmcc_compiler::expr::{BinOp, Builtin, Expr, Table, VarId};
@@ -235,6 +235,54 @@ impl Op {
     }
 }
 
+impl Op {
+    /// Calls `f` with every register the instruction reads (`terms` are the program's).
+    fn for_each_source(&self, terms: &[(f64, Reg)], mut f: impl FnMut(Reg)) {
+        match *self {
+            Op::Copy { a, .. }
+            | Op::Neg { a, .. }
+            | Op::Not { a, .. }
+            | Op::Powi { a, .. }
+            | Op::Call1 { a, .. } => f(a),
+            Op::Add { a, b, .. }
+            | Op::Sub { a, b, .. }
+            | Op::Mul { a, b, .. }
+            | Op::Div { a, b, .. }
+            | Op::Pow { a, b, .. }
+            | Op::Cmp { a, b, .. }
+            | Op::And { a, b, .. }
+            | Op::Or { a, b, .. }
+            | Op::Call2 { a, b, .. } => {
+                f(a);
+                f(b);
+            }
+            Op::Select { c, a, b, .. } => {
+                f(c);
+                f(a);
+                f(b);
+            }
+            Op::Interp1 { x, .. } => f(x),
+            Op::Interp2 { u1, u2, .. } => {
+                f(u1);
+                f(u2);
+            }
+            Op::Sample {
+                start, interval, ..
+            } => {
+                f(TIME);
+                f(EVENT);
+                f(start);
+                f(interval);
+            }
+            Op::Lin { start, len, .. } => {
+                for &(_, x) in &terms[start as usize..(start + len) as usize] {
+                    f(x);
+                }
+            }
+        }
+    }
+}
+
 /// A straight-line register program.
 #[derive(Debug, Clone, Default)]
 pub struct Program {
@@ -404,6 +452,44 @@ fn sample(t: f64, start: f64, interval: f64, event: f64) -> f64 {
 }
 
 impl Program {
+    /// The instructions of `self` that the values of `outputs` depend on, in their order: run
+    /// on the same register file, the slice leaves `outputs` as the whole program would.
+    /// Registers a kept instruction reads but no earlier instruction writes are inputs.
+    pub fn slice(&self, outputs: &[Reg]) -> Program {
+        let mut live: HashSet<Reg> = outputs.iter().copied().collect();
+        let mut keep = vec![false; self.ops.len()];
+        for (i, op) in self.ops.iter().enumerate().rev() {
+            let mut op = *op;
+            if live.remove(op.dest_mut()) {
+                keep[i] = true;
+                op.for_each_source(&self.terms, |r| {
+                    live.insert(r);
+                });
+            }
+        }
+        let mut out = Program::default();
+        for (op, _) in self.ops.iter().zip(&keep).filter(|(_, &k)| k) {
+            let mut op = *op;
+            if let Op::Lin { start, len, .. } = &mut op {
+                let from = *start as usize;
+                *start = out.terms.len() as u32;
+                out.terms
+                    .extend_from_slice(&self.terms[from..from + *len as usize]);
+            }
+            out.ops.push(op);
+        }
+        out
+    }
+
+    /// Whether an instruction reads a register in `regs`.
+    pub fn reads_any(&self, regs: std::ops::Range<Reg>) -> bool {
+        let mut hit = false;
+        for op in &self.ops {
+            op.for_each_source(&self.terms, |r| hit |= regs.contains(&r));
+        }
+        hit
+    }
+
     /// Runs the program on `regs`.
     #[inline]
     pub fn run(&self, regs: &mut [f64], tables: &[Table]) {
@@ -913,6 +999,55 @@ mod tests {
             name: "t".into(),
             rows,
         }
+    }
+
+    /// A hand-written program with a reused temporary, a linear combination and dead ops.
+    #[test]
+    fn slice_keeps_exactly_the_dependencies_of_its_outputs() {
+        let p = Program {
+            ops: vec![
+                Op::Mul { d: 10, a: 4, b: 5 },  // t = y0·y1
+                Op::Add { d: 11, a: 10, b: 6 }, // out1 = t + y2
+                Op::Neg { d: 10, a: 7 },        // t = -y3 (the temporary reused)
+                Op::Lin {
+                    d: 12,
+                    start: 0,
+                    len: 2,
+                }, // out2 = 2·t - y0
+                Op::Call1 {
+                    d: 13,
+                    f: Builtin::Sin,
+                    a: 8,
+                }, // dead for out2
+            ],
+            terms: vec![(2.0, 10), (-1.0, 4)],
+        };
+        let s = p.slice(&[12]);
+        assert_eq!(
+            s.ops,
+            vec![
+                Op::Neg { d: 10, a: 7 },
+                Op::Lin {
+                    d: 12,
+                    start: 0,
+                    len: 2
+                }
+            ]
+        );
+        assert_eq!(s.terms, p.terms);
+        let both = p.slice(&[11, 12]);
+        assert_eq!(both.ops.len(), 4);
+        let mut full = vec![
+            0.0, 0.0, 0.0, 0.0, 1.5, -2.0, 0.25, 3.0, 0.7, 0.0, 0.0, 0.0, 0.0, 0.0,
+        ];
+        let mut part = full.clone();
+        p.run(&mut full, &[]);
+        both.run(&mut part, &[]);
+        assert_eq!((part[11], part[12]), (full[11], full[12]));
+        assert_eq!(full[12], 2.0 * -3.0 - 1.5);
+        assert_eq!(part[13], 0.0, "the dead sin was not run");
+        assert!(p.slice(&[]).ops.is_empty());
+        assert!(s.reads_any(7..8) && s.reads_any(4..5) && !s.reads_any(5..7));
     }
 
     #[test]

@@ -83,6 +83,14 @@ pub struct ShiftQualitySpec {
 }
 
 impl ShiftQualitySpec {
+    /// Names of the result columns the metrics read: speed, torque and, if set, the
+    /// switch-time column.
+    pub fn columns(&self) -> Vec<&str> {
+        let mut c = vec![self.speed.as_str(), self.torque.as_str()];
+        c.extend(self.switch_time_from.as_deref());
+        c
+    }
+
     /// A spec with the default windows, filter and settle fraction.
     pub fn new(
         speed: &str,

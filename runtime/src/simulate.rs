@@ -4,7 +4,8 @@
 //! may then run concurrently from several threads with different [`SimOptions`]. Output rows lie
 //! on the grid `start + k·interval` plus two rows (before, after) at each event instant.
 //! Columns: every non-parameter variable in table order, then the aliases, then the
-//! parameters (constant, [`ColumnKind::Parameter`]). A result is only returned complete; any
+//! parameters (constant, [`ColumnKind::Parameter`]), or the subset [`SimOptions::outputs`]
+//! names, in the same order. A result is only returned complete; any
 //! failure is a [`SimError`] carrying the time, IDA's last step and the worst equations.
 
 use std::time::Instant;
@@ -12,6 +13,7 @@ use std::time::Instant;
 use hmcc_compiler::dae::{DaeSystem, VarRole};
 
 use crate::error::{EquationResidual, SimError, SimErrorKind};
+use crate::eval::{Program, Reg};
 use crate::events::{handle_event, DiscreteState};
 use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
 use crate::init::initialize;
@@ -47,6 +49,10 @@ pub struct SimOptions {
     pub parameters: Vec<(String, f64)>,
     /// Largest number of events before the run is stopped.
     pub max_events: usize,
+    /// Names of the columns to record, `None` for every column. The result keeps the
+    /// selected columns in [`CompiledModel::columns`] order; only what they depend on is
+    /// evaluated at the output points.
+    pub outputs: Option<Vec<String>>,
 }
 
 impl SimOptions {
@@ -62,6 +68,7 @@ impl SimOptions {
             interval: e.interval.unwrap_or((stop_time - start_time) / 500.0),
             parameters: Vec::new(),
             max_events: 100_000,
+            outputs: None,
         }
     }
 }
@@ -127,9 +134,83 @@ fn worst_equations(ev: &mut Evaluator, k: usize) -> Vec<EquationResidual> {
         .collect()
 }
 
-struct Output {
+/// Where one result column's value comes from: `scale · register + offset` (no register:
+/// the constant `offset`).
+#[derive(Debug, Clone, Copy)]
+struct ColumnSource {
+    reg: Option<Reg>,
+    scale: f64,
+    offset: f64,
+}
+
+/// The recorded columns of one run and how to compute them at an output point.
+struct OutputPlan {
+    columns: Vec<Column>,
+    sources: Vec<ColumnSource>,
+    /// The part of the main program the recorded columns depend on.
+    observe: Program,
+    /// Whether the recorded columns depend on `y'` (else it is not interpolated).
+    needs_yp: bool,
+}
+
+/// The rows recorded so far.
+struct Output<'p> {
+    plan: &'p OutputPlan,
     time: Vec<f64>,
     data: Vec<Vec<f64>>,
+}
+
+impl Output<'_> {
+    /// Records the row at `t` from the registers of `ev`; a value that is not finite (an
+    /// observed variable out of its domain, such as `sqrt` of a negative number) stops the run
+    /// with the variable's name.
+    fn push(&mut self, ev: &Evaluator, t: f64) -> Result<(), SimError> {
+        let row: Vec<f64> = self
+            .plan
+            .sources
+            .iter()
+            .map(|s| s.reg.map_or(0.0, |r| s.scale * ev.reg(r)) + s.offset)
+            .collect();
+        if let Some(i) = row.iter().position(|x| !x.is_finite()) {
+            let name = &self.plan.columns[i].name;
+            return Err(SimError::new(
+                SimErrorKind::DomainError,
+                format!("`{name}` is {} at t = {t}: an expression left its domain (for example sqrt or log of a negative number)", row[i]),
+            )
+            .at(t));
+        }
+        self.time.push(t);
+        self.data.push(row);
+        Ok(())
+    }
+}
+
+/// The result columns of `dae` (every column a run can record), in result order.
+pub fn result_columns(d: &DaeSystem) -> Vec<Column> {
+    let mut cols = Vec::new();
+    let col = |name: &str, unit: &Option<String>, kind| Column {
+        name: name.to_string(),
+        unit: unit.clone(),
+        description: None,
+        kind,
+    };
+    for v in d.variables.iter().filter(|v| v.role != VarRole::Parameter) {
+        if !v.name.starts_with('$') {
+            cols.push(col(&v.name, &v.unit, ColumnKind::Variable));
+        }
+    }
+    for a in &d.aliases {
+        let (unit, kind) = match a.var.and_then(|v| d.variables.get(v)) {
+            Some(v) if v.role != VarRole::Parameter => (v.unit.clone(), ColumnKind::Variable),
+            Some(v) => (v.unit.clone(), ColumnKind::Parameter),
+            None => (None, ColumnKind::Parameter),
+        };
+        cols.push(col(&a.name, &unit, kind));
+    }
+    for v in d.variables.iter().filter(|v| v.role == VarRole::Parameter) {
+        cols.push(col(&v.name, &v.unit, ColumnKind::Parameter));
+    }
+    cols
 }
 
 impl CompiledModel {
@@ -145,76 +226,63 @@ impl CompiledModel {
 
     /// The result columns.
     pub fn columns(&self) -> Vec<Column> {
+        result_columns(&self.dae)
+    }
+
+    /// The recorded columns for `outputs` (`None`: all) and their sources.
+    fn output_plan(&self, outputs: Option<&[String]>) -> Result<OutputPlan, SimError> {
         let d = &self.dae;
-        let mut cols = Vec::new();
-        let col = |name: &str, unit: &Option<String>, kind| Column {
-            name: name.to_string(),
-            unit: unit.clone(),
-            description: None,
-            kind,
-        };
-        for v in d.variables.iter().filter(|v| v.role != VarRole::Parameter) {
-            if !v.name.starts_with('$') {
-                cols.push(col(&v.name, &v.unit, ColumnKind::Variable));
+        let reg = |v: usize| self.var_reg[v];
+        let mut all = Vec::new();
+        for v in (0..d.variables.len()).filter(|&v| d.variables[v].role != VarRole::Parameter) {
+            if !d.variables[v].name.starts_with('$') {
+                all.push((Some(reg(v)), 1.0, 0.0));
             }
         }
         for a in &d.aliases {
-            let (unit, kind) = match a.var.and_then(|v| d.variables.get(v)) {
-                Some(v) if v.role != VarRole::Parameter => (v.unit.clone(), ColumnKind::Variable),
-                Some(v) => (v.unit.clone(), ColumnKind::Parameter),
-                None => (None, ColumnKind::Parameter),
-            };
-            cols.push(col(&a.name, &unit, kind));
+            all.push((a.var.map(reg), a.scale, a.offset));
         }
-        for v in d.variables.iter().filter(|v| v.role == VarRole::Parameter) {
-            cols.push(col(&v.name, &v.unit, ColumnKind::Parameter));
+        for v in (0..d.variables.len()).filter(|&v| d.variables[v].role == VarRole::Parameter) {
+            all.push((Some(reg(v)), 1.0, 0.0));
         }
-        cols
-    }
-
-    /// A result row; a value that is not finite (an observed variable out of its domain, such
-    /// as `sqrt` of a negative number) stops the run with the variable's name.
-    fn checked_row(&self, ev: &Evaluator, t: f64) -> Result<Vec<f64>, SimError> {
-        let r = self.row(ev);
-        match r.iter().position(|x| !x.is_finite()) {
-            None => Ok(r),
-            Some(i) => {
-                let name = self
-                    .columns()
-                    .get(i)
-                    .map(|c| c.name.clone())
-                    .unwrap_or_default();
-                Err(SimError::new(
-                    SimErrorKind::DomainError,
-                    format!("`{name}` is {} at t = {t}: an expression left its domain (for example sqrt or log of a negative number)", r[i]),
-                )
-                .at(t))
+        let columns = self.columns();
+        let keep: Vec<usize> = match outputs {
+            None => (0..columns.len()).collect(),
+            Some(names) => {
+                let mut keep = Vec::with_capacity(names.len());
+                for name in names {
+                    match columns.iter().position(|c| &c.name == name) {
+                        Some(i) => keep.push(i),
+                        None => {
+                            return Err(SimError::new(
+                                SimErrorKind::Parameter,
+                                format!("the model has no variable `{name}` to record"),
+                            ))
+                        }
+                    }
+                }
+                keep.sort_unstable();
+                keep.dedup();
+                keep
             }
-        }
-    }
-
-    fn row(&self, ev: &Evaluator) -> Vec<f64> {
-        let d = &self.dae;
-        let mut r = Vec::with_capacity(d.variables.len() + d.aliases.len());
-        r.extend(
-            (0..d.variables.len())
-                .filter(|&v| {
-                    d.variables[v].role != VarRole::Parameter
-                        && !d.variables[v].name.starts_with('$')
-                })
-                .map(|v| ev.var(v)),
-        );
-        r.extend(
-            d.aliases
-                .iter()
-                .map(|a| a.scale * a.var.map_or(0.0, |v| ev.var(v)) + a.offset),
-        );
-        r.extend(
-            (0..d.variables.len())
-                .filter(|&v| d.variables[v].role == VarRole::Parameter)
-                .map(|v| ev.var(v)),
-        );
-        r
+        };
+        let sources: Vec<ColumnSource> = keep
+            .iter()
+            .map(|&i| {
+                let (reg, scale, offset) = all[i];
+                ColumnSource { reg, scale, offset }
+            })
+            .collect();
+        let needed: Vec<Reg> = sources.iter().filter_map(|s| s.reg).collect();
+        let observe = self.main.slice(&needed);
+        let yp = (self.yp0 as Reg)..(self.yp0 + self.n) as Reg;
+        let needs_yp = observe.reads_any(yp.clone()) || needed.iter().any(|r| yp.contains(r));
+        Ok(OutputPlan {
+            columns: keep.iter().map(|&i| columns[i].clone()).collect(),
+            sources,
+            observe,
+            needs_yp,
+        })
     }
 
     fn apply_parameters(&self, ev: &mut Evaluator, opts: &SimOptions) -> Result<(), SimError> {
@@ -295,6 +363,7 @@ impl CompiledModel {
             ));
         }
         let t0 = opts.start_time;
+        let plan = self.output_plan(opts.outputs.as_deref())?;
         let mut ev = self.evaluator();
         self.apply_parameters(&mut ev, opts)?;
         let mut ds = DiscreteState::default();
@@ -303,12 +372,12 @@ impl CompiledModel {
         let init_seconds = init_start.elapsed().as_secs_f64();
 
         let mut out = Output {
+            plan: &plan,
             time: Vec::new(),
             data: Vec::new(),
         };
         ev.run_main();
-        out.time.push(t0);
-        out.data.push(self.checked_row(&ev, t0)?);
+        out.push(&ev, t0)?;
         let mut stats = SimStats {
             init_seconds,
             ..Default::default()
@@ -444,12 +513,13 @@ impl CompiledModel {
                     continue;
                 }
                 ida.dky(tg, 0, &mut buf_y).map_err(setup_err)?;
-                ida.dky(tg, 1, &mut buf_yp).map_err(setup_err)?;
+                if plan.needs_yp {
+                    ida.dky(tg, 1, &mut buf_yp).map_err(setup_err)?;
+                }
                 let ev = ida.problem_mut();
                 ev.load(tg, &buf_y, &buf_yp);
-                ev.run_main();
-                out.time.push(tg);
-                out.data.push(self.checked_row(ev, tg)?);
+                ev.run(&plan.observe);
+                out.push(ev, tg)?;
                 k_grid += 1;
             }
             t = t_new;
@@ -530,11 +600,9 @@ impl CompiledModel {
             last_event_t = t;
             event_times.push(t);
             let ev = ida.problem_mut();
-            out.time.push(t);
-            out.data.push(self.checked_row(ev, t)?);
+            out.push(ev, t)?;
             handle_event(ev, &mut ds, t, &crossed)?;
-            out.time.push(t);
-            out.data.push(self.checked_row(ev, t)?);
+            out.push(ev, t)?;
             ev.run_indicators();
             let tol = ds.crossing_tolerances();
             ev.shift_crossed_roots(&crossed, &tol);
@@ -548,19 +616,19 @@ impl CompiledModel {
         if out.time.last().is_some_and(|&tl| tl < t - end_eps) {
             let ev = ida.problem_mut();
             ev.run_main();
-            out.time.push(t);
-            out.data.push(self.checked_row(ev, t)?);
+            out.push(ev, t)?;
         }
         let s = ida.stats();
         stats.steps += s.steps;
         stats.residual_evals = ida.problem().residual_evals;
         stats.jacobian_evals = ida.problem().jacobian_evals;
         stats.integration_seconds = int_start.elapsed().as_secs_f64();
+        let (time, data) = (out.time, out.data);
         Ok(SimResult {
             model: self.dae.name.clone(),
-            columns: self.columns(),
-            time: out.time,
-            data: out.data,
+            columns: plan.columns,
+            time,
+            data,
             event_times,
             stats,
         })

@@ -156,24 +156,30 @@ fn values_round_trip_bit_for_bit_with_event_rows() {
 fn globs_select_columns_in_result_order() {
     let r = sample();
     let pats = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-    assert_eq!(select_columns(&r, &pats(&["J*.w"])).unwrap(), [0, 2]);
     assert_eq!(
-        select_columns(&r, &pats(&["clutch?.mode"])).unwrap(),
+        select_columns(&r.columns, &pats(&["J*.w"])).unwrap(),
+        [0, 2]
+    );
+    assert_eq!(
+        select_columns(&r.columns, &pats(&["clutch?.mode"])).unwrap(),
         [3, 4]
     );
     assert_eq!(
-        select_columns(&r, &pats(&["clutch2.mode", "J1.*"])).unwrap(),
+        select_columns(&r.columns, &pats(&["clutch2.mode", "J1.*"])).unwrap(),
         [0, 1, 4]
     );
     assert_eq!(
-        select_columns(&r, &pats(&["clutch[!1].mode"])).unwrap(),
+        select_columns(&r.columns, &pats(&["clutch[!1].mode"])).unwrap(),
         [4]
     );
-    assert_eq!(select_columns(&r, &pats(&["time", "J2.w"])).unwrap(), [2]);
-    let err = select_columns(&r, &pats(&["J1.v"])).unwrap_err();
+    assert_eq!(
+        select_columns(&r.columns, &pats(&["time", "J2.w"])).unwrap(),
+        [2]
+    );
+    let err = select_columns(&r.columns, &pats(&["J1.v"])).unwrap_err();
     assert!(err.contains("J1.v"), "{err}");
     assert!(err.contains("J1.w"), "close names missing: {err}");
-    assert!(select_columns(&r, &pats(&[""])).is_err());
+    assert!(select_columns(&r.columns, &pats(&[""])).is_err());
 
     let d = tmpdir("globs");
     let p = d.join("r.csv");

@@ -169,6 +169,45 @@ fn observed_variable_chain() {
     }
 }
 
+/// Recording a subset of the columns gives exactly the full run's values of those columns.
+#[test]
+fn recorded_subset_equals_the_full_run() {
+    let mut b = Builder::new("Subset");
+    let x = b.var("x", VarRole::State, 1.0);
+    let a1 = b.var("a1", VarRole::Observed, 0.0);
+    let a2 = b.var("a2", VarRole::Observed, 0.0);
+    let w = b.var("w", VarRole::Observed, 0.0);
+    b.assign(a1, Expr::pow(v(x), c(2.0)));
+    b.assign(a2, Expr::add(Expr::Call(Builtin::Sin, vec![v(a1)]), v(a1)));
+    b.assign(w, Expr::Call(Builtin::Cos, vec![Expr::Time]));
+    b.residual("der(x) = -a1", Expr::add(der(x), v(a1)));
+    b.fix(x, 1.0);
+    let m = CompiledModel::new(&b.dae).unwrap();
+    let full = m.simulate(&opts(1.0, 1e-8, 0.05)).unwrap();
+    let mut o = opts(1.0, 1e-8, 0.05);
+    o.outputs = Some(vec!["a2".into(), "x".into(), "a2".into()]);
+    let part = m.simulate(&o).unwrap();
+    let names: Vec<&str> = part.columns.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["x", "a2"], "model order, duplicates dropped");
+    assert_eq!(part.time, full.time);
+    for name in ["x", "a2"] {
+        let (p, f) = (part.series(name).unwrap(), full.series(name).unwrap());
+        assert!(
+            p.iter().zip(&f).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{name}"
+        );
+    }
+    // a2 is analytic: x = 1/(1+t).
+    let t_end = *part.time.last().unwrap();
+    let x_end = 1.0 / (1.0 + t_end);
+    let a2_end = *part.series("a2").unwrap().last().unwrap();
+    assert!(close(a2_end, (x_end * x_end).sin() + x_end * x_end, 1e-5));
+    o.outputs = Some(vec!["nope".into()]);
+    let e = m.simulate(&o).unwrap_err();
+    assert_eq!(e.kind, SimErrorKind::Parameter);
+    assert!(e.message.contains("`nope`"), "{}", e.message);
+}
+
 #[test]
 fn finite_time_blow_up_is_an_error() {
     let mut b = Builder::new("BlowUp");

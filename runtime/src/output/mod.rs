@@ -9,7 +9,7 @@
 pub mod csv;
 pub mod mat;
 
-use crate::result::SimResult;
+use crate::result::{Column, SimResult};
 use std::fs::{self, File};
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -22,8 +22,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 /// character classes `[abc]`, `[a-z]`, `[!abc]`. A pattern that matches exactly `time` is
 /// accepted and selects nothing (time is always written). A pattern that matches no column is
 /// an error whose message lists the closest column names.
-pub fn select_columns(result: &SimResult, patterns: &[String]) -> Result<Vec<usize>, String> {
-    let mut selected = vec![false; result.columns.len()];
+pub fn select_columns(columns: &[Column], patterns: &[String]) -> Result<Vec<usize>, String> {
+    let mut selected = vec![false; columns.len()];
     for raw in patterns {
         let pattern = raw.trim();
         if pattern.is_empty() {
@@ -31,14 +31,14 @@ pub fn select_columns(result: &SimResult, patterns: &[String]) -> Result<Vec<usi
         }
         let glob = Glob::parse(pattern)?;
         let mut hit = glob.matches("time");
-        for (i, c) in result.columns.iter().enumerate() {
+        for (i, c) in columns.iter().enumerate() {
             if glob.matches(&c.name) {
                 selected[i] = true;
                 hit = true;
             }
         }
         if !hit {
-            return Err(no_match_message(result, pattern));
+            return Err(no_match_message(columns, pattern));
         }
     }
     Ok(selected
@@ -49,13 +49,12 @@ pub fn select_columns(result: &SimResult, patterns: &[String]) -> Result<Vec<usi
 }
 
 /// The error text for a pattern that matched nothing: the pattern and up to five close names.
-fn no_match_message(result: &SimResult, pattern: &str) -> String {
+fn no_match_message(columns: &[Column], pattern: &str) -> String {
     let literal: String = pattern
         .chars()
         .filter(|c| !matches!(c, '*' | '?' | '[' | ']' | '!'))
         .collect();
-    let mut ranked: Vec<(usize, &str)> = result
-        .columns
+    let mut ranked: Vec<(usize, &str)> = columns
         .iter()
         .map(|c| (edit_distance(&literal, &c.name), c.name.as_str()))
         .collect();
@@ -210,7 +209,7 @@ pub(crate) fn resolve_columns(
     default: impl Fn(usize) -> bool,
 ) -> io::Result<Vec<usize>> {
     match vars {
-        Some(patterns) => select_columns(result, patterns)
+        Some(patterns) => select_columns(&result.columns, patterns)
             .map_err(|m| io::Error::new(io::ErrorKind::InvalidInput, m)),
         None => Ok((0..result.columns.len()).filter(|&i| default(i)).collect()),
     }

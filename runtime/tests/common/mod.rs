@@ -118,6 +118,7 @@ pub fn opts(stop: f64, tol: f64, interval: f64) -> SimOptions {
         interval,
         parameters: vec![],
         max_events: 10_000,
+        outputs: None,
     }
 }
 
