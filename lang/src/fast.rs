@@ -23,9 +23,7 @@
 //! with a thread low on stack are left to pest, whose stack checks decide E0102.
 
 use crate::ast::*;
-use crate::lexer::{
-    ident_end, keyword_at, number_end, skip_trivia, string_end, word_end,
-};
+use crate::lexer::{ident_end, keyword_at, number_end, skip_trivia, string_end, word_end};
 use crate::parser::{
     check_depth, decode_string, number_literal, stack_available, Deep, Folder, ParseError,
 };
@@ -36,6 +34,10 @@ use crate::source::Span;
 /// stack checks decide whether they fit (pest needs about 160 KiB of stack for this depth in
 /// a release build, 450 KiB unoptimised).
 pub(crate) const MAX_NESTING: u32 = 24;
+
+/// Nesting level from which every further level checks the remaining stack (the levels
+/// below are common and need no check, see [`Fast::nested`]).
+const CHECKED_NESTING: u32 = 3;
 
 /// Parses `text`, or returns `None` if the pest path must decide (see the module docs).
 pub(crate) fn parse(text: &str) -> Option<File> {
@@ -110,10 +112,13 @@ impl<'t> Fast<'t> {
         r
     }
 
-    /// Runs `f` one nesting level deeper, giving up beyond [`MAX_NESTING`].
+    /// Runs `f` one nesting level deeper, giving up beyond [`MAX_NESTING`] or when the
+    /// thread's stack runs low. One level costs a few KiB of stack (about 8 KiB
+    /// unoptimised); the 64 KiB reserve that [`stack_available`] demands at the start and at
+    /// every level from [`CHECKED_NESTING`] on covers the levels in between.
     #[inline]
     fn nested<T>(&mut self, f: impl FnOnce(&mut Self) -> R<T>) -> R<T> {
-        if self.nesting >= MAX_NESTING {
+        if self.nesting >= MAX_NESTING || (self.nesting >= CHECKED_NESTING && !stack_available()) {
             self.gave_up = true;
             return None;
         }
@@ -512,7 +517,13 @@ impl<'t> Fast<'t> {
             .map(|s| s.0)
             .unwrap_or_default();
         self.skip();
-        let head = (start, prefixes, &type_name, &type_subscripts[..], visibility);
+        let head = (
+            start,
+            prefixes,
+            &type_name,
+            &type_subscripts[..],
+            visibility,
+        );
         let first = self.component_decl(head)?;
         out.push(first);
         while let Some(e) = self.attempt(|p| {
@@ -1142,7 +1153,15 @@ impl<'t> Fast<'t> {
     fn primary(&mut self) -> R<Deep> {
         let start = self.pos;
         let c = *self.b.get(start)?;
-        let leaf = |p: &mut Self, kind| Some((Expr { kind, span: p.span_from(start) }, 1));
+        let leaf = |p: &mut Self, kind| {
+            Some((
+                Expr {
+                    kind,
+                    span: p.span_from(start),
+                },
+                1,
+            ))
+        };
         match c {
             b'0'..=b'9' => {
                 self.pos = number_end(self.b, start)?;

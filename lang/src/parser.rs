@@ -1974,8 +1974,11 @@ impl Folder {
                 span,
             ));
         }
-        self.ops
-            .push(PendingOp::Prefix(UnaryOp::Not, NOT_PREC, span.start as usize));
+        self.ops.push(PendingOp::Prefix(
+            UnaryOp::Not,
+            NOT_PREC,
+            span.start as usize,
+        ));
         Ok(())
     }
 

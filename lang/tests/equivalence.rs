@@ -36,7 +36,10 @@ fn check(label: &str, text: &str) -> bool {
     );
     match (&pest, fast) {
         (Ok(reference), Some(tree)) => {
-            assert!(tree == *reference, "{label}: the fast parser builds a different tree");
+            assert!(
+                tree == *reference,
+                "{label}: the fast parser builds a different tree"
+            );
             true
         }
         (Ok(_), None) => panic!("{label}: the fast parser gives up on a valid file"),
@@ -129,4 +132,28 @@ fn builder_checks_are_kept() {
     // an import's annotation is parsed but never built.
     let text = "package P\n  import A.B annotation(x = 1 < 2 < 3);\nend P;\n";
     check("import annotation", text);
+}
+
+#[test]
+fn small_stacks_never_crash_the_fast_parser() {
+    // Every nesting depth the fast parser handles, on stacks from tiny to ample: it parses
+    // the same tree as pest on a big stack, or leaves the input to pest (E0102 there).
+    for kib in [96, 128, 192, 512] {
+        for n in (1..30).step_by(4) {
+            let text = model_with_rhs(&format!("f({}1{})", "a[".repeat(n), "]".repeat(n)));
+            let reference = parse_with_pest(SourceId(0), &text).expect("fits a test thread");
+            let result = std::thread::Builder::new()
+                .stack_size(kib << 10)
+                .spawn(move || (parse_fast(&text), parse(SourceId(0), &text)))
+                .expect("spawn")
+                .join()
+                .expect("no crash");
+            if let (Some(tree), _) | (None, Ok(tree)) = &result {
+                assert!(*tree == reference, "{n} levels on {kib} KiB");
+            }
+            if let (_, Err(e)) = &result {
+                assert_eq!(e.code, "E0102", "{n} levels on {kib} KiB");
+            }
+        }
+    }
 }

@@ -1,10 +1,12 @@
 //! Property tests of the parser: arbitrary text, token soups and mutated fixtures never make
 //! it panic and always give errors located inside the text; randomly generated expressions,
 //! printed with the fewest parentheses Modelica's precedence allows, parse back to the same
-//! tree.
+//! tree. The fast hand-written parser and the pest grammar agree on all of these inputs and
+//! on fixtures mutated several times: both accept with equal trees, or both reject.
 
 mod common;
 
+use hmcc_lang::parser::{parse_fast, parse_with_pest};
 use hmcc_lang::{parse, render, SourceId, SourceMap};
 use proptest::prelude::*;
 
@@ -35,6 +37,91 @@ fn check_no_panic(text: &str) {
             assert!(rendered.contains(&e.message));
         }
     }
+}
+
+/// The fast parser and the pest path agree on `text`: equal trees or both reject, and
+/// `parse` returns exactly pest's result.
+fn check_agreement(text: &str) -> Result<(), TestCaseError> {
+    let pest = parse_with_pest(SourceId(0), text);
+    match (&pest, parse_fast(text)) {
+        (Ok(reference), Some(tree)) => {
+            prop_assert!(tree == *reference, "trees differ for {:?}", text)
+        }
+        (Err(_), None) => {}
+        (Ok(_), None) => {
+            return Err(TestCaseError::fail(format!(
+                "the fast parser gives up on {text:?}, which pest accepts"
+            )))
+        }
+        (Err(e), Some(_)) => {
+            return Err(TestCaseError::fail(format!(
+                "the fast parser accepts {text:?}, which pest rejects: {e:?}"
+            )))
+        }
+    }
+    prop_assert_eq!(parse(SourceId(0), text), pest);
+    Ok(())
+}
+
+/// Characters inserted by the mutation property: delimiters, operator pieces, quotes,
+/// comment starts, blanks and letters that turn identifiers into keywords or numbers into
+/// bad literals.
+const MUTATION_CHARS: &[char] = &[
+    ' ', '\n', '\t', '(', ')', '[', ']', '{', '}', ';', ',', '.', ':', '=', '+', '-', '*', '/',
+    '^', '<', '>', '"', '\\', 'e', 'E', 'd', 'x', '_', '0', '9', '\u{FEFF}', '\u{0C}',
+];
+
+/// Blanks and comments put between the tokens of a printed expression.
+const TRIVIA: &[&str] = &[" ", "  ", "\n", "\t", "/* c */", "// c\n", " /**/ "];
+
+/// One edit of a text: delete `cut` bytes at `at`, then insert a token or a character.
+type Edit = (prop::sample::Index, usize, Option<&'static str>, char);
+
+fn edits() -> impl Strategy<Value = Vec<Edit>> {
+    prop::collection::vec(
+        (
+            any::<prop::sample::Index>(),
+            0usize..6,
+            prop::option::of(prop::sample::select(VOCABULARY)),
+            prop::sample::select(MUTATION_CHARS),
+        ),
+        1..4,
+    )
+}
+
+/// Applies `edits` to `text`, keeping character boundaries.
+fn mutate(text: &str, edits: &[Edit]) -> String {
+    let mut text = text.to_string();
+    for (at, cut, token, ch) in edits {
+        let mut pos = at.index(text.len() + 1);
+        while !text.is_char_boundary(pos) {
+            pos -= 1;
+        }
+        let mut end = (pos + cut).min(text.len());
+        while !text.is_char_boundary(end) {
+            end += 1;
+        }
+        let insert = token.map_or_else(|| ch.to_string(), str::to_string);
+        text.replace_range(pos..end, &insert);
+    }
+    text
+}
+
+/// Every fixture under `tests/data/parse` (ok and err).
+fn all_fixture_texts() -> Vec<String> {
+    let mut texts = fixture_texts();
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/parse/err");
+    let mut paths: Vec<_> = std::fs::read_dir(dir)
+        .expect("fixtures")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    paths.sort();
+    texts.extend(
+        paths
+            .iter()
+            .map(|p| std::fs::read_to_string(p).expect("readable")),
+    );
+    texts
 }
 
 const VOCABULARY: &[&str] = &[
@@ -373,5 +460,80 @@ proptest! {
         prop_assert_eq!(common::expr(rhs), dump(&g), "source: {}", source);
         // The span of the right-hand side is exactly the printed text.
         prop_assert_eq!(&text[rhs.span.start as usize..rhs.span.end as usize], source.as_str());
+    }
+
+    #[test]
+    fn fast_and_pest_agree_on_token_soups(body in soup()) {
+        check_agreement(&body)?;
+        check_agreement(&format!("model M\n  Real x;\nequation\n  {body}\nend M;\n"))?;
+    }
+
+    #[test]
+    fn fast_and_pest_agree_on_mutated_fixtures(
+        index in any::<prop::sample::Index>(),
+        edits in edits(),
+    ) {
+        let texts = all_fixture_texts();
+        let text: &String = index.get(&texts);
+        check_agreement(&mutate(text, &edits))?;
+    }
+
+    #[test]
+    fn fast_and_pest_agree_on_expressions_with_trivia(
+        g in gen_expr(),
+        blanks in prop::collection::vec(prop::sample::select(TRIVIA), 64),
+        edits in edits(),
+    ) {
+        // Each blank of the printed expression becomes some trivia, which moves the spans
+        // that pest's rules extend over trailing blanks.
+        let mut source = String::new();
+        for (i, piece) in print(&g).split(' ').enumerate() {
+            if i > 0 {
+                source.push_str(blanks[i % blanks.len()]);
+            }
+            source.push_str(piece);
+        }
+        let text = format!("model M \"d\" + \"e\"\n  Real z(start = {source}) ;\nequation\n  z = {source} ;\nend M;\n");
+        check_agreement(&text)?;
+        check_agreement(&mutate(&text, &edits))?;
+    }
+}
+
+/// The library, the shipped models and the component test models: larger texts with
+/// imports, short classes, annotations and every kind of equation.
+fn repository_texts() -> Vec<String> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut texts = Vec::new();
+    for dir in ["stdlib", "models", "tests/components"] {
+        let Ok(entries) = std::fs::read_dir(root.join(dir)) else {
+            continue;
+        };
+        let mut paths: Vec<_> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "hmc"))
+            .collect();
+        paths.sort();
+        texts.extend(
+            paths
+                .iter()
+                .map(|p| std::fs::read_to_string(p).expect("readable")),
+        );
+    }
+    texts
+}
+
+proptest! {
+    // Each case parses a whole library file twice (pest is slow unoptimised): few cases.
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn fast_and_pest_agree_on_mutated_repository_files(
+        index in any::<prop::sample::Index>(),
+        edits in edits(),
+    ) {
+        let texts = repository_texts();
+        prop_assume!(!texts.is_empty());
+        let text: &String = index.get(&texts);
+        check_agreement(&mutate(text, &edits))?;
     }
 }
