@@ -3,15 +3,15 @@
 use crate::expr::{fmt_number, Expr, ExprDisplay};
 use crate::flat::{Causality, FlatModel, ScalarType, VarKind};
 use serde_json::{json, Value};
+use std::borrow::Cow;
 
 /// Displays an expression of the flat model with its variable names.
 pub fn flat_expr(model: &FlatModel, e: &Expr) -> String {
     let names = |v: usize| {
-        model
-            .variables
-            .get_index(v)
-            .map(|(k, _)| k.clone())
-            .unwrap_or_else(|| format!("v{v}"))
+        model.variables.get_index(v).map_or_else(
+            || Cow::Owned(format!("v{v}")),
+            |(k, _)| Cow::Borrowed(k.as_str()),
+        )
     };
     ExprDisplay {
         expr: e,

@@ -1,24 +1,35 @@
 //! Canonical text of expressions, with Modelica syntax and minimal parentheses.
 
 use super::{BinOp, Expr, Table, VarId};
+use std::borrow::Cow;
 use std::fmt;
 
 /// Displays an expression with variable names taken from `names` (indexed by [`VarId`]).
-pub struct ExprDisplay<'a> {
+pub struct ExprDisplay<'a, 'n> {
     /// The expression.
     pub expr: &'a Expr,
-    /// Variable names.
-    pub names: &'a dyn Fn(VarId) -> String,
+    /// Variable names (borrowed from a name table where possible: names are written often).
+    pub names: &'a dyn Fn(VarId) -> Cow<'n, str>,
     /// Tables, for the names of interpolation calls.
     pub tables: &'a [Table],
 }
 
 /// Formats a number canonically: integers without a fraction, others in shortest round-trip form.
 pub fn fmt_number(v: f64) -> String {
-    if v.is_finite() && v == v.trunc() && v.abs() < 1e15 {
-        format!("{}", v as i64)
-    } else {
-        format!("{v:?}")
+    Number(v).to_string()
+}
+
+/// A number in its canonical form (see [`fmt_number`]), written without an intermediate string.
+struct Number(f64);
+
+impl fmt::Display for Number {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let v = self.0;
+        if v.is_finite() && v == v.trunc() && v.abs() < 1e15 {
+            write!(f, "{}", v as i64)
+        } else {
+            write!(f, "{v:?}")
+        }
     }
 }
 
@@ -40,8 +51,8 @@ fn prec(e: &Expr) -> u8 {
     }
 }
 
-impl ExprDisplay<'_> {
-    fn sub<'b>(&'b self, e: &'b Expr) -> ExprDisplay<'b> {
+impl<'a, 'n> ExprDisplay<'a, 'n> {
+    fn sub(&self, e: &'a Expr) -> ExprDisplay<'a, 'n> {
         ExprDisplay {
             expr: e,
             names: self.names,
@@ -49,11 +60,13 @@ impl ExprDisplay<'_> {
         }
     }
 
-    fn child(&self, f: &mut fmt::Formatter<'_>, e: &Expr, min: u8) -> fmt::Result {
+    fn child(&self, f: &mut fmt::Formatter<'_>, e: &'a Expr, min: u8) -> fmt::Result {
         if prec(e) < min {
-            write!(f, "({})", self.sub(e))
+            f.write_str("(")?;
+            fmt::Display::fmt(&self.sub(e), f)?;
+            f.write_str(")")
         } else {
-            write!(f, "{}", self.sub(e))
+            fmt::Display::fmt(&self.sub(e), f)
         }
     }
 
@@ -65,20 +78,20 @@ impl ExprDisplay<'_> {
     }
 }
 
-impl fmt::Display for ExprDisplay<'_> {
+impl fmt::Display for ExprDisplay<'_, '_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.expr {
-            Expr::Const(c) => write!(f, "{}", fmt_number(*c)),
-            Expr::Time => write!(f, "time"),
-            Expr::Var(v) => write!(f, "{}", (self.names)(*v)),
+            Expr::Const(c) => fmt::Display::fmt(&Number(*c), f),
+            Expr::Time => f.write_str("time"),
+            Expr::Var(v) => f.write_str(&(self.names)(*v)),
             Expr::Der(a) => write!(f, "der({})", self.sub(a)),
             Expr::Pre(v) => write!(f, "pre({})", (self.names)(*v)),
             Expr::Neg(a) => {
-                write!(f, "-")?;
+                f.write_str("-")?;
                 self.child(f, a, 6)
             }
             Expr::Not(a) => {
-                write!(f, "not ")?;
+                f.write_str("not ")?;
                 self.child(f, a, 4)
             }
             Expr::Binary(op, a, b) => {
@@ -105,7 +118,7 @@ impl fmt::Display for ExprDisplay<'_> {
                     _ => (p, p + 1),
                 };
                 self.child(f, a, lmin)?;
-                write!(f, "{sym}")?;
+                f.write_str(sym)?;
                 self.child(f, b, rmin)
             }
             Expr::Call(func, args) => {

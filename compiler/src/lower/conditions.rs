@@ -1,13 +1,14 @@
 //! Event conditions: relations outside `noEvent` that depend on time-varying continuous
 //! values are replaced by held conditions `Expr::Cond(k)`, each with a zero-crossing indicator.
 
-use crate::dae::{Condition, ConditionKind, DaeSystem, VarRole};
+use crate::dae::{Condition, ConditionKind, DaeSystem, DaeVariable, VarRole};
 use crate::expr::{solve_for, Expr, ExprDisplay};
 use crate::flat::WhenStatement;
+use std::borrow::Cow;
 
+/// The conditions found so far, with the variables and tables the expressions refer to.
 struct Extractor<'a> {
-    roles: Vec<VarRole>,
-    names: Vec<String>,
+    variables: &'a [DaeVariable],
     tables: &'a [crate::expr::Table],
     conds: Vec<Condition>,
 }
@@ -19,7 +20,7 @@ impl Extractor<'_> {
         e.walk(&mut |n| match n {
             Expr::Var(v) => {
                 cont |= matches!(
-                    self.roles[*v],
+                    self.variables[*v].role,
                     VarRole::State | VarRole::Algebraic | VarRole::Observed
                 )
             }
@@ -31,7 +32,7 @@ impl Extractor<'_> {
     }
 
     fn text(&self, e: &Expr) -> String {
-        let f = |v: usize| self.names.get(v).cloned().unwrap_or_default();
+        let f = |v: usize| Cow::Borrowed(self.variables.get(v).map_or("", |x| x.name.as_str()));
         ExprDisplay {
             expr: e,
             names: &f,
@@ -85,52 +86,76 @@ impl Extractor<'_> {
                 };
                 self.cond(rel, kind, indicator)
             }
-            Expr::Binary(op, a, b) => {
-                Expr::Binary(op, Box::new(self.rewrite(*a)), Box::new(self.rewrite(*b)))
+            Expr::Binary(op, mut a, mut b) => {
+                self.rewrite_boxed(&mut a);
+                self.rewrite_boxed(&mut b);
+                Expr::Binary(op, a, b)
             }
-            Expr::Neg(a) => Expr::Neg(Box::new(self.rewrite(*a))),
-            Expr::Not(a) => Expr::Not(Box::new(self.rewrite(*a))),
-            Expr::If(c, a, b) => Expr::If(
-                Box::new(self.rewrite(*c)),
-                Box::new(self.rewrite(*a)),
-                Box::new(self.rewrite(*b)),
-            ),
+            Expr::Neg(mut a) => {
+                self.rewrite_boxed(&mut a);
+                Expr::Neg(a)
+            }
+            Expr::Not(mut a) => {
+                self.rewrite_boxed(&mut a);
+                Expr::Not(a)
+            }
+            Expr::If(mut c, mut a, mut b) => {
+                self.rewrite_boxed(&mut c);
+                self.rewrite_boxed(&mut a);
+                self.rewrite_boxed(&mut b);
+                Expr::If(c, a, b)
+            }
             Expr::Call(f, args) => {
                 Expr::Call(f, args.into_iter().map(|x| self.rewrite(x)).collect())
             }
-            Expr::Smooth(n, a) => Expr::Smooth(n, Box::new(self.rewrite(*a))),
+            Expr::Smooth(n, mut a) => {
+                self.rewrite_boxed(&mut a);
+                Expr::Smooth(n, a)
+            }
             Expr::Interp1 {
                 table,
                 column,
-                x,
+                mut x,
                 deriv,
-            } => Expr::Interp1 {
-                table,
-                column,
-                x: Box::new(self.rewrite(*x)),
-                deriv,
-            },
+            } => {
+                self.rewrite_boxed(&mut x);
+                Expr::Interp1 {
+                    table,
+                    column,
+                    x,
+                    deriv,
+                }
+            }
             Expr::Interp2 {
                 table,
-                u1,
-                u2,
+                mut u1,
+                mut u2,
                 deriv,
-            } => Expr::Interp2 {
-                table,
-                u1: Box::new(self.rewrite(*u1)),
-                u2: Box::new(self.rewrite(*u2)),
-                deriv,
-            },
+            } => {
+                self.rewrite_boxed(&mut u1);
+                self.rewrite_boxed(&mut u2);
+                Expr::Interp2 {
+                    table,
+                    u1,
+                    u2,
+                    deriv,
+                }
+            }
             other => other,
         }
+    }
+
+    /// [`Extractor::rewrite`] of a boxed operand, reusing its box.
+    fn rewrite_boxed(&mut self, e: &mut Box<Expr>) {
+        let x = std::mem::replace(&mut **e, Expr::Const(0.0));
+        **e = self.rewrite(x);
     }
 }
 
 /// Fills `dae.conditions` and rewrites every expression to use them.
 pub(crate) fn extract(dae: &mut DaeSystem) {
     let mut x = Extractor {
-        roles: dae.variables.iter().map(|v| v.role).collect(),
-        names: dae.variables.iter().map(|v| v.name.clone()).collect(),
+        variables: &dae.variables,
         tables: &dae.tables,
         conds: vec![],
     };

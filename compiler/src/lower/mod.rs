@@ -19,6 +19,7 @@ use crate::structure::{
 };
 use hmcc_lang::{Diagnostic, Loc};
 use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
+use std::borrow::Cow;
 
 /// Stable codes of the structural stage.
 pub mod codes {
@@ -107,15 +108,15 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             .filter(|x| *x > 0.0)
             .unwrap_or(1.0);
     }
-    let names: Vec<String> = wvars.iter().map(|v| v.name.clone()).collect();
-    let text_of = |e: &Expr| -> String {
-        let f = |v: usize| names.get(v).cloned().unwrap_or_else(|| format!("v{v}"));
-        ExprDisplay {
+    // the text of a flat equation, with flat variable names
+    let flat_text = |e: &crate::flat::FlatEquation| -> String {
+        let f = |v: usize| flat_name(flat, v);
+        let show = |e| ExprDisplay {
             expr: e,
             names: &f,
             tables: &flat.tables,
-        }
-        .to_string()
+        };
+        format!("{} = {}", show(&e.lhs), show(&e.rhs))
     };
     // constants and structural parameters are folded
     let fold = |e: Expr| -> Expr {
@@ -136,7 +137,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let is_discrete =
         |e: &Expr| matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete);
     for e in &flat.equations {
-        let text = format!("{} = {}", text_of(&e.lhs), text_of(&e.rhs));
+        let text = flat_text(e);
         let (lhs, rhs) = (fold(e.lhs.clone()), fold(e.rhs.clone()));
         if is_discrete(&lhs) {
             if let Expr::Var(v) = lhs {
@@ -637,7 +638,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     };
     let mut init_diags = vec![];
     for e in &flat.initial_equations {
-        let text = format!("{} = {}", text_of(&e.lhs), text_of(&e.rhs));
+        let text = flat_text(e);
         let r = expand_der(&fold(Expr::sub(e.lhs.clone(), e.rhs.clone())), &wvars)
             .and_then(|x| der_map(alias_subst(x)));
         match r {
@@ -715,12 +716,21 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     Ok((dae, report))
 }
 
+/// The name of flat variable `v` (`v7` for an index out of range).
+fn flat_name(flat: &FlatModel, v: VarId) -> Cow<'_, str> {
+    flat.variables.get_index(v).map_or_else(
+        || Cow::Owned(format!("v{v}")),
+        |(k, _)| Cow::Borrowed(k.as_str()),
+    )
+}
+
+/// The text of `e` with the names of the working table.
 fn text_of_w(e: &Expr, wvars: &[WVar], tables: &[crate::expr::Table]) -> String {
     let f = |v: usize| {
-        wvars
-            .get(v)
-            .map(|w| w.name.clone())
-            .unwrap_or_else(|| format!("v{v}"))
+        wvars.get(v).map_or_else(
+            || Cow::Owned(format!("v{v}")),
+            |w| Cow::Borrowed(w.name.as_str()),
+        )
     };
     ExprDisplay {
         expr: e,

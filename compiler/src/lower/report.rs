@@ -4,6 +4,7 @@
 use crate::dae::{DaeSystem, VarRole};
 use crate::expr::{Expr, ExprDisplay};
 use serde_json::{json, Value};
+use std::borrow::Cow;
 
 /// The structural facts of one compilation.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -46,8 +47,7 @@ impl StructuralReport {
 
     /// Canonical text of the index-reduced system (`hmcc flatten --stage reduced`).
     pub fn text(&self, dae: &DaeSystem) -> String {
-        let names: Vec<String> = dae.variables.iter().map(|v| v.name.clone()).collect();
-        let f = |v: usize| names.get(v).cloned().unwrap_or_default();
+        let f = |v: usize| Cow::Borrowed(dae.variables.get(v).map_or("", |x| x.name.as_str()));
         let show = |e: &Expr| {
             ExprDisplay {
                 expr: e,
@@ -118,8 +118,7 @@ impl StructuralReport {
 
     /// The same as [`StructuralReport::text`], as JSON.
     pub fn json(&self, dae: &DaeSystem) -> Value {
-        let names: Vec<String> = dae.variables.iter().map(|v| v.name.clone()).collect();
-        let f = |v: usize| names.get(v).cloned().unwrap_or_default();
+        let f = |v: usize| Cow::Borrowed(dae.variables.get(v).map_or("", |x| x.name.as_str()));
         let show = |e: &Expr| {
             ExprDisplay {
                 expr: e,
