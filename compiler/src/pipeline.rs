@@ -56,7 +56,7 @@ pub fn flatten_file(
         }
     };
     let mut table = ClassTable::new(loader, sources);
-    let tops = table.add_file(sid, &file);
+    let tops = table.add_file(sid, file);
     let model = match &input.model {
         Some(name) => {
             let parts: Vec<hmcc_lang::ast::Ident> = name

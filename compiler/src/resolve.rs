@@ -104,12 +104,14 @@ impl<'l> ClassTable<'l> {
     }
 
     /// Registers a parsed file; its top-level classes shadow library classes of the same name.
-    pub fn add_file(&mut self, source: SourceId, file: &ast::File) -> Vec<ClassId> {
+    /// The file's classes are moved into the table, not copied.
+    pub fn add_file(&mut self, source: SourceId, file: ast::File) -> Vec<ClassId> {
         let mut ids = vec![];
-        for c in &file.classes {
-            let prefix = file.within.as_ref().map(name_text);
-            let id = self.register(Rc::new(c.clone()), None, source, prefix);
-            self.top.insert(c.name.name.clone(), id);
+        let prefix = file.within.as_ref().map(name_text);
+        for c in file.classes {
+            let name = c.name.name.clone();
+            let id = self.register(Rc::new(c), None, source, prefix.clone());
+            self.top.insert(name, id);
             ids.push(id);
         }
         ids
@@ -192,7 +194,7 @@ impl<'l> ClassTable<'l> {
         let text = self.sources.text(sid).to_string();
         match hmcc_lang::parse(sid, &text) {
             Ok(file) => {
-                self.add_file(sid, &file);
+                self.add_file(sid, file);
                 self.top.get(name).copied()
             }
             Err(e) => {
