@@ -192,8 +192,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     report.stage("flat", unknowns_before, eqs.len());
     // der() of expressions
     for eq in &mut eqs {
-        match expand_der(&eq.expr, &wvars) {
-            Ok(x) => eq.expr = x,
+        match expand_der(&mut eq.expr, &wvars) {
+            Ok(()) => {}
             Err(m) => diags.push(
                 Diagnostic::error(codes::INDEX_REDUCTION, m)
                     .with_primary(eq.loc, "in this equation"),
@@ -320,15 +320,14 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         .map(|v| wvars[s_to_w[*v]].name.clone())
         .collect();
     // replace derivative variables of states by der(state); link chains
-    let mut residuals: Vec<WEq> = vec![];
-    for e in &eqs {
-        let expr = e.expr.clone().map(&mut |n| match n {
+    let mut residuals: Vec<WEq> = eqs;
+    for e in &mut residuals {
+        e.expr.map_in_place(&mut |n| match n {
             Expr::Var(v) if state_of_der.contains_key(&v) && !state_set.contains(&v) => {
                 Expr::Der(Box::new(Expr::Var(state_of_der[&v])))
             }
             o => o,
         });
-        residuals.push(WEq { expr, ..e.clone() });
     }
     for (dv, v) in &state_of_der {
         if state_set.contains(dv) {
@@ -492,8 +491,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         }
     }
     // unknowns that occur in no equation are reported by check_balance; everything else is mapped
-    let remap = |e: &Expr, new_id: &HashMap<usize, usize>| -> Expr {
-        e.clone().map(&mut |n| match n {
+    let remap = |e: Expr, new_id: &HashMap<usize, usize>| -> Expr {
+        e.map(&mut |n| match n {
             Expr::Var(v) => match new_id.get(&v) {
                 Some(i) => Expr::Var(*i),
                 None => wvars[v]
@@ -535,10 +534,14 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         });
     }
     for &e in &ida_eqs {
+        let r = &mut residuals[e];
         dae.residuals.push(Residual {
-            expr: simplify(remap(&residuals[e].expr, &new_id)),
-            text: residuals[e].text.clone(),
-            loc: residuals[e].loc,
+            expr: simplify(remap(
+                std::mem::replace(&mut r.expr, Expr::Const(0.0)),
+                &new_id,
+            )),
+            text: std::mem::take(&mut r.text),
+            loc: r.loc,
         });
     }
     for &w in &ida_vars {
@@ -547,18 +550,18 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             differential: state_set.contains(&w),
         });
     }
-    for (w, x) in &assignments {
+    for (w, x) in assignments {
         dae.assignments.push(Assignment {
-            var: new_id[w],
+            var: new_id[&w],
             expr: simplify(remap(x, &new_id)),
         });
     }
     // discrete equations in dependency order
     let mut disc: Vec<(usize, Expr)> = discrete
-        .iter()
+        .into_iter()
         .map(|(v, e, _)| {
             (
-                new_id.get(v).copied().unwrap_or(usize::MAX),
+                new_id.get(&v).copied().unwrap_or(usize::MAX),
                 simplify(remap(e, &new_id)),
             )
         })
@@ -572,17 +575,17 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     for w in &flat.when_clauses {
         let mut c = w.clone();
         for b in &mut c.branches {
-            b.condition = simplify(remap(&alias_subst(fold(b.condition.clone())), &new_id));
+            b.condition = simplify(remap(alias_subst(fold(b.condition.clone())), &new_id));
             for st in &mut b.statements {
                 match st {
                     WhenStatement::Assign { var, value, .. }
                     | WhenStatement::Reinit { var, value, .. } => {
-                        *value = simplify(remap(&alias_subst(fold(value.clone())), &new_id));
+                        *value = simplify(remap(alias_subst(fold(value.clone())), &new_id));
                         *var = new_id.get(var).copied().unwrap_or(*var);
                     }
                     WhenStatement::Assert(a) => {
                         a.condition =
-                            simplify(remap(&alias_subst(fold(a.condition.clone())), &new_id))
+                            simplify(remap(alias_subst(fold(a.condition.clone())), &new_id))
                     }
                     WhenStatement::Terminate { .. } => {}
                 }
@@ -592,7 +595,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     }
     for a in &flat.assertions {
         let mut a = a.clone();
-        a.condition = simplify(remap(&alias_subst(fold(a.condition.clone())), &new_id));
+        a.condition = simplify(remap(alias_subst(fold(a.condition.clone())), &new_id));
         dae.assertions.push(a);
     }
     // parameter bindings
@@ -602,7 +605,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             if let Some(b) = &wvars[w].binding {
                 let b = fold(b.clone());
                 if b.as_const().is_none() {
-                    pb.push((new_id[&w], remap(&b, &new_id)));
+                    pb.push((new_id[&w], remap(b, &new_id)));
                 }
             }
         }
@@ -639,11 +642,11 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let mut init_diags = vec![];
     for e in &flat.initial_equations {
         let text = flat_text(e);
-        let r = expand_der(&fold(Expr::sub(e.lhs.clone(), e.rhs.clone())), &wvars)
-            .and_then(|x| der_map(alias_subst(x)));
+        let mut x = fold(Expr::sub(e.lhs.clone(), e.rhs.clone()));
+        let r = expand_der(&mut x, &wvars).and_then(|()| der_map(alias_subst(x)));
         match r {
             Ok(x) => dae.initial_equations.push(Residual {
-                expr: simplify(remap(&x, &new_id)),
+                expr: simplify(remap(x, &new_id)),
                 text,
                 loc: e.loc,
             }),
@@ -657,7 +660,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         if v.kind == VarKind::Continuous && v.fixed {
             let start = v.start.unwrap_or(0.0);
             let x = alias_subst(Expr::Var(w));
-            let expr = simplify(remap(&Expr::sub(x, Expr::Const(start)), &new_id));
+            let expr = simplify(remap(Expr::sub(x, Expr::Const(start)), &new_id));
             if expr.as_const().is_some() {
                 continue; // an alias of a constant: nothing to initialise
             }
@@ -780,15 +783,25 @@ fn topo_sort(items: Vec<(usize, Expr)>) -> Vec<(usize, Expr)> {
     order.into_iter().filter_map(|i| slots[i].take()).collect()
 }
 
-/// Replaces `der(e)` of expressions by the chain rule, leaving `der(x)` of variables.
-fn expand_der(e: &Expr, wvars: &[WVar]) -> Result<Expr, String> {
+/// Replaces `der(e)` of expressions by the chain rule, leaving `der(x)` of variables, and
+/// simplifies. Only the chain rule can fail; then `e` is left as it was.
+fn expand_der(e: &mut Expr, wvars: &[WVar]) -> Result<(), String> {
+    let mut chain_rule = false;
+    e.walk(&mut |n| {
+        chain_rule |=
+            matches!(n, Expr::Der(inner) if !matches!(**inner, Expr::Var(_) | Expr::Const(_)))
+    });
+    // without the chain rule nothing can fail, and the expression is rewritten where it is
+    let mut out = if chain_rule {
+        e.clone()
+    } else {
+        std::mem::replace(e, Expr::Const(0.0))
+    };
     let mut err = None;
-    let out = e.clone().map(&mut |n| match n {
+    out.map_in_place(&mut |n| match n {
         Expr::Der(inner) => match *inner {
-            Expr::Var(v) => match wvars[v].kind {
-                VarKind::Continuous => Expr::Der(Box::new(Expr::Var(v))),
-                _ => Expr::Const(0.0),
-            },
+            Expr::Var(v) if wvars[v].kind == VarKind::Continuous => Expr::Der(inner),
+            Expr::Var(_) => Expr::Const(0.0),
             Expr::Const(_) => Expr::Const(0.0),
             other => match time_derivative(&other, &mut |v| match wvars[v].kind {
                 VarKind::Continuous => Expr::Der(Box::new(Expr::Var(v))),
@@ -807,7 +820,10 @@ fn expand_der(e: &Expr, wvars: &[WVar]) -> Result<Expr, String> {
     });
     match err {
         Some(m) => Err(m),
-        None => Ok(simplify(out)),
+        None => {
+            *e = simplify(out);
+            Ok(())
+        }
     }
 }
 
