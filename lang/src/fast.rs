@@ -35,9 +35,17 @@ use crate::source::Span;
 /// a release build, 450 KiB unoptimised).
 pub(crate) const MAX_NESTING: u32 = 24;
 
-/// Nesting level from which every further level checks the remaining stack (the levels
-/// below are common and need no check, see [`Fast::nested`]).
-const CHECKED_NESTING: u32 = 3;
+/// Stack the parser may use below the place of its last stack check before it checks again.
+/// A check ([`stack_available`]) guarantees 64 KiB; one nesting level takes a few KiB (about
+/// 8 KiB unoptimised), so at least 64 - 16 - 8 KiB remain at every point.
+const STACK_STEP: usize = 16 << 10;
+
+/// The address of a local variable: where the native stack currently is.
+#[inline(always)]
+fn stack_position() -> usize {
+    let marker = 0u8;
+    std::hint::black_box(&marker) as *const u8 as usize
+}
 
 /// Parses `text`, or returns `None` if the pest path must decide (see the module docs).
 pub(crate) fn parse(text: &str) -> Option<File> {
@@ -49,6 +57,7 @@ pub(crate) fn parse(text: &str) -> Option<File> {
         b: text.as_bytes(),
         pos: 0,
         nesting: 0,
+        stack_mark: stack_position(),
         bad: false,
         gave_up: false,
     };
@@ -70,6 +79,8 @@ struct Fast<'t> {
     pos: usize,
     /// Current depth of nested constructs (see [`MAX_NESTING`]).
     nesting: u32,
+    /// [`stack_position`] at the last stack check that passed.
+    stack_mark: usize,
     /// The tentative tree contains a node the tree builder would reject.
     bad: bool,
     /// The input is beyond what the fast parser handles; the pest path decides.
@@ -94,10 +105,15 @@ struct Operand<'t> {
 impl<'t> Fast<'t> {
     // ------------------------------------------------------------------ machinery
 
-    /// pest's implicit skip between sequence elements.
-    #[inline]
+    /// pest's implicit skip between sequence elements. Most calls stand on a token already,
+    /// which one comparison settles.
+    #[inline(always)]
     fn skip(&mut self) {
-        self.pos = skip_trivia(self.b, self.pos);
+        match self.b.get(self.pos) {
+            Some(&c) if c > b' ' && c != b'/' && c != 0xEF => {}
+            None => {}
+            _ => self.pos = skip_trivia(self.b, self.pos),
+        }
     }
 
     /// Runs `f`; if it fails, restores the position and the bad mark (PEG backtracking).
@@ -113,14 +129,21 @@ impl<'t> Fast<'t> {
     }
 
     /// Runs `f` one nesting level deeper, giving up beyond [`MAX_NESTING`] or when the
-    /// thread's stack runs low. One level costs a few KiB of stack (about 8 KiB
-    /// unoptimised); the 64 KiB reserve that [`stack_available`] demands at the start and at
-    /// every level from [`CHECKED_NESTING`] on covers the levels in between.
+    /// thread's stack runs low (checked whenever the stack has grown by [`STACK_STEP`] since
+    /// the last check).
     #[inline]
     fn nested<T>(&mut self, f: impl FnOnce(&mut Self) -> R<T>) -> R<T> {
-        if self.nesting >= MAX_NESTING || (self.nesting >= CHECKED_NESTING && !stack_available()) {
+        if self.nesting >= MAX_NESTING {
             self.gave_up = true;
             return None;
+        }
+        let here = stack_position();
+        if here.abs_diff(self.stack_mark) > STACK_STEP {
+            if !stack_available() {
+                self.gave_up = true;
+                return None;
+            }
+            self.stack_mark = here;
         }
         self.nesting += 1;
         let r = f(self);
@@ -173,6 +196,18 @@ impl<'t> Fast<'t> {
     fn word(&self) -> &'t [u8] {
         let b: &'t [u8] = self.b;
         &b[self.pos..word_end(b, self.pos)]
+    }
+
+    /// A vector holding `first`, with room for a few more if a `.` follows (dotted names
+    /// and references rarely have more than four parts).
+    #[inline]
+    fn parts_vec<T>(&self, first: T) -> Vec<T> {
+        let mut parts = match self.b.get(self.pos) {
+            Some(b'.') => Vec::with_capacity(4),
+            _ => Vec::with_capacity(1),
+        };
+        parts.push(first);
+        parts
     }
 
     fn span_from(&self, start: usize) -> Span {
@@ -501,6 +536,7 @@ impl<'t> Fast<'t> {
     }
 
     /// `component_clause = type_prefix ~ name ~ array_subscripts? ~ component_decl ~ ("," ~ component_decl)*`.
+    /// Every component but the last gets a copy of the type; the last one takes it.
     fn component_clause(
         &mut self,
         final_: bool,
@@ -517,38 +553,32 @@ impl<'t> Fast<'t> {
             .map(|s| s.0)
             .unwrap_or_default();
         self.skip();
-        let head = (
-            start,
-            prefixes,
-            &type_name,
-            &type_subscripts[..],
-            visibility,
-        );
-        let first = self.component_decl(head)?;
-        out.push(first);
-        while let Some(e) = self.attempt(|p| {
+        let element = |(mut c, end): (Box<Component>, usize), type_name, type_subscripts| {
+            c.type_name = type_name;
+            c.type_subscripts = type_subscripts;
+            Element {
+                visibility,
+                kind: ElementKind::Component(c),
+                span: Span::new(start, end),
+            }
+        };
+        let mut pending = self.component_decl(prefixes)?;
+        while let Some(next) = self.attempt(|p| {
             p.skip();
             p.lit(b',')?;
             p.skip();
-            p.component_decl(head)
+            p.component_decl(prefixes)
         }) {
-            out.push(e);
+            let done = std::mem::replace(&mut pending, next);
+            out.push(element(done, type_name.clone(), type_subscripts.clone()));
         }
+        out.push(element(pending, type_name, type_subscripts));
         Some(())
     }
 
-    /// `component_decl = IDENT ~ array_subscripts? ~ modification? ~ condition? ~ comment`,
-    /// with the clause's start, prefixes, type and visibility.
-    fn component_decl(
-        &mut self,
-        (start, prefixes, type_name, type_subscripts, visibility): (
-            usize,
-            Prefixes,
-            &Name,
-            &[Subscript],
-            Visibility,
-        ),
-    ) -> R<Element> {
+    /// `component_decl = IDENT ~ array_subscripts? ~ modification? ~ condition? ~ comment`:
+    /// the component (its type left empty for the clause to fill in) and where it ends.
+    fn component_decl(&mut self, prefixes: Prefixes) -> R<(Box<Component>, usize)> {
         let name = self.ident()?;
         self.skip();
         let subscripts = self
@@ -569,8 +599,11 @@ impl<'t> Fast<'t> {
         let (description, annotation) = self.comment();
         let component = Component {
             prefixes,
-            type_name: type_name.clone(),
-            type_subscripts: type_subscripts.to_vec(),
+            type_name: Name {
+                parts: Vec::new(),
+                span: Span::new(0, 0),
+            },
+            type_subscripts: Vec::new(),
             name,
             subscripts,
             modification,
@@ -578,11 +611,7 @@ impl<'t> Fast<'t> {
             description,
             annotation,
         };
-        Some(Element {
-            visibility,
-            kind: ElementKind::Component(Box::new(component)),
-            span: self.span_from(start),
-        })
+        Some((Box::new(component), self.pos))
     }
 
     /// `modification = class_modification ~ ("=" ~ expression)? | "=" ~ expression`.
@@ -721,8 +750,9 @@ impl<'t> Fast<'t> {
     /// `name = IDENT ~ ("." ~ IDENT)*`.
     fn name(&mut self) -> R<Name> {
         let start = self.pos;
-        let mut parts = vec![self.ident()?];
+        let first = self.ident()?;
         self.skip();
+        let mut parts = self.parts_vec(first);
         while let Some(id) = self.attempt(|p| {
             p.skip();
             p.lit(b'.')?;
@@ -1403,8 +1433,8 @@ impl<'t> Fast<'t> {
     fn component_ref(&mut self) -> R<(ComponentRef, u32)> {
         let start = self.pos;
         let (first, mut depth) = self.ref_part()?;
-        let mut parts = vec![first];
         self.skip();
+        let mut parts = self.parts_vec(first);
         while let Some((part, d)) = self.attempt(|p| {
             p.skip();
             p.lit(b'.')?;

@@ -149,6 +149,18 @@ fn detailed_error(text: &str) -> Option<pest::error::Error<Rule>> {
 // ------------------------------------------------------------------------------------------
 // Lexical pre-pass
 
+/// The bytes that [`lexical_check`] acts on: comment starts, quotes and brackets.
+static LEXICAL_SPECIAL: [bool; 256] = {
+    let mut t = [false; 256];
+    let mut k = 0;
+    let special = b"/\"([{)]}";
+    while k < special.len() {
+        t[special[k] as usize] = true;
+        k += 1;
+    }
+    t
+};
+
 /// Rejects unterminated strings and comments and too-deep bracket nesting, skipping the
 /// contents of strings and comments. Linear in the input.
 fn lexical_check(text: &str) -> Result<()> {
@@ -207,7 +219,12 @@ fn lexical_check(text: &str) -> Result<()> {
                 depth = depth.saturating_sub(1);
                 i += 1;
             }
-            _ => i += 1,
+            _ => {
+                i += 1;
+                while i < b.len() && !LEXICAL_SPECIAL[b[i] as usize] {
+                    i += 1;
+                }
+            }
         }
     }
     match first_too_deep {
