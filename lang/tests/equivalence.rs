@@ -157,3 +157,101 @@ fn small_stacks_never_crash_the_fast_parser() {
         }
     }
 }
+
+#[test]
+fn tricky_constructs_agree() {
+    // Bodies of `model M ... end M;` (valid and invalid), chosen at the grammar's choice
+    // points, around its lookaheads and where pest's spans pick up trailing blanks.
+    let bodies = [
+        "Real x[2, 3](each start = 0) = {{1, 2, 3}, {4, 5, 6}} \"d\" + \"e\" annotation(a = 1);",
+        "Real m[2, 2] = [1, 2; 3, 4]; Real v[:] = {1, 2};",
+        "equation x = m[end, :]; y = m[1:2, 1:2:end];",
+        "equation x = a .^ 2 .+ b ./ c .* d .- e;",
+        "equation x = a ^ -b;",
+        "equation x = a ^ b ^ c;",
+        "equation x = - a ^ 2; y = not a < b and c or d;",
+        "equation x = f(a == 1, b = 2, c = = 3);",
+        "equation x = f(a = b == c);",
+        "equation der(x) = -x; when initial() then reinit(x, 1); end when;",
+        "equation initial () = x;",
+        "initial equation x = 1; equation y = 2; initial equation z = 3;",
+        "equation if a then x = 1; elseif b then x = 2; else x = 3; end if;",
+        "equation when a then x = 1; elsewhen b then x = 2; end when;",
+        "equation for i in 1:3, j in {1, 2} loop x[i] = j; end for;",
+        "equation for i in 1:3 loop end for; if a then else end if;",
+        "equation connect(a.b[1], c.d); connect(a, b) \"wire\" annotation(Line(points = {{0, 0}, {1, 1}}));",
+        "equation assert(x > 0, \"x \\\"positive\\\"\\n\"); terminate(\"t\");",
+        "equation x = if a then 1 elseif b then 2 else if c then 3 else 4;",
+        "equation x = if a then 1;",
+        "equation x = 1. + 1.e5 + 2.5E-3 + 007;",
+        "equation x = 1e; ",
+        "equation x = 1..2;",
+        "equation x = .5;",
+        "equation x = 1.2.3;",
+        "equation x = a . b . c [1] . d;",
+        "equation x = a.b.*;",
+        "equation (x) = (((y)));",
+        "equation (f(x));",
+        "equation x;",
+        "equation x = y = z;",
+        "equation x = true and false or end;",
+        "equation x = \"a\" + \"b\";",
+        "equation x = {};",
+        "equation x = [];",
+        "equation x = f();",
+        "equation x = a:b; y = a : b : c ;",
+        "parameter Real p = 1 if q; input Real u; output Real y; flow Real f; discrete Real d;",
+        "final parameter Real p(final min = 0) = 1; constant Integer n = 2;",
+        "extends Base(x = 1) annotation(a = 1); extends B2;",
+        "import A.B; import A.*; import C = A.B.C; import A.B \"comment\";",
+        "protected Real x; public Real y; equation x = y; protected Real z;",
+        "model Inner Real a; end Inner; Inner i;",
+        "encapsulated partial block B end B; type T = Real[3](unit = \"m\") \"len\";",
+        "connector C = input Real \"c\" annotation(x = 1);",
+        "annotation(Documentation(info = \"<html>\"));",
+        "Real x /* c */ ( /* c */ start /* c */ = /* c */ 1 /* c */ ) /* c */ ; // end",
+        "Real \u{FEFF}x\u{0C};",
+        "Real x; equation x = y // comment at the very end",
+        "Real x = ;",
+        "Real end;",
+        "Real x = a <> b == c;",
+        "Real x = a < not b;",
+        "Real x = a * -b;",
+        "Real x = 99999999999999999999;",
+        "Real x = \"\\q\";",
+        "Real x(start = 1) = 2 = 3;",
+        "Real x := 1;",
+        "each Real x;",
+        "Real x, y[2], z(start = 1) if c \"d\";",
+        "Real x,;",
+        "within P;",
+    ];
+    for body in bodies {
+        for sep in [" ", "\n  ", " /* c */ ", "//\n"] {
+            let spaced = body.replace(' ', sep);
+            for text in [
+                format!("model M\n  {body}\nend M;\n"),
+                format!("within P.Q;\nmodel M {body} end M;"),
+                format!("\u{FEFF}// header\nmodel M \"d\"\n  {spaced}\nend M;"),
+            ] {
+                check(&format!("{text:?}"), &text);
+            }
+        }
+    }
+    for text in [
+        "",
+        "within;",
+        "within P;",
+        "within P; model M end M;",
+        "final model M end M;",
+        "model M end N;",
+        "model M end M",
+        "model end M;",
+        "/* open",
+        "model M \"open",
+        "model M end M; /* c */",
+        "package P model M end M; end P; model N end N;",
+    ] {
+        check(&format!("{text:?}"), text);
+    }
+}
