@@ -388,6 +388,22 @@ impl Expr {
         out
     }
 
+    /// Whether a variable of [`Expr::vars`] (outside `der` and `pre`) satisfies `pred`.
+    pub fn any_var(&self, mut pred: impl FnMut(VarId) -> bool) -> bool {
+        fn go(e: &Expr, pred: &mut dyn FnMut(VarId) -> bool) -> bool {
+            match e {
+                Expr::Var(v) => pred(*v),
+                Expr::Der(_) => false,
+                _ => {
+                    let mut found = false;
+                    e.for_each_child(|c| found = found || go(c, pred));
+                    found
+                }
+            }
+        }
+        go(self, &mut pred)
+    }
+
     /// Variables whose derivative `der(v)` occurs, each once.
     pub fn der_vars(&self) -> Vec<VarId> {
         let mut out = Vec::new();

@@ -145,23 +145,15 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 continue;
             }
         }
-        if is_discrete(&rhs)
-            && !lhs
-                .vars()
-                .iter()
-                .any(|v| flat.var(*v).kind == VarKind::Discrete)
-        {
+        if is_discrete(&rhs) && !lhs.any_var(|v| flat.var(v).kind == VarKind::Discrete) {
             if let Expr::Var(v) = rhs {
                 discrete.push((v, lhs, e.loc));
                 continue;
             }
         }
         let expr = simplify(Expr::sub(lhs, rhs));
-        let has_unknown = expr
-            .vars()
-            .iter()
-            .any(|v| flat.var(*v).kind == VarKind::Continuous)
-            || expr.has_der();
+        let has_unknown =
+            expr.any_var(|v| flat.var(v).kind == VarKind::Continuous) || expr.has_der();
         if !has_unknown {
             let discrete_vars: Vec<String> = expr
                 .vars()
@@ -258,10 +250,9 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         s_to_w.push(*dv);
     }
     let incidence = |e: &Expr, w_to_s: &HashMap<usize, usize>| -> Vec<usize> {
-        e.vars()
-            .into_iter()
-            .filter_map(|v| w_to_s.get(&v).copied())
-            .collect()
+        let mut inc = e.vars();
+        to_structural(&mut inc, w_to_s);
+        inc
     };
     let graph = BipartiteGraph::from_incidence(
         s_to_w.len(),
@@ -827,6 +818,17 @@ fn expand_der(e: &mut Expr, wvars: &[WVar]) -> Result<(), String> {
     }
 }
 
+/// Maps working variables to structural indices in place, dropping those without one.
+fn to_structural(vars: &mut Vec<usize>, w_to_s: &HashMap<usize, usize>) {
+    vars.retain_mut(|v| match w_to_s.get(v) {
+        Some(s) => {
+            *v = *s;
+            true
+        }
+        None => false,
+    });
+}
+
 /// The symbolic side of Pantelides.
 struct Hooks<'a> {
     wvars: &'a mut Vec<WVar>,
@@ -841,7 +843,7 @@ impl StructuralHooks for Hooks<'_> {
         s: &mut SystemStructure,
         eq: usize,
     ) -> Result<Vec<usize>, String> {
-        let e = self.eqs[eq].clone();
+        let e = &self.eqs[eq];
         let w_to_s = &*self.w_to_s;
         let s_to_w = &*self.s_to_w;
         let d = time_derivative(&e.expr, &mut |v| match w_to_s.get(&v) {
@@ -856,17 +858,11 @@ impl StructuralHooks for Hooks<'_> {
             Some((l, r)) => format!("der({l}) = der({r})"),
             None => format!("der({})", e.text),
         };
-        let mut inc: Vec<usize> = d
-            .vars()
-            .into_iter()
-            .filter_map(|v| self.w_to_s.get(&v).copied())
-            .collect();
+        let loc = e.loc;
+        let mut inc = d.vars();
+        to_structural(&mut inc, self.w_to_s);
         inc.sort_unstable();
-        self.eqs.push(WEq {
-            expr: d,
-            text,
-            loc: e.loc,
-        });
+        self.eqs.push(WEq { expr: d, text, loc });
         Ok(inc)
     }
 
