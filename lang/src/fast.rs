@@ -33,7 +33,7 @@ use crate::source::Span;
 /// (together) that the fast parser handles; deeper inputs go to the pest path so that its
 /// stack checks decide whether they fit (pest needs about 160 KiB of stack for this depth in
 /// a release build, 450 KiB unoptimised).
-pub(crate) const MAX_NESTING: u32 = 24;
+const MAX_NESTING: u32 = 24;
 
 /// Stack the parser may use below the place of its last stack check before it checks again.
 /// A check ([`stack_available`]) guarantees 64 KiB; one nesting level takes a few KiB (about

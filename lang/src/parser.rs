@@ -1,16 +1,17 @@
 //! Parser for `.hmc` text: pest grammar (`grammar.pest`) plus a tree builder.
 //!
 //! Contract: [`parse`] never panics, never recurses without bound and never loops forever on
-//! any input. It returns the whole [`ast::File`] or the first [`ParseError`]. Before pest runs,
-//! a lexical pass rejects unterminated strings/comments and bracket nesting deeper than
+//! any input. It returns the whole [`File`] or the first [`ParseError`]. Before pest runs, a
+//! lexical pass rejects unterminated strings/comments and bracket nesting deeper than
 //! [`MAX_BRACKET_DEPTH`]. While building the tree, nesting of `if`/`when`/`for` and classes is
 //! limited to [`MAX_BLOCK_DEPTH`], and every expression tree to [`MAX_EXPR_DEPTH`] levels
 //! (operator chains are folded iteratively, but a 100 000-term sum would still give a tree too
 //! deep for the recursive `Drop`, `Clone` and passes that consume it). pest checks the
 //! remaining native stack at its checkpoints and so does the tree builder, so a thread with a
 //! small stack gets E0102 rather than a crash.
-//! [`parse`] first tries the faster hand-written parser of `fast.rs`, which builds the same
-//! tree for every input this module accepts and hands every other input back to it.
+//! After the lexical pass, [`parse`] first tries the faster hand-written parser of `fast.rs`,
+//! which builds the same tree for every input this module accepts and hands every other input
+//! back to it; [`parse_with_pest`] and [`parse_fast`] run one path each, for tests.
 //! Error codes: E0101 syntax error, E0102 nesting too deep, E0103 bad number literal,
 //! E0104 bad string/comment, E0105 unsupported Modelica construct.
 
@@ -74,7 +75,7 @@ type Result<T> = std::result::Result<T, ParseError>;
 
 /// Parses one `.hmc` text into its AST.
 ///
-/// The hand-written parser of [`crate::fast`] builds the tree; whenever it cannot (any syntax
+/// The hand-written parser of `fast.rs` builds the tree; whenever it cannot (any syntax
 /// error, a check of the tree builder failing, or nesting deep enough that stack limits may
 /// matter) the pest grammar decides, so that results and every error are those of
 /// [`parse_with_pest`].
