@@ -255,3 +255,34 @@ fn tricky_constructs_agree() {
         check(&format!("{text:?}"), text);
     }
 }
+
+#[test]
+fn expression_depth_limit_agrees_at_the_boundary() {
+    // A chain of n operands is n levels deep (MAX_EXPR_DEPTH = 1000); prefixes, powers,
+    // calls, arrays, ranges and `if` add one level each around it.
+    let chain = |n: usize, op: &str| (0..n).map(|i| format!("x{i}")).collect::<Vec<_>>().join(op);
+    for n in [1000, 1001] {
+        for wrap in [
+            "{c}",
+            "-({c})",
+            "({c}) ^ 2",
+            "f({c})",
+            "{{{c}}}",
+            "[{c}]",
+            "({c}):3",
+            "if {c} then 1 else 2",
+            "not ({c})",
+            "a[{c}]",
+            "der({c})",
+        ] {
+            let rhs = wrap.replace("{c}", &chain(n, " + "));
+            check(&format!("{wrap} with {n} operands"), &model_with_rhs(&rhs));
+        }
+        for op in [" and ", " * "] {
+            check(
+                &format!("{n} operands of {op}"),
+                &model_with_rhs(&chain(n, op)),
+            );
+        }
+    }
+}
