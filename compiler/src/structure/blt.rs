@@ -39,17 +39,27 @@ pub enum BltBlock {
 impl BltBlock {
     /// The equations of the block.
     pub fn eqs(&self) -> Vec<EqIdx> {
-        match self {
-            Self::Scalar { eq, .. } => vec![*eq],
-            Self::AlgebraicLoop { eqs, .. } => eqs.clone(),
-        }
+        self.eq_slice().to_vec()
     }
 
     /// The variables of the block, in the order of [`BltBlock::eqs`].
     pub fn vars(&self) -> Vec<VarIdx> {
+        self.var_slice().to_vec()
+    }
+
+    /// The equations of the block, borrowed.
+    pub fn eq_slice(&self) -> &[EqIdx] {
         match self {
-            Self::Scalar { var, .. } => vec![*var],
-            Self::AlgebraicLoop { vars, .. } => vars.clone(),
+            Self::Scalar { eq, .. } => std::slice::from_ref(eq),
+            Self::AlgebraicLoop { eqs, .. } => eqs,
+        }
+    }
+
+    /// The variables of the block, borrowed, in the order of [`BltBlock::eq_slice`].
+    pub fn var_slice(&self) -> &[VarIdx] {
+        match self {
+            Self::Scalar { var, .. } => std::slice::from_ref(var),
+            Self::AlgebraicLoop { vars, .. } => vars,
         }
     }
 }

@@ -12,7 +12,7 @@
 //! A variable that occurs in no equation is unmatched and therefore under-determined.
 
 use super::errors::StructuralError;
-use super::graph::{BipartiteGraph, EqIdx, VarIdx};
+use super::graph::{BipartiteGraph, EqIdx, Neighbours, VarIdx};
 use super::matching::{extend_to_maximum, maximum_matching, Matching};
 
 /// The three parts of the coarse Dulmage–Mendelsohn decomposition, each list sorted.
@@ -62,14 +62,14 @@ pub fn dulmage_mendelsohn(graph: &BipartiteGraph, matching: &Matching) -> DmDeco
     }
 
     // Under-determined: alternate from unmatched variables.
-    let var_eqs = graph.var_eqs();
+    let var_eqs = graph.var_adjacency();
     let mut stack: Vec<VarIdx> = matching.unmatched_vars();
     for &v in &stack {
         var_seen[v] = true;
     }
     while let Some(v) = stack.pop() {
         dm.under_vars.push(v);
-        for &e in &var_eqs[v] {
+        for &e in var_eqs.of(v) {
             if std::mem::replace(&mut eq_seen[e], true) {
                 continue;
             }

@@ -39,7 +39,7 @@
 use super::blt::blt;
 use super::dm::Subsystem;
 use super::errors::StructuralError;
-use super::graph::{orders_and_roots, EqIdx, SystemStructure, VarIdx};
+use super::graph::{orders_and_roots, EqIdx, Neighbours, SystemStructure, VarIdx};
 use super::matching::{Matching, PathSearch};
 use std::cmp::Reverse;
 
@@ -117,7 +117,7 @@ pub fn dummy_derivatives(
     let diff_to_eq = s.diff_to_eq();
     let (var_order, _) = orders_and_roots(&diff_to_var);
     let (_, eq_root) = orders_and_roots(&diff_to_eq);
-    let var_eqs = s.graph.var_eqs();
+    let var_eqs = s.graph.var_adjacency();
     let (n_vars, n_eqs) = (s.n_vars(), s.n_eqs());
 
     let link = velocity_links(s, &diff_to_var);
@@ -167,9 +167,13 @@ pub fn dummy_derivatives(
     let mut var_to_row: Vec<Option<EqIdx>> = vec![None; n_vars];
     let mut row_to_var: Vec<Option<VarIdx>> = vec![None; n_eqs];
     for block in blt(&s.graph, matching) {
-        let mut rows: Vec<EqIdx> = block
-            .eqs()
-            .into_iter()
+        let block_eqs = block.eq_slice();
+        if block_eqs.iter().all(|&e| diff_to_eq[e].is_none()) {
+            continue; // no differentiated equation: no dummy to choose
+        }
+        let mut rows: Vec<EqIdx> = block_eqs
+            .iter()
+            .copied()
             .filter(|&e| diff_to_eq[e].is_some())
             .collect();
         let mut cols: Vec<VarIdx> = block.vars();
@@ -180,7 +184,7 @@ pub fn dummy_derivatives(
             let mut candidates: Vec<VarIdx> = cols
                 .iter()
                 .copied()
-                .filter(|&v| var_eqs[v].iter().any(|&e| in_rows[e]))
+                .filter(|&v| var_eqs.of(v).iter().any(|&e| in_rows[e]))
                 .collect();
             candidates.sort_by_key(|&c| dummy_rank(c));
             let mut chosen = Vec::with_capacity(rows.len());

@@ -24,6 +24,48 @@ pub struct BipartiteGraph {
     pub eq_vars: Vec<Vec<VarIdx>>,
 }
 
+/// Neighbour lists of the nodes of one side of a bipartite graph.
+pub(crate) trait Neighbours {
+    /// The neighbours of `node`.
+    fn of(&self, node: usize) -> &[usize];
+}
+
+impl Neighbours for Vec<Vec<usize>> {
+    fn of(&self, node: usize) -> &[usize] {
+        &self[node]
+    }
+}
+
+/// Neighbour lists kept in one vector: node `i`'s are `items[start[i]..start[i + 1]]`.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Adjacency {
+    start: Vec<usize>,
+    items: Vec<usize>,
+}
+
+impl Adjacency {
+    /// The lists in order, one per node.
+    pub(crate) fn from_lists<L: IntoIterator<Item = usize>>(
+        lists: impl Iterator<Item = L>,
+    ) -> Self {
+        let mut adjacency = Adjacency {
+            start: vec![0],
+            items: vec![],
+        };
+        for list in lists {
+            adjacency.items.extend(list);
+            adjacency.start.push(adjacency.items.len());
+        }
+        adjacency
+    }
+}
+
+impl Neighbours for Adjacency {
+    fn of(&self, node: usize) -> &[usize] {
+        &self.items[self.start[node]..self.start[node + 1]]
+    }
+}
+
 impl BipartiteGraph {
     /// An empty graph with `n_vars` variables and no equations.
     pub fn new(n_vars: usize) -> Self {
@@ -63,19 +105,30 @@ impl BipartiteGraph {
 
     /// The transpose: for each variable the equations containing it, in increasing order.
     pub fn var_eqs(&self) -> Vec<Vec<EqIdx>> {
-        let mut degree = vec![0usize; self.n_vars];
+        let adjacency = self.var_adjacency();
+        (0..self.n_vars).map(|v| adjacency.of(v).to_vec()).collect()
+    }
+
+    /// The equations of each variable, as [`BipartiteGraph::var_eqs`] but in one allocation.
+    pub(crate) fn var_adjacency(&self) -> Adjacency {
+        let mut start = vec![0usize; self.n_vars + 1];
         for vars in &self.eq_vars {
             for &v in vars {
-                degree[v] += 1;
+                start[v + 1] += 1;
             }
         }
-        let mut out: Vec<Vec<EqIdx>> = degree.into_iter().map(Vec::with_capacity).collect();
+        for v in 0..self.n_vars {
+            start[v + 1] += start[v];
+        }
+        let mut next = start.clone();
+        let mut items = vec![0; start[self.n_vars]];
         for (e, vars) in self.eq_vars.iter().enumerate() {
             for &v in vars {
-                out[v].push(e);
+                items[next[v]] = e;
+                next[v] += 1;
             }
         }
-        out
+        Adjacency { start, items }
     }
 
     /// For each variable, whether it appears in at least one equation.

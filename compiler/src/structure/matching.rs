@@ -9,7 +9,7 @@
 //! visited, so clearing costs only what was touched.
 
 use super::errors::StructuralError;
-use super::graph::{BipartiteGraph, EqIdx, VarIdx};
+use super::graph::{Adjacency, BipartiteGraph, EqIdx, Neighbours, VarIdx};
 use std::collections::VecDeque;
 
 /// A matching of equations to variables.
@@ -115,18 +115,22 @@ pub(crate) fn extend_to_maximum(
     m: &mut Matching,
 ) {
     let n_eqs = graph.n_eqs();
-    let adj: Vec<Vec<VarIdx>> = graph
-        .eq_vars
-        .iter()
-        .enumerate()
-        .map(|(e, vars)| vars.iter().copied().filter(|&v| allowed(e, v)).collect())
-        .collect();
+    // the allowed incidences of each equation, in graph order
+    let allowed = &allowed;
+    let adj = Adjacency::from_lists(
+        graph
+            .eq_vars
+            .iter()
+            .enumerate()
+            .map(|(e, vars)| vars.iter().copied().filter(move |&v| allowed(e, v))),
+    );
 
     // Cheap start: match each free equation to its first free variable.
-    for (e, vars) in adj.iter().enumerate() {
+    for e in 0..n_eqs {
         if m.eq_to_var[e].is_some() {
             continue;
         }
+        let vars = adj.of(e);
         if let Some(&v) = vars.iter().find(|&&v| m.var_to_eq[v].is_none()) {
             m.eq_to_var[e] = Some(v);
             m.var_to_eq[v] = Some(e);
@@ -155,7 +159,7 @@ pub(crate) fn extend_to_maximum(
             if dist[e] > free_layer {
                 break;
             }
-            for &v in &adj[e] {
+            for &v in adj.of(e) {
                 match m.var_to_eq[v] {
                     None => free_layer = free_layer.min(dist[e]),
                     Some(f) if dist[f] == UNREACHED => {
@@ -179,7 +183,7 @@ pub(crate) fn extend_to_maximum(
             stack.clear();
             stack.push(root);
             while let Some(&e) = stack.last() {
-                let Some(&v) = adj[e].get(next_edge[e]) else {
+                let Some(&v) = adj.of(e).get(next_edge[e]) else {
                     // Dead end: never enter `e` again in this phase.
                     dist[e] = UNREACHED;
                     stack.pop();
@@ -191,7 +195,7 @@ pub(crate) fn extend_to_maximum(
                         // Flip the path: each equation on the stack takes the variable it
                         // left through (the edge just before its `next_edge`).
                         for &f in stack.iter() {
-                            let w = adj[f][next_edge[f] - 1];
+                            let w = adj.of(f)[next_edge[f] - 1];
                             m.eq_to_var[f] = Some(w);
                             m.var_to_eq[w] = Some(f);
                         }
@@ -262,7 +266,7 @@ impl PathSearch {
     /// adjacent to a marked left node is tried for a free match before any deeper search.
     pub(crate) fn augment(
         &mut self,
-        adj: &[Vec<usize>],
+        adj: &impl Neighbours,
         start: usize,
         allowed: impl Fn(usize) -> bool,
         l2r: &mut [Option<usize>],
@@ -277,12 +281,12 @@ impl PathSearch {
         self.stack.push((start, 0));
         while let Some(&(l, pos)) = self.stack.last() {
             if pos == 0 {
-                if let Some(&r) = adj[l].iter().find(|&&r| allowed(r) && r2l[r].is_none()) {
+                if let Some(&r) = adj.of(l).iter().find(|&&r| allowed(r) && r2l[r].is_none()) {
                     self.flip(r, l2r, r2l);
                     return true;
                 }
             }
-            let next = adj[l][pos..]
+            let next = adj.of(l)[pos..]
                 .iter()
                 .position(|&r| allowed(r) && !self.right_marked[r]);
             let Some(offset) = next else {
@@ -290,7 +294,7 @@ impl PathSearch {
                 self.via.pop();
                 continue;
             };
-            let r = adj[l][pos + offset];
+            let r = adj.of(l)[pos + offset];
             if let Some(top) = self.stack.last_mut() {
                 top.1 = pos + offset + 1;
             }
