@@ -60,11 +60,7 @@ impl Flattener<'_, '_> {
             ) {
                 continue;
             }
-            let rel = if prefix.is_empty() {
-                e.name.clone()
-            } else {
-                format!("{prefix}.{}", e.name)
-            };
+            let rel = super::tree::dotted(prefix, &e.name);
             match &e.kind {
                 ElemKind::Scalar { .. } => self.scalar_leaf(n, k, out, rel),
                 ElemKind::Composite { node: Some(c), .. } => self.leaves(*c, out, &rel),

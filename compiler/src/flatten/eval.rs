@@ -90,13 +90,10 @@ impl Flattener<'_, '_> {
 
     /// The dotted flat name of the element at position `elem` of node `node`.
     pub fn flat_name(&self, node: usize, elem: usize) -> String {
-        let path = &self.nodes[node].path;
-        let name = &self.nodes[node].elements.at(elem).name;
-        if path.is_empty() {
-            name.clone()
-        } else {
-            format!("{path}.{name}")
-        }
+        super::tree::dotted(
+            &self.nodes[node].path,
+            &self.nodes[node].elements.at(elem).name,
+        )
     }
 
     /// Resolves a component reference written in `scope`. Subscripts other than the last part's

@@ -96,13 +96,14 @@ pub(super) enum ElemKind {
 /// One element (component) of an instance.
 #[derive(Debug, Clone)]
 pub(super) struct Elem {
-    pub name: String,
+    /// The element's name (shared by the copies that instances make of the element).
+    pub name: Rc<str>,
     /// The declared dimensions: those after the type, then those after the name.
     pub dims: Vec<ast::Subscript>,
     /// The condition of a conditional component.
     pub condition: Option<Rc<ast::Expr>>,
     /// The description string.
-    pub description: Option<String>,
+    pub description: Option<Rc<str>>,
     pub lexical: ClassId,
     pub modifier: Rc<Modifier>,
     pub kind: ElemKind,
@@ -148,10 +149,10 @@ pub(super) struct Elements {
 impl Elements {
     /// Adds `elem`, or replaces the element of the same name in its place.
     fn insert(&mut self, elem: Rc<Elem>) {
-        match self.index.get(&elem.name) {
+        match self.index.get(&*elem.name) {
             Some(&k) => self.list[k] = elem,
             None => {
-                Rc::make_mut(&mut self.index).insert(elem.name.clone(), self.list.len());
+                Rc::make_mut(&mut self.index).insert(elem.name.to_string(), self.list.len());
                 self.list.push(elem);
             }
         }
@@ -184,7 +185,7 @@ impl Elements {
 
     /// The element names in declaration order.
     pub fn names(&self) -> impl Iterator<Item = &str> {
-        self.list.iter().map(|e| e.name.as_str())
+        self.list.iter().map(|e| &*e.name)
     }
 }
 
@@ -382,7 +383,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
     /// Resolves the type of the `k`-th element of node `id` and instantiates composites.
     fn expand_element(&mut self, id: usize, k: usize, depth: usize, stack: &mut Vec<ClassId>) {
         let elem = Rc::clone(self.nodes[id].elements.at(k));
-        let name = elem.name.as_str();
+        let name = &*elem.name;
         let scope = Scope {
             node: id,
             lexical: elem.lexical,
@@ -400,11 +401,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
         match &elem.kind {
             ElemKind::Composite { class, .. } => {
                 let class = *class;
-                let child_path = if self.nodes[id].path.is_empty() {
-                    name.to_string()
-                } else {
-                    format!("{}.{name}", self.nodes[id].path)
-                };
+                let child_path = dotted(&self.nodes[id].path, name);
                 if stack.contains(&class) && stack.len() > MAX_DEPTH {
                     return;
                 }
@@ -520,7 +517,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                 continue;
                             };
                             elements.insert(Rc::new(Elem {
-                                name: c.name.name.clone(),
+                                name: c.name.name.as_str().into(),
                                 dims: c
                                     .type_subscripts
                                     .iter()
@@ -528,7 +525,10 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                     .cloned()
                                     .collect(),
                                 condition: c.condition.clone().map(Rc::new),
-                                description: c.description.as_ref().map(|d| d.value.clone()),
+                                description: c
+                                    .description
+                                    .as_ref()
+                                    .map(|d| d.value.as_str().into()),
                                 lexical: class,
                                 modifier: Rc::new(modifier),
                                 kind,
@@ -728,11 +728,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             lexical: elem.lexical,
         };
         let path = &self.nodes[node].path;
-        let mut full = if path.is_empty() {
-            elem.name.clone()
-        } else {
-            format!("{path}.{}", elem.name)
-        };
+        let mut full = dotted(path, &elem.name);
         // the type's modifier with the declaration's on top; most declarations change nothing
         // of their type's attributes, or their type has none, and then one side is the result
         let is_empty = |m: &Modifier| m.binding.is_none() && m.subs.is_empty();
@@ -844,7 +840,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 binding: None,
                 value: None,
                 structural: !dims.is_empty(),
-                description: elem.description.clone(),
+                description: elem.description.as_deref().map(str::to_string),
                 loc: elem.loc,
             };
             let id = self.model.variables.len();
@@ -1155,6 +1151,18 @@ fn annotation_record(m: &ast::Modification) -> IndexMap<String, AnnotationValue>
         out.insert(key, v);
     }
     out
+}
+
+/// `path.name`, or `name` at the top level (`path` empty).
+pub(super) fn dotted(path: &str, name: &str) -> String {
+    if path.is_empty() {
+        return name.to_string();
+    }
+    let mut s = String::with_capacity(path.len() + 1 + name.len());
+    s.push_str(path);
+    s.push('.');
+    s.push_str(name);
+    s
 }
 
 /// All index tuples of an array with these dimensions, in row-major order (1-based).
