@@ -171,6 +171,13 @@ impl<'t> Fast<'t> {
         }
     }
 
+    /// Whether the next byte is `c` (without consuming it): a quick test before a rule that
+    /// must start with `c`.
+    #[inline]
+    fn peek_is(&self, c: u8) -> R<()> {
+        (self.b.get(self.pos) == Some(&c)).then_some(())
+    }
+
     /// A literal byte string.
     #[inline]
     fn lit_str(&mut self, s: &[u8]) -> bool {
@@ -269,6 +276,20 @@ impl<'t> Fast<'t> {
 
     /// `class_definition = K_ENCAPSULATED? ~ K_PARTIAL? ~ class_kind ~ (short_class | long_class)`.
     fn class_definition(&mut self) -> R<ClassDef> {
+        // Only these words can start one (`K_ENCAPSULATED? ~ K_PARTIAL? ~ class_kind`).
+        let starts = matches!(
+            self.word(),
+            b"encapsulated"
+                | b"partial"
+                | b"package"
+                | b"model"
+                | b"block"
+                | b"connector"
+                | b"record"
+                | b"type"
+                | b"function"
+        );
+        starts.then_some(())?;
         self.nested(|p| {
             let start = p.pos;
             let encapsulated = p.kw(b"encapsulated");
@@ -653,6 +674,7 @@ impl<'t> Fast<'t> {
 
     /// `class_modification = "(" ~ (argument ~ ("," ~ argument)*)? ~ ")"`.
     fn class_modification(&mut self) -> R<Vec<ModArg>> {
+        self.peek_is(b'(')?;
         self.nested(|p| {
             p.lit(b'(')?;
             p.skip();
@@ -1378,6 +1400,7 @@ impl<'t> Fast<'t> {
 
     /// `call_args = "(" ~ (function_arg ~ ("," ~ function_arg)*)? ~ ")"`.
     fn call_args(&mut self) -> R<(Vec<FunctionArg>, u32)> {
+        self.peek_is(b'(')?;
         self.nested(|p| {
             p.lit(b'(')?;
             p.skip();
@@ -1463,6 +1486,7 @@ impl<'t> Fast<'t> {
 
     /// `array_subscripts = "[" ~ subscript ~ ("," ~ subscript)* ~ "]"` with its depth.
     fn array_subscripts(&mut self) -> R<(Vec<Subscript>, u32)> {
+        self.peek_is(b'[')?;
         self.nested(|p| {
             p.lit(b'[')?;
             p.skip();
