@@ -287,6 +287,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
             return None;
         }
         self.convert_bindings();
+        let written: usize = self.nodes.iter().map(|n| n.equations.len()).sum();
+        self.model.equations.reserve(written);
         self.convert_equations(root);
         self.expand_connections();
         self.finish_discrete();
@@ -695,7 +697,20 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     /// Declares the scalar variables of the tree below `root`.
+    /// The variable table is sized for the scalar elements first (each declares at least one
+    /// variable unless removed), so that it is not copied as it grows.
     fn declare(&mut self, root: usize) {
+        let scalars: usize = self
+            .nodes
+            .iter()
+            .map(|n| {
+                n.elements
+                    .iter()
+                    .filter(|e| matches!(e.kind, ElemKind::Scalar { .. }))
+                    .count()
+            })
+            .sum();
+        self.model.variables.reserve(scalars);
         self.declare_node(root);
     }
 
