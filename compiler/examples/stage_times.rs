@@ -1,7 +1,8 @@
 //! Times flattening and lowering of one `.hmc` file (library root `stdlib/`), printing the
 //! median of several runs per stage; a profiling driver for compiler developers:
 //! `cargo run --release -p hmcc-compiler --example stage_times -- FILE [RUNS]`.
-//! The flatten time includes parsing the file, as `pipeline::flatten_file` does. Besides wall
+//! As in the scaling benchmark, the flatten time is that of `pipeline::flatten_file` less the
+//! time of parsing the file on its own (timed first). Besides wall
 //! time it reports the CPU time of the thread (from `/proc/thread-self/schedstat`), which is
 //! steadier on a shared machine.
 
@@ -61,8 +62,15 @@ fn main() {
         model: None,
         overrides: vec![],
     };
-    let (mut flatten_times, mut lower_times) = (vec![], vec![]);
+    let (mut parse_times, mut flatten_times, mut lower_times) = (vec![], vec![], vec![]);
     for _ in 0..runs.max(1) {
+        let t = (Instant::now(), cpu_time());
+        if hmcc_lang::parse(hmcc_lang::SourceId(0), &input.text).is_err() {
+            eprintln!("{path} does not parse");
+            std::process::exit(1);
+        }
+        let parse = since(t);
+        parse_times.push(parse);
         let t = (Instant::now(), cpu_time());
         let flat = match flatten_file(&mut DirLoader(root.clone()), &input) {
             Ok(f) => f,
@@ -71,7 +79,8 @@ fn main() {
                 std::process::exit(1);
             }
         };
-        flatten_times.push(since(t));
+        let (wall, cpu) = since(t);
+        flatten_times.push(((wall - parse.0).max(0.0), (cpu - parse.1).max(0.0)));
         let t = (Instant::now(), cpu_time());
         if let Err(d) = lower(&flat.flat) {
             eprint!("{}", hmcc_lang::render(&flat.sources, &d));
@@ -80,7 +89,8 @@ fn main() {
         lower_times.push(since(t));
     }
     println!(
-        "flatten (with parse) {}, lower {} (median of {runs})",
+        "parse {}, flatten {}, lower {} (median of {runs})",
+        show(parse_times),
         show(flatten_times),
         show(lower_times)
     );

@@ -212,7 +212,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     }
 
     // ---- structure: working index <-> structural index
-    let mut w_to_s: HashMap<usize, usize> = HashMap::default();
+    let mut w_to_s = DenseIndex::default();
     let mut s_to_w: Vec<usize> = vec![];
     for (v, wv) in wvars.iter().enumerate().take(n_flat) {
         if wv.kind == VarKind::Continuous && !aliases.contains_key(&v) {
@@ -221,18 +221,19 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         }
     }
     // derivative variables for der(x)
-    let mut der_of: HashMap<usize, usize> = HashMap::default(); // working var -> its working derivative var
+    let mut der_of = DenseIndex::default(); // working var -> its working derivative var
     for eq in &mut eqs {
         eq.expr = std::mem::replace(&mut eq.expr, Expr::Const(0.0)).map(&mut |n| match n {
             Expr::Der(inner) => match *inner {
-                Expr::Var(v) if w_to_s.contains_key(&v) => {
-                    let dv = *der_of.entry(v).or_insert_with(|| {
+                Expr::Var(v) if w_to_s.get(v).is_some() => {
+                    let dv = der_of.get(v).unwrap_or_else(|| {
                         let mut d = wvars[v].clone();
                         d.name = format!("der({})", wvars[v].name);
                         d.start = None;
                         d.fixed = false;
                         d.state_select = StateSelect::Default;
                         wvars.push(d);
+                        der_of.insert(v, wvars.len() - 1);
                         wvars.len() - 1
                     });
                     Expr::Var(dv)
@@ -243,13 +244,12 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             o => o,
         });
     }
-    let mut derivs: Vec<(usize, usize)> = der_of.iter().map(|(a, b)| (*a, *b)).collect();
-    derivs.sort();
+    let derivs: Vec<(usize, usize)> = der_of.entries().collect();
     for (_, dv) in &derivs {
         w_to_s.insert(*dv, s_to_w.len());
         s_to_w.push(*dv);
     }
-    let incidence = |e: &Expr, w_to_s: &HashMap<usize, usize>| -> Vec<usize> {
+    let incidence = |e: &Expr, w_to_s: &DenseIndex| -> Vec<usize> {
         let mut inc = e.vars();
         to_structural(&mut inc, w_to_s);
         inc
@@ -263,7 +263,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     // construction, so the relation is recorded directly (set_derivative would re-check it
     // with a linear scan per call)
     for (v, dv) in &derivs {
-        s.var_to_diff[w_to_s[v]] = Some(w_to_s[dv]);
+        s.var_to_diff[w_to_s[*v]] = Some(w_to_s[*dv]);
     }
     let mut hooks = Hooks {
         wvars: &mut wvars,
@@ -337,21 +337,23 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             unknowns.push(w);
         }
     }
-    let u_index: HashMap<usize, usize> =
-        unknowns.iter().enumerate().map(|(i, w)| (*w, i)).collect();
+    let mut u_index = DenseIndex::default();
+    for (i, &w) in unknowns.iter().enumerate() {
+        u_index.insert(w, i);
+    }
     let blt_incidence = |e: &Expr| -> Vec<usize> {
         let mut out = vec![];
         e.walk(&mut |n| match n {
             Expr::Der(inner) => {
                 if let Expr::Var(v) = **inner {
-                    if let Some(i) = u_index.get(&v) {
-                        out.push(*i);
+                    if let Some(i) = u_index.get(v) {
+                        out.push(i);
                     }
                 }
             }
             Expr::Var(v) if !state_set.contains(v) => {
-                if let Some(i) = u_index.get(v) {
-                    out.push(*i);
+                if let Some(i) = u_index.get(*v) {
+                    out.push(i);
                 }
             }
             _ => {}
@@ -443,7 +445,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         vendor_annotation: flat.vendor_annotation.clone(),
         ..Default::default()
     };
-    let mut new_id: HashMap<usize, usize> = HashMap::default();
+    let mut new_id = DenseIndex::default();
     let mut add = |dae: &mut DaeSystem, w: usize, role: VarRole| {
         let v = &wvars[w];
         new_id.insert(w, dae.variables.len());
@@ -482,17 +484,17 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         }
     }
     // unknowns that occur in no equation are reported by check_balance; everything else is mapped
-    let remap = |e: Expr, new_id: &HashMap<usize, usize>| -> Expr {
+    let remap = |e: Expr, new_id: &DenseIndex| -> Expr {
         e.map(&mut |n| match n {
-            Expr::Var(v) => match new_id.get(&v) {
-                Some(i) => Expr::Var(*i),
+            Expr::Var(v) => match new_id.get(v) {
+                Some(i) => Expr::Var(i),
                 None => wvars[v]
                     .value
                     .map(Expr::Const)
                     .unwrap_or(Expr::Const(f64::NAN)),
             },
-            Expr::Pre(v) => match new_id.get(&v) {
-                Some(i) => Expr::Pre(*i),
+            Expr::Pre(v) => match new_id.get(v) {
+                Some(i) => Expr::Pre(i),
                 None => Expr::Const(f64::NAN),
             },
             o => o,
@@ -537,13 +539,13 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     }
     for &w in &ida_vars {
         dae.unknowns.push(Unknown {
-            var: new_id[&w],
+            var: new_id[w],
             differential: state_set.contains(&w),
         });
     }
     for (w, x) in assignments {
         dae.assignments.push(Assignment {
-            var: new_id[&w],
+            var: new_id[w],
             expr: simplify(remap(x, &new_id)),
         });
     }
@@ -552,7 +554,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         .into_iter()
         .map(|(v, e, _)| {
             (
-                new_id.get(&v).copied().unwrap_or(usize::MAX),
+                new_id.get(v).unwrap_or(usize::MAX),
                 simplify(remap(e, &new_id)),
             )
         })
@@ -572,7 +574,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                     WhenStatement::Assign { var, value, .. }
                     | WhenStatement::Reinit { var, value, .. } => {
                         *value = simplify(remap(alias_subst(fold(value.clone())), &new_id));
-                        *var = new_id.get(var).copied().unwrap_or(*var);
+                        *var = new_id.get(*var).unwrap_or(*var);
                     }
                     WhenStatement::Assert(a) => {
                         a.condition =
@@ -596,7 +598,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             if let Some(b) = &wvars[w].binding {
                 let b = fold(b.clone());
                 if b.as_const().is_none() {
-                    pb.push((new_id[&w], remap(b, &new_id)));
+                    pb.push((new_id[w], remap(b, &new_id)));
                 }
             }
         }
@@ -611,8 +613,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         let out = e.map(&mut |n| match n {
             Expr::Der(inner) => match *inner {
                 Expr::Var(v) if state_set.contains(&v) => Expr::Der(Box::new(Expr::Var(v))),
-                Expr::Var(v) => match der_of.get(&v) {
-                    Some(dv) => Expr::Var(*dv),
+                Expr::Var(v) => match der_of.get(v) {
+                    Some(dv) => Expr::Var(dv),
                     None => {
                         err = Some(format!(
                             "der({}) does not occur in the model equations",
@@ -697,7 +699,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     }
     // aliases for output
     for (w, a) in &aliases {
-        let target = a.var.and_then(|r| new_id.get(&r).copied());
+        let target = a.var.and_then(|r| new_id.get(r));
         dae.aliases.push(crate::dae::Alias {
             name: wvars[*w].name.clone(),
             var: target,
@@ -818,11 +820,51 @@ fn expand_der(e: &mut Expr, wvars: &[WVar]) -> Result<(), String> {
     }
 }
 
+/// A map from working-variable indices to the indices of another table (structural indices,
+/// IDA unknowns, DAE variables), stored by position: working indices are dense.
+#[derive(Debug, Clone, Default)]
+struct DenseIndex(Vec<Option<usize>>);
+
+impl DenseIndex {
+    /// The index of working variable `w`, if it has one.
+    fn get(&self, w: usize) -> Option<usize> {
+        self.0.get(w).copied().flatten()
+    }
+
+    /// The (working variable, index) pairs, by increasing working variable.
+    fn entries(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.0
+            .iter()
+            .enumerate()
+            .filter_map(|(w, i)| i.map(|i| (w, i)))
+    }
+
+    /// Gives working variable `w` the index `i`.
+    fn insert(&mut self, w: usize, i: usize) {
+        if self.0.len() <= w {
+            self.0.resize(w + 1, None);
+        }
+        self.0[w] = Some(i);
+    }
+}
+
+impl std::ops::Index<usize> for DenseIndex {
+    type Output = usize;
+
+    /// The index of `w`, which must have one (as for a map's index).
+    fn index(&self, w: usize) -> &usize {
+        match &self.0[w] {
+            Some(i) => i,
+            None => panic!("working variable {w} has no index"),
+        }
+    }
+}
+
 /// Maps working variables to structural indices in place, dropping those without one.
-fn to_structural(vars: &mut Vec<usize>, w_to_s: &HashMap<usize, usize>) {
-    vars.retain_mut(|v| match w_to_s.get(v) {
+fn to_structural(vars: &mut Vec<usize>, w_to_s: &DenseIndex) {
+    vars.retain_mut(|v| match w_to_s.get(*v) {
         Some(s) => {
-            *v = *s;
+            *v = s;
             true
         }
         None => false,
@@ -833,7 +875,7 @@ fn to_structural(vars: &mut Vec<usize>, w_to_s: &HashMap<usize, usize>) {
 struct Hooks<'a> {
     wvars: &'a mut Vec<WVar>,
     eqs: &'a mut Vec<WEq>,
-    w_to_s: &'a mut HashMap<usize, usize>,
+    w_to_s: &'a mut DenseIndex,
     s_to_w: &'a mut Vec<usize>,
 }
 
@@ -846,8 +888,8 @@ impl StructuralHooks for Hooks<'_> {
         let e = &self.eqs[eq];
         let w_to_s = &*self.w_to_s;
         let s_to_w = &*self.s_to_w;
-        let d = time_derivative(&e.expr, &mut |v| match w_to_s.get(&v) {
-            Some(sv) => match s.var_to_diff[*sv] {
+        let d = time_derivative(&e.expr, &mut |v| match w_to_s.get(v) {
+            Some(sv) => match s.var_to_diff[sv] {
                 Some(sd) => Expr::Var(s_to_w[sd]),
                 None => Expr::Const(f64::NAN),
             },
@@ -891,7 +933,10 @@ fn balance_check(eqs: &[WEq], wvars: &[WVar]) -> Result<(), Diagnostic> {
     let unknowns: Vec<usize> = (0..wvars.len())
         .filter(|&v| wvars[v].kind == VarKind::Continuous)
         .collect();
-    let index: HashMap<usize, usize> = unknowns.iter().enumerate().map(|(i, v)| (*v, i)).collect();
+    let mut index = DenseIndex::default();
+    for (i, &v) in unknowns.iter().enumerate() {
+        index.insert(v, i);
+    }
     let inc: Vec<Vec<usize>> = eqs
         .iter()
         .map(|e| {
@@ -899,7 +944,7 @@ fn balance_check(eqs: &[WEq], wvars: &[WVar]) -> Result<(), Diagnostic> {
                 .vars()
                 .into_iter()
                 .chain(e.expr.der_vars())
-                .filter_map(|v| index.get(&v).copied())
+                .filter_map(|v| index.get(v))
                 .collect()
         })
         .collect();
