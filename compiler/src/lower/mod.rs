@@ -303,7 +303,11 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             }
         }
     }
-    let state_set: HashSet<usize> = states.iter().copied().collect();
+    let mut state_flags = vec![false; wvars.len()];
+    for &v in &states {
+        state_flags[v] = true;
+    }
+    let is_state = |w: usize| state_flags.get(w).copied().unwrap_or(false);
     report.states = states.iter().map(|v| wvars[*v].name.clone()).collect();
     report.dummy_derivatives = selection
         .dummies
@@ -314,14 +318,14 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let mut residuals: Vec<WEq> = eqs;
     for e in &mut residuals {
         e.expr.map_in_place(&mut |n| match n {
-            Expr::Var(v) if state_of_der.contains_key(&v) && !state_set.contains(&v) => {
+            Expr::Var(v) if state_of_der.contains_key(&v) && !is_state(v) => {
                 Expr::Der(Box::new(Expr::Var(state_of_der[&v])))
             }
             o => o,
         });
     }
     for (dv, v) in &state_of_der {
-        if state_set.contains(dv) {
+        if is_state(*dv) {
             let expr = Expr::sub(Expr::Der(Box::new(Expr::Var(*v))), Expr::Var(*dv));
             residuals.push(WEq {
                 text: format!("der({}) = {}", wvars[*v].name, wvars[*dv].name),
@@ -333,7 +337,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     // IDA unknowns: states and the algebraic variables; for BLT, a state stands for its derivative
     let mut unknowns: Vec<usize> = vec![];
     for &w in s_to_w.iter() {
-        if state_set.contains(&w) || !state_of_der.contains_key(&w) {
+        if is_state(w) || !state_of_der.contains_key(&w) {
             unknowns.push(w);
         }
     }
@@ -351,7 +355,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                     }
                 }
             }
-            Expr::Var(v) if !state_set.contains(v) => {
+            Expr::Var(v) if !is_state(*v) => {
                 if let Some(i) = u_index.get(*v) {
                     out.push(i);
                 }
@@ -379,7 +383,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         match b {
             BltBlock::Scalar { eq, var } => {
                 let w = unknowns[*var];
-                let solved = if state_set.contains(&w) {
+                let solved = if is_state(w) {
                     None
                 } else {
                     solve_for(&residuals[*eq].expr, &Expr::Var(w))
@@ -395,7 +399,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                         assignments.push((w, x));
                     }
                     None => {
-                        let shown = if state_set.contains(&w) {
+                        let shown = if is_state(w) {
                             format!("der({})", wvars[w].name)
                         } else {
                             wvars[w].name.clone()
@@ -413,7 +417,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                     .iter()
                     .map(|v| {
                         let w = unknowns[*v];
-                        if state_set.contains(&w) {
+                        if is_state(w) {
                             format!("der({})", wvars[w].name)
                         } else {
                             wvars[w].name.clone()
@@ -466,7 +470,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         add(
             &mut dae,
             w,
-            if state_set.contains(&w) {
+            if is_state(w) {
                 VarRole::State
             } else {
                 VarRole::Algebraic
@@ -540,7 +544,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     for &w in &ida_vars {
         dae.unknowns.push(Unknown {
             var: new_id[w],
-            differential: state_set.contains(&w),
+            differential: is_state(w),
         });
     }
     for (w, x) in assignments {
@@ -612,7 +616,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         let mut err = None;
         let out = e.map(&mut |n| match n {
             Expr::Der(inner) => match *inner {
-                Expr::Var(v) if state_set.contains(&v) => Expr::Der(Box::new(Expr::Var(v))),
+                Expr::Var(v) if is_state(v) => Expr::Der(Box::new(Expr::Var(v))),
                 Expr::Var(v) => match der_of.get(v) {
                     Some(dv) => Expr::Var(dv),
                     None => {
