@@ -61,8 +61,23 @@ pub(crate) struct WVar {
 #[derive(Debug, Clone)]
 pub(crate) struct WEq {
     pub expr: Expr,
+    /// Display text. For equations of the flat model it is written only once alias elimination
+    /// has removed the trivial ones (most of them): until then it is empty and
+    /// [`WEq::display`] renders it from the flat equation.
     pub text: String,
     pub loc: Loc,
+    /// The flat equation this one is, or was differentiated from.
+    pub flat: Option<usize>,
+}
+
+impl WEq {
+    /// The display text, rendered from the flat equation while `text` is not written yet.
+    fn display<'a>(&'a self, flat: &FlatModel) -> Cow<'a, str> {
+        match self.flat {
+            Some(i) if self.text.is_empty() => Cow::Owned(flat_text(flat, &flat.equations[i])),
+            _ => Cow::Borrowed(&self.text),
+        }
+    }
 }
 
 /// Lowers a flat model. See the module contract.
@@ -108,16 +123,6 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             .filter(|x| *x > 0.0)
             .unwrap_or(1.0);
     }
-    // the text of a flat equation, with flat variable names
-    let flat_text = |e: &crate::flat::FlatEquation| -> String {
-        let f = |v: usize| flat_name(flat, v);
-        let show = |e| ExprDisplay {
-            expr: e,
-            names: &f,
-            tables: &flat.tables,
-        };
-        format!("{} = {}", show(&e.lhs), show(&e.rhs))
-    };
     // constants and structural parameters are folded
     let fold = |e: Expr| -> Expr {
         simplify(e.map(&mut |n| match n {
@@ -136,8 +141,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let mut discrete: Vec<(VarId, Expr, Loc)> = vec![];
     let is_discrete =
         |e: &Expr| matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete);
-    for e in &flat.equations {
-        let text = flat_text(e);
+    for (i, e) in flat.equations.iter().enumerate() {
         let (lhs, rhs) = (fold(e.lhs.clone()), fold(e.rhs.clone()));
         if is_discrete(&lhs) {
             if let Expr::Var(v) = lhs {
@@ -163,7 +167,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 .collect();
             if !discrete_vars.is_empty() {
                 diags.push(
-                    Diagnostic::error(codes::DISCRETE, format!("the discrete equation `{text}` must have a discrete variable alone on one side"))
+                    Diagnostic::error(codes::DISCRETE, format!("the discrete equation `{}` must have a discrete variable alone on one side", flat_text(flat, e)))
                         .with_primary(e.loc, "cannot be solved for a discrete variable")
                         .with_hint(format!("write it as `{} = ...`", discrete_vars[0])),
                 );
@@ -172,8 +176,9 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         }
         eqs.push(WEq {
             expr,
-            text,
+            text: String::new(),
             loc: e.loc,
+            flat: Some(i),
         });
     }
     let n_flat = wvars.len();
@@ -193,11 +198,14 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         }
     }
     // balance, with der(x) counted as x, before anything is eliminated: names the culprits
-    if let Err(d) = balance_check(&eqs, &wvars) {
+    if let Err(d) = balance_check(&eqs, &wvars, flat) {
         return Err(vec![d]);
     }
-    // alias elimination
+    // alias elimination, then the texts of the equations that remain
     let aliases = alias::eliminate(&mut wvars, &mut eqs);
+    for eq in &mut eqs {
+        eq.text = eq.display(flat).into_owned();
+    }
     let alias_subst = |e: Expr| simplify(alias::substitute(e, &aliases));
     for d in &mut discrete {
         d.1 = alias_subst(d.1.clone());
@@ -331,6 +339,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 text: format!("der({}) = {}", wvars[*v].name, wvars[*dv].name),
                 expr,
                 loc: wvars[*v].loc,
+                flat: None,
             });
         }
     }
@@ -638,7 +647,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     };
     let mut init_diags = vec![];
     for e in &flat.initial_equations {
-        let text = flat_text(e);
+        let text = flat_text(flat, e);
         let mut x = fold(Expr::sub(e.lhs.clone(), e.rhs.clone()));
         let r = expand_der(&mut x, &wvars).and_then(|()| der_map(alias_subst(x)));
         match r {
@@ -714,6 +723,17 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     dae.aliases.sort_by(|a, b| a.name.cmp(&b.name));
     conditions::extract(&mut dae);
     Ok((dae, report))
+}
+
+/// The text `lhs = rhs` of a flat equation, with flat variable names.
+fn flat_text(flat: &FlatModel, e: &crate::flat::FlatEquation) -> String {
+    let f = |v: usize| flat_name(flat, v);
+    let show = |e| ExprDisplay {
+        expr: e,
+        names: &f,
+        tables: &flat.tables,
+    };
+    format!("{} = {}", show(&e.lhs), show(&e.rhs))
 }
 
 /// The name of flat variable `v` (`v7` for an index out of range).
@@ -908,7 +928,13 @@ impl StructuralHooks for Hooks<'_> {
         let mut inc = d.vars();
         to_structural(&mut inc, self.w_to_s);
         inc.sort_unstable();
-        self.eqs.push(WEq { expr: d, text, loc });
+        let flat = e.flat;
+        self.eqs.push(WEq {
+            expr: d,
+            text,
+            loc,
+            flat,
+        });
         Ok(inc)
     }
 
@@ -933,7 +959,7 @@ impl StructuralHooks for Hooks<'_> {
 
 /// Checks that the equations can determine the continuous unknowns (a derivative counting as
 /// its variable) and, where not, names the over- and under-determined parts.
-fn balance_check(eqs: &[WEq], wvars: &[WVar]) -> Result<(), Diagnostic> {
+fn balance_check(eqs: &[WEq], wvars: &[WVar], flat: &FlatModel) -> Result<(), Diagnostic> {
     let unknowns: Vec<usize> = (0..wvars.len())
         .filter(|&v| wvars[v].kind == VarKind::Continuous)
         .collect();
@@ -959,7 +985,7 @@ fn balance_check(eqs: &[WEq], wvars: &[WVar]) -> Result<(), Diagnostic> {
     }
     let dm = structure::dulmage_mendelsohn(&g, &m);
     let name = |v: &usize| format!("`{}`", wvars[unknowns[*v]].name);
-    let eq_text = |e: &usize| format!("`{}`", eqs[*e].text);
+    let eq_text = |e: &usize| format!("`{}`", eqs[*e].display(flat));
     let join = |items: Vec<String>| match items.len() {
         0 => String::new(),
         1 => items[0].clone(),
@@ -1013,7 +1039,7 @@ fn balance_check(eqs: &[WEq], wvars: &[WVar]) -> Result<(), Diagnostic> {
     let mut d = Diagnostic::error(code, parts.join("; "));
     let mut first = true;
     for e in &dm.over_eqs {
-        let msg = eqs[*e].text.clone();
+        let msg = eqs[*e].display(flat).into_owned();
         d = if first {
             d.with_primary(eqs[*e].loc, msg)
         } else {
