@@ -8,7 +8,7 @@
 //! equations, `when` conditions and statement values each run in their own scope.
 
 use hmcc_compiler::dae::{ConditionKind, DaeSystem};
-use hmcc_compiler::expr::{Expr, Table, VarId};
+use hmcc_compiler::expr::{BinOp, Expr, Table, VarId};
 use hmcc_lang::Loc;
 
 use crate::eval::{CompileError, Program, Reg, TapeBuilder, CJ, EVENT, INITIAL, TIME};
@@ -80,6 +80,20 @@ pub enum CondKind {
     Sample(Reg, Reg),
 }
 
+/// Relative width of the hysteresis band of root functions (see
+/// [`Evaluator::set_root_bands`]).
+pub const ROOT_HYSTERESIS: f64 = 1e-12;
+
+/// +1 for `a > b` and `a >= b` (true when the indicator `a - b` is positive), -1 for `<` and
+/// `<=`, 0 for any other condition.
+fn relation_polarity(relation: &Expr) -> f64 {
+    match relation {
+        Expr::Binary(BinOp::Gt | BinOp::Ge, ..) => 1.0,
+        Expr::Binary(BinOp::Lt | BinOp::Le, ..) => -1.0,
+        _ => 0.0,
+    }
+}
+
 /// Every program of one model.
 pub struct CompiledModel {
     /// Model name.
@@ -112,6 +126,9 @@ pub struct CompiledModel {
     pub(crate) rel_out: Vec<Reg>,
     pub(crate) cond_kind: Vec<CondKind>,
     pub(crate) roots: Vec<usize>,
+    /// Per root function: +1 if its condition is true for a positive indicator (`>`, `>=`),
+    /// -1 if for a negative one (`<`, `<=`), 0 otherwise (no hysteresis).
+    pub(crate) root_polarity: Vec<f64>,
     pub(crate) discrete: Program,
     pub(crate) when_conditions: Program,
     pub(crate) when_out: Vec<Reg>,
@@ -326,6 +343,10 @@ impl CompiledModel {
             relations,
             rel_out,
             cond_kind,
+            root_polarity: roots
+                .iter()
+                .map(|&k| relation_polarity(&dae.conditions[k].relation))
+                .collect(),
             roots,
             discrete,
             when_conditions,
@@ -384,6 +405,7 @@ impl CompiledModel {
             jacobian_evals: 0,
             bad_residual: None,
             root_offset: vec![0.0; self.roots.len()],
+            root_band: vec![0.0; self.roots.len()],
         }
     }
 }
@@ -402,6 +424,8 @@ pub struct Evaluator<'m> {
     pub bad_residual: Option<(usize, f64)>,
     /// Shift of each root function (see [`Evaluator::shift_crossed_roots`]).
     pub root_offset: Vec<f64>,
+    /// Half-width of each root function's hysteresis band (see [`Evaluator::set_root_bands`]).
+    pub root_band: Vec<f64>,
 }
 
 impl Evaluator<'_> {
@@ -517,6 +541,19 @@ impl Evaluator<'_> {
         }
     }
 
+    /// Sets the hysteresis of every root function for the integration segment that starts at
+    /// the loaded point (indicators evaluated): a held condition changes only once its
+    /// indicator is [`ROOT_HYSTERESIS`]·(1 + |g|) past zero on the far side, `g` the indicator
+    /// now. Round-off that dithers an indicator around zero (a relative speed of an open
+    /// clutch that is zero in exact arithmetic) then triggers no events; a real crossing is
+    /// found that much later, far below the event-time tolerance.
+    pub fn set_root_bands(&mut self) {
+        for (i, &k) in self.m.roots.iter().enumerate() {
+            let g = self.regs[self.m.ind_out[k] as usize];
+            self.root_band[i] = ROOT_HYSTERESIS * (1.0 + g.abs());
+        }
+    }
+
     /// Drops the shifts of root functions that have moved far from zero (indicators evaluated
     /// at an accepted step), where removing the shift cannot change their sign.
     pub fn relax_root_shifts(&mut self) {
@@ -573,8 +610,12 @@ impl Problem for Evaluator<'_> {
         self.load(t, y, yp);
         self.run_main();
         self.run_indicators();
-        for ((dst, &k), off) in g.iter_mut().zip(&self.m.roots).zip(&self.root_offset) {
-            *dst = self.regs[self.m.ind_out[k] as usize] - off;
+        for (i, (dst, &k)) in g.iter_mut().zip(&self.m.roots).enumerate() {
+            // the held condition's side decides where the band puts the crossing
+            let held = self.regs[self.m.cond_reg[k] as usize] != 0.0;
+            let side = if held { 1.0 } else { -1.0 };
+            let band = self.m.root_polarity[i] * self.root_band[i] * side;
+            *dst = self.regs[self.m.ind_out[k] as usize] - self.root_offset[i] + band;
         }
         CallbackResult::Ok
     }

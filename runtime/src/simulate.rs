@@ -433,6 +433,7 @@ impl CompiledModel {
             let ev = ida.problem_mut();
             ev.run_main();
             ev.run_indicators();
+            ev.set_root_bands();
             ds.record_indicators(ev);
         }
 
@@ -604,6 +605,7 @@ impl CompiledModel {
             handle_event(ev, &mut ds, t, &crossed)?;
             out.push(ev, t)?;
             ev.run_indicators();
+            ev.set_root_bands();
             let tol = ds.crossing_tolerances();
             ev.shift_crossed_roots(&crossed, &tol);
             ds.record_indicators(ev);

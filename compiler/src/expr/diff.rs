@@ -19,10 +19,13 @@ impl std::fmt::Display for DiffError {
     }
 }
 
-/// ∂e/∂wrt, where `wrt` is `Var(v)` or `Der(Var(v))`; everything else is held constant.
+/// ∂e/∂wrt, where `wrt` is `Var(v)`, `Der(Var(v))` or `Time`; everything else is held
+/// constant.
 pub fn partial(e: &Expr, wrt: &Expr) -> Expr {
     let r = chain(e, &mut |leaf| match leaf {
-        Expr::Var(_) | Expr::Der(_) => Ok(Expr::Const(if leaf == wrt { 1.0 } else { 0.0 })),
+        Expr::Var(_) | Expr::Der(_) | Expr::Time => {
+            Ok(Expr::Const(if leaf == wrt { 1.0 } else { 0.0 }))
+        }
         _ => Ok(Expr::Const(0.0)),
     });
     // The leaf rule never fails, so neither does the chain rule.

@@ -338,6 +338,12 @@ mod tests {
             }
         }));
         assert_eq!(at, Expr::Const(0.0));
+        // time - 0.5 = 0 for time (the instant of a time event); 3*time is linear too
+        let te = Expr::sub(Expr::Time, Expr::Const(0.5));
+        assert_eq!(solve_for(&te, &Expr::Time), Some(Expr::Const(0.5)));
+        let te3 = Expr::sub(Expr::mul(Expr::Const(3.0), Expr::Time), Expr::Var(1));
+        let at3 = solve_for(&te3, &Expr::Time).unwrap();
+        assert!(!contains(&at3, &Expr::Time) && contains(&at3, &Expr::Var(1)));
         // nonlinear: x^2 - 1 = 0 is not solved
         let nl = Expr::sub(Expr::pow(Expr::Var(0), Expr::Const(2.0)), Expr::Const(1.0));
         assert!(solve_for(&nl, &Expr::Var(0)).is_none());

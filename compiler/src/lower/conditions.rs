@@ -30,6 +30,22 @@ impl Extractor<'_> {
         (cont, time)
     }
 
+    fn fixed_by_parameters(&self, e: &Expr) -> bool {
+        let mut fixed = true;
+        e.walk(&mut |n| match n {
+            Expr::Var(v) => fixed &= self.roles[*v] == VarRole::Parameter,
+            Expr::Pre(_)
+            | Expr::Der(_)
+            | Expr::Time
+            | Expr::Sample(..)
+            | Expr::Cond(_)
+            | Expr::Initial
+            | Expr::Terminal => fixed = false,
+            _ => {}
+        });
+        fixed
+    }
+
     fn text(&self, e: &Expr) -> String {
         let f = |v: usize| self.names.get(v).cloned().unwrap_or_default();
         ExprDisplay {
@@ -76,9 +92,11 @@ impl Extractor<'_> {
                 }
                 let indicator = crate::expr::simplify(Expr::sub(*a, *b));
                 let kind = if !cont {
+                    // a time event only if its instant is fixed by parameters (an instant that
+                    // moves with a discrete variable is found as a root instead)
                     match solve_for(&indicator, &Expr::Time) {
-                        Some(t) => ConditionKind::Time(t),
-                        None => ConditionKind::State,
+                        Some(t) if self.fixed_by_parameters(&t) => ConditionKind::Time(t),
+                        _ => ConditionKind::State,
                     }
                 } else {
                     ConditionKind::State

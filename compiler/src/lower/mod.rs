@@ -432,8 +432,49 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                     es.len(),
                     shown.join(", ")
                 ));
-                ida_eqs.extend(es.iter().copied());
-                ida_vars.extend(vars.iter().map(|v| unknowns[*v]));
+                // tearing: equations with constant or parameter coefficients are solved in
+                // turn; the rest stays with IDA
+                let solvable = |e: usize, v: usize| {
+                    let w = unknowns[v];
+                    !state_set.contains(&w) && parameter_coefficient(&residuals[e].expr, w, &wvars)
+                };
+                let torn =
+                    structure::tear(es, vars, |e| blt_incidence(&residuals[e].expr), solvable);
+                for &(e, v) in &torn.inner {
+                    let w = unknowns[v];
+                    match solve_for(&residuals[e].expr, &Expr::Var(w)) {
+                        Some(x) => {
+                            report.blocks.push(format!(
+                                "  {} := {}    // from {}",
+                                wvars[w].name,
+                                text_of_w(&x, &wvars, &flat.tables),
+                                residuals[e].text
+                            ));
+                            assignments.push((w, x));
+                        }
+                        None => {
+                            ida_eqs.push(e);
+                            ida_vars.push(w);
+                        }
+                    }
+                }
+                let iterated: Vec<String> = torn
+                    .tearing
+                    .iter()
+                    .map(|v| {
+                        let w = unknowns[*v];
+                        if state_set.contains(&w) {
+                            format!("der({})", wvars[w].name)
+                        } else {
+                            wvars[w].name.clone()
+                        }
+                    })
+                    .collect();
+                report
+                    .blocks
+                    .push(format!("  iterated by IDA: {}", iterated.join(", ")));
+                ida_eqs.extend(torn.residuals.iter().copied());
+                ida_vars.extend(torn.tearing.iter().map(|v| unknowns[*v]));
             }
         }
     }
@@ -713,6 +754,22 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     dae.aliases.sort_by(|a, b| a.name.cmp(&b.name));
     conditions::extract(&mut dae);
     Ok((dae, report))
+}
+
+/// Whether `eq` is linear in variable `w` with a coefficient made of constants and
+/// parameters only, which cannot vanish while the model runs (unless a parameter is zero).
+fn parameter_coefficient(eq: &Expr, w: usize, wvars: &[WVar]) -> bool {
+    let a = crate::expr::partial(eq, &Expr::Var(w));
+    if a.as_const() == Some(0.0) {
+        return false;
+    }
+    let mut ok = true;
+    a.walk(&mut |n| match n {
+        Expr::Var(v) => ok &= wvars.get(*v).is_some_and(|x| x.kind == VarKind::Parameter),
+        Expr::Const(_) | Expr::Binary(..) | Expr::Neg(_) | Expr::Call(..) => {}
+        _ => ok = false,
+    });
+    ok
 }
 
 fn text_of_w(e: &Expr, wvars: &[WVar], tables: &[crate::expr::Table]) -> String {

@@ -11,7 +11,8 @@
 //! 1. [`maximum_matching`] + [`check_balance`] on the original system (counts and DM parts);
 //! 2. [`pantelides`] with the symbolic hooks (index reduction to the highest-order system);
 //! 3. [`dummy_derivatives`] with the `stateSelect` priorities → states and dummy derivatives;
-//! 4. [`index_one_matching`] for the final index-1 system, then [`blt`] on it.
+//! 4. [`index_one_matching`] for the final index-1 system, then [`blt`] on it;
+//! 5. [`tear`] on each algebraic loop of the BLT, leaving few unknowns to the solver.
 //!
 //! All algorithms are iterative (explicit stacks), near-linear in the size of the graph for
 //! the usual low-index systems, and deterministic.
@@ -24,6 +25,7 @@ mod graph;
 mod hooks;
 mod matching;
 mod pantelides;
+mod tearing;
 
 pub use blt::{blt, BltBlock};
 pub use dm::{check_balance, dulmage_mendelsohn, DmDecomposition};
@@ -33,3 +35,4 @@ pub use graph::{BipartiteGraph, EqIdx, SystemStructure, VarIdx};
 pub use hooks::{IncidenceHooks, StructuralHooks};
 pub use matching::{maximum_matching, Matching};
 pub use pantelides::{pantelides, DEFAULT_MAX_ITERS};
+pub use tearing::{tear, TornLoop};
