@@ -106,18 +106,21 @@ fn resolve(rel: &mut HashMap<usize, AliasOf>, v: usize) -> AliasOf {
 pub(crate) fn eliminate(wvars: &mut [WVar], eqs: &mut Vec<WEq>) -> HashMap<usize, AliasOf> {
     let mut rel: HashMap<usize, AliasOf> = HashMap::default();
     let mut keep = vec![true; eqs.len()];
+    // (variable, coefficient) lists of one equation, reused from one to the next
+    let mut terms = vec![];
+    let mut by_rep: Vec<(usize, f64)> = vec![];
     for (i, eq) in eqs.iter().enumerate() {
         if eq.expr.has_der() {
             continue;
         }
-        let mut terms = vec![];
+        terms.clear();
         let mut c = 0.0;
         if !linear(&eq.expr, wvars, &mut terms, 1.0, &mut c) {
             continue;
         }
         // in terms of representatives
-        let mut by_rep: Vec<(usize, f64)> = vec![];
-        for (v, k) in terms {
+        by_rep.clear();
+        for &(v, k) in &terms {
             let a = resolve(&mut rel, v);
             c += k * a.offset;
             if let Some(r) = a.var {

@@ -399,11 +399,14 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 };
                 match solved {
                     Some(x) => {
+                        let value = WorkingDisplay {
+                            expr: &x,
+                            wvars: &wvars,
+                            tables: &flat.tables,
+                        };
                         report.blocks.push(format!(
-                            "{} := {}    // from {}",
-                            wvars[w].name,
-                            text_of_w(&x, &wvars, &flat.tables),
-                            residuals[*eq].text
+                            "{} := {value}    // from {}",
+                            wvars[w].name, residuals[*eq].text
                         ));
                         assignments.push((w, x));
                     }
@@ -450,11 +453,14 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                     let w = unknowns[v];
                     match solve_for(&residuals[e].expr, &Expr::Var(w)) {
                         Some(x) => {
+                            let value = WorkingDisplay {
+                                expr: &x,
+                                wvars: &wvars,
+                                tables: &flat.tables,
+                            };
                             report.blocks.push(format!(
-                                "  {} := {}    // from {}",
-                                wvars[w].name,
-                                text_of_w(&x, &wvars, &flat.tables),
-                                residuals[e].text
+                                "  {} := {value}    // from {}",
+                                wvars[w].name, residuals[e].text
                             ));
                             assignments.push((w, x));
                         }
@@ -801,20 +807,28 @@ fn parameter_coefficient(eq: &Expr, w: usize, wvars: &[WVar]) -> bool {
     ok
 }
 
-/// The text of `e` with the names of the working table.
-fn text_of_w(e: &Expr, wvars: &[WVar], tables: &[crate::expr::Table]) -> String {
-    let f = |v: usize| {
-        wvars.get(v).map_or_else(
-            || Cow::Owned(format!("v{v}")),
-            |w| Cow::Borrowed(w.name.as_str()),
-        )
-    };
-    ExprDisplay {
-        expr: e,
-        names: &f,
-        tables,
+/// An expression displayed with the names of the working table (`v7` for an index out of range).
+struct WorkingDisplay<'a> {
+    expr: &'a Expr,
+    wvars: &'a [WVar],
+    tables: &'a [crate::expr::Table],
+}
+
+impl std::fmt::Display for WorkingDisplay<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let names = |v: usize| {
+            self.wvars.get(v).map_or_else(
+                || Cow::Owned(format!("v{v}")),
+                |w| Cow::Borrowed(w.name.as_str()),
+            )
+        };
+        let shown = ExprDisplay {
+            expr: self.expr,
+            names: &names,
+            tables: self.tables,
+        };
+        std::fmt::Display::fmt(&shown, f)
     }
-    .to_string()
 }
 
 /// Sorts assignments so that each uses only variables assigned before it (stable otherwise).
