@@ -22,7 +22,7 @@ use crate::model::{CondKind, Evaluator};
 use crate::result::{Column, ColumnKind, SimResult, SimStats};
 
 /// Unknown count from which the sparse (KLU) linear solver is used.
-pub const SPARSE_FROM: usize = 60;
+pub const SPARSE_FROM: usize = 20;
 
 /// Relative step size below which a step counts as tiny.
 pub const MIN_STEP: f64 = 1e-13;
