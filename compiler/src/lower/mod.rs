@@ -767,7 +767,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             offset: a.offset,
         });
     }
-    dae.aliases.sort_by(|a, b| a.name.cmp(&b.name));
+    // names are unique, so an unstable sort gives the one order
+    dae.aliases.sort_unstable_by(|a, b| a.name.cmp(&b.name));
     conditions::extract(&mut dae);
     Ok((dae, report))
 }
