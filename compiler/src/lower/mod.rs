@@ -51,7 +51,6 @@ pub(crate) struct WVar {
     pub unit: Option<String>,
     pub state_select: StateSelect,
     pub value: Option<f64>,
-    pub binding: Option<Expr>,
     pub structural: bool,
     pub flow: bool,
     pub loc: Loc,
@@ -98,7 +97,6 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             unit: v.unit.clone(),
             state_select: v.state_select,
             value: v.value,
-            binding: v.binding.clone(),
             structural: v.structural,
             flow: v.flow,
             loc: v.loc,
@@ -655,7 +653,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let mut pb = vec![];
     for w in 0..n_flat {
         if wvars[w].kind == VarKind::Parameter && !wvars[w].structural {
-            if let Some(b) = &wvars[w].binding {
+            // the working table's first variables are the flat model's
+            if let Some(b) = &flat.var(w).binding {
                 let b = fold(b.clone());
                 if b.as_const().is_none() {
                     pb.push((new_id[w], remap(b, &new_id)));
