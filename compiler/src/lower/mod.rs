@@ -20,6 +20,7 @@ use crate::structure::{
 use hmcc_lang::{Diagnostic, Loc};
 use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 use std::borrow::Cow;
+use std::fmt::Write;
 
 /// Stable codes of the structural stage.
 pub mod codes {
@@ -402,9 +403,11 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                             wvars: &wvars,
                             tables: &flat.tables,
                         };
-                        report.blocks.push(format!(
-                            "{} := {value}    // from {}",
-                            wvars[w].name, residuals[*eq].text
+                        report.blocks.push(solved_text(
+                            "",
+                            &wvars[w].name,
+                            value,
+                            &residuals[*eq].text,
                         ));
                         assignments.push((w, x));
                     }
@@ -456,9 +459,11 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                                 wvars: &wvars,
                                 tables: &flat.tables,
                             };
-                            report.blocks.push(format!(
-                                "  {} := {value}    // from {}",
-                                wvars[w].name, residuals[e].text
+                            report.blocks.push(solved_text(
+                                "  ",
+                                &wvars[w].name,
+                                value,
+                                &residuals[e].text,
                             ));
                             assignments.push((w, x));
                         }
@@ -780,7 +785,18 @@ fn flat_text(flat: &FlatModel, e: &crate::flat::FlatEquation) -> String {
         names: &f,
         tables: &flat.tables,
     };
-    format!("{} = {}", show(&e.lhs), show(&e.rhs))
+    let mut text = String::with_capacity(64);
+    // writing into a String cannot fail
+    let _ = write!(text, "{} = {}", show(&e.lhs), show(&e.rhs));
+    text
+}
+
+/// The report line `name := value    // from equation` of a solved block, after `indent`.
+fn solved_text(indent: &str, name: &str, value: WorkingDisplay<'_>, from: &str) -> String {
+    let mut text = String::with_capacity(indent.len() + 2 * name.len() + from.len() + 16);
+    // writing into a String cannot fail
+    let _ = write!(text, "{indent}{name} := {value}    // from {from}");
+    text
 }
 
 /// The name of flat variable `v` (`v7` for an index out of range).
