@@ -481,6 +481,20 @@ impl Program {
         out
     }
 
+    /// Every register an instruction reads, each once, in first-use order.
+    pub fn sources(&self) -> Vec<Reg> {
+        let mut seen = HashSet::new();
+        let mut out = Vec::new();
+        for op in &self.ops {
+            op.for_each_source(&self.terms, |r| {
+                if seen.insert(r) {
+                    out.push(r);
+                }
+            });
+        }
+        out
+    }
+
     /// Whether an instruction reads a register in `regs`.
     pub fn reads_any(&self, regs: std::ops::Range<Reg>) -> bool {
         let mut hit = false;
@@ -1048,6 +1062,7 @@ mod tests {
         assert_eq!(part[13], 0.0, "the dead sin was not run");
         assert!(p.slice(&[]).ops.is_empty());
         assert!(s.reads_any(7..8) && s.reads_any(4..5) && !s.reads_any(5..7));
+        assert_eq!(s.sources(), vec![7, 10, 4]);
     }
 
     #[test]

@@ -5,7 +5,10 @@
 //! simulation owns an `Evaluator`. Program order at one point `(t, y, y')`: `main`
 //! (assignments, then residuals) → `main_jac` → `init` (initial residuals and their rows);
 //! indicators, relations and assertions run after `main` in scopes of their own; discrete
-//! equations, `when` conditions and statement values each run in their own scope.
+//! equations, `when` conditions and statement values each run in their own scope. IDA's
+//! residual and root callbacks run only the slices of `main` that the residuals and the
+//! indicators depend on, so observed variables outside those slices are stale after them;
+//! everything else runs the whole of `main` first.
 
 use hmcc_compiler::dae::{ConditionKind, DaeSystem};
 use hmcc_compiler::expr::{BinOp, Expr, Table, VarId};
@@ -112,6 +115,10 @@ pub struct CompiledModel {
     pub(crate) param_bindings: Vec<(VarId, Program)>,
     pub(crate) event_times: Program,
     pub(crate) main: Program,
+    /// The part of `main` the residuals depend on (IDA's residual callback).
+    pub(crate) main_for_residuals: Program,
+    /// The part of `main` the indicators depend on (IDA's root callback).
+    pub(crate) main_for_roots: Program,
     pub(crate) res_out: Vec<Reg>,
     pub(crate) main_jac: Program,
     pub(crate) pattern: CscPattern,
@@ -329,6 +336,9 @@ impl CompiledModel {
             differential: dae.unknowns.iter().map(|u| u.differential).collect(),
             param_bindings,
             event_times,
+            main_for_residuals: main.slice(&res_out),
+            // an indicator may be a register of `main` itself (a shared subexpression)
+            main_for_roots: main.slice(&[indicators.sources(), ind_out.clone()].concat()),
             main,
             res_out,
             main_jac,
@@ -569,7 +579,10 @@ impl Evaluator<'_> {
 impl Problem for Evaluator<'_> {
     fn residual(&mut self, t: f64, y: &[f64], yp: &[f64], r: &mut [f64]) -> CallbackResult {
         self.load(t, y, yp);
-        self.run_main();
+        self.residual_evals += 1;
+        self.m
+            .main_for_residuals
+            .run(&mut self.regs, &self.m.tables);
         let mut ok = true;
         for (i, (dst, &reg)) in r.iter_mut().zip(&self.m.res_out).enumerate() {
             let v = self.regs[reg as usize];
@@ -608,7 +621,7 @@ impl Problem for Evaluator<'_> {
 
     fn roots(&mut self, t: f64, y: &[f64], yp: &[f64], g: &mut [f64]) -> CallbackResult {
         self.load(t, y, yp);
-        self.run_main();
+        self.m.main_for_roots.run(&mut self.regs, &self.m.tables);
         self.run_indicators();
         for (i, (dst, &k)) in g.iter_mut().zip(&self.m.roots).enumerate() {
             // the held condition's side decides where the band puts the crossing
