@@ -57,6 +57,21 @@ pub(crate) struct WVar {
     pub loc: Loc,
 }
 
+impl WVar {
+    /// The working variable `der(self)`: the same type, unit and nominal, without a start
+    /// value, not fixed, and with the default state selection.
+    fn derivative(&self) -> WVar {
+        WVar {
+            name: format!("der({})", self.name),
+            start: None,
+            fixed: false,
+            unit: self.unit.clone(),
+            state_select: StateSelect::Default,
+            ..*self
+        }
+    }
+}
+
 /// A residual equation of the working system.
 #[derive(Debug, Clone)]
 pub(crate) struct WEq {
@@ -234,11 +249,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             Expr::Der(inner) => match *inner {
                 Expr::Var(v) if w_to_s.get(v).is_some() => {
                     let dv = der_of.get(v).unwrap_or_else(|| {
-                        let mut d = wvars[v].clone();
-                        d.name = format!("der({})", wvars[v].name);
-                        d.start = None;
-                        d.fixed = false;
-                        d.state_select = StateSelect::Default;
+                        let d = wvars[v].derivative();
                         wvars.push(d);
                         der_of.insert(v, wvars.len() - 1);
                         wvars.len() - 1
@@ -1030,11 +1041,7 @@ impl StructuralHooks for Hooks<'_> {
             return d;
         }
         let w = self.s_to_w[v];
-        let mut dv = self.wvars[w].clone();
-        dv.name = format!("der({})", self.wvars[w].name);
-        dv.start = None;
-        dv.fixed = false;
-        dv.state_select = StateSelect::Default;
+        let dv = self.wvars[w].derivative();
         self.wvars.push(dv);
         let wid = self.wvars.len() - 1;
         let sd = s.add_derivative(v);
