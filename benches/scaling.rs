@@ -11,7 +11,8 @@
 //!
 //! Run with `cargo bench --bench scaling`. `HMCC_BENCH_COMPILE=100,1000` and
 //! `HMCC_BENCH_SIMULATE=10,100` choose other sizes (an empty value skips the part).
-//! The standard library is read from `stdlib/` of this repository.
+//! The standard library is read from `stdlib/` of this repository. Like the `hmcc` binary, the
+//! benchmark allocates with mimalloc.
 
 use hmcc_compiler::pipeline::{flatten_file, lower, CompileInput};
 use hmcc_compiler::resolve::SourceLoader;
@@ -19,6 +20,9 @@ use hmcc_lang::SourceId;
 use hmcc_runtime::simulate::{CompiledModel, SimOptions};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Reads top-level packages from the repository's `stdlib/`.
 struct StdlibDir(PathBuf);

@@ -456,15 +456,25 @@ impl Program {
     /// on the same register file, the slice leaves `outputs` as the whole program would.
     /// Registers a kept instruction reads but no earlier instruction writes are inputs.
     pub fn slice(&self, outputs: &[Reg]) -> Program {
-        let mut live: HashSet<Reg> = outputs.iter().copied().collect();
+        // registers live below the current instruction, as a dense bitmap
+        let mut top = outputs.iter().copied().max().unwrap_or(0);
+        for op in &self.ops {
+            let mut op = *op;
+            top = top.max(*op.dest_mut());
+            op.for_each_source(&self.terms, |r| top = top.max(r));
+        }
+        let mut live = vec![false; top as usize + 1];
+        for &r in outputs {
+            live[r as usize] = true;
+        }
         let mut keep = vec![false; self.ops.len()];
         for (i, op) in self.ops.iter().enumerate().rev() {
             let mut op = *op;
-            if live.remove(op.dest_mut()) {
+            let d = *op.dest_mut() as usize;
+            if live[d] {
+                live[d] = false;
                 keep[i] = true;
-                op.for_each_source(&self.terms, |r| {
-                    live.insert(r);
-                });
+                op.for_each_source(&self.terms, |r| live[r as usize] = true);
             }
         }
         let mut out = Program::default();
