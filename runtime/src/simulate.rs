@@ -11,6 +11,7 @@
 use std::time::Instant;
 
 use hmcc_compiler::dae::{DaeSystem, VarRole};
+use hmcc_compiler::expr::VarId;
 
 use crate::error::{EquationResidual, SimError, SimErrorKind};
 use crate::eval::{Program, Reg};
@@ -187,16 +188,36 @@ impl Output<'_> {
 
 /// The result columns of `dae` (every column a run can record), in result order.
 pub fn result_columns(d: &DaeSystem) -> Vec<Column> {
-    let mut cols = Vec::new();
+    column_table(d).into_iter().map(|(c, _)| c).collect()
+}
+
+/// Where a result column's value comes from: `scale · var + offset` (no variable: the constant
+/// `offset`).
+#[derive(Debug, Clone, Copy)]
+struct ColumnOrigin {
+    var: Option<VarId>,
+    scale: f64,
+    offset: f64,
+}
+
+/// Every result column with its origin: non-parameter variables (not the internal `$` ones),
+/// then the aliases, then the parameters.
+fn column_table(d: &DaeSystem) -> Vec<(Column, ColumnOrigin)> {
+    let own = |i| ColumnOrigin {
+        var: Some(i),
+        scale: 1.0,
+        offset: 0.0,
+    };
     let col = |name: &str, unit: &Option<String>, kind| Column {
         name: name.to_string(),
         unit: unit.clone(),
         description: None,
         kind,
     };
-    for v in d.variables.iter().filter(|v| v.role != VarRole::Parameter) {
-        if !v.name.starts_with('$') {
-            cols.push(col(&v.name, &v.unit, ColumnKind::Variable));
+    let mut cols = Vec::new();
+    for (i, v) in d.variables.iter().enumerate() {
+        if v.role != VarRole::Parameter && !v.name.starts_with('$') {
+            cols.push((col(&v.name, &v.unit, ColumnKind::Variable), own(i)));
         }
     }
     for a in &d.aliases {
@@ -205,10 +226,17 @@ pub fn result_columns(d: &DaeSystem) -> Vec<Column> {
             Some(v) => (v.unit.clone(), ColumnKind::Parameter),
             None => (None, ColumnKind::Parameter),
         };
-        cols.push(col(&a.name, &unit, kind));
+        let origin = ColumnOrigin {
+            var: a.var,
+            scale: a.scale,
+            offset: a.offset,
+        };
+        cols.push((col(&a.name, &unit, kind), origin));
     }
-    for v in d.variables.iter().filter(|v| v.role == VarRole::Parameter) {
-        cols.push(col(&v.name, &v.unit, ColumnKind::Parameter));
+    for (i, v) in d.variables.iter().enumerate() {
+        if v.role == VarRole::Parameter {
+            cols.push((col(&v.name, &v.unit, ColumnKind::Parameter), own(i)));
+        }
     }
     cols
 }
@@ -231,21 +259,7 @@ impl CompiledModel {
 
     /// The recorded columns for `outputs` (`None`: all) and their sources.
     fn output_plan(&self, outputs: Option<&[String]>) -> Result<OutputPlan, SimError> {
-        let d = &self.dae;
-        let reg = |v: usize| self.var_reg[v];
-        let mut all = Vec::new();
-        for v in (0..d.variables.len()).filter(|&v| d.variables[v].role != VarRole::Parameter) {
-            if !d.variables[v].name.starts_with('$') {
-                all.push((Some(reg(v)), 1.0, 0.0));
-            }
-        }
-        for a in &d.aliases {
-            all.push((a.var.map(reg), a.scale, a.offset));
-        }
-        for v in (0..d.variables.len()).filter(|&v| d.variables[v].role == VarRole::Parameter) {
-            all.push((Some(reg(v)), 1.0, 0.0));
-        }
-        let columns = self.columns();
+        let (columns, origins): (Vec<Column>, Vec<_>) = column_table(&self.dae).into_iter().unzip();
         let keep: Vec<usize> = match outputs {
             None => (0..columns.len()).collect(),
             Some(names) => {
@@ -269,8 +283,12 @@ impl CompiledModel {
         let sources: Vec<ColumnSource> = keep
             .iter()
             .map(|&i| {
-                let (reg, scale, offset) = all[i];
-                ColumnSource { reg, scale, offset }
+                let o: ColumnOrigin = origins[i];
+                ColumnSource {
+                    reg: o.var.map(|v| self.var_reg[v]),
+                    scale: o.scale,
+                    offset: o.offset,
+                }
             })
             .collect();
         let needed: Vec<Reg> = sources.iter().filter_map(|s| s.reg).collect();
