@@ -398,6 +398,22 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let mut assignments: Vec<(usize, Expr)> = vec![];
     let mut ida_eqs: Vec<usize> = vec![];
     let mut ida_vars: Vec<usize> = vec![];
+    // a state stands for its derivative in the blocks
+    let block_name = |w: usize| {
+        if is_state(w) {
+            format!("der({})", wvars[w].name)
+        } else {
+            wvars[w].name.clone()
+        }
+    };
+    let solved_line = |indent: &str, w: usize, x: &Expr, from: &str| {
+        let value = WorkingDisplay {
+            expr: x,
+            wvars: &wvars,
+            tables: &flat.tables,
+        };
+        solved_text(indent, &wvars[w].name, value, from)
+    };
     for b in &blocks {
         match b {
             BltBlock::Scalar { eq, var } => {
@@ -409,45 +425,24 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 };
                 match solved {
                     Some(x) => {
-                        let value = WorkingDisplay {
-                            expr: &x,
-                            wvars: &wvars,
-                            tables: &flat.tables,
-                        };
-                        report.blocks.push(solved_text(
-                            "",
-                            &wvars[w].name,
-                            value,
-                            &residuals[*eq].text,
-                        ));
+                        report
+                            .blocks
+                            .push(solved_line("", w, &x, &residuals[*eq].text));
                         assignments.push((w, x));
                     }
                     None => {
-                        let shown = if is_state(w) {
-                            format!("der({})", wvars[w].name)
-                        } else {
-                            wvars[w].name.clone()
-                        };
-                        report
-                            .blocks
-                            .push(format!("solve {} from {}", shown, residuals[*eq].text));
+                        report.blocks.push(format!(
+                            "solve {} from {}",
+                            block_name(w),
+                            residuals[*eq].text
+                        ));
                         ida_eqs.push(*eq);
                         ida_vars.push(w);
                     }
                 }
             }
             BltBlock::AlgebraicLoop { eqs: es, vars } => {
-                let shown: Vec<String> = vars
-                    .iter()
-                    .map(|v| {
-                        let w = unknowns[*v];
-                        if is_state(w) {
-                            format!("der({})", wvars[w].name)
-                        } else {
-                            wvars[w].name.clone()
-                        }
-                    })
-                    .collect();
+                let shown: Vec<String> = vars.iter().map(|v| block_name(unknowns[*v])).collect();
                 report.blocks.push(format!(
                     "loop of {} equations in {}",
                     es.len(),
@@ -465,17 +460,9 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                     let w = unknowns[v];
                     match solve_for(&residuals[e].expr, &Expr::Var(w)) {
                         Some(x) => {
-                            let value = WorkingDisplay {
-                                expr: &x,
-                                wvars: &wvars,
-                                tables: &flat.tables,
-                            };
-                            report.blocks.push(solved_text(
-                                "  ",
-                                &wvars[w].name,
-                                value,
-                                &residuals[e].text,
-                            ));
+                            report
+                                .blocks
+                                .push(solved_line("  ", w, &x, &residuals[e].text));
                             assignments.push((w, x));
                         }
                         None => {
@@ -487,14 +474,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                 let iterated: Vec<String> = torn
                     .tearing
                     .iter()
-                    .map(|v| {
-                        let w = unknowns[*v];
-                        if is_state(w) {
-                            format!("der({})", wvars[w].name)
-                        } else {
-                            wvars[w].name.clone()
-                        }
-                    })
+                    .map(|v| block_name(unknowns[*v]))
                     .collect();
                 report
                     .blocks
