@@ -12,14 +12,11 @@
 //! analyses results measured elsewhere. A failed run does not stop the study: it is listed in
 //! the report and left out of the analysis.
 
-use crate::compile::{read_input, Compiled, Session};
+use crate::compile::{read_input, Session};
 use crate::error::CliError;
-use crate::simulate::{
-    metrics, options, recorded_columns, run_compiled, shift_quality_spec, RunSettings,
-};
-use hmcc_compiler::dae::VarRole;
-use hmcc_compiler::flatten::Override;
-use hmcc_runtime::metrics::{jerk_series, ShiftQuality, ShiftQualitySpec};
+use crate::runs::{metric_value, ModelRuns, Simulated};
+use crate::simulate::{recorded_columns, shift_quality_spec, RunSettings};
+use hmcc_runtime::metrics::{jerk_series, ShiftQualitySpec};
 use hmcc_runtime::result::SimResult;
 use hmcc_runtime::simulate::{result_columns, CompiledModel};
 use hmcc_study::report::{
@@ -62,26 +59,13 @@ struct Measured {
     spec: Option<ShiftQualitySpec>,
 }
 
-/// Simulates one run of a study. The model is compiled once; a run whose parameters are all
-/// run-time parameters of that compilation only changes their values, any other run (a
-/// structural parameter) is compiled with its values.
+/// Simulates one run of a study on the study's [`ModelRuns`] (one shared compilation).
 struct ModelRunner<'a> {
-    session: &'a Session,
+    runs: ModelRuns<'a>,
     study: &'a Study,
-    base: Option<(Compiled, CompiledModel)>,
 }
 
 impl ModelRunner<'_> {
-    fn settings(&self) -> RunSettings {
-        let s = &self.study.simulation;
-        RunSettings {
-            start_time: s.start_time,
-            stop_time: s.stop_time,
-            tolerance: s.rtol,
-            interval: s.output_interval,
-        }
-    }
-
     /// The columns a run of `dae` records: the variables the responses read and the
     /// shift-quality columns (a name the model lacks is left to the response's own error).
     fn outputs(&self, dae: &hmcc_compiler::dae::DaeSystem) -> Vec<String> {
@@ -104,50 +88,18 @@ impl ModelRunner<'_> {
         recorded_columns(dae, &selected, spec.as_ref())
     }
 
-    /// Compiles and simulates with `params`; returns each response's value.
+    /// Simulates with `params`; returns each response's value.
     fn measure(&self, params: &[(String, f64)]) -> Result<Vec<(String, f64)>, String> {
         self.measure_full(params).map(|m| m.values)
     }
 
     /// As [`ModelRunner::measure`], also returning the trajectories and the shift-quality spec.
     fn measure_full(&self, params: &[(String, f64)]) -> Result<Measured, String> {
-        let overrides: Vec<Override> = params
-            .iter()
-            .map(|(n, v)| Override {
-                name: n.clone(),
-                value: *v,
-            })
-            .collect();
-        let reusable = self.base.as_ref().filter(|(c, _)| {
-            params.iter().all(|(n, _)| {
-                c.dae
-                    .var_id(n)
-                    .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
-            })
-        });
-        let (result, quality, spec) = match reusable {
-            Some((c, model)) => {
-                let mut opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
-                opts.parameters = params.to_vec();
-                opts.outputs = Some(self.outputs(&c.dae));
-                let r = model
-                    .simulate(&opts)
-                    .map_err(|e| hmcc_lang::render(&c.flattened.sources, &[e.to_diagnostic()]))?;
-                let q = metrics(&c.dae, &r);
-                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
-            }
-            None => {
-                let c = self
-                    .session
-                    .compile(&self.study.model, self.study.class.as_deref(), &overrides)
-                    .map_err(|e| e.to_string())?;
-                let mut opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
-                opts.outputs = Some(self.outputs(&c.dae));
-                let r = run_compiled(&c, &opts).map_err(|e| e.to_string())?;
-                let q = metrics(&c.dae, &r);
-                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
-            }
-        };
+        let Simulated {
+            result,
+            quality,
+            spec,
+        } = self.runs.simulate(params, &|dae| self.outputs(dae))?;
         let values = self
             .study
             .responses
@@ -175,73 +127,6 @@ impl Runner for ModelRunner<'_> {
     ) -> Result<Vec<(String, f64)>, String> {
         self.measure(params)
     }
-}
-
-/// The value of one study metric on a simulation result.
-fn metric_value(
-    metric: &Metric,
-    result: &SimResult,
-    quality: Option<&Result<ShiftQuality, String>>,
-) -> Result<f64, String> {
-    let quality = || match quality {
-        Some(Ok(q)) => Ok(*q),
-        Some(Err(e)) => Err(format!("shift quality: {e}")),
-        None => Err(format!(
-            "metric {metric} needs a __hmc(shiftQuality(...)) annotation on the model"
-        )),
-    };
-    let series = |v: &str| {
-        result
-            .series(v)
-            .ok_or_else(|| format!("metric {metric}: the result has no variable `{v}`"))
-    };
-    match metric {
-        Metric::VelocityDrop => Ok(quality()?.velocity_drop),
-        Metric::DynamicLoadCoefficient => Ok(quality()?.dynamic_load_coefficient),
-        Metric::ImpactStrength => Ok(quality()?.impact_strength),
-        Metric::SwitchingTime => Ok(quality()?.switching_time),
-        Metric::Max(v) => series(v)?
-            .into_iter()
-            .reduce(f64::max)
-            .ok_or_else(|| "empty result".to_string()),
-        Metric::Min(v) => series(v)?
-            .into_iter()
-            .reduce(f64::min)
-            .ok_or_else(|| "empty result".to_string()),
-        Metric::Final(v) => series(v)?
-            .last()
-            .copied()
-            .ok_or_else(|| "empty result".to_string()),
-        Metric::Mean { var, t0, t1 } => window_mean(&result.time, &series(var)?, *t0, *t1)
-            .ok_or_else(|| {
-                format!("metric {metric}: the window [{t0}, {t1}] is not inside the simulated time")
-            }),
-    }
-}
-
-/// Time average of the piecewise-linear signal `(t, y)` over `[t0, t1]`; `None` if the window
-/// is not covered by the samples.
-fn window_mean(t: &[f64], y: &[f64], t0: f64, t1: f64) -> Option<f64> {
-    let (first, last) = (*t.first()?, *t.last()?);
-    if t.len() != y.len() || t0 < first || t1 > last || t1 <= t0 {
-        return None;
-    }
-    let at = |k: usize, s: f64| {
-        let dt = t[k + 1] - t[k];
-        if dt > 0.0 {
-            y[k] + (y[k + 1] - y[k]) * (s - t[k]) / dt
-        } else {
-            y[k + 1]
-        }
-    };
-    let mut integral = 0.0;
-    for k in 0..t.len() - 1 {
-        let (a, b) = (t[k].max(t0), t[k + 1].min(t1));
-        if b > a {
-            integral += 0.5 * (at(k, a) + at(k, b)) * (b - a);
-        }
-    }
-    Some(integral / (t1 - t0))
 }
 
 fn output_dir(study: &Study, out: Option<&Path>) -> PathBuf {
@@ -510,10 +395,21 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
         .compile(&study.model, study.class.as_deref(), &[])
         .ok()
         .and_then(|c| CompiledModel::new(&c.dae).ok().map(|m| (c, m)));
+    let s = &study.simulation;
     let runner = ModelRunner {
-        session,
+        runs: ModelRuns {
+            session,
+            file: study.model.clone(),
+            class: study.class.clone(),
+            settings: RunSettings {
+                start_time: s.start_time,
+                stop_time: s.stop_time,
+                tolerance: s.rtol,
+                interval: s.output_interval,
+            },
+            base,
+        },
         study: &study,
-        base,
     };
     let results = execute(&study, &runner, std::io::stderr().is_terminal());
     let failed = results.runs.iter().filter(|r| r.error.is_some()).count();
@@ -554,29 +450,4 @@ pub fn analyze(data: &Path, study_file: &Path, out: Option<&Path>) -> Result<(),
     let analysis = analyze_csv(&study, &csv)
         .map_err(|e| CliError::Model(format!("{}: {e}", data.display())))?;
     write_reports(&study, None, &analysis, "", out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn window_mean_of_a_ramp_is_its_midpoint() {
-        let t: Vec<f64> = (0..=10).map(|k| k as f64 * 0.1).collect();
-        let y: Vec<f64> = t.iter().map(|x| 3.0 * x + 1.0).collect();
-        // mean of 3t + 1 over [0.25, 0.75] is 3 * 0.5 + 1
-        let m = window_mean(&t, &y, 0.25, 0.75).expect("inside");
-        assert!((m - 2.5).abs() < 1e-12, "{m}");
-        assert_eq!(window_mean(&t, &y, -0.1, 0.5), None);
-        assert_eq!(window_mean(&t, &y, 0.5, 0.5), None);
-    }
-
-    #[test]
-    fn window_mean_weights_a_jump_by_time() {
-        // a step from 0 to 1 at t = 1 (two rows at the event instant)
-        let t = [0.0, 1.0, 1.0, 4.0];
-        let y = [0.0, 0.0, 1.0, 1.0];
-        let m = window_mean(&t, &y, 0.0, 4.0).expect("inside");
-        assert!((m - 0.75).abs() < 1e-12, "{m}");
-    }
 }

@@ -1,16 +1,18 @@
 //! `hmcc`: the command-line front end of the hmcc compiler and simulator.
 //!
 //! Contract: this file only declares the command line (clap derive) and maps each subcommand
-//! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]) and `doe`
-//! ([`doe`]). It is the only crate of the workspace that does file IO or prints. Exit codes:
+//! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]), `doe`
+//! ([`doe`]) and `fit` ([`fit`]). It is the only crate of the workspace that does file IO or prints. Exit codes:
 //! 0 success, 1 model errors (rendered diagnostics on stderr), 2 usage errors (clap's own
 //! code, and missing or unreadable input files).
 
 mod compile;
 mod doe;
 mod error;
+mod fit;
 mod inspect;
 mod loader;
+mod runs;
 mod simulate;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -45,6 +47,8 @@ enum Command {
     Simulate(SimulateArgs),
     /// Run a design-of-experiments study (orthogonal array) or analyse its results.
     Doe(DoeArgs),
+    /// Calibrate model parameters to measured trajectories and metrics.
+    Fit(FitArgs),
 }
 
 /// The model to compile: a file and, if it holds several models, which one.
@@ -113,9 +117,14 @@ struct SimulateArgs {
     /// Output interval in s (default: the experiment annotation, else (stop - start)/500).
     #[arg(long, value_name = "DT")]
     interval: Option<f64>,
-    /// Set a parameter: NAME=VALUE with a number, `true` or `false` (repeatable).
+    /// Set a parameter: NAME=VALUE with a number, `true` or `false` (repeatable; wins over
+    /// `--params`).
     #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
     set: Vec<Override>,
+    /// Set the parameters of a TOML file of `name = value` lines (such as the `fitted.toml`
+    /// of `hmcc fit`), as if each were given with `--set`.
+    #[arg(long, value_name = "FILE")]
+    params: Option<PathBuf>,
     /// Result file: `.csv`, or `.mat` for MAT v4 (default: <Model>_res.csv).
     #[arg(short = 'o', long = "output", value_name = "FILE")]
     output: Option<PathBuf>,
@@ -151,6 +160,20 @@ struct DoeArgs {
     /// Print the planned runs and stop.
     #[arg(long)]
     dry_run: bool,
+    /// Parallel simulations (default: the number of cores).
+    #[arg(long, short = 'j', value_name = "N")]
+    jobs: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+struct FitArgs {
+    /// The fit file (TOML).
+    #[arg(value_name = "FIT.toml")]
+    fit: PathBuf,
+    /// Directory for fit.json, report.md and fitted.toml (default: <name>_fit next to the fit
+    /// file).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
     /// Parallel simulations (default: the number of cores).
     #[arg(long, short = 'j', value_name = "N")]
     jobs: Option<usize>,
@@ -222,6 +245,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 tolerance: a.tolerance,
                 interval: a.interval,
                 overrides: a.set,
+                params: a.params,
                 output: a.output,
                 vars: a.vars,
                 plot: a.plot,
@@ -247,6 +271,14 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 )),
             },
         },
+        Command::Fit(a) => fit::run(
+            &session,
+            &fit::FitRequest {
+                file: a.fit,
+                out: a.out,
+                jobs: a.jobs,
+            },
+        ),
     }
 }
 

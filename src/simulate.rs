@@ -2,8 +2,9 @@
 //!
 //! Contract: the run settings come from the command line, else from the model's
 //! `experiment(...)` annotation, else the defaults StartTime 0, StopTime 1, Tolerance 1e-6 and
-//! Interval (stop − start)/500. `--set` values are applied as modifiers when the model is
-//! compiled, so structural parameters (array sizes, conditional components, `if` equations on
+//! Interval (stop − start)/500. `--params FILE` (a TOML table of `name = value`, read by
+//! `hmcc_fit::parse_params`) and `--set` values are applied as modifiers when the model is
+//! compiled (a name in both takes the `--set` value), so structural parameters (array sizes, conditional components, `if` equations on
 //! parameters) take effect too. The result goes to `-o FILE` (`.csv` or `.mat`, MAT v4;
 //! default `<Model>_res.csv` in the current directory); `--vars` picks the columns written and
 //! plotted (default plot: the shift-quality speed and torque, then states, six at most). A summary of the solver statistics goes to stderr. When the model's vendor
@@ -41,6 +42,8 @@ pub struct SimulateRequest {
     pub interval: Option<f64>,
     /// `--set` values.
     pub overrides: Vec<Override>,
+    /// `--params` file: more overrides, which `--set` wins over.
+    pub params: Option<PathBuf>,
     /// `-o`.
     pub output: Option<PathBuf>,
     /// `--vars` patterns.
@@ -219,6 +222,24 @@ fn plot_columns(
     Ok(cols)
 }
 
+/// The `--params` file's values, then the `--set` values (a name given with both takes the
+/// `--set` value).
+fn merged_overrides(req: &SimulateRequest) -> Result<Vec<Override>, CliError> {
+    let Some(path) = &req.params else {
+        return Ok(req.overrides.clone());
+    };
+    let text = crate::compile::read_input(path)?;
+    let pairs = hmcc_fit::parse_params(&text, &path.display().to_string())
+        .map_err(|e| CliError::Usage(format!("--params: {e}")))?;
+    let mut out: Vec<Override> = pairs
+        .into_iter()
+        .filter(|(n, _)| !req.overrides.iter().any(|o| &o.name == n))
+        .map(|(name, value)| Override { name, value })
+        .collect();
+    out.extend(req.overrides.iter().cloned());
+    Ok(out)
+}
+
 /// `hmcc simulate`.
 pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError> {
     let output = req.output.clone();
@@ -241,7 +262,8 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
             }
         }
     }
-    let c = session.compile(&req.file, req.model.as_deref(), &req.overrides)?;
+    let overrides = merged_overrides(req)?;
+    let c = session.compile(&req.file, req.model.as_deref(), &overrides)?;
     let settings = RunSettings {
         start_time: req.start_time,
         stop_time: req.stop_time,

@@ -1,0 +1,192 @@
+//! Simulating one model many times with different parameter values, on one compilation:
+//! what `hmcc doe` and `hmcc fit` share.
+//!
+//! Contract: [`ModelRuns`] holds the model compiled once with its own values. A run whose
+//! parameters are all run-time parameters of that compilation only changes their values
+//! (`SimOptions::parameters`); a run that sets anything else (a structural parameter, or a
+//! name the shared compilation does not have) is compiled afresh with its values as `--set`
+//! modifiers, so structural changes take effect. [`ModelRuns::simulate`] records the columns
+//! the caller asks for and measures the shift-quality metrics when the model's annotation
+//! declares them. A failure comes back as its rendered text, never as a panic or an exit.
+//! [`metric_value`] measures one study [`Metric`] on a result.
+
+use crate::compile::{Compiled, Session};
+use crate::simulate::{metrics, options, run_compiled, shift_quality_spec, RunSettings};
+use hmcc_compiler::dae::{DaeSystem, VarRole};
+use hmcc_compiler::flatten::Override;
+use hmcc_runtime::metrics::{ShiftQuality, ShiftQualitySpec};
+use hmcc_runtime::result::SimResult;
+use hmcc_runtime::simulate::CompiledModel;
+use hmcc_study::Metric;
+use std::path::PathBuf;
+
+/// One simulated run: trajectories and the shift-quality metrics, if the model declares them.
+pub struct Simulated {
+    /// The recorded columns.
+    pub result: SimResult,
+    /// The shift-quality metrics (`None`: the model has no annotation).
+    pub quality: Option<Result<ShiftQuality, String>>,
+    /// The model's shift-quality annotation, if valid.
+    pub spec: Option<ShiftQualitySpec>,
+}
+
+/// A model file, its run settings, and its shared compilation.
+pub struct ModelRuns<'a> {
+    /// Compiles runs that cannot share the base compilation.
+    pub session: &'a Session,
+    /// The model file.
+    pub file: PathBuf,
+    /// `--model` class, if given.
+    pub class: Option<String>,
+    /// Run settings applied to every run.
+    pub settings: RunSettings,
+    /// The model compiled with its own values (`None` if that failed: every run compiles).
+    pub base: Option<(Compiled, CompiledModel)>,
+}
+
+impl ModelRuns<'_> {
+    /// Simulates with `params` (a later entry wins), recording the columns `outputs` names for
+    /// the compiled system.
+    pub fn simulate(
+        &self,
+        params: &[(String, f64)],
+        outputs: &dyn Fn(&DaeSystem) -> Vec<String>,
+    ) -> Result<Simulated, String> {
+        let reusable = self.base.as_ref().filter(|(c, _)| {
+            params.iter().all(|(n, _)| {
+                c.dae
+                    .var_id(n)
+                    .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
+            })
+        });
+        let (result, quality, spec) = match reusable {
+            Some((c, model)) => {
+                let mut opts = options(&c.dae, self.settings).map_err(|e| e.to_string())?;
+                opts.parameters = params.to_vec();
+                opts.outputs = Some(outputs(&c.dae));
+                let r = model
+                    .simulate(&opts)
+                    .map_err(|e| hmcc_lang::render(&c.flattened.sources, &[e.to_diagnostic()]))?;
+                let q = metrics(&c.dae, &r);
+                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
+            }
+            None => {
+                // later entries win, as they do for run-time parameters
+                let mut overrides: Vec<Override> = Vec::with_capacity(params.len());
+                for (n, v) in params {
+                    overrides.retain(|o| &o.name != n);
+                    overrides.push(Override {
+                        name: n.clone(),
+                        value: *v,
+                    });
+                }
+                let c = self
+                    .session
+                    .compile(&self.file, self.class.as_deref(), &overrides)
+                    .map_err(|e| e.to_string())?;
+                let mut opts = options(&c.dae, self.settings).map_err(|e| e.to_string())?;
+                opts.outputs = Some(outputs(&c.dae));
+                let r = run_compiled(&c, &opts).map_err(|e| e.to_string())?;
+                let q = metrics(&c.dae, &r);
+                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
+            }
+        };
+        Ok(Simulated {
+            result,
+            quality,
+            spec,
+        })
+    }
+}
+
+/// The value of one study metric on a simulation result.
+pub fn metric_value(
+    metric: &Metric,
+    result: &SimResult,
+    quality: Option<&Result<ShiftQuality, String>>,
+) -> Result<f64, String> {
+    let quality = || match quality {
+        Some(Ok(q)) => Ok(*q),
+        Some(Err(e)) => Err(format!("shift quality: {e}")),
+        None => Err(format!(
+            "metric {metric} needs a __hmc(shiftQuality(...)) annotation on the model"
+        )),
+    };
+    let series = |v: &str| {
+        result
+            .series(v)
+            .ok_or_else(|| format!("metric {metric}: the result has no variable `{v}`"))
+    };
+    match metric {
+        Metric::VelocityDrop => Ok(quality()?.velocity_drop),
+        Metric::DynamicLoadCoefficient => Ok(quality()?.dynamic_load_coefficient),
+        Metric::ImpactStrength => Ok(quality()?.impact_strength),
+        Metric::SwitchingTime => Ok(quality()?.switching_time),
+        Metric::Max(v) => series(v)?
+            .into_iter()
+            .reduce(f64::max)
+            .ok_or_else(|| "empty result".to_string()),
+        Metric::Min(v) => series(v)?
+            .into_iter()
+            .reduce(f64::min)
+            .ok_or_else(|| "empty result".to_string()),
+        Metric::Final(v) => series(v)?
+            .last()
+            .copied()
+            .ok_or_else(|| "empty result".to_string()),
+        Metric::Mean { var, t0, t1 } => window_mean(&result.time, &series(var)?, *t0, *t1)
+            .ok_or_else(|| {
+                format!("metric {metric}: the window [{t0}, {t1}] is not inside the simulated time")
+            }),
+    }
+}
+
+/// Time average of the piecewise-linear signal `(t, y)` over `[t0, t1]`; `None` if the window
+/// is not covered by the samples.
+fn window_mean(t: &[f64], y: &[f64], t0: f64, t1: f64) -> Option<f64> {
+    let (first, last) = (*t.first()?, *t.last()?);
+    if t.len() != y.len() || t0 < first || t1 > last || t1 <= t0 {
+        return None;
+    }
+    let at = |k: usize, s: f64| {
+        let dt = t[k + 1] - t[k];
+        if dt > 0.0 {
+            y[k] + (y[k + 1] - y[k]) * (s - t[k]) / dt
+        } else {
+            y[k + 1]
+        }
+    };
+    let mut integral = 0.0;
+    for k in 0..t.len() - 1 {
+        let (a, b) = (t[k].max(t0), t[k + 1].min(t1));
+        if b > a {
+            integral += 0.5 * (at(k, a) + at(k, b)) * (b - a);
+        }
+    }
+    Some(integral / (t1 - t0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn window_mean_of_a_ramp_is_its_midpoint() {
+        let t: Vec<f64> = (0..=10).map(|k| k as f64 * 0.1).collect();
+        let y: Vec<f64> = t.iter().map(|x| 3.0 * x + 1.0).collect();
+        // mean of 3t + 1 over [0.25, 0.75] is 3 * 0.5 + 1
+        let m = window_mean(&t, &y, 0.25, 0.75).expect("inside");
+        assert!((m - 2.5).abs() < 1e-12, "{m}");
+        assert_eq!(window_mean(&t, &y, -0.1, 0.5), None);
+        assert_eq!(window_mean(&t, &y, 0.5, 0.5), None);
+    }
+
+    #[test]
+    fn window_mean_weights_a_jump_by_time() {
+        // a step from 0 to 1 at t = 1 (two rows at the event instant)
+        let t = [0.0, 1.0, 1.0, 4.0];
+        let y = [0.0, 0.0, 1.0, 1.0];
+        let m = window_mean(&t, &y, 0.0, 4.0).expect("inside");
+        assert!((m - 0.75).abs() < 1e-12, "{m}");
+    }
+}
