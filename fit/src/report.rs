@@ -12,7 +12,7 @@
 use crate::optimize::FitOutcome;
 use crate::params::params_toml;
 use crate::problem::{Problem, TargetDetail};
-use crate::sensitivity::{Sensitivity, CONFOUNDED};
+use crate::sensitivity::{Sensitivity, CONFOUNDED, NO_EFFECT};
 use crate::spec::TargetKind;
 use serde_json::{json, Map, Value};
 use std::fmt::Write as _;
@@ -259,12 +259,12 @@ impl FitReport<'_> {
                     for c in columns {
                         let _ = writeln!(
                             s,
-                            "| {} `{}` | RMS {} | RMS error {} | {:.3} % of RMS | {:.4e} | {share} |",
+                            "| {} `{}` | RMS {} | RMS error {} | {:.3e} of RMS | {:.4e} | {share} |",
                             t.label(),
                             c.name,
                             num(c.scale),
                             num(c.rms_error),
-                            100.0 * c.rms_error / c.scale,
+                            c.rms_error / c.scale,
                             r.cost
                         );
                     }
@@ -341,7 +341,7 @@ impl FitReport<'_> {
             any = true;
             let _ = writeln!(
                 s,
-                "- `{name}` does not affect any target: the targets cannot determine it; its fitted value is arbitrary."
+                "- `{name}` does not noticeably affect any target (sensitivity below {NO_EFFECT:e} of the largest): the targets cannot determine it; its fitted value is arbitrary."
             );
         }
         for (a, b, r) in &sens.confounded {

@@ -7,8 +7,8 @@
 //! Jacobian `J = ∂r/∂ln x` and reports, per parameter and target, the norm of that target's
 //! rows of `J`: how much the target's root cost moves for a relative change of the parameter.
 //! The correlation of the fitted values is that of the Gauss–Newton covariance
-//! `(JᵀJ)⁺` (pseudo-inverse; scale-free). A parameter that no target responds to is
-//! unidentifiable; two whose correlation has a magnitude of at least [`CONFOUNDED`] are ones
+//! `(JᵀJ)⁺` (pseudo-inverse; scale-free). A parameter whose total sensitivity is below
+//! [`NO_EFFECT`] times the largest is unidentifiable (no target responds to it); two whose correlation has a magnitude of at least [`CONFOUNDED`] are ones
 //! the targets cannot tell apart (only a combination of them is determined).
 
 use crate::executor::Executor;
@@ -20,6 +20,9 @@ use serde::Serialize;
 pub const STEP: f64 = 1e-3;
 /// |correlation| from which two parameters count as indistinguishable.
 pub const CONFOUNDED: f64 = 0.95;
+/// Sensitivity, relative to the largest, below which a parameter counts as having no effect
+/// (finite differences of solver results carry noise of about the solver tolerance).
+pub const NO_EFFECT: f64 = 1e-4;
 
 /// The sensitivity analysis at the optimum.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -118,7 +121,7 @@ pub fn sensitivity(
         .collect();
     let largest = total.iter().flatten().copied().fold(0.0, f64::max);
     let unidentifiable: Vec<String> = (0..n)
-        .filter(|&i| total[i].is_some_and(|s| s <= 1e-9 * largest || s == 0.0))
+        .filter(|&i| total[i].is_some_and(|s| s <= NO_EFFECT * largest))
         .map(|i| params[i].name.clone())
         .collect();
     let (correlation, condition) = if ok.iter().all(|&b| b) && total.iter().all(Option::is_some) {
