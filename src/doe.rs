@@ -408,6 +408,7 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
                 interval: s.output_interval,
             },
             base,
+            base_overrides: vec![],
         },
         study: &study,
     };

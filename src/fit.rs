@@ -2,7 +2,7 @@
 //!
 //! Contract: reads the fit file and its reference CSVs (unreadable or invalid: a usage error,
 //! exit 2, located at file:line:column), compiles the model once with its own values (model
-//! errors: exit 1), checks that every fitted and `set` name is a parameter of the model and
+//! errors: exit 1; the `[simulation] parameters` are compiled in), checks that every fitted and `set` name is a parameter of the model and
 //! that every compared column and metric variable is a result variable (else exit 2, located
 //! in the fit file), and that the simulated time covers the reference times. Then it searches
 //! with the fit's optimizer, evaluating each generation of candidates in parallel on the
@@ -19,6 +19,7 @@ use crate::runs::{metric_value, ModelRuns};
 use crate::simulate::{options, recorded_columns, shift_quality_spec, RunSettings};
 use hmcc_compiler::dae::{DaeSystem, VarRole};
 use hmcc_compiler::flat::VarKind;
+use hmcc_compiler::flatten::Override;
 use hmcc_fit::spec::TargetKind;
 use hmcc_fit::{
     optimize, sensitivity, FitError, FitReport, FitSpec, LocalExecutor, Location, Problem,
@@ -134,13 +135,14 @@ fn check_names(problem: &Problem, c: &Compiled) -> Result<(), CliError> {
             }
         }
     };
+    let runtime = |name: &str| {
+        c.dae
+            .var_id(name)
+            .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
+    };
     for p in &problem.spec.parameters {
         parameter(&p.name, &p.location, "fitted")?;
-        let runtime = c
-            .dae
-            .var_id(&p.name)
-            .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter);
-        if !runtime {
+        if !runtime(&p.name) {
             eprintln!(
                 "warning: {}: `{}` is a structural parameter of {model}: every candidate compiles the model again (slow)",
                 p.location, p.name
@@ -152,6 +154,12 @@ fn check_names(problem: &Problem, c: &Compiled) -> Result<(), CliError> {
     for t in &problem.spec.targets {
         for (name, _) in &t.set {
             parameter(name, &t.location, "set by this target")?;
+            if !runtime(name) {
+                eprintln!(
+                    "warning: {}: `{name}` is a structural parameter of {model}: this target's run compiles the model again for every candidate (fix it in [simulation] parameters if it is the same for all runs)",
+                    t.location
+                );
+            }
         }
         match &t.kind {
             TargetKind::Trajectory {
@@ -282,7 +290,17 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
             .build_global();
     }
     read_input(&spec.model)?;
-    let compiled = session.compile(&spec.model, spec.model_name.as_deref(), &[])?;
+    // the fixed parameters are compiled in, so that structural ones need no recompilation
+    let base_overrides: Vec<Override> = spec
+        .simulation
+        .parameters
+        .iter()
+        .map(|(name, value)| Override {
+            name: name.clone(),
+            value: *value,
+        })
+        .collect();
+    let compiled = session.compile(&spec.model, spec.model_name.as_deref(), &base_overrides)?;
     check_names(&problem, &compiled)?;
     let sim = &spec.simulation;
     let settings = RunSettings {
@@ -309,6 +327,7 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
         class: spec.model_name.clone(),
         settings,
         base: Some((compiled, model)),
+        base_overrides,
     };
     let executor = LocalExecutor {
         simulator: FitSimulator { runs: &runs },

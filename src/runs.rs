@@ -1,8 +1,9 @@
 //! Simulating one model many times with different parameter values, on one compilation:
 //! what `hmcc doe` and `hmcc fit` share.
 //!
-//! Contract: [`ModelRuns`] holds the model compiled once with its own values. A run whose
-//! parameters are all run-time parameters of that compilation only changes their values
+//! Contract: [`ModelRuns`] holds the model compiled once (with its own values, or with given
+//! `--set` modifiers). A run whose parameters are all run-time parameters of that compilation,
+//! or values it was compiled with, only changes the run-time values
 //! (`SimOptions::parameters`); a run that sets anything else (a structural parameter, or a
 //! name the shared compilation does not have) is compiled afresh with its values as `--set`
 //! modifiers, so structural changes take effect. [`ModelRuns::simulate`] records the columns
@@ -40,8 +41,10 @@ pub struct ModelRuns<'a> {
     pub class: Option<String>,
     /// Run settings applied to every run.
     pub settings: RunSettings,
-    /// The model compiled with its own values (`None` if that failed: every run compiles).
+    /// The shared compilation (`None` if it failed: every run compiles).
     pub base: Option<(Compiled, CompiledModel)>,
+    /// The `--set` modifiers `base` was compiled with (empty: the model's own values).
+    pub base_overrides: Vec<Override>,
 }
 
 impl ModelRuns<'_> {
@@ -52,17 +55,30 @@ impl ModelRuns<'_> {
         params: &[(String, f64)],
         outputs: &dyn Fn(&DaeSystem) -> Vec<String>,
     ) -> Result<Simulated, String> {
+        let runtime = |c: &Compiled, n: &str| {
+            c.dae
+                .var_id(n)
+                .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
+        };
+        // a value the base was compiled with needs no run-time change
+        let compiled_in = |n: &str, v: f64| {
+            self.base_overrides
+                .iter()
+                .any(|o| o.name == n && o.value == v)
+        };
         let reusable = self.base.as_ref().filter(|(c, _)| {
-            params.iter().all(|(n, _)| {
-                c.dae
-                    .var_id(n)
-                    .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
-            })
+            params
+                .iter()
+                .all(|(n, v)| runtime(c, n) || compiled_in(n, *v))
         });
         let (result, quality, spec) = match reusable {
             Some((c, model)) => {
                 let mut opts = options(&c.dae, self.settings).map_err(|e| e.to_string())?;
-                opts.parameters = params.to_vec();
+                opts.parameters = params
+                    .iter()
+                    .filter(|(n, _)| runtime(c, n))
+                    .cloned()
+                    .collect();
                 opts.outputs = Some(outputs(&c.dae));
                 let r = model
                     .simulate(&opts)

@@ -4,7 +4,8 @@
 //! Contract: [`sensitivity`] perturbs each fitted parameter at the optimum by ±`STEP` in the
 //! normalized space (one-sided, inward, at a bound) and evaluates all 2n candidates as one
 //! batch. From the residual vector `r` (whose squares sum to the objective) it forms the
-//! Jacobian `J = ∂r/∂ln x` and reports, per parameter and target, the norm of that target's
+//! Jacobian `J = ∂r/∂ln x = |x| ∂r/∂x` (for a parameter fitted as 0: its range times ∂r/∂x)
+//! and reports, per parameter and target, the norm of that target's
 //! rows of `J`: how much the target's root cost moves for a relative change of the parameter.
 //! The correlation of the fitted values is that of the Gauss–Newton covariance
 //! `(JᵀJ)⁺` (pseudo-inverse; scale-free). A parameter whose total sensitivity is below
@@ -87,15 +88,16 @@ pub fn sensitivity(
             failures.push(format!("{}: the residuals changed length", params[i].name));
             continue;
         }
-        // d ln x / du: ln(max/min) for a log scale, (max − min)/x for a linear one
+        // ∂r/∂ln x = |x| ∂r/∂x (at x = 0: the range times ∂r/∂x)
         let (xlo, xhi) = (candidates[2 * i][i], candidates[2 * i + 1][i]);
-        let dlnx = if xlo > 0.0 && xhi > 0.0 {
-            (xhi / xlo).ln()
+        let x = best[i];
+        let scale = if x != 0.0 {
+            x.abs()
         } else {
-            f64::NAN
+            params[i].max - params[i].min
         };
         for k in 0..m {
-            jac[(k, i)] = (hi.residuals[k] - lo.residuals[k]) / dlnx;
+            jac[(k, i)] = scale * (hi.residuals[k] - lo.residuals[k]) / (xhi - xlo);
         }
     }
     let norm = |i: usize, range: std::ops::Range<usize>| -> f64 {
