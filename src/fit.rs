@@ -230,35 +230,55 @@ fn write_all(dir: &Path, files: &[(String, String)]) -> Result<(), CliError> {
 }
 
 /// The progress display: a bar on a terminal, a line per generation otherwise.
-fn reporter(max: usize) -> impl FnMut(&Progress) {
-    let bar = std::io::stderr().is_terminal().then(|| {
-        let bar = ProgressBar::new(max as u64);
-        if let Ok(style) = ProgressStyle::with_template(
-            "fit [{bar:30}] {pos}/{len} evaluations, {elapsed} ({eta} left) {msg}",
-        ) {
-            bar.set_style(style.progress_chars("=> "));
+struct Reporter {
+    bar: Option<ProgressBar>,
+    last_generation: Option<usize>,
+}
+
+impl Reporter {
+    fn new(max: usize) -> Reporter {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = ProgressBar::new(max as u64);
+            if let Ok(style) = ProgressStyle::with_template(
+                "fit [{bar:30}] {pos}/{len} evaluations, {elapsed} ({eta} left) {msg}",
+            ) {
+                bar.set_style(style.progress_chars("=> "));
+            }
+            bar
+        });
+        Reporter {
+            bar,
+            last_generation: None,
         }
-        bar
-    });
-    let mut last_generation = usize::MAX;
-    move |p: &Progress| {
+    }
+
+    fn update(&mut self, p: &Progress) {
         let best = p.best.map_or("–".to_string(), |b| format!("{b:.4e}"));
-        match &bar {
+        match &self.bar {
             Some(bar) => {
                 bar.set_position(p.evaluations as u64);
                 bar.set_message(format!("best {best}, {} failed", p.failed));
-                if p.evaluations >= p.max_evaluations {
-                    bar.finish();
-                }
             }
-            None if p.generation != last_generation => {
-                last_generation = p.generation;
+            None if self.last_generation != Some(p.generation) => {
+                self.last_generation = Some(p.generation);
                 eprintln!(
                     "generation {}: {}/{} evaluations, best objective {best}, {} failed",
                     p.generation, p.evaluations, p.max_evaluations, p.failed
                 );
             }
             None => {}
+        }
+    }
+
+    /// Leaves the bar where the search stopped (it may stop before the budget is spent).
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            if let Ok(style) = ProgressStyle::with_template(
+                "fit [{bar:30}] {pos}/{len} evaluations in {elapsed} {msg}",
+            ) {
+                bar.set_style(style.progress_chars("=> "));
+            }
+            bar.abandon();
         }
     }
 }
@@ -341,9 +361,10 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
         spec.optimizer.method,
         spec.optimizer.max_evaluations
     );
-    let mut progress = reporter(spec.optimizer.max_evaluations);
-    let outcome = optimize(&problem, &executor, &mut progress)
-        .map_err(|e| CliError::Model(format!("{shown}: {e}")))?;
+    let mut reporter = Reporter::new(spec.optimizer.max_evaluations);
+    let outcome = optimize(&problem, &executor, &mut |p| reporter.update(p));
+    reporter.finish();
+    let outcome = outcome.map_err(|e| CliError::Model(format!("{shown}: {e}")))?;
     let sens = sensitivity(
         &problem,
         &executor,
