@@ -1,14 +1,73 @@
-//! Alias and trivial-equation elimination on the working system.
+//! Pass 4, alias and trivial-equation elimination on the working system.
 //!
 //! Equations that are linear in at most two continuous unknowns with constant coefficients
 //! (`a = b`, `a = -b`, `a + b = 0`, `a = 2*b + 1`, `a = const`) are removed; one variable of
 //! each pair is kept as the representative (higher `stateSelect`, a fixed start value, not a
 //! flow, fewer dots in the name, declared first), and the other is expressed through it.
+//! The equations that remain get their display text here.
 
-use super::{WEq, WVar};
-use crate::expr::{BinOp, Expr};
-use crate::flat::VarKind;
+use super::equations::{DiscreteEquation, Equations};
+use super::working::{WEq, WVar};
+use super::StructuralReport;
+use crate::expr::{simplify, BinOp, Expr};
+use crate::flat::{FlatModel, VarKind};
+use hmcc_lang::Diagnostic;
 use rustc_hash::FxHashMap as HashMap;
+
+/// How each eliminated variable follows its representative (or a constant).
+pub(super) type Aliases = HashMap<usize, AliasOf>;
+
+/// The working system after alias elimination.
+pub(super) struct Aliased {
+    /// Residuals that remain, with their display texts.
+    pub eqs: Vec<WEq>,
+    /// Discrete equations, with aliases substituted.
+    pub discrete: Vec<DiscreteEquation>,
+    /// The eliminated variables.
+    pub aliases: Aliases,
+}
+
+/// Eliminates aliases from `equations` (updating start values and nominals of the
+/// representatives in `wvars`); records the `alias` stage. Fails with the errors the
+/// equations pass collected, if any.
+pub(super) fn run(
+    flat: &FlatModel,
+    wvars: &mut [WVar],
+    equations: Equations,
+    report: &mut StructuralReport,
+) -> Result<Aliased, Vec<Diagnostic>> {
+    let Equations {
+        mut eqs,
+        mut discrete,
+        diags,
+    } = equations;
+    // alias elimination, then the texts of the equations that remain
+    let aliases = eliminate(wvars, &mut eqs);
+    for eq in &mut eqs {
+        eq.text = eq.display(flat).into_owned();
+    }
+    for d in &mut discrete {
+        d.1 = subst(d.1.clone(), &aliases);
+    }
+    let n_unknown = (0..flat.variables.len())
+        .filter(|&v| wvars[v].kind == VarKind::Continuous && !aliases.contains_key(&v))
+        .count();
+    report.stage("alias", n_unknown, eqs.len());
+    report.aliases = aliases.len();
+    if !diags.is_empty() {
+        return Err(diags);
+    }
+    Ok(Aliased {
+        eqs,
+        discrete,
+        aliases,
+    })
+}
+
+/// `e` with the eliminated variables replaced by their representatives, simplified.
+pub(super) fn subst(e: Expr, aliases: &Aliases) -> Expr {
+    simplify(substitute(e, aliases))
+}
 
 /// `x = scale * var + offset`, or a constant when `var` is `None`.
 #[derive(Debug, Clone, Copy, PartialEq)]

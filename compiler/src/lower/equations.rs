@@ -1,0 +1,137 @@
+//! Pass 2, equations: the flat equations as residuals of the working system. Constants are
+//! folded; an equation with a discrete variable alone on one side becomes a discrete
+//! assignment; `der()` of expressions is expanded by the chain rule.
+
+use super::attributes::fold;
+use super::codes;
+use super::working::{flat_text, WEq, WVar};
+use super::StructuralReport;
+use crate::expr::{simplify, time_derivative, Expr, VarId};
+use crate::flat::{FlatModel, VarKind};
+use hmcc_lang::{Diagnostic, Loc};
+
+/// A discrete equation `var = expr` outside `when`, with its source.
+pub(super) type DiscreteEquation = (VarId, Expr, Loc);
+
+/// The equations of the working system, before alias elimination.
+pub(super) struct Equations {
+    /// Residuals of the continuous part.
+    pub eqs: Vec<WEq>,
+    /// Discrete equations, solved for their variable.
+    pub discrete: Vec<DiscreteEquation>,
+    /// Errors found, reported once the balance check has passed (it names the larger problem).
+    pub diags: Vec<Diagnostic>,
+}
+
+/// Collects the equations of `flat` over the working table `wvars`; records the `flat` stage.
+pub(super) fn collect(flat: &FlatModel, wvars: &[WVar], report: &mut StructuralReport) -> Equations {
+    let mut diags = vec![];
+    // continuous and discrete equations
+    let mut eqs: Vec<WEq> = vec![];
+    let mut discrete: Vec<DiscreteEquation> = vec![];
+    let is_discrete =
+        |e: &Expr| matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete);
+    for (i, e) in flat.equations.iter().enumerate() {
+        let (lhs, rhs) = (fold(flat, e.lhs.clone()), fold(flat, e.rhs.clone()));
+        if is_discrete(&lhs) {
+            if let Expr::Var(v) = lhs {
+                discrete.push((v, rhs, e.loc));
+                continue;
+            }
+        }
+        if is_discrete(&rhs) && !lhs.any_var(|v| flat.var(v).kind == VarKind::Discrete) {
+            if let Expr::Var(v) = rhs {
+                discrete.push((v, lhs, e.loc));
+                continue;
+            }
+        }
+        let expr = simplify(Expr::sub(lhs, rhs));
+        let has_unknown =
+            expr.any_var(|v| flat.var(v).kind == VarKind::Continuous) || expr.has_der();
+        if !has_unknown {
+            let discrete_vars: Vec<String> = expr
+                .vars()
+                .into_iter()
+                .filter(|v| flat.var(*v).kind == VarKind::Discrete)
+                .map(|v| flat.var(v).name.clone())
+                .collect();
+            if !discrete_vars.is_empty() {
+                diags.push(
+                    Diagnostic::error(codes::DISCRETE, format!("the discrete equation `{}` must have a discrete variable alone on one side", flat_text(flat, e)))
+                        .with_primary(e.loc, "cannot be solved for a discrete variable")
+                        .with_hint(format!("write it as `{} = ...`", discrete_vars[0])),
+                );
+                continue;
+            }
+        }
+        eqs.push(WEq {
+            expr,
+            text: String::new(),
+            loc: e.loc,
+            flat: Some(i),
+        });
+    }
+    let unknowns_before = wvars
+        .iter()
+        .filter(|v| v.kind == VarKind::Continuous)
+        .count();
+    report.stage("flat", unknowns_before, eqs.len());
+    // der() of expressions
+    for eq in &mut eqs {
+        match expand_der(&mut eq.expr, wvars) {
+            Ok(()) => {}
+            Err(m) => diags.push(
+                Diagnostic::error(codes::INDEX_REDUCTION, m)
+                    .with_primary(eq.loc, "in this equation"),
+            ),
+        }
+    Equations {
+        eqs,
+        discrete,
+        diags,
+    }
+}
+
+/// Replaces `der(e)` of expressions by the chain rule, leaving `der(x)` of variables, and
+/// simplifies. Only the chain rule can fail; then `e` is left as it was.
+pub(super) fn expand_der(e: &mut Expr, wvars: &[WVar]) -> Result<(), String> {
+    let mut chain_rule = false;
+    e.walk(&mut |n| {
+        chain_rule |=
+            matches!(n, Expr::Der(inner) if !matches!(**inner, Expr::Var(_) | Expr::Const(_)))
+    });
+    // without the chain rule nothing can fail, and the expression is rewritten where it is
+    let mut out = if chain_rule {
+        e.clone()
+    } else {
+        std::mem::replace(e, Expr::Const(0.0))
+    };
+    let mut err = None;
+    out.map_in_place(&mut |n| match n {
+        Expr::Der(inner) => match *inner {
+            Expr::Var(v) if wvars[v].kind == VarKind::Continuous => Expr::Der(inner),
+            Expr::Var(_) => Expr::Const(0.0),
+            Expr::Const(_) => Expr::Const(0.0),
+            other => match time_derivative(&other, &mut |v| match wvars[v].kind {
+                VarKind::Continuous => Expr::Der(Box::new(Expr::Var(v))),
+                _ => Expr::Const(0.0),
+            }) {
+                Ok(x) => x,
+                Err(m) => {
+                    err = Some(format!(
+                        "{m}: write an auxiliary variable for the inner derivative"
+                    ));
+                    Expr::Const(0.0)
+                }
+            },
+        },
+        o => o,
+    });
+    match err {
+        Some(m) => Err(m),
+        None => {
+            *e = simplify(out);
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,122 @@
+//! Pass 9, initialization: the initial equations of the DAE. First the written `initial
+//! equation`s (with `der(x)` mapped to the state derivative or the dummy derivative), then the
+//! fixed start values of continuous variables, then, while there are fewer equations than
+//! states, the start values of the states no initial equation mentions.
+
+use super::alias::{subst, Aliases};
+use super::attributes::fold;
+use super::codes;
+use super::equations::expand_der;
+use super::roles::Roles;
+use super::tables::remap;
+use super::working::{flat_text, DenseIndex, WVar};
+use super::StructuralReport;
+use crate::dae::{DaeSystem, Residual};
+use crate::expr::{simplify, Expr};
+use crate::flat::{FlatModel, VarKind};
+use hmcc_lang::{Diagnostic, Loc};
+use rustc_hash::FxHashSet as HashSet;
+
+/// Appends the initial equations to `dae`; records the states whose start value was taken
+/// although not fixed.
+pub(super) fn initial_equations(
+    flat: &FlatModel,
+    wvars: &[WVar],
+    aliases: &Aliases,
+    roles: &Roles,
+    new_id: &DenseIndex,
+    dae: &mut DaeSystem,
+    report: &mut StructuralReport,
+) -> Result<(), Vec<Diagnostic>> {
+    // initial equations: written ones, then fixed start values
+    let der_map = |e: Expr| -> Result<Expr, String> {
+        let mut err = None;
+        let out = e.map(&mut |n| match n {
+            Expr::Der(inner) => match *inner {
+                Expr::Var(v) if roles.is_state(v) => Expr::Der(Box::new(Expr::Var(v))),
+                Expr::Var(v) => match roles.der_of.get(v) {
+                    Some(dv) => Expr::Var(dv),
+                    None => {
+                        err = Some(format!(
+                            "der({}) does not occur in the model equations",
+                            wvars[v].name
+                        ));
+                        Expr::Const(0.0)
+                    }
+                },
+                o => Expr::Der(Box::new(o)),
+            },
+            o => o,
+        });
+        match err {
+            Some(m) => Err(m),
+            None => Ok(out),
+        }
+    };
+    let mut init_diags = vec![];
+    for e in &flat.initial_equations {
+        let text = flat_text(flat, e);
+        let mut x = fold(flat, Expr::sub(e.lhs.clone(), e.rhs.clone()));
+        let r = expand_der(&mut x, wvars).and_then(|()| der_map(subst(x, aliases)));
+        match r {
+            Ok(x) => dae.initial_equations.push(Residual {
+                expr: simplify(remap(x, new_id, wvars)),
+                text,
+                loc: e.loc,
+            }),
+            Err(m) => init_diags.push(
+                Diagnostic::error(codes::INITIAL, m)
+                    .with_primary(e.loc, "in this initial equation"),
+            ),
+        }
+    }
+    for (w, v) in wvars.iter().enumerate().take(flat.variables.len()) {
+        if v.kind == VarKind::Continuous && v.fixed {
+            let start = v.start.unwrap_or(0.0);
+            let x = subst(Expr::Var(w), aliases);
+            let expr = simplify(remap(Expr::sub(x, Expr::Const(start)), new_id, wvars));
+            if expr.as_const().is_some() {
+                continue; // an alias of a constant: nothing to initialise
+            }
+            dae.initial_equations.push(Residual {
+                expr,
+                text: format!(
+                    "{} = {} (fixed start)",
+                    v.name,
+                    crate::expr::fmt_number(start)
+                ),
+                loc: v.loc,
+            });
+        }
+    }
+    if !init_diags.is_empty() {
+        return Err(init_diags);
+    }
+    // too few initial conditions: take the start values of the remaining states
+    let n_states = dae.unknowns.iter().filter(|u| u.differential).count();
+    if dae.initial_equations.len() < n_states {
+        let mut covered: HashSet<usize> = HashSet::default();
+        for r in &dae.initial_equations {
+            covered.extend(r.expr.vars());
+        }
+        for u in dae.unknowns.clone() {
+            if dae.initial_equations.len() >= n_states {
+                break;
+            }
+            if u.differential && !covered.contains(&u.var) {
+                let v = &dae.variables[u.var];
+                report.defaulted_starts.push(v.name.clone());
+                dae.initial_equations.push(Residual {
+                    expr: Expr::sub(Expr::Var(u.var), Expr::Const(v.start)),
+                    text: format!(
+                        "{} = {} (start value, not fixed)",
+                        v.name,
+                        crate::expr::fmt_number(v.start)
+                    ),
+                    loc: Loc::default(),
+                });
+            }
+        }
+    }
+    Ok(())
+}
