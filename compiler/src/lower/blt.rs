@@ -60,10 +60,10 @@ pub(super) fn sort(
     let solved_line = |indent: &str, w: usize, x: &Expr, from: &str| {
         let value = WorkingDisplay {
             expr: x,
-            wvars: wvars,
+            wvars,
             tables: &flat.tables,
         };
-        solved_text(indent, wvars[w].name, value, from)
+        solved_text(indent, &wvars[w].name, value, from)
     };
     for b in &blocks {
         match b {

@@ -24,7 +24,11 @@ pub(super) struct Equations {
 }
 
 /// Collects the equations of `flat` over the working table `wvars`; records the `flat` stage.
-pub(super) fn collect(flat: &FlatModel, wvars: &[WVar], report: &mut StructuralReport) -> Equations {
+pub(super) fn collect(
+    flat: &FlatModel,
+    wvars: &[WVar],
+    report: &mut StructuralReport,
+) -> Equations {
     let mut diags = vec![];
     // continuous and discrete equations
     let mut eqs: Vec<WEq> = vec![];
@@ -85,6 +89,7 @@ pub(super) fn collect(flat: &FlatModel, wvars: &[WVar], report: &mut StructuralR
                     .with_primary(eq.loc, "in this equation"),
             ),
         }
+    }
     Equations {
         eqs,
         discrete,

@@ -8,9 +8,7 @@ use super::working::{to_structural, DenseIndex, WEq, WVar};
 use super::StructuralReport;
 use crate::expr::{time_derivative, Expr};
 use crate::flat::{FlatModel, StateSelect, VarKind};
-use crate::structure::{
-    self, BipartiteGraph, StateSelection, StructuralHooks, SystemStructure,
-};
+use crate::structure::{self, BipartiteGraph, StateSelection, StructuralHooks, SystemStructure};
 use hmcc_lang::Diagnostic;
 
 /// The index-reduced structure of the working system.
@@ -18,8 +16,6 @@ pub(super) struct Structure {
     /// Residuals, with the differentiated equations appended and derivative variables in
     /// place of `der(x)`.
     pub eqs: Vec<WEq>,
-    /// Working variable → structural index.
-    pub w_to_s: DenseIndex,
     /// Structural index → working variable.
     pub s_to_w: Vec<usize>,
     /// Working variable → its working derivative variable, for the `der(x)` of the model
@@ -116,7 +112,6 @@ pub(super) fn reduce(
     };
     Ok(Structure {
         eqs,
-        w_to_s,
         s_to_w,
         der_of,
         s,

@@ -86,3 +86,6 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     conditions::extract(&mut dae);
     Ok((dae, report))
 }
+
+#[cfg(test)]
+mod tests;

@@ -10,8 +10,6 @@ use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 
 /// The working system with the role of every unknown decided.
 pub(super) struct Roles {
-    /// Derivative variable → its state.
-    pub state_of_der: HashMap<usize, usize>,
     /// Whether each working variable is a state (indexed by working variable).
     pub state_flags: Vec<bool>,
     /// Residuals in terms of states, their derivatives and the algebraic unknowns.
@@ -33,34 +31,30 @@ impl Roles {
     /// The unknowns (positions in `unknowns`) that `e` determines: a state through its
     /// derivative, every other unknown directly; sorted, without repetitions.
     pub(super) fn blt_incidence(&self, e: &Expr) -> Vec<usize> {
-    let mut out = vec![];
-    e.walk(&mut |n| match n {
-        Expr::Der(inner) => {
-            if let Expr::Var(v) = **inner {
-                if let Some(i) = self.u_index.get(v) {
+        let mut out = vec![];
+        e.walk(&mut |n| match n {
+            Expr::Der(inner) => {
+                if let Expr::Var(v) = **inner {
+                    if let Some(i) = self.u_index.get(v) {
+                        out.push(i);
+                    }
+                }
+            }
+            Expr::Var(v) if !self.is_state(*v) => {
+                if let Some(i) = self.u_index.get(*v) {
                     out.push(i);
                 }
             }
-        }
-        Expr::Var(v) if !self.is_state(*v) => {
-            if let Some(i) = self.u_index.get(*v) {
-                out.push(i);
-            }
-        }
-        _ => {}
-    });
-    out.sort();
-    out.dedup();
-    out
+            _ => {}
+        });
+        out.sort();
+        out.dedup();
+        out
     }
 }
 
 /// Decides the roles from the state selection; records states and dummy derivatives.
-pub(super) fn assign(
-    wvars: &[WVar],
-    structure: Structure,
-    report: &mut StructuralReport,
-) -> Roles {
+pub(super) fn assign(wvars: &[WVar], structure: Structure, report: &mut StructuralReport) -> Roles {
     let Structure {
         eqs,
         s_to_w,
@@ -127,7 +121,6 @@ pub(super) fn assign(
         u_index.insert(w, i);
     }
     Roles {
-        state_of_der,
         state_flags,
         residuals,
         unknowns,

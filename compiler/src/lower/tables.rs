@@ -79,8 +79,6 @@ pub(super) fn build(
             _ => {}
         }
     }
-        })
-    };
     if ida_vars.is_empty() {
         // IDA needs at least one unknown: der($dummy) = 0, as Modelica tools do
         let id = dae.variables.len();
@@ -113,6 +111,7 @@ pub(super) fn build(
             expr: simplify(remap(
                 std::mem::replace(&mut r.expr, Expr::Const(0.0)),
                 &new_id,
+                wvars,
             )),
             text: std::mem::take(&mut r.text),
             loc: r.loc,
@@ -149,17 +148,28 @@ pub(super) fn build(
     for w in &flat.when_clauses {
         let mut c = w.clone();
         for b in &mut c.branches {
-            b.condition = simplify(remap(subst(fold(flat, b.condition.clone()), aliases), &new_id, wvars));
+            b.condition = simplify(remap(
+                subst(fold(flat, b.condition.clone()), aliases),
+                &new_id,
+                wvars,
+            ));
             for st in &mut b.statements {
                 match st {
                     WhenStatement::Assign { var, value, .. }
                     | WhenStatement::Reinit { var, value, .. } => {
-                        *value = simplify(remap(subst(fold(flat, value.clone()), aliases), &new_id, wvars));
+                        *value = simplify(remap(
+                            subst(fold(flat, value.clone()), aliases),
+                            &new_id,
+                            wvars,
+                        ));
                         *var = new_id.get(*var).unwrap_or(*var);
                     }
                     WhenStatement::Assert(a) => {
-                        a.condition =
-                            simplify(remap(subst(fold(flat, a.condition.clone()), aliases), &new_id, wvars))
+                        a.condition = simplify(remap(
+                            subst(fold(flat, a.condition.clone()), aliases),
+                            &new_id,
+                            wvars,
+                        ))
                     }
                     WhenStatement::Terminate { .. } => {}
                 }
@@ -169,7 +179,11 @@ pub(super) fn build(
     }
     for a in &flat.assertions {
         let mut a = a.clone();
-        a.condition = simplify(remap(subst(fold(flat, a.condition.clone()), aliases), &new_id, wvars));
+        a.condition = simplify(remap(
+            subst(fold(flat, a.condition.clone()), aliases),
+            &new_id,
+            wvars,
+        ));
         dae.assertions.push(a);
     }
     // parameter bindings
