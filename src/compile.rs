@@ -34,6 +34,17 @@ pub struct Compiled {
     pub report: StructuralReport,
 }
 
+impl Compiled {
+    /// Prints the warnings about the initial system (defaulted start values, surplus initial
+    /// conditions) to stderr.
+    pub fn print_warnings(&self) {
+        let w = self.report.initial_warnings();
+        if !w.is_empty() {
+            eprint!("{}", hmcc_lang::render(&self.flattened.sources, &w));
+        }
+    }
+}
+
 /// Reads a file given on the command line; failure is a usage error.
 pub fn read_input(path: &Path) -> Result<String, CliError> {
     std::fs::read_to_string(path)

@@ -47,6 +47,7 @@ pub fn check(
     stats: bool,
 ) -> Result<(), CliError> {
     let c = session.compile(file, model, &[])?;
+    c.print_warnings();
     let states = c.dae.unknowns.iter().filter(|u| u.differential).count();
     println!(
         "{}: ok — {} variables, {} equations, {} states",

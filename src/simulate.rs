@@ -242,6 +242,7 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
         }
     }
     let c = session.compile(&req.file, req.model.as_deref(), &req.overrides)?;
+    c.print_warnings();
     let settings = RunSettings {
         start_time: req.start_time,
         stop_time: req.stop_time,

@@ -15,7 +15,8 @@ use hmcc_compiler::dae::VarRole;
 use hmcc_compiler::expr::VarId;
 
 use crate::error::{SimError, SimErrorKind};
-use crate::init::{named, newton, Col, FTOL};
+use crate::init::named;
+use crate::newton::{newton, Col};
 use crate::model::{CondKind, Evaluator, Statement};
 
 /// Iteration cap of one event.
@@ -245,10 +246,11 @@ pub fn handle_event(
     ds.commit_all(ev);
     ds.cond_at_event = ds.pre_cond.clone();
     let cols = algebraic_columns(ev);
+    let tol = ev.tolerances.clone();
     let mut last = Vec::new();
     let mut done = false;
     for _ in 0..MAX_ITERATIONS {
-        if let Err(fail) = newton(ev, &cols, false, FTOL) {
+        if let Err(fail) = newton(ev, &cols, false, &tol) {
             ev.set_event(false);
             let mut e = SimError::new(
                 SimErrorKind::EventIteration,

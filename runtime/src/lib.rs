@@ -11,6 +11,7 @@ pub mod init;
 pub mod jacobian;
 pub mod metrics;
 pub mod model;
+pub mod newton;
 pub mod output;
 pub mod plot;
 pub mod result;

@@ -17,6 +17,7 @@ use hmcc_lang::Loc;
 use crate::eval::{CompileError, Program, Reg, TapeBuilder, CJ, EVENT, INITIAL, TIME};
 use crate::ida::{CallbackResult, CscPattern, Problem};
 use crate::jacobian::{csc_pattern, derivative_row, observed_rows, Row};
+use crate::newton::Tolerances;
 
 /// Where an equation came from, for messages.
 #[derive(Debug, Clone, PartialEq)]
@@ -416,7 +417,19 @@ impl CompiledModel {
             bad_residual: None,
             root_offset: vec![0.0; self.roots.len()],
             root_band: vec![0.0; self.roots.len()],
+            tolerances: self.tolerances(1e-6),
         }
+    }
+
+    /// IDA's tolerances of the unknowns for relative tolerance `rtol`.
+    pub fn tolerances(&self, rtol: f64) -> Tolerances {
+        Tolerances::new(
+            rtol,
+            self.dae
+                .unknowns
+                .iter()
+                .map(|u| self.dae.variables[u.var].nominal),
+        )
     }
 }
 
@@ -436,6 +449,8 @@ pub struct Evaluator<'m> {
     pub root_offset: Vec<f64>,
     /// Half-width of each root function's hysteresis band (see [`Evaluator::set_root_bands`]).
     pub root_band: Vec<f64>,
+    /// The tolerances of the run: the scale of every nonlinear solve.
+    pub tolerances: Tolerances,
 }
 
 impl Evaluator<'_> {

@@ -383,6 +383,7 @@ impl CompiledModel {
         let t0 = opts.start_time;
         let plan = self.output_plan(opts.outputs.as_deref())?;
         let mut ev = self.evaluator();
+        ev.tolerances = self.tolerances(opts.tolerance);
         self.apply_parameters(&mut ev, opts)?;
         let mut ds = DiscreteState::default();
         let init_start = Instant::now();
@@ -406,12 +407,7 @@ impl CompiledModel {
         let n = self.n;
         let y0 = ev.y().to_vec();
         let yp0 = ev.yp().to_vec();
-        let atol: Vec<f64> = self
-            .dae
-            .unknowns
-            .iter()
-            .map(|u| opts.tolerance * self.dae.variables[u.var].nominal.abs().max(1e-12))
-            .collect();
+        let atol = ev.tolerances.atol.clone();
         let cfg = IdaConfig {
             rtol: opts.tolerance,
             atol,

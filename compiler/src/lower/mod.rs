@@ -7,6 +7,7 @@
 
 mod alias;
 mod conditions;
+mod initial;
 mod report;
 
 pub use report::StructuralReport;
@@ -38,6 +39,8 @@ pub mod codes {
     pub const DISCRETE: &str = "E0306";
     /// An initial condition refers to a derivative that does not exist.
     pub const INITIAL: &str = "E0307";
+    /// `reinit` of a variable that is not a state.
+    pub const REINIT: &str = "E0308";
 }
 
 /// A variable of the working table.
@@ -619,16 +622,40 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         .map(|(var, expr)| Assignment { var, expr })
         .collect();
     // when clauses
+    let mut reinit_diags = vec![];
     for w in &flat.when_clauses {
         let mut c = w.clone();
         for b in &mut c.branches {
             b.condition = simplify(remap(alias_subst(fold(b.condition.clone())), &new_id));
             for st in &mut b.statements {
                 match st {
-                    WhenStatement::Assign { var, value, .. }
-                    | WhenStatement::Reinit { var, value, .. } => {
+                    WhenStatement::Assign { var, value, .. } => {
                         *value = simplify(remap(alias_subst(fold(value.clone())), &new_id));
                         *var = new_id.get(*var).unwrap_or(*var);
+                    }
+                    WhenStatement::Reinit { var, value, loc } => {
+                        let x = alias_subst(fold(value.clone()));
+                        match reinit_target(*var, x, &wvars, &aliases, &is_state) {
+                            Ok((state, x)) => {
+                                *value = simplify(remap(x, &new_id));
+                                *var = new_id[state];
+                            }
+                            Err(why) => reinit_diags.push(
+                                Diagnostic::error(
+                                    codes::REINIT,
+                                    format!(
+                                        "reinit needs a state; `{}` {why}",
+                                        wvars[*var].name
+                                    ),
+                                )
+                                .with_primary(*loc, "in this reinit")
+                                .with_hint(
+                                    "reinit a variable that appears differentiated, der(x), \
+                                     and is selected as a state (stateSelect = StateSelect.always \
+                                     keeps it one)",
+                                ),
+                            ),
+                        }
                     }
                     WhenStatement::Assert(a) => {
                         a.condition =
@@ -639,6 +666,9 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             }
         }
         dae.when_clauses.push(c);
+    }
+    if !reinit_diags.is_empty() {
+        return Err(reinit_diags);
     }
     for a in &flat.assertions {
         let mut a = a.clone();
@@ -726,31 +756,33 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     if !init_diags.is_empty() {
         return Err(init_diags);
     }
-    // too few initial conditions: take the start values of the remaining states
-    let n_states = dae.unknowns.iter().filter(|u| u.differential).count();
-    if dae.initial_equations.len() < n_states {
-        let mut covered: HashSet<usize> = HashSet::default();
-        for r in &dae.initial_equations {
-            covered.extend(r.expr.vars());
+    // the initial system: start values for missing initial conditions, surplus ones named
+    let init = initial::analyse(&dae);
+    let mut decl = vec![Loc::default(); dae.variables.len()];
+    for w in 0..n_flat {
+        if let Some(i) = new_id.get(w) {
+            decl[i] = wvars[w].loc;
         }
-        for u in dae.unknowns.clone() {
-            if dae.initial_equations.len() >= n_states {
-                break;
-            }
-            if u.differential && !covered.contains(&u.var) {
-                let v = &dae.variables[u.var];
-                report.defaulted_starts.push(v.name.clone());
-                dae.initial_equations.push(Residual {
-                    expr: Expr::sub(Expr::Var(u.var), Expr::Const(v.start)),
-                    text: format!(
-                        "{} = {} (start value, not fixed)",
-                        v.name,
-                        crate::expr::fmt_number(v.start)
-                    ),
-                    loc: Loc::default(),
-                });
-            }
-        }
+    }
+    for &i in &init.surplus {
+        let r = &dae.initial_equations[i];
+        report.surplus_initial.push((r.text.clone(), r.loc));
+    }
+    for &i in &init.defaulted {
+        let var = dae.unknowns[i].var;
+        let v = &dae.variables[var];
+        report
+            .defaulted_starts
+            .push((v.name.clone(), v.start, decl[var]));
+        dae.initial_equations.push(Residual {
+            expr: Expr::sub(Expr::Var(var), Expr::Const(v.start)),
+            text: format!(
+                "{} = {} (start value, not fixed)",
+                v.name,
+                crate::expr::fmt_number(v.start)
+            ),
+            loc: decl[var],
+        });
     }
     // aliases for output
     for (w, a) in &aliases {
@@ -766,6 +798,42 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     dae.aliases.sort_unstable_by(|a, b| a.name.cmp(&b.name));
     conditions::extract(&mut dae);
     Ok((dae, report))
+}
+
+/// The state that `reinit(var, value)` sets and the value it gets: `var` itself if it is a
+/// state, the state it is an alias of (`var = scale·state + offset`, so the state gets
+/// `(value - offset)/scale`), or why there is none.
+fn reinit_target(
+    var: usize,
+    value: Expr,
+    wvars: &[WVar],
+    aliases: &HashMap<usize, alias::AliasOf>,
+    is_state: &dyn Fn(usize) -> bool,
+) -> Result<(usize, Expr), String> {
+    let kind = |w: usize| match wvars[w].kind {
+        VarKind::Parameter => "is a parameter",
+        VarKind::Constant => "is a constant",
+        VarKind::Discrete => "is a discrete variable",
+        VarKind::Continuous => "is algebraic (no selected state)",
+    };
+    if wvars[var].kind != VarKind::Continuous {
+        return Err(kind(var).to_string());
+    }
+    match aliases.get(&var) {
+        None if is_state(var) => Ok((var, value)),
+        None => Err(kind(var).to_string()),
+        Some(a) => match a.var {
+            Some(s) if is_state(s) && a.scale != 0.0 => Ok((
+                s,
+                Expr::div(Expr::sub(value, Expr::Const(a.offset)), Expr::Const(a.scale)),
+            )),
+            Some(s) => Err(format!(
+                "is an alias of `{}`, which is algebraic (no selected state)",
+                wvars[s].name
+            )),
+            None => Err("is an alias of a constant".to_string()),
+        },
+    }
 }
 
 /// The text `lhs = rhs` of a flat equation, with flat variable names.

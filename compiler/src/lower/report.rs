@@ -21,11 +21,47 @@ pub struct StructuralReport {
     pub dummy_derivatives: Vec<String>,
     /// BLT blocks in evaluation order, as text.
     pub blocks: Vec<String>,
-    /// States whose start value was used although not `fixed` (too few initial conditions).
-    pub defaulted_starts: Vec<String>,
+    /// States whose start value is used although not `fixed` (too few initial conditions):
+    /// name, start value and the declaration.
+    pub defaulted_starts: Vec<(String, f64, hmcc_lang::Loc)>,
+    /// Initial equations and fixed start values that over-determine the initial system
+    /// (text and location): they must agree, or initialization fails naming them.
+    pub surplus_initial: Vec<(String, hmcc_lang::Loc)>,
 }
 
 impl StructuralReport {
+    /// Warnings about the initial system: each defaulted start value, each surplus initial
+    /// condition (empty when the initial system is structurally square).
+    pub fn initial_warnings(&self) -> Vec<hmcc_lang::Diagnostic> {
+        let mut out = Vec::new();
+        for (name, start, loc) in &self.defaulted_starts {
+            out.push(hmcc_lang::Diagnostic::warning(
+                "W0310",
+                format!(
+                    "initialization is under-determined: `{name}` starts at its start value {} (not fixed)",
+                    crate::expr::fmt_number(*start)
+                ),
+            )
+            .with_primary(*loc, "declared here")
+            .with_hint(format!("set `{name}(fixed = true)` or add an initial equation to choose it yourself")));
+        }
+        if let Some((_, loc)) = self.surplus_initial.first() {
+            let mut d = hmcc_lang::Diagnostic::warning(
+                "W0311",
+                format!(
+                    "initialization is over-determined: {} initial conditions compete for the same unknowns and must agree",
+                    self.surplus_initial.len()
+                ),
+            )
+            .with_primary(*loc, self.surplus_initial[0].0.clone());
+            for (text, loc) in &self.surplus_initial[1..] {
+                d = d.with_secondary(*loc, text.clone());
+            }
+            out.push(d.with_hint("remove `fixed = true` or initial equations until each state is given once"));
+        }
+        out
+    }
+
     pub(crate) fn stage(&mut self, name: &str, unknowns: usize, equations: usize) {
         self.stages.push((name.to_string(), unknowns, equations));
     }

@@ -634,21 +634,6 @@ impl<P: Problem> Ida<P> {
         unsafe { check("IDASetStopTime", sys::IDASetStopTime(self.mem, tstop)) }
     }
 
-    /// Corrects the algebraic `y` and all `y'` from the differential `y` (`IDA_YA_YDP_INIT`).
-    pub fn calc_ic(&mut self, tout1: f64) -> Result<(), IdaError> {
-        // SAFETY: `mem` and vectors are live.
-        unsafe {
-            let flag = sys::IDACalcIC(self.mem, sys::IDA_YA_YDP_INIT, tout1);
-            if flag < 0 {
-                return Err(IdaError::from_flag(flag, self.t));
-            }
-            check(
-                "IDAGetConsistentIC",
-                sys::IDAGetConsistentIC(self.mem, self.y, self.yp),
-            )
-        }
-    }
-
     /// Takes one internal step towards `tout` (`IDA_ONE_STEP`).
     pub fn step(&mut self, tout: f64) -> Result<StopReason, IdaError> {
         self.solve(tout, sys::IDA_ONE_STEP)
