@@ -16,8 +16,8 @@ use hmcc_compiler::expr::VarId;
 
 use crate::error::{SimError, SimErrorKind};
 use crate::init::named;
-use crate::newton::{newton, Col};
 use crate::model::{CondKind, Evaluator, Statement};
+use crate::newton::{newton, Col};
 
 /// Iteration cap of one event.
 pub const MAX_ITERATIONS: usize = 100;

@@ -322,18 +322,29 @@ pub fn newton(
         let factor = factor.expect("a step came from a factorization");
         let norm0 = wrms(&delta, &w);
         if norm0 <= STEP_TOLERANCE {
+            // Converged. The last step is taken unless it lands on the far side of a
+            // discontinuity (a `sign` of a quantity that is exactly zero) where the point
+            // before it was consistent.
+            let before = scaled_residuals(&trip, &w, &f);
             for (k, &c) in cols.iter().enumerate() {
                 set(ev, c, x0[k] + delta[k]);
             }
-            eval_rows(ev, with_init, &mut f);
-            let scaled = scaled_residuals(&trip, &w, &f);
-            if scaled.iter().all(|&s| s <= 1.0) {
+            eval_rows(ev, with_init, &mut f_try);
+            let after = scaled_residuals(&trip, &w, &f_try);
+            if after.iter().all(|&s| s <= 1.0) {
+                return Ok(());
+            }
+            if before.iter().all(|&s| s <= 1.0) {
+                for (k, &c) in cols.iter().enumerate() {
+                    set(ev, c, x0[k]);
+                }
+                eval_rows(ev, with_init, &mut f);
                 return Ok(());
             }
             return Err(fail(
                 "the equations contradict each other: no values satisfy all of them",
-                &f,
-                &scaled,
+                &f_try,
+                &after,
             ));
         }
         let mut alpha = 1.0;

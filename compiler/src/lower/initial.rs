@@ -125,8 +125,5 @@ pub(crate) fn analyse(dae: &DaeSystem) -> InitStructure {
             .map(|(_, &i)| i)
             .collect();
     }
-    InitStructure {
-        defaulted,
-        surplus,
-    }
+    InitStructure { defaulted, surplus }
 }

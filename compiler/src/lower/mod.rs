@@ -643,10 +643,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
                             Err(why) => reinit_diags.push(
                                 Diagnostic::error(
                                     codes::REINIT,
-                                    format!(
-                                        "reinit needs a state; `{}` {why}",
-                                        wvars[*var].name
-                                    ),
+                                    format!("reinit needs a state; `{}` {why}", wvars[*var].name),
                                 )
                                 .with_primary(*loc, "in this reinit")
                                 .with_hint(
@@ -825,7 +822,10 @@ fn reinit_target(
         Some(a) => match a.var {
             Some(s) if is_state(s) && a.scale != 0.0 => Ok((
                 s,
-                Expr::div(Expr::sub(value, Expr::Const(a.offset)), Expr::Const(a.scale)),
+                Expr::div(
+                    Expr::sub(value, Expr::Const(a.offset)),
+                    Expr::Const(a.scale),
+                ),
             )),
             Some(s) => Err(format!(
                 "is an alias of `{}`, which is algebraic (no selected state)",

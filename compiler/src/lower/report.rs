@@ -57,7 +57,9 @@ impl StructuralReport {
             for (text, loc) in &self.surplus_initial[1..] {
                 d = d.with_secondary(*loc, text.clone());
             }
-            out.push(d.with_hint("remove `fixed = true` or initial equations until each state is given once"));
+            out.push(d.with_hint(
+                "remove `fixed = true` or initial equations until each state is given once",
+            ));
         }
         out
     }

@@ -33,7 +33,7 @@ pub use dummy_derivatives::{dummy_derivatives, index_one_matching, StateSelect, 
 pub use errors::StructuralError;
 pub use graph::{BipartiteGraph, EqIdx, SystemStructure, VarIdx};
 pub use hooks::{IncidenceHooks, StructuralHooks};
-pub use matching::{maximum_matching, Matching};
 pub(crate) use matching::extend_to_maximum;
+pub use matching::{maximum_matching, Matching};
 pub use pantelides::{pantelides, DEFAULT_MAX_ITERS};
 pub use tearing::{tear, TornLoop};

@@ -132,3 +132,48 @@ pub fn at(res: &hmcc_runtime::result::SimResult, name: &str, t: f64) -> f64 {
 pub fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * b.abs().max(1e-300)
 }
+
+/// Reads top-level packages from the repository's `stdlib/`.
+struct StdlibDir(std::path::PathBuf);
+
+impl hmcc_compiler::resolve::SourceLoader for StdlibDir {
+    fn load(&mut self, name: &str) -> Option<(String, String)> {
+        let p = self.0.join(format!("{name}.hmc"));
+        std::fs::read_to_string(&p)
+            .ok()
+            .map(|t| (p.display().to_string(), t))
+    }
+}
+
+/// The repository root.
+pub fn repo() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Compiles `text` (shown as `file_name`) against the repository's stdlib, down to the
+/// runtime's `CompiledModel`; compile errors panic with their rendered diagnostics.
+pub fn compile_text(
+    file_name: &str,
+    text: String,
+    model: Option<&str>,
+) -> hmcc_runtime::simulate::CompiledModel {
+    use hmcc_compiler::pipeline::{flatten_file, lower, CompileInput};
+    let input = CompileInput {
+        file_name: file_name.to_string(),
+        text,
+        model: model.map(str::to_string),
+        overrides: vec![],
+    };
+    let flat = flatten_file(&mut StdlibDir(repo().join("stdlib")), &input)
+        .unwrap_or_else(|f| panic!("{}", hmcc_lang::render(&f.sources, &f.diagnostics)));
+    let (dae, _) =
+        lower(&flat.flat).unwrap_or_else(|d| panic!("{}", hmcc_lang::render(&flat.sources, &d)));
+    hmcc_runtime::simulate::CompiledModel::new(&dae).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// [`compile_text`] of a repository file.
+pub fn compile_file(path: &str, model: Option<&str>) -> hmcc_runtime::simulate::CompiledModel {
+    let p = repo().join(path);
+    let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    compile_text(path, text, model)
+}
