@@ -390,3 +390,31 @@ pub fn newton(
         &f,
     ))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_exactly_singular_matrix_is_refused_without_a_panic() {
+        // [[1, 1], [1, 1]]: faer's LU meets an exact zero pivot (and panics inside)
+        let trip = [(0, 0, 1.0), (0, 1, 1.0), (1, 0, 1.0), (1, 1, 1.0)];
+        assert!(Factor::new(&trip, 2, 2).map_or(true, |f| f.step(&[1.0, 2.0], 2).is_none()));
+        // a regular one still solves: [[2, 0], [1, 1]] δ = -(2, 3) → δ = (-1, -2)
+        let trip = [(0, 0, 2.0), (1, 0, 1.0), (1, 1, 1.0)];
+        let d = Factor::new(&trip, 2, 2)
+            .unwrap()
+            .step(&[2.0, 3.0], 2)
+            .unwrap();
+        assert!((d[0] + 1.0).abs() < 1e-15 && (d[1] + 2.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_weighted_norm_follows_ida() {
+        let tol = Tolerances::new(1e-6, [1.0, 1e-4].into_iter());
+        assert_eq!(tol.atol, vec![1e-6, 1e-10]);
+        assert!((tol.weight(Col::Y(1), 0.0) - 1e10).abs() < 1.0);
+        assert!((tol.weight(Col::Yp(0), 1.0) - 1.0 / 2e-6).abs() < 1e-3);
+        assert!((wrms(&[3.0, 4.0], &[1.0, 1.0]) - 12.5f64.sqrt()).abs() < 1e-15);
+    }
+}
