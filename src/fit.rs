@@ -321,6 +321,7 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
         })
         .collect();
     let compiled = session.compile(&spec.model, spec.model_name.as_deref(), &base_overrides)?;
+    compiled.print_warnings();
     check_names(&problem, &compiled)?;
     let sim = &spec.simulation;
     let settings = RunSettings {
