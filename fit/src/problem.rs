@@ -255,19 +255,21 @@ impl Problem {
 
     /// Scores a candidate from the outputs of its runs (one per [`Problem::runs`] entry).
     pub fn evaluate(&self, outputs: &[Result<RunOutput, String>]) -> Evaluation {
-        let failed: Vec<String> = outputs
-            .iter()
-            .enumerate()
-            .filter_map(|(r, o)| o.as_ref().err().map(|e| (r, e)))
-            .map(|(r, e)| format!("{}: {e}", self.run_label(r)))
-            .collect();
+        let mut ok: Vec<&RunOutput> = Vec::with_capacity(outputs.len());
+        let mut failed: Vec<String> = Vec::new();
+        for (r, o) in outputs.iter().enumerate() {
+            match o {
+                Ok(out) => ok.push(out),
+                Err(e) => failed.push(format!("{}: {e}", self.run_label(r))),
+            }
+        }
         if !failed.is_empty() {
             return Evaluation::failed(failed.join("\n"));
         }
-        if outputs.len() != self.runs.len() {
+        if ok.len() != self.runs.len() {
             return Evaluation::failed(format!(
                 "{} run outputs for {} runs",
-                outputs.len(),
+                ok.len(),
                 self.runs.len()
             ));
         }
@@ -276,10 +278,7 @@ impl Problem {
         let mut residual_start = Vec::new();
         for (k, t) in self.spec.targets.iter().enumerate() {
             let r = self.target_run[k];
-            let (run, out) = match (&self.runs[r], &outputs[r]) {
-                (run, Ok(out)) => (run, out),
-                (_, Err(e)) => return Evaluation::failed(e.clone()),
-            };
+            let (run, out) = (&self.runs[r], ok[r]);
             residual_start.push(residuals.len());
             let result = match (&t.kind, self.reference(k)) {
                 (TargetKind::Trajectory { columns, .. }, Some(reference)) => {
