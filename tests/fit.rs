@@ -5,7 +5,8 @@
 //! (sd.c = 1e4, sd.d = 20):
 //! `hmcc simulate tests/data/fit/Mech.hmc --model Mech.TwoInertia --vars J1.w,J2.w -o ref.csv`.
 //! The fits start 3× off and must land within 1 %. `steady_speeds_are_the_right_reference`
-//! checks the analytic answer of the metric fit independently.
+//! checks the analytic answer of the metric fit independently; `velocity_drop.toml` fits
+//! shift-quality metrics (δ = 1 − b/b2 for a load that steps from b to b2).
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -407,4 +408,40 @@ fn params_file_equals_repeated_set_and_set_wins() {
     );
     let o = hmcc(&d, &["simulate", m, "--params", "none.toml"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+#[test]
+fn shift_quality_metrics_are_targets_and_fitted_toml_applies() {
+    let (j, out) = fit("velocity_drop.toml");
+    assert_within(&j, "load.b2", 4.0, 0.01);
+    check_outputs(&j, &out, 40);
+    let targets = j["targets"].as_array().expect("targets");
+    assert_eq!(targets[0]["metric"], "velocity_drop");
+    assert_eq!(targets[1]["set"]["load.b"].as_f64(), Some(1.6));
+    // the fitted file, applied by simulate --params, gives the wanted δ = 1 − b/b2 = 0.5
+    let m = data("Mech.hmc");
+    let fitted = out.join("fitted.toml");
+    let o = hmcc(
+        &out,
+        &[
+            "simulate",
+            m.to_str().expect("path"),
+            "--model",
+            "Mech.SwitchedLoad",
+            "--params",
+            fitted.to_str().expect("path"),
+            "--vars",
+            "J2.w",
+            "-o",
+            "check.csv",
+            "--metrics-json",
+            "m.json",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let metrics: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("m.json")).expect("m.json"))
+            .expect("json");
+    let delta = metrics["velocity_drop"].as_f64().expect("velocity_drop");
+    assert!((delta - 0.5).abs() < 0.005, "{delta}");
 }
