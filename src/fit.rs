@@ -190,15 +190,10 @@ fn check_names(problem: &Problem, c: &Compiled) -> Result<(), CliError> {
             }
         }
     }
-    for (name, _) in &problem.spec.simulation.parameters {
-        if !flat
-            .variables
-            .get(name)
-            .is_some_and(|v| v.kind == VarKind::Parameter)
-        {
-            return Err(CliError::Usage(format!(
-                "[simulation] parameters: {model} has no parameter `{name}`"
-            )));
+    let sim = &problem.spec.simulation;
+    if let Some(at) = &sim.parameters_location {
+        for (name, _) in &sim.parameters {
+            parameter(name, at, "fixed in [simulation] parameters")?;
         }
     }
     Ok(())
@@ -310,6 +305,8 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
             .build_global();
     }
     read_input(&spec.model)?;
+    let plain = session.compile(&spec.model, spec.model_name.as_deref(), &[])?;
+    check_names(&problem, &plain)?;
     // the fixed parameters are compiled in, so that structural ones need no recompilation
     let base_overrides: Vec<Override> = spec
         .simulation
@@ -320,9 +317,12 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
             value: *value,
         })
         .collect();
-    let compiled = session.compile(&spec.model, spec.model_name.as_deref(), &base_overrides)?;
+    let compiled = if base_overrides.is_empty() {
+        plain
+    } else {
+        session.compile(&spec.model, spec.model_name.as_deref(), &base_overrides)?
+    };
     compiled.print_warnings();
-    check_names(&problem, &compiled)?;
     let sim = &spec.simulation;
     let settings = RunSettings {
         start_time: sim.start_time,

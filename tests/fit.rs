@@ -312,6 +312,18 @@ fn bad_fit_files_give_located_errors() {
             "{to}: results written"
         );
     }
+    // an unknown name among the fixed parameters is located too
+    let text = std::fs::read_to_string(data("rated_coupling.toml"))
+        .expect("fit file")
+        .replace("sd.cMax = 2e4", "sd.cMin = 2e4");
+    let d = fit_dir("badfixed", &text);
+    let o = hmcc(&d, &["fit", "fit.toml"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("fit.toml:8:14: Mech.TwoInertia has no parameter `sd.cMin`"),
+        "{}",
+        stderr(&o)
+    );
     // a model that does not compile is a model error (1)
     let d = fit_dir("badmodel", &good);
     let model = std::fs::read_to_string(d.join("Mech.hmc")).expect("model");

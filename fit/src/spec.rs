@@ -198,6 +198,8 @@ pub struct SimulationSpec {
     pub rtol: Option<f64>,
     /// Parameter values fixed for every run, sorted by name.
     pub parameters: Vec<(String, f64)>,
+    /// Where `parameters` is written.
+    pub parameters_location: Option<Location>,
 }
 
 /// A validated fit file.
@@ -462,6 +464,7 @@ impl FitSpec {
                     output_interval: opt(&s.output_interval, "`output_interval`")?,
                     rtol: opt(&s.rtol, "`rtol`")?,
                     parameters: fixed,
+                    parameters_location: s.parameters.as_ref().map(|t| loc.at(t)),
                 }
             }
         };
