@@ -33,6 +33,17 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// Removes a scratch folder when the test that made it passes (a failing test keeps it).
+struct Remove(PathBuf);
+
+impl Drop for Remove {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
 fn scratch(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("hmcc-fit-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -113,6 +124,7 @@ fn check_outputs(j: &Value, out: &Path, max_evaluations: u64) {
 #[test]
 fn cmaes_recovers_the_coupling_from_an_exact_trajectory() {
     let (j, out) = fit("two_inertia.toml");
+    let _rm = Remove(out.clone());
     assert_eq!(j["method"], "cmaes");
     assert_within(&j, "sd.c", 1e4, 0.01);
     assert_within(&j, "sd.d", 20.0, 0.01);
@@ -140,6 +152,7 @@ fn cmaes_recovers_the_coupling_from_an_exact_trajectory() {
 #[test]
 fn nelder_mead_recovers_the_coupling_from_an_exact_trajectory() {
     let (j, out) = fit("two_inertia_nm.toml");
+    let _rm = Remove(out.clone());
     assert_eq!(j["method"], "nelder-mead");
     assert_within(&j, "sd.c", 1e4, 0.01);
     assert_within(&j, "sd.d", 20.0, 0.01);
@@ -149,6 +162,7 @@ fn nelder_mead_recovers_the_coupling_from_an_exact_trajectory() {
 #[test]
 fn metric_targets_run_with_their_own_settings() {
     let (j, out) = fit("load_metric.toml");
+    let _rm = Remove(out.clone());
     assert_within(&j, "load.b", 2.0, 0.01);
     check_outputs(&j, &out, 80);
     let targets = j["targets"].as_array().expect("targets");
@@ -166,6 +180,7 @@ fn metric_targets_run_with_their_own_settings() {
 fn steady_speeds_are_the_right_reference() {
     // independent of the fit: with b = 2 the model settles at tau0 / b
     let dir = scratch("steady");
+    let _rm = Remove(dir.clone());
     let m = data("Mech.hmc");
     let o = hmcc(
         &dir,
@@ -202,6 +217,7 @@ fn steady_speeds_are_the_right_reference() {
 #[test]
 fn failing_candidates_are_penalized_not_fatal() {
     let (j, out) = fit("rated_coupling.toml");
+    let _rm = Remove(out.clone());
     let failed = j["failed_evaluations"].as_u64().expect("failed");
     assert!(
         failed > 0,
@@ -221,6 +237,7 @@ fn failing_candidates_are_penalized_not_fatal() {
 #[test]
 fn the_report_names_what_the_targets_cannot_tell_apart() {
     let (j, out) = fit("confounded.toml");
+    let _rm = Remove(out.clone());
     let report = std::fs::read_to_string(out.join("report.md")).expect("report");
     assert!(
         report.contains("cannot tell `src.tau0` and `load.b` apart"),
@@ -293,6 +310,7 @@ fn bad_fit_files_give_located_errors() {
     for (from, to, code, message) in cases {
         assert!(good.contains(from), "{from}");
         let d = fit_dir("bad", &good.replacen(from, to, 1));
+        let _rm = Remove(d.clone());
         let o = hmcc(&d, &["fit", "fit.toml"]);
         let err = stderr(&o);
         assert_eq!(o.status.code(), Some(code), "{to}: {err}");
@@ -317,6 +335,7 @@ fn bad_fit_files_give_located_errors() {
         .expect("fit file")
         .replace("sd.cMax = 2e4", "sd.cMin = 2e4");
     let d = fit_dir("badfixed", &text);
+    let _rm1 = Remove(d.clone());
     let o = hmcc(&d, &["fit", "fit.toml"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(
@@ -326,6 +345,7 @@ fn bad_fit_files_give_located_errors() {
     );
     // a model that does not compile is a model error (1)
     let d = fit_dir("badmodel", &good);
+    let _rm2 = Remove(d.clone());
     let model = std::fs::read_to_string(d.join("Mech.hmc")).expect("model");
     std::fs::write(
         d.join("Mech.hmc"),
@@ -339,6 +359,7 @@ fn bad_fit_files_give_located_errors() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     // a bad reference CSV is located in the CSV
     let d = fit_dir("badcsv", &good);
+    let _rm3 = Remove(d.clone());
     std::fs::write(
         d.join("ref.csv"),
         "\"time\",\"J2.w\",\"J1.w\"\n0,0,0\n0.1,x,1\n",
@@ -358,6 +379,7 @@ fn default_output_folder_is_next_to_the_fit_file() {
     let text = shipped().replace("max_evaluations = 300", "max_evaluations = 12");
     let d = fit_dir("default_out", &text);
     let elsewhere = scratch("default_out_cwd");
+    let _rm = (Remove(d.clone()), Remove(elsewhere.clone()));
     let fit_file = d.join("fit.toml");
     let o = hmcc(
         &elsewhere,
@@ -377,6 +399,7 @@ fn default_output_folder_is_next_to_the_fit_file() {
 #[test]
 fn params_file_equals_repeated_set_and_set_wins() {
     let d = scratch("params");
+    let _rm = Remove(d.clone());
     let m = data("Mech.hmc");
     let m = m.to_str().expect("path");
     std::fs::write(
@@ -425,6 +448,7 @@ fn params_file_equals_repeated_set_and_set_wins() {
 #[test]
 fn shift_quality_metrics_are_targets_and_fitted_toml_applies() {
     let (j, out) = fit("velocity_drop.toml");
+    let _rm = Remove(out.clone());
     assert_within(&j, "load.b2", 4.0, 0.01);
     check_outputs(&j, &out, 40);
     let targets = j["targets"].as_array().expect("targets");
