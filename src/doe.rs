@@ -50,28 +50,47 @@ pub struct DoeRequest {
     pub jobs: Option<usize>,
 }
 
-fn load_study(path: &Path) -> Result<Study, CliError> {
+pub(crate) fn load_study(path: &Path) -> Result<Study, CliError> {
     read_input(path)?;
     Study::from_file(path).map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))
 }
 
 /// One simulated run: response values, trajectories, and the model's shift-quality spec.
-struct Measured {
-    values: Vec<(String, f64)>,
-    result: SimResult,
-    spec: Option<ShiftQualitySpec>,
+pub(crate) struct Measured {
+    pub(crate) values: Vec<(String, f64)>,
+    pub(crate) result: SimResult,
+    pub(crate) spec: Option<ShiftQualitySpec>,
 }
 
 /// Simulates one run of a study. The model is compiled once; a run whose parameters are all
 /// run-time parameters of that compilation only changes their values, any other run (a
 /// structural parameter) is compiled with its values.
-struct ModelRunner<'a> {
+pub(crate) struct ModelRunner<'a> {
     session: &'a Session,
     study: &'a Study,
     base: Option<(Compiled, CompiledModel)>,
 }
 
-impl ModelRunner<'_> {
+impl<'a> ModelRunner<'a> {
+    /// A runner for `study` with the model compiled once without overrides; when that
+    /// compilation fails every run compiles on its own (and reports the failure).
+    pub(crate) fn new(session: &'a Session, study: &'a Study) -> Self {
+        let base = session
+            .compile(&study.model, study.class.as_deref(), &[])
+            .ok()
+            .and_then(|c| CompiledModel::new(&c.dae).ok().map(|m| (c, m)));
+        ModelRunner {
+            session,
+            study,
+            base,
+        }
+    }
+
+    /// The sources of the shared compilation (model and library files as read).
+    pub(crate) fn sources(&self) -> Option<&hmcc_lang::SourceMap> {
+        self.base.as_ref().map(|(c, _)| &c.flattened.sources)
+    }
+
     fn settings(&self) -> RunSettings {
         let s = &self.study.simulation;
         RunSettings {
@@ -110,7 +129,7 @@ impl ModelRunner<'_> {
     }
 
     /// As [`ModelRunner::measure`], also returning the trajectories and the shift-quality spec.
-    fn measure_full(&self, params: &[(String, f64)]) -> Result<Measured, String> {
+    pub(crate) fn measure_full(&self, params: &[(String, f64)]) -> Result<Measured, String> {
         let overrides: Vec<Override> = params
             .iter()
             .map(|(n, v)| Override {
@@ -244,7 +263,7 @@ fn window_mean(t: &[f64], y: &[f64], t0: f64, t1: f64) -> Option<f64> {
     Some(integral / (t1 - t0))
 }
 
-fn output_dir(study: &Study, out: Option<&Path>) -> PathBuf {
+pub(crate) fn output_dir(study: &Study, out: Option<&Path>) -> PathBuf {
     out.map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from(format!("{}_results", study.name)))
 }
@@ -263,7 +282,7 @@ fn paper_section(study: &Study, analysis: &Analysis) -> Option<String> {
 ///
 /// The files are those of `hmcc_study::report::write_all`, written one by one so that a plot
 /// that cannot be drawn (a warning) does not cost the tables.
-fn write_reports(
+pub(crate) fn write_reports(
     study: &Study,
     results: Option<&hmcc_study::StudyResults>,
     analysis: &Analysis,
@@ -506,15 +525,7 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
             req.study.display()
         );
     }
-    let base = session
-        .compile(&study.model, study.class.as_deref(), &[])
-        .ok()
-        .and_then(|c| CompiledModel::new(&c.dae).ok().map(|m| (c, m)));
-    let runner = ModelRunner {
-        session,
-        study: &study,
-        base,
-    };
+    let runner = ModelRunner::new(session, &study);
     let results = execute(&study, &runner, std::io::stderr().is_terminal());
     let failed = results.runs.iter().filter(|r| r.error.is_some()).count();
     for r in results.runs.iter().filter(|r| r.error.is_some()) {

@@ -121,42 +121,49 @@ pub fn execute(study: &Study, runner: &impl Runner, progress: bool) -> StudyResu
     } else {
         None
     };
-    let names: Vec<&str> = study.responses.iter().map(|r| r.name.as_str()).collect();
     let runs: Vec<RunResult> = plans
         .into_par_iter()
         .map(|plan| {
-            let start = Instant::now();
-            let outcome = catch_unwind(AssertUnwindSafe(|| runner.run(plan.index, &plan.params)))
-                .unwrap_or_else(|_| Err("the simulation panicked".to_string()));
-            let seconds = start.elapsed().as_secs_f64();
+            let run = run_one(study, runner, plan);
             if let Some(bar) = &bar {
                 bar.inc(1);
             }
-            match outcome {
-                Ok(values) => {
-                    let (values, notes) = collect_values(&names, &values);
-                    RunResult {
-                        plan,
-                        values,
-                        error: None,
-                        notes,
-                        seconds,
-                    }
-                }
-                Err(e) => RunResult {
-                    plan,
-                    values: vec![None; names.len()],
-                    error: Some(e),
-                    notes: Vec::new(),
-                    seconds,
-                },
-            }
+            run
         })
         .collect();
     if let Some(bar) = bar {
         bar.finish();
     }
     StudyResults { runs }
+}
+
+/// Performs one planned run through `runner`, timing it; a panic of the runner is a failed
+/// run. Every executor (the local pool, a cluster task) goes through here.
+pub fn run_one(study: &Study, runner: &impl Runner, plan: RunPlan) -> RunResult {
+    let names: Vec<&str> = study.responses.iter().map(|r| r.name.as_str()).collect();
+    let start = Instant::now();
+    let outcome = catch_unwind(AssertUnwindSafe(|| runner.run(plan.index, &plan.params)))
+        .unwrap_or_else(|_| Err("the simulation panicked".to_string()));
+    let seconds = start.elapsed().as_secs_f64();
+    match outcome {
+        Ok(values) => {
+            let (values, notes) = collect_values(&names, &values);
+            RunResult {
+                plan,
+                values,
+                error: None,
+                notes,
+                seconds,
+            }
+        }
+        Err(e) => RunResult {
+            plan,
+            values: vec![None; names.len()],
+            error: Some(e),
+            notes: Vec::new(),
+            seconds,
+        },
+    }
 }
 
 fn collect_values(names: &[&str], values: &[(String, f64)]) -> (Vec<Option<f64>>, Vec<String>) {

@@ -16,14 +16,16 @@ pub mod error;
 pub mod exec;
 pub mod range;
 pub mod report;
+pub mod rows;
 pub mod study;
 
 pub use anova::{AnovaOptions, AnovaTable, ErrorTerm, Pooling};
 pub use arrays::{Design, Effect, EffectKind, OrthogonalArray};
 pub use error::StudyError;
 pub use exec::{
-    analyze, analyze_csv, execute, Analysis, ResponseAnalysis, RunPlan, RunResult, Runner,
+    analyze, analyze_csv, execute, run_one, Analysis, ResponseAnalysis, RunPlan, RunResult, Runner,
     StudyResults,
 };
 pub use range::{ComprehensiveOptimum, RangeAnalysis};
+pub use rows::{merge, Collected, RowRecord, SolverCounts, TaskSplit};
 pub use study::{Goal, Metric, Study, StudySpec};
