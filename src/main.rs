@@ -10,8 +10,10 @@ mod compile;
 mod doe;
 mod error;
 mod inspect;
+mod jobdir;
 mod loader;
 mod simulate;
+mod slurm;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use compile::Session;
@@ -154,12 +156,62 @@ struct DoeArgs {
     /// Parallel simulations (default: the number of cores).
     #[arg(long, short = 'j', value_name = "N")]
     jobs: Option<usize>,
+    /// Where the runs are simulated: here, or as one Slurm job array.
+    #[arg(long, value_enum, default_value_t = Executor::Local)]
+    executor: Executor,
+    /// With `--executor slurm`: runs per array task (default: 1, or the fewest that keep the
+    /// array within the cluster's MaxArraySize).
+    #[arg(long, value_name = "K")]
+    rows_per_task: Option<usize>,
+    /// With `--executor slurm`: array tasks running at once (`--array=1-N%M`).
+    #[arg(long, value_name = "M")]
+    max_parallel: Option<usize>,
+    /// With `--executor slurm`: an argument passed on to sbatch, e.g.
+    /// `--sbatch-arg=--partition=long` (repeatable).
+    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
+    sbatch_args: Vec<String>,
+}
+
+/// Where `hmcc doe` simulates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Executor {
+    /// In parallel on this machine.
+    Local,
+    /// As one Slurm job array (see docs/slurm.md).
+    Slurm,
 }
 
 #[derive(Debug, Subcommand)]
 enum DoeAction {
     /// Analyse results given as CSV (a `run` column and one column per response).
     Analyze(AnalyzeArgs),
+    /// Simulate the runs of one array task of a cluster study (what each Slurm task runs).
+    RunRows(RunRowsArgs),
+    /// Merge the row files of a cluster study into the report files; list missing rows.
+    Collect(CollectArgs),
+}
+
+#[derive(Debug, Args)]
+struct RunRowsArgs {
+    /// The study's output directory (holds `jobs/` and `rows/`).
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// 1-based array task index (Slurm's SLURM_ARRAY_TASK_ID).
+    #[arg(long, value_name = "I")]
+    task: usize,
+    /// Job directory number under DIR/jobs (default: the last).
+    #[arg(long, value_name = "N")]
+    job: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+struct CollectArgs {
+    /// The study's output directory.
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// Submit one new array for the missing, corrupt and failed runs, wait, then collect.
+    #[arg(long)]
+    resubmit: bool,
 }
 
 #[derive(Debug, Args)]
@@ -230,7 +282,36 @@ fn run(cli: Cli) -> Result<(), CliError> {
         ),
         Command::Doe(a) => match a.action {
             Some(DoeAction::Analyze(x)) => doe::analyze(&x.data, &x.study, x.out.as_deref()),
+            Some(DoeAction::RunRows(x)) => jobdir::run_rows(&x.dir, x.job, x.task),
+            Some(DoeAction::Collect(x)) => slurm::collect(&x.dir, x.resubmit),
             None => match a.study {
+                Some(study) if a.executor == Executor::Slurm => {
+                    if a.confirm || a.jobs.is_some() || a.dry_run {
+                        return Err(CliError::Usage(
+                            "--executor slurm: --confirm, --dry-run and --jobs work with the local executor only".to_string(),
+                        ));
+                    }
+                    slurm::run(
+                        &session,
+                        &slurm::SlurmRequest {
+                            study,
+                            out: a.out,
+                            rows_per_task: a.rows_per_task,
+                            max_parallel: a.max_parallel,
+                            sbatch_args: a.sbatch_args,
+                        },
+                    )
+                }
+                Some(_)
+                    if a.rows_per_task.is_some()
+                        || a.max_parallel.is_some()
+                        || !a.sbatch_args.is_empty() =>
+                {
+                    Err(CliError::Usage(
+                        "--rows-per-task, --max-parallel and --sbatch-arg need --executor slurm"
+                            .to_string(),
+                    ))
+                }
                 Some(study) => doe::run(
                     &session,
                     &doe::DoeRequest {
