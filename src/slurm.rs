@@ -22,7 +22,7 @@ use hmcc_study::TaskSplit;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 /// `hmcc doe STUDY.toml --executor slurm`.
 #[derive(Debug, Clone)]
@@ -192,16 +192,17 @@ fn task_states(id: &str) -> Result<Vec<String>, String> {
         .collect())
 }
 
-/// How many runs of `job` have a row file (one directory listing).
-fn rows_written(job: &Job) -> usize {
+/// How many runs of `job` have a row file written since `since` (one directory listing).
+fn rows_written(job: &Job, since: SystemTime) -> usize {
     let wanted: HashSet<usize> = job.runs.iter().copied().collect();
     std::fs::read_dir(job.out.join("rows"))
         .map(|d| {
             d.filter_map(|e| {
-                let name = e.ok()?.file_name();
-                name.to_str()?.strip_suffix(".json")?.parse::<usize>().ok()
+                let e = e.ok()?;
+                let run = e.file_name().to_str()?.strip_suffix(".json")?.parse().ok()?;
+                let fresh = e.metadata().ok()?.modified().ok()? >= since;
+                (fresh && wanted.contains(&run)).then_some(())
             })
-            .filter(|r| wanted.contains(r))
             .count()
         })
         .unwrap_or(0)
@@ -211,14 +212,14 @@ fn rows_written(job: &Job) -> usize {
 const SLURM_SILENCE: Duration = Duration::from_secs(600);
 
 /// Waits until Slurm lists no task of array `id`, printing progress when it changes.
-fn wait(job: &Job, id: &str) -> Result<(), CliError> {
+fn wait(job: &Job, id: &str, since: SystemTime) -> Result<(), CliError> {
     let total = job.runs.len();
     // one listing of the rows folder and one squeue call per poll; slower for big arrays
     let poll = Duration::from_millis(1000 + (total as u64 / 10).min(29_000));
     let mut last = String::new();
     let mut unreachable_since: Option<Instant> = None;
     loop {
-        let written = rows_written(job);
+        let written = rows_written(job, since);
         match task_states(id) {
             Ok(states) => {
                 unreachable_since = None;
@@ -297,8 +298,9 @@ pub fn run(session: &Session, req: &SlurmRequest) -> Result<(), CliError> {
             sbatch_args: req.sbatch_args.clone(),
         },
     )?;
+    let since = SystemTime::now();
     let id = submit(&job)?;
-    wait(&job, &id)?;
+    wait(&job, &id, since)?;
     collect(&out, false)
 }
 
@@ -310,8 +312,9 @@ pub fn collect(out: &Path, resubmit: bool) -> Result<(), CliError> {
         let runs = collected.to_rerun();
         if !runs.is_empty() {
             let rerun = Job::rerun(out, runs)?;
+            let since = SystemTime::now();
             let id = submit(&rerun)?;
-            wait(&rerun, &id)?;
+            wait(&rerun, &id, since)?;
             (job, study, collected) = read_rows(out)?;
             print_status(out, &collected);
         }

@@ -33,6 +33,17 @@ stop_pid_file() { # pid file, daemon name
 case $action in
 stop)
   [ -d "$dir" ] || exit 0
+  export PATH="$PATH:/usr/sbin"
+  # end the jobs first, so that no task outlives its node daemon
+  if [ -f "$dir/slurm.conf" ] && [ -f "$dir/slurmctld.pid" ]; then
+    export SLURM_CONF="$dir/slurm.conf"
+    if timeout 10 scancel --full --quiet --user="$(id -un)" 2>/dev/null; then
+      for _ in $(seq 100); do
+        [ -z "$(timeout 5 squeue -h -o %i 2>/dev/null)" ] && break
+        sleep 0.1
+      done
+    fi
+  fi
   stop_pid_file "$dir/slurmd.pid"
   stop_pid_file "$dir/slurmctld.pid"
   stop_pid_file "$dir/munged.pid"

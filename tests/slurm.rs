@@ -1,0 +1,349 @@
+//! `hmcc doe --executor slurm` on a real single-node Slurm cluster (Debian's slurmctld, slurmd
+//! and munge, started by `tests/slurm/cluster.sh` in a temporary directory and stopped when
+//! the test ends, also when it fails). The shipped L16 study must give the local run's
+//! responses bit for bit, and survive a cancelled pending task, a task killed mid-run and a
+//! truncated row file: `hmcc doe collect --resubmit` completes it with the same results.
+//! Where the packages are missing (or the test does not run as root) the test prints why and
+//! passes without checking anything; every command it runs has a time limit.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hmcc-slurm-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// Waits for `child` at most `limit`; kills it (and fails the test) after that.
+fn wait_limited(mut child: Child, limit: Duration, what: &str) -> Output {
+    let start = Instant::now();
+    loop {
+        match child.try_wait().expect("try_wait") {
+            Some(_) => return child.wait_with_output().expect("output"),
+            None if start.elapsed() > limit => {
+                let _ = child.kill();
+                let o = child.wait_with_output().expect("output");
+                panic!(
+                    "{what} did not finish within {} s\nstderr:\n{}",
+                    limit.as_secs(),
+                    String::from_utf8_lossy(&o.stderr)
+                );
+            }
+            None => std::thread::sleep(Duration::from_millis(100)),
+        }
+    }
+}
+
+/// The private cluster; stopped when dropped.
+struct Cluster {
+    dir: PathBuf,
+    conf: PathBuf,
+}
+
+impl Cluster {
+    /// Starts the cluster, or says why it cannot and returns `None`.
+    fn start() -> Option<Cluster> {
+        let dir = scratch("cluster");
+        let child = Command::new(root().join("tests/slurm/cluster.sh"))
+            .arg("start")
+            .arg(&dir)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("cluster.sh runs");
+        let o = wait_limited(child, Duration::from_secs(90), "cluster.sh start");
+        let cluster = Cluster {
+            conf: dir.join("slurm.conf"),
+            dir,
+        };
+        match o.status.code() {
+            Some(0) => Some(cluster),
+            Some(3) => {
+                eprintln!(
+                    "skipped: no Slurm cluster can be started here: {}",
+                    String::from_utf8_lossy(&o.stderr).trim()
+                );
+                None
+            }
+            _ => panic!(
+                "the private Slurm cluster did not start:\n{}",
+                String::from_utf8_lossy(&o.stderr)
+            ),
+        }
+    }
+
+    fn command(&self, program: &str) -> Command {
+        let mut c = Command::new(program);
+        c.env("SLURM_CONF", &self.conf);
+        c
+    }
+
+    /// An hmcc command against this cluster.
+    fn hmcc(&self, cwd: &Path, args: &[&str]) -> Command {
+        let mut c = self.command(env!("CARGO_BIN_EXE_hmcc"));
+        c.current_dir(cwd)
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        c
+    }
+
+    /// The `(task, state)` pairs Slurm lists for array `id`.
+    fn tasks(&self, id: &str) -> Vec<(String, String)> {
+        let o = self
+            .command("squeue")
+            .args(["-h", "-r", "-j", id, "-o", "%i %T"])
+            .output()
+            .expect("squeue runs");
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter_map(|l| {
+                let (t, s) = l.trim().split_once(' ')?;
+                Some((t.to_string(), s.to_string()))
+            })
+            .collect()
+    }
+
+    fn scancel(&self, task: &str) {
+        let o = self
+            .command("scancel")
+            .arg(task)
+            .output()
+            .expect("scancel runs");
+        assert!(o.status.success(), "scancel {task}: {o:?}");
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let stopped = Command::new(root().join("tests/slurm/cluster.sh"))
+            .arg("stop")
+            .arg(&self.dir)
+            .status();
+        if !matches!(stopped, Ok(s) if s.success()) {
+            eprintln!(
+                "warning: stopping the cluster in {} failed",
+                self.dir.display()
+            );
+        }
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+const LIMIT: Duration = Duration::from_secs(600);
+
+fn run(mut c: Command, what: &str) -> Output {
+    wait_limited(c.spawn().expect("hmcc runs"), LIMIT, what)
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The study's response columns of a runs.csv (everything but the wall time), as text: the
+/// values are printed as the shortest decimals that read back to the same bits, so equal text
+/// is equal bits.
+fn responses(dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("runs.csv")).expect("runs.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let keep: Vec<usize> = header
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| **h != "seconds")
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(keep.len() + 1, header.len(), "{header:?}");
+    std::iter::once(header.join(","))
+        .chain(lines.map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| f[i]).collect::<Vec<_>>().join(",")
+        }))
+        .collect()
+}
+
+/// The analysis and report of a run: the same files must come out of both executors.
+fn same_results(local: &Path, cluster: &Path) {
+    let r = responses(local);
+    assert_eq!(r.len(), 17, "16 runs and a header");
+    assert_eq!(r, responses(cluster), "runs.csv responses differ");
+    for f in ["analysis.json", "analysis.csv", "report.md"] {
+        let a = std::fs::read_to_string(local.join(f)).expect(f);
+        let b = std::fs::read_to_string(cluster.join(f)).expect(f);
+        assert_eq!(a, b, "{f} differs");
+    }
+}
+
+/// Polls until `cond` holds, at most `limit`.
+fn poll<T>(limit: Duration, what: &str, mut cond: impl FnMut() -> Option<T>) -> T {
+    let start = Instant::now();
+    loop {
+        if let Some(x) = cond() {
+            return x;
+        }
+        assert!(start.elapsed() < limit, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn job_id(out: &Path, job: usize) -> String {
+    let f = out.join(format!("jobs/{job}/slurm_job_id"));
+    poll(Duration::from_secs(120), "the submission", || {
+        std::fs::read_to_string(&f)
+            .ok()
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+    })
+}
+
+/// The pid of the `run-rows` process of `task` working in `out` (read from /proc).
+fn run_rows_pid(out: &Path, task: usize) -> Option<u32> {
+    let needle = format!("run-rows\0{}\0", out.display());
+    let task = format!("--task\0{task}\0");
+    std::fs::read_dir("/proc").ok()?.find_map(|e| {
+        let e = e.ok()?;
+        let pid: u32 = e.file_name().to_str()?.parse().ok()?;
+        let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+        let cmd = String::from_utf8_lossy(&cmd);
+        (cmd.contains(&needle) && cmd.contains(&task)).then_some(pid)
+    })
+}
+
+#[test]
+fn slurm_study_equals_the_local_run_and_survives_cancelled_killed_and_truncated_rows() {
+    let Some(cluster) = Cluster::start() else {
+        return;
+    };
+    let work = scratch("work");
+    let study = root().join("studies/hm1_switch_l16.toml");
+    let study = study.to_str().expect("utf-8 path");
+    let local = work.join("local");
+    let o = run(
+        cluster.hmcc(&work, &["doe", study, "--out", local.to_str().expect("path")]),
+        "the local study",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // 1. one task per run, two at a time: cancel a pending task and a running one
+    let a = work.join("a");
+    let a_str = a.to_str().expect("path");
+    let child = cluster
+        .hmcc(
+            &work,
+            &[
+                "doe",
+                study,
+                "--executor",
+                "slurm",
+                "--out",
+                a_str,
+                "--max-parallel",
+                "2",
+                "--sbatch-arg=--time=10",
+            ],
+        )
+        .spawn()
+        .expect("hmcc runs");
+    let id = job_id(&a, 1);
+    let running = poll(Duration::from_secs(120), "a running task", || {
+        let tasks = cluster.tasks(&id);
+        tasks
+            .iter()
+            .find(|(_, s)| s == "RUNNING")
+            .map(|(t, _)| t.clone())
+    });
+    cluster.scancel(&running);
+    let pending = format!("{id}_16");
+    cluster.scancel(&pending);
+    let o = wait_limited(child, LIMIT, "the Slurm study");
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("missing runs:"), "{err}");
+    assert!(err.contains(" 16"), "run 16 was cancelled before it started: {err}");
+    assert!(!a.join("runs.csv").exists(), "a partial study wrote results");
+    let o = run(cluster.hmcc(&work, &["doe", "collect", a_str, "--resubmit"]), "collect");
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(a.join("jobs/2/runs.txt").exists());
+    same_results(&local, &a);
+
+    // 2. a row file truncated by a crash is found, refused and simulated again
+    let row = a.join("rows/5.json");
+    let text = std::fs::read_to_string(&row).expect("row 5");
+    std::fs::write(&row, &text[..text.len() / 3]).expect("truncate");
+    let before = std::fs::read_to_string(a.join("analysis.json")).expect("analysis");
+    let o = run(cluster.hmcc(&work, &["doe", "collect", a_str]), "collect");
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("corrupt run 5"), "{}", stderr(&o));
+    let o = run(cluster.hmcc(&work, &["doe", "collect", a_str, "--resubmit"]), "collect");
+    assert!(o.status.success(), "{}", stderr(&o));
+    // the new file holds the same run and outcome; host, times and task may differ
+    let old: serde_json::Value = serde_json::from_str(&text).expect("row 5 was JSON");
+    let new: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&row).expect("row 5")).expect("JSON");
+    for field in ["run", "parameters", "responses", "error"] {
+        assert_eq!(old[field], new[field], "{field}");
+    }
+    same_results(&local, &a);
+    // collect is idempotent: once more, the same files
+    let o = run(cluster.hmcc(&work, &["doe", "collect", a_str]), "collect");
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(a.join("analysis.json")).expect("analysis"),
+        before
+    );
+    same_results(&local, &a);
+
+    // 3. eight runs per task: kill one task's process mid-run (a node that dies)
+    let b = work.join("b");
+    let b_str = b.to_str().expect("path");
+    let child = cluster
+        .hmcc(
+            &work,
+            &[
+                "doe",
+                study,
+                "--executor",
+                "slurm",
+                "--out",
+                b_str,
+                "--rows-per-task",
+                "8",
+            ],
+        )
+        .spawn()
+        .expect("hmcc runs");
+    let canonical_b = poll(Duration::from_secs(60), "the output directory", || {
+        std::fs::canonicalize(&b).ok()
+    });
+    let pid = poll(Duration::from_secs(120), "task 1 writing rows", || {
+        let written = (1..=8)
+            .filter(|r| canonical_b.join(format!("rows/{r}.json")).exists())
+            .count();
+        if written >= 2 {
+            run_rows_pid(&canonical_b, 1)
+        } else {
+            None
+        }
+    });
+    let killed = Command::new("kill")
+        .args(["-KILL", &pid.to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(killed.success());
+    let o = wait_limited(child, LIMIT, "the Slurm study");
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "task 1 was killed before its last row: {err}");
+    assert!(err.contains("missing runs:"), "{err}");
+    assert!(err.contains("0 corrupt"), "a killed task left a damaged row: {err}");
+    let o = run(cluster.hmcc(&work, &["doe", "collect", b_str, "--resubmit"]), "collect");
+    assert!(o.status.success(), "{}", stderr(&o));
+    same_results(&local, &b);
+    let _ = std::fs::remove_dir_all(&work);
+}
