@@ -87,7 +87,10 @@ fn io_err(what: &str, path: &Path, e: std::io::Error) -> CliError {
 /// flushed to disk, then renamed over `path`.
 pub fn write_atomic(path: &Path, text: &str) -> Result<(), CliError> {
     let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.{}.{}.tmp", host(), std::process::id()));
     let write = || -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
@@ -205,9 +208,8 @@ impl Job {
         // a root is a folder: its own path (with a dummy file name) keeps it inside
         all.extend(roots.iter().map(|r| r.join("x")));
         let base = common_folder(&all);
-        let rel = |p: &Path| -> PathBuf {
-            Path::new("src").join(p.strip_prefix(&base).unwrap_or(p))
-        };
+        let rel =
+            |p: &Path| -> PathBuf { Path::new("src").join(p.strip_prefix(&base).unwrap_or(p)) };
         for (p, text) in &files {
             let target = dir.join(rel(p));
             if let Some(parent) = target.parent() {
@@ -338,7 +340,12 @@ impl Job {
     /// The compilation session of the job: its own library roots only.
     pub fn session(&self) -> Session {
         Session {
-            libs: self.manifest.libs.iter().map(|l| self.dir.join(l)).collect(),
+            libs: self
+                .manifest
+                .libs
+                .iter()
+                .map(|l| self.dir.join(l))
+                .collect(),
         }
     }
 
@@ -381,7 +388,11 @@ struct Recording<'a> {
 }
 
 impl Runner for Recording<'_> {
-    fn run(&self, run_index: usize, params: &[(String, f64)]) -> Result<Vec<(String, f64)>, String> {
+    fn run(
+        &self,
+        run_index: usize,
+        params: &[(String, f64)],
+    ) -> Result<Vec<(String, f64)>, String> {
         let m = self.inner.measure_full(params)?;
         if let Ok(mut s) = self.stats.lock() {
             s.insert(run_index, m.result.stats);
@@ -515,12 +526,7 @@ pub fn print_status(out: &Path, collected: &Collected) {
         collected.corrupt.len(),
         collected.failed.len()
     );
-    let list = |v: &[usize]| {
-        v.iter()
-            .map(usize::to_string)
-            .collect::<Vec<_>>()
-            .join(" ")
-    };
+    let list = |v: &[usize]| v.iter().map(usize::to_string).collect::<Vec<_>>().join(" ");
     if !collected.missing.is_empty() {
         eprintln!("  missing runs: {}", list(&collected.missing));
     }

@@ -1,8 +1,9 @@
 //! `hmcc`: the command-line front end of the hmcc compiler and simulator.
 //!
 //! Contract: this file only declares the command line (clap derive) and maps each subcommand
-//! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]) and `doe`
-//! ([`doe`]). It is the only crate of the workspace that does file IO or prints. Exit codes:
+//! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]), `doe`
+//! ([`doe`]; `--executor slurm` and `doe collect` in [`slurm`], `doe run-rows` in
+//! [`jobdir`]). It is the only crate of the workspace that does file IO or prints. Exit codes:
 //! 0 success, 1 model errors (rendered diagnostics on stderr), 2 usage errors (clap's own
 //! code, and missing or unreadable input files).
 

@@ -199,7 +199,12 @@ fn rows_written(job: &Job, since: SystemTime) -> usize {
         .map(|d| {
             d.filter_map(|e| {
                 let e = e.ok()?;
-                let run = e.file_name().to_str()?.strip_suffix(".json")?.parse().ok()?;
+                let run = e
+                    .file_name()
+                    .to_str()?
+                    .strip_suffix(".json")?
+                    .parse()
+                    .ok()?;
                 let fresh = e.metadata().ok()?.modified().ok()? >= since;
                 (fresh && wanted.contains(&run)).then_some(())
             })
@@ -321,9 +326,10 @@ pub fn collect(out: &Path, resubmit: bool) -> Result<(), CliError> {
     }
     if !collected.is_complete() {
         return Err(CliError::Model(format!(
-            "{} of {} rows are missing or corrupt; nothing written. Run `hmcc doe collect {} --resubmit` to simulate them again",
+            "{} of {} rows are missing or corrupt; nothing written. The tasks' output is in {}/jobs/*/logs/; run `hmcc doe collect {} --resubmit` to simulate them again",
             collected.missing.len() + collected.corrupt.len(),
             collected.runs.len(),
+            out.display(),
             out.display()
         )));
     }
@@ -336,12 +342,18 @@ mod tests {
 
     #[test]
     fn split_respects_max_array_size() {
-        assert_eq!(choose_split(16, None, 1001).ok(), Some(TaskSplit { per_task: 1 }));
+        assert_eq!(
+            choose_split(16, None, 1001).ok(),
+            Some(TaskSplit { per_task: 1 })
+        );
         assert_eq!(
             choose_split(100_000, None, 1001).ok(),
             Some(TaskSplit { per_task: 100 })
         );
-        assert_eq!(choose_split(16, Some(5), 1001).ok(), Some(TaskSplit { per_task: 5 }));
+        assert_eq!(
+            choose_split(16, Some(5), 1001).ok(),
+            Some(TaskSplit { per_task: 5 })
+        );
         assert!(choose_split(16, Some(0), 1001).is_err());
         let e = choose_split(5000, Some(1), 1001).unwrap_err().to_string();
         assert!(e.contains("--rows-per-task 5 or more"), "{e}");

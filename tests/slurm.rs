@@ -226,7 +226,10 @@ fn slurm_study_equals_the_local_run_and_survives_cancelled_killed_and_truncated_
     let study = study.to_str().expect("utf-8 path");
     let local = work.join("local");
     let o = run(
-        cluster.hmcc(&work, &["doe", study, "--out", local.to_str().expect("path")]),
+        cluster.hmcc(
+            &work,
+            &["doe", study, "--out", local.to_str().expect("path")],
+        ),
         "the local study",
     );
     assert!(o.status.success(), "{}", stderr(&o));
@@ -266,9 +269,18 @@ fn slurm_study_equals_the_local_run_and_survives_cancelled_killed_and_truncated_
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("missing runs:"), "{err}");
-    assert!(err.contains(" 16"), "run 16 was cancelled before it started: {err}");
-    assert!(!a.join("runs.csv").exists(), "a partial study wrote results");
-    let o = run(cluster.hmcc(&work, &["doe", "collect", a_str, "--resubmit"]), "collect");
+    assert!(
+        err.contains(" 16"),
+        "run 16 was cancelled before it started: {err}"
+    );
+    assert!(
+        !a.join("runs.csv").exists(),
+        "a partial study wrote results"
+    );
+    let o = run(
+        cluster.hmcc(&work, &["doe", "collect", a_str, "--resubmit"]),
+        "collect",
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(a.join("jobs/2/runs.txt").exists());
     same_results(&local, &a);
@@ -281,7 +293,10 @@ fn slurm_study_equals_the_local_run_and_survives_cancelled_killed_and_truncated_
     let o = run(cluster.hmcc(&work, &["doe", "collect", a_str]), "collect");
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("corrupt run 5"), "{}", stderr(&o));
-    let o = run(cluster.hmcc(&work, &["doe", "collect", a_str, "--resubmit"]), "collect");
+    let o = run(
+        cluster.hmcc(&work, &["doe", "collect", a_str, "--resubmit"]),
+        "collect",
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     // the new file holds the same run and outcome; host, times and task may differ
     let old: serde_json::Value = serde_json::from_str(&text).expect("row 5 was JSON");
@@ -339,10 +354,20 @@ fn slurm_study_equals_the_local_run_and_survives_cancelled_killed_and_truncated_
     assert!(killed.success());
     let o = wait_limited(child, LIMIT, "the Slurm study");
     let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(1), "task 1 was killed before its last row: {err}");
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "task 1 was killed before its last row: {err}"
+    );
     assert!(err.contains("missing runs:"), "{err}");
-    assert!(err.contains("0 corrupt"), "a killed task left a damaged row: {err}");
-    let o = run(cluster.hmcc(&work, &["doe", "collect", b_str, "--resubmit"]), "collect");
+    assert!(
+        err.contains("0 corrupt"),
+        "a killed task left a damaged row: {err}"
+    );
+    let o = run(
+        cluster.hmcc(&work, &["doe", "collect", b_str, "--resubmit"]),
+        "collect",
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     same_results(&local, &b);
     let _ = std::fs::remove_dir_all(&work);

@@ -6,7 +6,9 @@
 //! measure. The CLI runs the simulations through the [`Runner`] callback ([`execute`]), or reads
 //! results from CSV ([`analyze_csv`]); [`analyze`] then produces an [`Analysis`] (range analysis
 //! and ANOVA per response plus a comprehensive optimum) that [`report`] turns into Markdown, CSV,
-//! JSON and SVG. No function here panics on bad input: problems come back as [`StudyError`].
+//! JSON and SVG. For a study run as cluster tasks, [`rows`] holds one run's outcome as a row
+//! file ([`RowRecord`]) and [`merge`]s the row files back into the same results. No function
+//! here panics on bad input: problems come back as [`StudyError`] or a message.
 
 #![warn(missing_docs)]
 

@@ -379,7 +379,11 @@ mod tests {
         let mut local = Vec::new();
         let mut texts = Vec::new();
         for i in 0..n {
-            let mut r = result(&s, i, vec![Some(i as f64 * 0.7), Some(1.0 / (i + 1) as f64)]);
+            let mut r = result(
+                &s,
+                i,
+                vec![Some(i as f64 * 0.7), Some(1.0 / (i + 1) as f64)],
+            );
             if i == 5 {
                 r.values = vec![None, None];
                 r.error = Some("the solver failed at t = 1".to_string());
@@ -388,13 +392,20 @@ mod tests {
                 r.values[1] = None;
                 r.notes = vec!["response 'z' is NaN".to_string()];
             }
-            texts.push(Some(Ok(RowRecord::new(&s, &r, None, "node1", None).to_json())));
+            texts.push(Some(Ok(
+                RowRecord::new(&s, &r, None, "node1", None).to_json()
+            )));
             local.push(r);
         }
         let all = merge(&s, &texts);
         assert!(all.is_complete());
         assert_eq!(all.failed, vec![6]);
-        assert_eq!(all.results(), Some(StudyResults { runs: local.clone() }));
+        assert_eq!(
+            all.results(),
+            Some(StudyResults {
+                runs: local.clone()
+            })
+        );
         assert_eq!(all.to_rerun(), vec![6]);
 
         // a missing row, a truncated one, and one written for another run
@@ -412,9 +423,17 @@ mod tests {
         assert_eq!(got.corrupt[2].run, 8);
         assert_eq!(got.corrupt[2].reason, "permission denied");
         assert_eq!(got.corrupt[0].run, 3);
-        assert!(got.corrupt[0].reason.contains("truncated"), "{:?}", got.corrupt);
+        assert!(
+            got.corrupt[0].reason.contains("truncated"),
+            "{:?}",
+            got.corrupt
+        );
         assert_eq!(got.corrupt[1].run, 4);
-        assert!(got.corrupt[1].reason.contains("expected run 4"), "{:?}", got.corrupt);
+        assert!(
+            got.corrupt[1].reason.contains("expected run 4"),
+            "{:?}",
+            got.corrupt
+        );
         assert_eq!(got.to_rerun(), vec![2, 3, 4, 6, 8]);
         assert_eq!(got.runs[0], Some(local[0].clone()));
     }
@@ -435,7 +454,9 @@ mod tests {
         assert!(other.check(&s, &r.plan).is_err());
         let text = rec.to_json().replace(ROW_FORMAT, "hmcc-row/0");
         assert!(RowRecord::parse(&text).unwrap_err().contains("hmcc-row/0"));
-        assert!(RowRecord::parse("[1, 2]").unwrap_err().contains("not a row file"));
+        assert!(RowRecord::parse("[1, 2]")
+            .unwrap_err()
+            .contains("not a row file"));
         assert!(RowRecord::parse("").unwrap_err().contains("truncated"));
     }
 
