@@ -289,9 +289,21 @@ impl Job {
 
     /// Opens job `number` of `out` (default: the last one).
     pub fn open(out: &Path, number: Option<usize>) -> Result<Job, CliError> {
+        let numbers = Job::numbers(out)?;
         let number = match number {
-            Some(n) => n,
-            None => Job::numbers(out)?.last().copied().ok_or_else(|| {
+            Some(n) if numbers.contains(&n) => n,
+            Some(n) => {
+                return Err(CliError::Usage(format!(
+                    "{} has no job {n} (jobs: {})",
+                    jobs_dir(out).display(),
+                    numbers
+                        .iter()
+                        .map(usize::to_string)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )))
+            }
+            None => numbers.last().copied().ok_or_else(|| {
                 CliError::Usage(format!("{} has no job directory", jobs_dir(out).display()))
             })?,
         };

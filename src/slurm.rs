@@ -111,8 +111,19 @@ fn script(job: &Job, out: &Path) -> String {
     )
 }
 
-/// Writes the job's batch script and submits its array; returns Slurm's job id.
+/// Writes the job's batch script and submits its array; returns Slurm's job id. A job that
+/// could not be submitted is removed again, so that the command can simply be repeated.
 fn submit(job: &Job) -> Result<String, CliError> {
+    submit_array(job).inspect_err(|_| {
+        let _ = std::fs::remove_dir_all(&job.dir);
+        // `jobs/` itself only if it is empty now
+        if let Some(jobs) = job.dir.parent() {
+            let _ = std::fs::remove_dir(jobs);
+        }
+    })
+}
+
+fn submit_array(job: &Job) -> Result<String, CliError> {
     let out = std::fs::canonicalize(&job.out)
         .map_err(|e| CliError::Model(format!("cannot find {}: {e}", job.out.display())))?;
     let logs = job.dir.join("logs");

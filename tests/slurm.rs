@@ -372,3 +372,69 @@ fn slurm_study_equals_the_local_run_and_survives_cancelled_killed_and_truncated_
     same_results(&local, &b);
     let _ = std::fs::remove_dir_all(&work);
 }
+
+fn hmcc_plain(cwd: &Path, args: &[&str], path: Option<&Path>) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_hmcc"));
+    c.current_dir(cwd).args(args);
+    if let Some(p) = path {
+        c.env("PATH", p);
+    }
+    wait_limited(
+        c.stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("hmcc runs"),
+        LIMIT,
+        "hmcc",
+    )
+}
+
+#[test]
+fn slurm_flags_and_directories_are_checked_before_anything_runs() {
+    let work = scratch("usage");
+    let study = root().join("studies/hm1_switch_l16.toml");
+    let study = study.to_str().expect("utf-8 path");
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &["doe", study, "--rows-per-task", "2"],
+            "need --executor slurm",
+        ),
+        (
+            &["doe", study, "--executor", "slurm", "--confirm"],
+            "local executor only",
+        ),
+        (
+            &["doe", study, "--executor", "slurm", "--rows-per-task", "0"],
+            "at least 1",
+        ),
+        (&["doe", "collect", "nothing_here"], "holds no cluster jobs"),
+        (
+            &["doe", "run-rows", "nothing_here", "--task", "1"],
+            "holds no cluster jobs",
+        ),
+    ];
+    for (args, message) in cases {
+        let o = hmcc_plain(&work, args, None);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(message), "{args:?}: {}", stderr(&o));
+    }
+    // without sbatch the submission fails and leaves no job behind: the command can be repeated
+    let empty = work.join("no-slurm-here");
+    std::fs::create_dir_all(&empty).expect("dir");
+    let out = work.join("out");
+    let args = [
+        "doe",
+        study,
+        "--executor",
+        "slurm",
+        "--out",
+        out.to_str().expect("path"),
+    ];
+    for _ in 0..2 {
+        let o = hmcc_plain(&work, &args, Some(&empty));
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(stderr(&o).contains("cannot run `sbatch`"), "{}", stderr(&o));
+        assert!(!out.join("jobs").exists());
+    }
+    let _ = std::fs::remove_dir_all(&work);
+}
