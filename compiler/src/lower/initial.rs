@@ -1,12 +1,14 @@
 //! Pass 9, initialization: the initial equations of the DAE. First the written `initial
 //! equation`s (with `der(x)` mapped to the state derivative or the dummy derivative), then the
-//! fixed start values of continuous variables, then, while there are fewer equations than
-//! states, the start values of the states no initial equation mentions.
+//! fixed start values of continuous variables. The structure of that system
+//! ([`init_structure`]) then names the surplus initial conditions and picks the start values of
+//! the states that still lack one.
 
 use super::alias::{subst, Aliases};
 use super::attributes::fold;
 use super::codes;
 use super::equations::expand_der;
+use super::init_structure;
 use super::roles::Roles;
 use super::tables::remap;
 use super::working::{flat_text, DenseIndex, WVar};
@@ -15,7 +17,6 @@ use crate::dae::{DaeSystem, Residual};
 use crate::expr::{simplify, Expr};
 use crate::flat::{FlatModel, VarKind};
 use hmcc_lang::{Diagnostic, Loc};
-use rustc_hash::FxHashSet as HashSet;
 
 /// Appends the initial equations to `dae`; records the states whose start value was taken
 /// although not fixed.
@@ -92,31 +93,33 @@ pub(super) fn initial_equations(
     if !init_diags.is_empty() {
         return Err(init_diags);
     }
-    // too few initial conditions: take the start values of the remaining states
-    let n_states = dae.unknowns.iter().filter(|u| u.differential).count();
-    if dae.initial_equations.len() < n_states {
-        let mut covered: HashSet<usize> = HashSet::default();
-        for r in &dae.initial_equations {
-            covered.extend(r.expr.vars());
+    // the initial system: start values for missing initial conditions, surplus ones named
+    let init = init_structure::analyse(dae);
+    let mut decl = vec![Loc::default(); dae.variables.len()];
+    for (w, v) in wvars.iter().enumerate().take(flat.variables.len()) {
+        if let Some(i) = new_id.get(w) {
+            decl[i] = v.loc;
         }
-        for u in dae.unknowns.clone() {
-            if dae.initial_equations.len() >= n_states {
-                break;
-            }
-            if u.differential && !covered.contains(&u.var) {
-                let v = &dae.variables[u.var];
-                report.defaulted_starts.push(v.name.clone());
-                dae.initial_equations.push(Residual {
-                    expr: Expr::sub(Expr::Var(u.var), Expr::Const(v.start)),
-                    text: format!(
-                        "{} = {} (start value, not fixed)",
-                        v.name,
-                        crate::expr::fmt_number(v.start)
-                    ),
-                    loc: Loc::default(),
-                });
-            }
-        }
+    }
+    for &i in &init.surplus {
+        let r = &dae.initial_equations[i];
+        report.surplus_initial.push((r.text.clone(), r.loc));
+    }
+    for &i in &init.defaulted {
+        let var = dae.unknowns[i].var;
+        let v = &dae.variables[var];
+        report
+            .defaulted_starts
+            .push((v.name.clone(), v.start, decl[var]));
+        dae.initial_equations.push(Residual {
+            expr: Expr::sub(Expr::Var(var), Expr::Const(v.start)),
+            text: format!(
+                "{} = {} (start value, not fixed)",
+                v.name,
+                crate::expr::fmt_number(v.start)
+            ),
+            loc: decl[var],
+        });
     }
     Ok(())
 }

@@ -6,13 +6,14 @@
 use super::alias::{subst, Aliases};
 use super::attributes::fold;
 use super::blt::Sorted;
+use super::codes;
 use super::equations::DiscreteEquation;
 use super::roles::Roles;
 use super::working::{DenseIndex, WVar};
 use crate::dae::{Assignment, DaeSystem, DaeVariable, Residual, Unknown, VarRole};
 use crate::expr::{simplify, Expr};
 use crate::flat::{FlatModel, ScalarType, VarKind, WhenStatement};
-use hmcc_lang::Loc;
+use hmcc_lang::{Diagnostic, Loc};
 use rustc_hash::FxHashMap as HashMap;
 
 /// Builds the DAE (without initial equations and event conditions) from the sorted system;
@@ -24,7 +25,7 @@ pub(super) fn build(
     discrete: Vec<DiscreteEquation>,
     roles: &mut Roles,
     sorted: Sorted,
-) -> (DaeSystem, DenseIndex) {
+) -> Result<(DaeSystem, DenseIndex), Vec<Diagnostic>> {
     let Sorted {
         assignments,
         ida_eqs,
@@ -145,6 +146,7 @@ pub(super) fn build(
         .map(|(var, expr)| Assignment { var, expr })
         .collect();
     // when clauses
+    let mut reinit_diags = vec![];
     for w in &flat.when_clauses {
         let mut c = w.clone();
         for b in &mut c.branches {
@@ -155,14 +157,34 @@ pub(super) fn build(
             ));
             for st in &mut b.statements {
                 match st {
-                    WhenStatement::Assign { var, value, .. }
-                    | WhenStatement::Reinit { var, value, .. } => {
+                    WhenStatement::Assign { var, value, .. } => {
                         *value = simplify(remap(
                             subst(fold(flat, value.clone()), aliases),
                             &new_id,
                             wvars,
                         ));
                         *var = new_id.get(*var).unwrap_or(*var);
+                    }
+                    WhenStatement::Reinit { var, value, loc } => {
+                        let x = subst(fold(flat, value.clone()), aliases);
+                        match reinit_target(*var, x, wvars, aliases, &is_state) {
+                            Ok((state, x)) => {
+                                *value = simplify(remap(x, &new_id, wvars));
+                                *var = new_id[state];
+                            }
+                            Err(why) => reinit_diags.push(
+                                Diagnostic::error(
+                                    codes::REINIT,
+                                    format!("reinit needs a state; `{}` {why}", wvars[*var].name),
+                                )
+                                .with_primary(*loc, "in this reinit")
+                                .with_hint(
+                                    "reinit a variable that appears differentiated, der(x), \
+                                     and is selected as a state (stateSelect = StateSelect.always \
+                                     keeps it one)",
+                                ),
+                            ),
+                        }
                     }
                     WhenStatement::Assert(a) => {
                         a.condition = simplify(remap(
@@ -176,6 +198,9 @@ pub(super) fn build(
             }
         }
         dae.when_clauses.push(c);
+    }
+    if !reinit_diags.is_empty() {
+        return Err(reinit_diags);
     }
     for a in &flat.assertions {
         let mut a = a.clone();
@@ -215,7 +240,46 @@ pub(super) fn build(
     }
     // names are unique, so an unstable sort gives the one order
     dae.aliases.sort_unstable_by(|a, b| a.name.cmp(&b.name));
-    (dae, new_id)
+    Ok((dae, new_id))
+}
+
+/// The state that `reinit(var, value)` sets and the value it gets: `var` itself if it is a
+/// state, the state it is an alias of (`var = scale·state + offset`, so the state gets
+/// `(value - offset)/scale`), or why there is none.
+fn reinit_target(
+    var: usize,
+    value: Expr,
+    wvars: &[WVar],
+    aliases: &Aliases,
+    is_state: &dyn Fn(usize) -> bool,
+) -> Result<(usize, Expr), String> {
+    let kind = |w: usize| match wvars[w].kind {
+        VarKind::Parameter => "is a parameter",
+        VarKind::Constant => "is a constant",
+        VarKind::Discrete => "is a discrete variable",
+        VarKind::Continuous => "is algebraic (no selected state)",
+    };
+    if wvars[var].kind != VarKind::Continuous {
+        return Err(kind(var).to_string());
+    }
+    match aliases.get(&var) {
+        None if is_state(var) => Ok((var, value)),
+        None => Err(kind(var).to_string()),
+        Some(a) => match a.var {
+            Some(s) if is_state(s) && a.scale != 0.0 => Ok((
+                s,
+                Expr::div(
+                    Expr::sub(value, Expr::Const(a.offset)),
+                    Expr::Const(a.scale),
+                ),
+            )),
+            Some(s) => Err(format!(
+                "is an alias of `{}`, which is algebraic (no selected state)",
+                wvars[s].name
+            )),
+            None => Err("is an alias of a constant".to_string()),
+        },
+    }
 }
 
 /// `e` in the DAE's variables: working variables without a DAE variable (structural
