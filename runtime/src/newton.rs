@@ -184,7 +184,7 @@ fn jacobian(ev: &mut Evaluator, cols: &[Col], with_init: bool) -> Vec<(usize, us
 
 /// A factorized Jacobian.
 enum Factor {
-    /// Square: LU (boxed: it is much larger than the QR variant).
+    /// Square: LU.
     Lu(Box<Lu<usize, f64>>),
     /// More rows than columns: QR for least squares.
     Qr(Qr<usize, f64>),
