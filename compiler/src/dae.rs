@@ -108,6 +108,14 @@ pub struct Condition {
     pub text: String,
 }
 
+impl Condition {
+    /// True for a value condition: its relation is a call of a discontinuous built-in
+    /// (`floor(x)`, `sign(x)`, ...) whose value, not its truth, is held between events.
+    pub fn holds_value(&self) -> bool {
+        matches!(&self.relation, Expr::Call(f, _) if f.is_discontinuous())
+    }
+}
+
 /// `name = scale * var + offset` for an eliminated variable (`var = None`: a constant).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Alias {

@@ -12,7 +12,7 @@
 //! [`MAX_ITERATIONS`] times). Sampled conditions are true only during their event.
 
 use hmcc_compiler::dae::VarRole;
-use hmcc_compiler::expr::VarId;
+use hmcc_compiler::expr::{Builtin, VarId};
 
 use crate::error::{SimError, SimErrorKind};
 use crate::init::named;
@@ -51,7 +51,7 @@ impl DiscreteState {
         ev.run_main();
         ev.run_relations();
         for (k, &r) in m.rel_out.iter().enumerate() {
-            let v = truth(ev.reg(r));
+            let v = held(ev, k, ev.reg(r));
             ev.regs[m.cond_reg[k] as usize] = v;
         }
         self.pre_cond = m.cond_reg.iter().map(|&r| ev.reg(r)).collect();
@@ -100,6 +100,38 @@ impl DiscreteState {
     }
 }
 
+/// The value of built-in `f` just past the jump its argument `x` is crossing in direction
+/// `dir` of its indicator (`x` for `sign`, `sin(π·x)` for the others), so that round-off at
+/// the event instant cannot leave the value on the old side; `None` if `x` is not at a jump.
+fn far_side(f: Builtin, x: f64, dir: i32) -> Option<f64> {
+    if f == Builtin::Sign {
+        return Some(f64::from(dir.signum()));
+    }
+    let n = x.round();
+    if (x - n).abs() > 1e-6 * (1.0 + n.abs()) {
+        return None;
+    }
+    // sin(π·x) rises through an even n when x rises, through an odd n when x falls
+    let parity = if n.rem_euclid(2.0) == 0.0 { 1.0 } else { -1.0 };
+    let past = n + 0.5 * f64::from(dir) * parity;
+    match f {
+        Builtin::Floor | Builtin::Integer => Some(past.floor()),
+        Builtin::Ceil => Some(past.ceil()),
+        Builtin::Div => Some(past.trunc()),
+        _ => None,
+    }
+}
+
+/// The value condition `k` holds for relation value `x`: `x` itself for a value condition,
+/// else its truth (1 or 0).
+fn held(ev: &Evaluator, k: usize, x: f64) -> f64 {
+    if ev.m.cond_value[k].is_some() {
+        x
+    } else {
+        truth(x)
+    }
+}
+
 fn truth(x: f64) -> f64 {
     if x != 0.0 && !x.is_nan() {
         1.0
@@ -120,8 +152,13 @@ pub fn update_discrete(
     ev.run_indicators();
     ev.run_relations();
     for k in 0..m.cond_reg.len() {
-        let mut v = truth(ev.reg(m.rel_out[k]));
-        if let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k) {
+        let mut v = held(ev, k, ev.reg(m.rel_out[k]));
+        if let Some(f) = m.cond_value[k] {
+            if let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k && c.1 != 0) {
+                ev.run(&m.cond_args);
+                v = far_side(f, ev.reg(m.cond_arg_out[k]), dir).unwrap_or(v);
+            }
+        } else if let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k) {
             let g = ev.reg(m.ind_out[k]);
             let tol = ds.crossing_tolerance(k);
             if g == 0.0 || dir == 0 {

@@ -11,7 +11,7 @@
 //! everything else runs the whole of `main` first.
 
 use hmcc_compiler::dae::{ConditionKind, DaeSystem};
-use hmcc_compiler::expr::{BinOp, Expr, Table, VarId};
+use hmcc_compiler::expr::{BinOp, Builtin, Expr, Table, VarId};
 use hmcc_lang::Loc;
 
 use crate::eval::{CompileError, Program, Reg, TapeBuilder, CJ, EVENT, INITIAL, TIME};
@@ -88,11 +88,12 @@ pub enum CondKind {
 /// [`Evaluator::set_root_bands`]).
 pub const ROOT_HYSTERESIS: f64 = 1e-12;
 
-/// +1 for `a > b` and `a >= b` (true when the indicator `a - b` is positive), -1 for `<` and
-/// `<=`, 0 for any other condition.
+/// +1 for `a > b` and `a >= b` (true when the indicator `a - b` is positive) and for a held
+/// `sign(x)` (whose value is the side of its indicator `x`), -1 for `<` and `<=`, 0 for any
+/// other condition.
 fn relation_polarity(relation: &Expr) -> f64 {
     match relation {
-        Expr::Binary(BinOp::Gt | BinOp::Ge, ..) => 1.0,
+        Expr::Binary(BinOp::Gt | BinOp::Ge, ..) | Expr::Call(Builtin::Sign, _) => 1.0,
         Expr::Binary(BinOp::Lt | BinOp::Le, ..) => -1.0,
         _ => 0.0,
     }
@@ -133,6 +134,12 @@ pub struct CompiledModel {
     pub(crate) relations: Program,
     pub(crate) rel_out: Vec<Reg>,
     pub(crate) cond_kind: Vec<CondKind>,
+    /// Per condition: the discontinuous built-in whose value it holds (`None`: a truth value).
+    pub(crate) cond_value: Vec<Option<Builtin>>,
+    /// Per condition: the argument of its built-in (`a/b` for `div`), 0 for a truth value.
+    pub(crate) cond_args: Program,
+    /// Registers of the arguments, one per condition.
+    pub(crate) cond_arg_out: Vec<Reg>,
     pub(crate) roots: Vec<usize>,
     /// Per root function: +1 if its condition is true for a positive indicator (`>`, `>=`),
     /// -1 if for a negative one (`<`, `<=`), 0 otherwise (no hysteresis).
@@ -255,6 +262,19 @@ impl CompiledModel {
         let (relations, rel_out) =
             compile_list(&mut tb, dae.conditions.iter().map(|c| &c.relation))?;
         tb.new_scope();
+        let args: Vec<Expr> = dae
+            .conditions
+            .iter()
+            .map(|c| match &c.relation {
+                Expr::Call(_, a) if c.holds_value() && a.len() == 2 => {
+                    Expr::div(a[0].clone(), a[1].clone())
+                }
+                Expr::Call(_, a) if c.holds_value() && a.len() == 1 => a[0].clone(),
+                _ => Expr::Const(0.0),
+            })
+            .collect();
+        let (cond_args, cond_arg_out) = compile_list(&mut tb, args.iter())?;
+        tb.new_scope();
         let (assertions, assert_out) =
             compile_list(&mut tb, dae.assertions.iter().map(|a| &a.condition))?;
 
@@ -354,6 +374,16 @@ impl CompiledModel {
             relations,
             rel_out,
             cond_kind,
+            cond_value: dae
+                .conditions
+                .iter()
+                .map(|c| match &c.relation {
+                    Expr::Call(f, _) if c.holds_value() => Some(*f),
+                    _ => None,
+                })
+                .collect(),
+            cond_args,
+            cond_arg_out,
             root_polarity: roots
                 .iter()
                 .map(|&k| relation_polarity(&dae.conditions[k].relation))
@@ -640,8 +670,15 @@ impl Problem for Evaluator<'_> {
         self.run_indicators();
         for (i, (dst, &k)) in g.iter_mut().zip(&self.m.roots).enumerate() {
             // the held condition's side decides where the band puts the crossing
-            let held = self.regs[self.m.cond_reg[k] as usize] != 0.0;
-            let side = if held { 1.0 } else { -1.0 };
+            let held = self.regs[self.m.cond_reg[k] as usize];
+            let side = if self.m.cond_value[k].is_some() {
+                // a held `sign(x)`: its value is the side
+                held.signum() * f64::from(held != 0.0)
+            } else if held != 0.0 {
+                1.0
+            } else {
+                -1.0
+            };
             let band = self.m.root_polarity[i] * self.root_band[i] * side;
             *dst = self.regs[self.m.ind_out[k] as usize] - self.root_offset[i] + band;
         }

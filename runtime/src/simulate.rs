@@ -537,29 +537,56 @@ impl CompiledModel {
                 out.push(ev, tg)?;
                 k_grid += 1;
             }
+            let t_prev = t;
             t = t_new;
             let (yv, ypv) = (ida.y().to_vec(), ida.yp().to_vec());
             let h = ida.last_step();
-            {
+            let failed = {
                 let ev = ida.problem_mut();
                 ev.load(t, &yv, &ypv);
                 ev.run_main();
                 ev.run(&self.assertions);
-                if let Some(i) = self.assert_out.iter().position(|&r| ev.reg(r) == 0.0) {
-                    let a = &self.dae.assertions[i];
-                    let mut e = SimError::new(
-                        SimErrorKind::Assertion,
-                        format!("assertion failed: {}", a.message),
-                    )
-                    .at(t);
-                    e.last_step = Some(h);
-                    e.equations.push(EquationResidual {
-                        text: a.message.clone(),
-                        loc: a.loc,
-                        value: 0.0,
-                    });
-                    return Err(e);
+                self.assert_out.iter().position(|&r| ev.reg(r) == 0.0)
+            };
+            if let Some(i) = failed {
+                // The step shows only that the assertion fails at its end: bisect IDA's
+                // interpolant over the step for the instant it starts to fail.
+                let (mut lo, mut hi) = (t_prev, t);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    if mid <= lo || mid >= hi {
+                        break;
+                    }
+                    ida.dky(mid, 0, &mut buf_y).map_err(setup_err)?;
+                    ida.dky(mid, 1, &mut buf_yp).map_err(setup_err)?;
+                    let ev = ida.problem_mut();
+                    ev.load(mid, &buf_y, &buf_yp);
+                    ev.run_main();
+                    ev.run(&self.assertions);
+                    if ev.reg(self.assert_out[i]) == 0.0 {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
                 }
+                let a = &self.dae.assertions[i];
+                let mut e = SimError::new(
+                    SimErrorKind::Assertion,
+                    format!("assertion failed: {}", a.message),
+                )
+                .at(hi);
+                e.last_step = Some(h);
+                e.equations.push(EquationResidual {
+                    text: a.message.clone(),
+                    loc: a.loc,
+                    value: 0.0,
+                });
+                return Err(e);
+            }
+            {
+                let ev = ida.problem_mut();
+                ev.load(t, &yv, &ypv);
+                ev.run_main();
             }
             let crossed: Vec<(usize, i32)> = match &reason {
                 StopReason::Tout => {

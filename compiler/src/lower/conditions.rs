@@ -1,8 +1,17 @@
 //! Event conditions: relations outside `noEvent` that depend on time-varying continuous
 //! values are replaced by held conditions `Expr::Cond(k)`, each with a zero-crossing indicator.
+//!
+//! The discontinuous built-ins generate events too (as in Modelica, outside `noEvent`): the
+//! piecewise-constant part of each is held between events as a value condition
+//! ([`Condition::holds_value`]) whose indicator changes sign exactly where the value jumps:
+//! `floor(x)`, `ceil(x)`, `integer(x)` and `div(a, b)` (`trunc(a/b)`) hold their value with
+//! indicator `sin(π·x)` (zero at every integer, of alternating sign between them);
+//! `mod(a, b) = a − floor(a/b)·b` and `rem(a, b) = a − div(a, b)·b` hold only the floor or
+//! the quotient, so they stay continuous in `a` and `b` between events; `sign(x)` holds its
+//! value with indicator `x`.
 
 use crate::dae::{Condition, ConditionKind, DaeSystem, DaeVariable, VarRole};
-use crate::expr::{solve_for, Expr, ExprDisplay};
+use crate::expr::{solve_for, Builtin, Expr, ExprDisplay};
 use crate::flat::WhenStatement;
 use std::borrow::Cow;
 
@@ -123,6 +132,10 @@ impl Extractor<'_> {
                 self.rewrite_boxed(&mut b);
                 Expr::If(c, a, b)
             }
+            Expr::Call(f, args) if f.is_discontinuous() => {
+                let args: Vec<Expr> = args.into_iter().map(|x| self.rewrite(x)).collect();
+                self.discontinuous(f, args)
+            }
             Expr::Call(f, args) => {
                 Expr::Call(f, args.into_iter().map(|x| self.rewrite(x)).collect())
             }
@@ -160,6 +173,58 @@ impl Extractor<'_> {
                 }
             }
             other => other,
+        }
+    }
+
+    /// A call of a discontinuous built-in on rewritten arguments, its piecewise-constant part
+    /// held between events (see the module documentation); unchanged when the arguments do
+    /// not vary with time.
+    fn discontinuous(&mut self, f: Builtin, args: Vec<Expr>) -> Expr {
+        let call = Expr::Call(f, args);
+        let (cont, time) = self.continuous(&call);
+        let Expr::Call(f, args) = call else {
+            unreachable!("built just above")
+        };
+        if (!cont && !time) || args.is_empty() {
+            return Expr::Call(f, args);
+        }
+        let sin_pi = |x: Expr| {
+            crate::expr::simplify(Expr::Call(
+                Builtin::Sin,
+                vec![Expr::mul(Expr::Const(std::f64::consts::PI), x)],
+            ))
+        };
+        let quotient = |args: &[Expr]| match args {
+            [a, b] => Some(Expr::div(a.clone(), b.clone())),
+            _ => None,
+        };
+        match f {
+            Builtin::Sign => {
+                let x = args[0].clone();
+                self.cond(Expr::Call(f, args), ConditionKind::State, x)
+            }
+            Builtin::Floor | Builtin::Ceil | Builtin::Integer => {
+                let ind = sin_pi(args[0].clone());
+                self.cond(Expr::Call(f, args), ConditionKind::State, ind)
+            }
+            Builtin::Div => match quotient(&args) {
+                Some(q) => self.cond(Expr::Call(f, args), ConditionKind::State, sin_pi(q)),
+                None => Expr::Call(f, args),
+            },
+            Builtin::Mod | Builtin::Rem => match (quotient(&args), &args[..]) {
+                (Some(q), [a, b]) => {
+                    let (a, b) = (a.clone(), b.clone());
+                    let held = if f == Builtin::Mod {
+                        Expr::Call(Builtin::Floor, vec![q.clone()])
+                    } else {
+                        Expr::Call(Builtin::Div, args)
+                    };
+                    let k = self.cond(held, ConditionKind::State, sin_pi(q));
+                    Expr::sub(a, Expr::mul(k, b))
+                }
+                _ => Expr::Call(f, args),
+            },
+            _ => Expr::Call(f, args),
         }
     }
 
