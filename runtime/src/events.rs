@@ -271,16 +271,24 @@ pub fn algebraic_columns(ev: &Evaluator) -> Vec<Col> {
 
 /// Handles an event at `t` (the point is loaded); `crossed` lists the conditions whose
 /// indicator crossed zero, with the direction (+1 rising, -1 falling), or whose time instant
-/// this is (direction 0).
+/// this is (direction 0). Returns whether the event changed anything: a discrete value, a
+/// state (`reinit`), a condition that a continuous equation reads, or `terminate`. A relation
+/// that flips without any of these (it only feeds discrete equations whose values stay) is
+/// no event of the model, and the caller records none.
 pub fn handle_event(
     ev: &mut Evaluator,
     ds: &mut DiscreteState,
     t: f64,
     crossed: &[(usize, i32)],
-) -> Result<(), SimError> {
+) -> Result<bool, SimError> {
     let m = ev.m;
     ev.set_event(true);
     ds.commit_all(ev);
+    let discrete_before: Vec<f64> = ds.discrete_vars.iter().map(|&v| ev.var(v)).collect();
+    let states_before: Vec<f64> = (0..m.n)
+        .filter(|&i| m.differential[i])
+        .map(|i| ev.regs[m.y0 + i])
+        .collect();
     ds.cond_at_event = ds.pre_cond.clone();
     let cols = algebraic_columns(ev);
     let tol = ev.tolerances.clone();
@@ -332,8 +340,23 @@ pub fn handle_event(
         ev.run_main();
         ev.run(&m.when_conditions);
     }
+    let changed = ds.terminate.is_some()
+        || ds
+            .discrete_vars
+            .iter()
+            .zip(&discrete_before)
+            .any(|(&v, &x)| ev.var(v) != x && !(x.is_nan() && ev.var(v).is_nan()))
+        || (0..m.n)
+            .filter(|&i| m.differential[i])
+            .zip(&states_before)
+            .any(|(i, &x)| ev.regs[m.y0 + i] != x)
+        || (0..m.cond_reg.len()).any(|k| {
+            m.cond_continuous[k]
+                && !matches!(m.cond_kind[k], CondKind::Sample(..))
+                && ev.reg(m.cond_reg[k]) != ds.cond_at_event[k]
+        });
     ds.commit_pre(ev);
     ds.commit_all(ev);
     ev.run_main();
-    Ok(())
+    Ok(changed)
 }

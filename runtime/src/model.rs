@@ -136,6 +136,9 @@ pub struct CompiledModel {
     pub(crate) cond_kind: Vec<CondKind>,
     /// Per condition: the discontinuous built-in whose value it holds (`None`: a truth value).
     pub(crate) cond_value: Vec<Option<Builtin>>,
+    /// Per condition: true if a continuous equation or assignment reads it (a change of it is
+    /// a change of the equations, not only of discrete bookkeeping).
+    pub(crate) cond_continuous: Vec<bool>,
     /// Per condition: the argument of its built-in (`a/b` for `div`), 0 for a truth value.
     pub(crate) cond_args: Program,
     /// Registers of the arguments, one per condition.
@@ -342,6 +345,11 @@ impl CompiledModel {
             whens.push(branches);
         }
 
+        let cond_continuous = lay
+            .cond_reg
+            .iter()
+            .map(|&r| main.reads_any(r..r + 1))
+            .collect();
         Ok(CompiledModel {
             name: dae.name.clone(),
             dae: dae.clone(),
@@ -382,6 +390,7 @@ impl CompiledModel {
                     _ => None,
                 })
                 .collect(),
+            cond_continuous,
             cond_args,
             cond_arg_out,
             root_polarity: roots

@@ -640,11 +640,22 @@ impl CompiledModel {
                 chatter = 0;
             }
             last_event_t = t;
-            event_times.push(t);
             let ev = ida.problem_mut();
-            out.push(ev, t)?;
-            handle_event(ev, &mut ds, t, &crossed)?;
-            out.push(ev, t)?;
+            let before = ev.regs.clone();
+            if handle_event(ev, &mut ds, t, &crossed)? {
+                event_times.push(t);
+                let after = std::mem::replace(&mut ev.regs, before);
+                out.push(ev, t)?;
+                ev.regs = after;
+                out.push(ev, t)?;
+            } else {
+                // a relation flipped and changed nothing: no event of the model (the grid row
+                // left to the event's rows is written once)
+                stats.events -= 1;
+                if k_grid > 1 && (grid(k_grid - 1) - t).abs() <= end_eps {
+                    out.push(ev, t)?;
+                }
+            }
             ev.run_indicators();
             ev.set_root_bands();
             let tol = ds.crossing_tolerances();

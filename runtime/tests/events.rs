@@ -223,3 +223,19 @@ fn an_event_iteration_without_a_fixed_point_is_e0406_naming_the_variable() {
     assert!(e.message.contains("k"), "{e}");
     assert!((e.time.unwrap() - 0.5).abs() < 1e-6, "{e}");
 }
+
+#[test]
+fn a_relation_that_changes_nothing_is_no_event_and_writes_no_rows() {
+    // x > 0.5 flips at t = 0.5, but k stays 0 (x < 0.2 is false by then); x > 0.8 flips k
+    let r = ok(
+        "model Q Real x(start = 0, fixed = true); Integer k; \
+         equation der(x) = 1; k = if x > 0.5 and x < 0.2 or x > 0.8 then 1 else 0; end Q;",
+        1.0,
+        0.1,
+    );
+    assert_eq!(r.event_times.len(), 1, "{:?}", r.event_times);
+    assert!((r.event_times[0] - 0.8).abs() < 1e-7);
+    assert_eq!(r.stats.events, 1);
+    // one row per grid point, the one at 0.8 replaced by the two rows of the event
+    assert_eq!(r.time.len(), 12, "{:?}", r.time);
+}
