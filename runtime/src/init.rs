@@ -9,7 +9,7 @@
 use hmcc_compiler::dae::VarRole;
 
 use crate::error::{EquationResidual, SimError, SimErrorKind};
-use crate::events::{update_discrete, DiscreteState};
+use crate::events::{update_discrete, DiscreteState, MAX_ITERATIONS};
 use crate::model::Evaluator;
 use crate::newton::{newton, Col};
 
@@ -70,8 +70,12 @@ pub fn initialize(ev: &mut Evaluator, ds: &mut DiscreteState, t0: f64) -> Result
     ev.set_initial(true);
     ev.set_event(true);
     let tol = ev.tolerances.clone();
-    let mut result = Ok(());
-    for _ in 0..100 {
+    let mut result = Err(SimError::new(
+        SimErrorKind::Initialization,
+        format!("the discrete values did not settle in {MAX_ITERATIONS} iterations of the initialization"),
+    )
+    .at(t0));
+    for _ in 0..MAX_ITERATIONS {
         if let Err(fail) = newton(ev, &cols, true, &tol) {
             let mut e = SimError::new(
                 SimErrorKind::Initialization,
@@ -83,8 +87,19 @@ pub fn initialize(ev: &mut Evaluator, ds: &mut DiscreteState, t0: f64) -> Result
             break;
         }
         match update_discrete(ev, ds, &[]) {
-            Ok(changed) if changed.is_empty() => break,
-            Ok(_) => ds.commit_pre(ev),
+            Ok(changed) if changed.is_empty() => {
+                result = Ok(());
+                break;
+            }
+            Ok(changed) => {
+                if let Err(e) = &mut result {
+                    e.message = format!(
+                        "the discrete values did not settle in {MAX_ITERATIONS} iterations of the initialization; still changing: {}",
+                        changed.join(", ")
+                    );
+                }
+                ds.commit_pre(ev)
+            }
             Err(e) => {
                 result = Err(e.at(t0));
                 break;

@@ -239,3 +239,19 @@ fn a_relation_that_changes_nothing_is_no_event_and_writes_no_rows() {
     // one row per grid point, the one at 0.8 replaced by the two rows of the event
     assert_eq!(r.time.len(), 12, "{:?}", r.time);
 }
+
+#[test]
+fn discrete_values_that_never_settle_at_the_start_are_e0403() {
+    let e = simulate(
+        "model I Real x(start = 0, fixed = true); Integer k(start = 0, fixed = true); \
+         equation der(x) = 1; k = 1 - pre(k); end I;",
+        1.0,
+        0.1,
+    )
+    .unwrap_err();
+    assert_eq!(e.code(), "E0403", "{e}");
+    assert!(
+        e.message.contains("did not settle") && e.message.contains('k'),
+        "{e}"
+    );
+}
