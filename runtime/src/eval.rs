@@ -304,7 +304,7 @@ fn b(x: bool) -> f64 {
     }
 }
 
-fn call1(f: Builtin, x: f64) -> f64 {
+pub(crate) fn call1(f: Builtin, x: f64) -> f64 {
     use Builtin::*;
     match f {
         Sin => x.sin(),
@@ -337,7 +337,7 @@ fn call1(f: Builtin, x: f64) -> f64 {
     }
 }
 
-fn call2(f: Builtin, x: f64, y: f64) -> f64 {
+pub(crate) fn call2(f: Builtin, x: f64, y: f64) -> f64 {
     use Builtin::*;
     match f {
         Atan2 => x.atan2(y),
@@ -350,7 +350,7 @@ fn call2(f: Builtin, x: f64, y: f64) -> f64 {
     }
 }
 
-fn cmp(op: BinOp, a: f64, b_: f64) -> f64 {
+pub(crate) fn cmp(op: BinOp, a: f64, b_: f64) -> f64 {
     b(match op {
         BinOp::Lt => a < b_,
         BinOp::Le => a <= b_,
@@ -363,7 +363,7 @@ fn cmp(op: BinOp, a: f64, b_: f64) -> f64 {
 
 /// Linear interpolation in `column` against column 0, linear extrapolation at both ends;
 /// `deriv = 1` gives the slope of the segment used instead.
-fn interp1(t: &Table, column: usize, x: f64, deriv: u8) -> f64 {
+pub(crate) fn interp1(t: &Table, column: usize, x: f64, deriv: u8) -> f64 {
     let rows = &t.rows;
     let n = rows.len();
     let at = |i: usize, c: usize| rows[i].get(c).copied().unwrap_or(f64::NAN);
@@ -412,7 +412,7 @@ fn locate(n: usize, key: &dyn Fn(usize) -> f64, u: f64) -> (usize, f64, f64, boo
 
 /// Bilinear interpolation, abscissae clamped to the table range; `deriv` 1 or 2 gives the
 /// partial derivative with respect to `u1` or `u2` (zero where clamped).
-fn interp2(t: &Table, u1: f64, u2: f64, deriv: u8) -> f64 {
+pub(crate) fn interp2(t: &Table, u1: f64, u2: f64, deriv: u8) -> f64 {
     let rows = &t.rows;
     if rows.len() < 2 || rows[0].len() < 2 {
         return f64::NAN;

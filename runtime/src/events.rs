@@ -302,6 +302,14 @@ pub fn handle_event(
                 format!("no consistent values after the event: {}", fail.reason),
             )
             .at(t);
+            if let Some(&(row, x)) = fail.worst.first().filter(|w| !w.1.is_finite()) {
+                if let Some(why) = ev.explain_row(row) {
+                    e.message.push_str(&format!(
+                        " ({} is {x}: {why})",
+                        named(ev, &[(row, x)])[0].text
+                    ));
+                }
+            }
             e.equations = named(ev, &fail.worst);
             return Err(e);
         }

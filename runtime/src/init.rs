@@ -82,6 +82,14 @@ pub fn initialize(ev: &mut Evaluator, ds: &mut DiscreteState, t0: f64) -> Result
                 format!("initialization failed: {}", fail.reason),
             )
             .at(t0);
+            if let Some(&(row, x)) = fail.worst.first().filter(|w| !w.1.is_finite()) {
+                if let Some(why) = ev.explain_row(row) {
+                    e.message.push_str(&format!(
+                        " ({} is {x}: {why})",
+                        named(ev, &[(row, x)])[0].text
+                    ));
+                }
+            }
             e.equations = named(ev, &fail.worst);
             result = Err(e);
             break;

@@ -454,6 +454,7 @@ impl CompiledModel {
             residual_evals: 0,
             jacobian_evals: 0,
             bad_residual: None,
+            bad_point: None,
             root_offset: vec![0.0; self.roots.len()],
             root_band: vec![0.0; self.roots.len()],
             tolerances: self.tolerances(1e-6),
@@ -484,6 +485,8 @@ pub struct Evaluator<'m> {
     pub jacobian_evals: u64,
     /// First residual found non-finite: (index, time).
     pub bad_residual: Option<(usize, f64)>,
+    /// The point `(t, y, y')` where [`Evaluator::bad_residual`] was found.
+    pub bad_point: Option<(f64, Vec<f64>, Vec<f64>)>,
     /// Shift of each root function (see [`Evaluator::shift_crossed_roots`]).
     pub root_offset: Vec<f64>,
     /// Half-width of each root function's hysteresis band (see [`Evaluator::set_root_bands`]).
@@ -584,6 +587,26 @@ impl Evaluator<'_> {
 }
 
 impl Evaluator<'_> {
+    /// The operation that makes row `i` (a residual, or initial equation `i - n`) not finite:
+    /// at the point recorded with [`Evaluator::bad_residual`] if there is one, else at the
+    /// loaded point. See [`crate::domain::explain`].
+    pub fn explain_row(&mut self, i: usize) -> Option<String> {
+        if let Some((t, y, yp)) = self.bad_point.clone() {
+            self.load(t, &y, &yp);
+        }
+        let m = self.m;
+        let e = if i < m.n {
+            self.run_main();
+            &m.dae.residuals.get(i)?.expr
+        } else {
+            self.run_init(0.0);
+            &m.dae.initial_equations.get(i - m.n)?.expr
+        };
+        crate::domain::explain(self, e)
+    }
+}
+
+impl Evaluator<'_> {
     /// After an event (indicators evaluated at the restart point): a root function that crossed
     /// in direction `dir` but is back on its old side within round-off (`|g| <= tol[k]`; the
     /// algebraic re-solve moved it) is shifted to lie just on its new side, so IDA does not
@@ -642,6 +665,9 @@ impl Problem for Evaluator<'_> {
             let v = self.regs[reg as usize];
             if !v.is_finite() && ok {
                 ok = false;
+                if self.bad_residual.is_none() {
+                    self.bad_point = Some((t, y.to_vec(), yp.to_vec()));
+                }
                 self.bad_residual = Some((i, t));
             }
             *dst = v;

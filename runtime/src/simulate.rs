@@ -469,6 +469,9 @@ impl CompiledModel {
                     ev.load(ida_t_or(err.time, t), &ty, &typ);
                     err.equations = worst_equations(ev, 3);
                     if let (Some((i, _)), SimErrorKind::DomainError) = (ev.bad_residual, err.kind) {
+                        if let Some(why) = ev.explain_row(i) {
+                            err.message.push_str(&format!(": {why}"));
+                        }
                         let info = &self.residual_info[i];
                         err.equations.retain(|q| q.text != info.text);
                         err.equations.insert(
@@ -503,6 +506,9 @@ impl CompiledModel {
                 err.last_step = Some(h_last);
                 err.equations = worst_equations(ev, 3);
                 if let Some((i, _)) = ev.bad_residual {
+                    if let Some(why) = ev.explain_row(i) {
+                        err.message.push_str(&format!(": {why}"));
+                    }
                     let info = &self.residual_info[i];
                     err.equations.retain(|q| q.text != info.text);
                     err.equations.insert(
@@ -517,7 +523,9 @@ impl CompiledModel {
                 return Err(err);
             }
             if tiny_steps == 0 {
-                ida.problem_mut().bad_residual = None;
+                let ev = ida.problem_mut();
+                ev.bad_residual = None;
+                ev.bad_point = None;
             }
             // Output grid points passed by this step (an event instant gets its own rows).
             while grid(k_grid) <= t_new + end_eps && grid(k_grid) <= opts.stop_time + end_eps {
