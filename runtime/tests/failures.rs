@@ -27,12 +27,9 @@ fn sqrt_of_a_negative_number_names_the_operation_and_the_equation() {
     assert!(e.message.contains("`sqrt(h - 0.5)`"), "{e}");
     assert_eq!(e.equations[0].text, "der(h) = -q - 0.2");
     assert!(e.equations[0].value.is_nan());
-    // the equation's location: line 3 of the text
-    assert_eq!(
-        e.equations[0].loc.span.start, 64,
-        "{:?}",
-        e.equations[0].loc
-    );
+    // the equation's location in the text
+    let at = text.find("der(h) = -q - 0.2").unwrap();
+    assert_eq!(e.equations[0].loc.span.start, at);
     let t = e.time.unwrap();
     assert!(t > 0.5 && t < 1.0, "{t}");
 }
