@@ -29,7 +29,7 @@ fn sqrt_of_a_negative_number_names_the_operation_and_the_equation() {
     assert!(e.equations[0].value.is_nan());
     // the equation's location in the text
     let at = text.find("der(h) = -q - 0.2").unwrap();
-    assert_eq!(e.equations[0].loc.span.start, at);
+    assert_eq!(e.equations[0].loc.span.start as usize, at);
     let t = e.time.unwrap();
     assert!(t > 0.5 && t < 1.0, "{t}");
 }
