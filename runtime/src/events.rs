@@ -269,6 +269,15 @@ pub fn algebraic_columns(ev: &Evaluator) -> Vec<Col> {
         .collect()
 }
 
+/// What an event did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EventOutcome {
+    /// Whether anything changed (see [`handle_event`]).
+    pub changed: bool,
+    /// The states that `reinit` set to a new value.
+    pub reinitialized: Vec<VarId>,
+}
+
 /// Handles an event at `t` (the point is loaded); `crossed` lists the conditions whose
 /// indicator crossed zero, with the direction (+1 rising, -1 falling), or whose time instant
 /// this is (direction 0). Returns whether the event changed anything: a discrete value, a
@@ -280,7 +289,7 @@ pub fn handle_event(
     ds: &mut DiscreteState,
     t: f64,
     crossed: &[(usize, i32)],
-) -> Result<bool, SimError> {
+) -> Result<EventOutcome, SimError> {
     let m = ev.m;
     ev.set_event(true);
     ds.commit_all(ev);
@@ -348,16 +357,19 @@ pub fn handle_event(
         ev.run_main();
         ev.run(&m.when_conditions);
     }
+    let reinitialized: Vec<VarId> = (0..m.n)
+        .filter(|&i| m.differential[i])
+        .zip(&states_before)
+        .filter(|&(i, &x)| ev.regs[m.y0 + i] != x)
+        .map(|(i, _)| m.dae.unknowns[i].var)
+        .collect();
     let changed = ds.terminate.is_some()
+        || !reinitialized.is_empty()
         || ds
             .discrete_vars
             .iter()
             .zip(&discrete_before)
             .any(|(&v, &x)| ev.var(v) != x && !(x.is_nan() && ev.var(v).is_nan()))
-        || (0..m.n)
-            .filter(|&i| m.differential[i])
-            .zip(&states_before)
-            .any(|(i, &x)| ev.regs[m.y0 + i] != x)
         || (0..m.cond_reg.len()).any(|k| {
             m.cond_continuous[k]
                 && !matches!(m.cond_kind[k], CondKind::Sample(..))
@@ -366,5 +378,73 @@ pub fn handle_event(
     ds.commit_pre(ev);
     ds.commit_all(ev);
     ev.run_main();
-    Ok(changed)
+    Ok(EventOutcome {
+        changed,
+        reinitialized,
+    })
+}
+
+/// Consecutive events re-initializing the same states whose spacing shrinks (each at most
+/// [`ZENO_RATIO`] of the one before) after which the run stops as a Zeno point.
+pub const ZENO_EVENTS: usize = 8;
+
+/// Largest ratio of successive event spacings that counts as shrinking.
+pub const ZENO_RATIO: f64 = 0.95;
+
+/// Event spacing, relative to `1 + |t|`, below which shrinking re-initializations stop the run.
+pub const ZENO_SPACING: f64 = 1e-4;
+
+/// Watches the events that re-initialize states for a Zeno point: events of the same
+/// `reinit`s whose spacing shrinks geometrically to nothing (a bouncing ball that comes to
+/// rest), beyond which the integration cannot follow the model and a ball falls through its
+/// floor.
+#[derive(Debug, Clone, Default)]
+pub struct ZenoWatch {
+    vars: Vec<VarId>,
+    times: Vec<f64>,
+}
+
+impl ZenoWatch {
+    /// Records an event; returns a description of the Zeno point once it is reached.
+    pub fn record(
+        &mut self,
+        m: &crate::model::CompiledModel,
+        t: f64,
+        o: &EventOutcome,
+    ) -> Option<String> {
+        if o.reinitialized.is_empty() {
+            return None;
+        }
+        if o.reinitialized != self.vars {
+            self.vars = o.reinitialized.clone();
+            self.times.clear();
+        }
+        self.times.push(t);
+        let n = self.times.len();
+        if n < ZENO_EVENTS + 1 {
+            return None;
+        }
+        let dt: Vec<f64> = self.times[n - ZENO_EVENTS - 1..]
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .collect();
+        let shrinking = dt.windows(2).all(|w| w[1] <= ZENO_RATIO * w[0]);
+        let last = dt[dt.len() - 1];
+        if !shrinking || last > ZENO_SPACING * (1.0 + t.abs()) {
+            return None;
+        }
+        let r = last / dt[dt.len() - 2];
+        let t_zeno = t + last * r / (1.0 - r);
+        let names: Vec<String> = self
+            .vars
+            .iter()
+            .map(|&v| format!("`{}`", m.dae().variables[v].name))
+            .collect();
+        let shown: Vec<String> = self.times[n - 5..].iter().map(|x| format!("{x}")).collect();
+        Some(format!(
+            "Zeno point: the events that reinit {} come ever faster (at t = {}, spacing {last:.2e} s, shrinking by {r:.2}) and accumulate at t ≈ {t_zeno}; the model needs a rest state there (e.g. a `when` that holds the body once its speed is small)",
+            names.join(", "),
+            shown.join(", ")
+        ))
+    }
 }

@@ -15,7 +15,7 @@ use hmcc_compiler::expr::VarId;
 
 use crate::error::{EquationResidual, SimError, SimErrorKind};
 use crate::eval::{Program, Reg};
-use crate::events::{handle_event, DiscreteState};
+use crate::events::{handle_event, DiscreteState, ZenoWatch};
 use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
 use crate::init::initialize;
 pub use crate::model::CompiledModel;
@@ -442,6 +442,7 @@ impl CompiledModel {
         let mut chatter = 0usize;
         let mut tiny_steps = 0usize;
         let mut last_event_t = f64::NEG_INFINITY;
+        let mut zeno = ZenoWatch::default();
         let mut t = t0;
         {
             let ev = ida.problem_mut();
@@ -650,7 +651,13 @@ impl CompiledModel {
             last_event_t = t;
             let ev = ida.problem_mut();
             let before = ev.regs.clone();
-            if handle_event(ev, &mut ds, t, &crossed)? {
+            let outcome = handle_event(ev, &mut ds, t, &crossed)?;
+            if let Some(why) = zeno.record(self, t, &outcome) {
+                let mut e = SimError::new(SimErrorKind::Chattering, why).at(t);
+                e.last_step = Some(h);
+                return Err(e);
+            }
+            if outcome.changed {
                 event_times.push(t);
                 let after = std::mem::replace(&mut ev.regs, before);
                 out.push(ev, t)?;

@@ -255,3 +255,28 @@ fn discrete_values_that_never_settle_at_the_start_are_e0403() {
         "{e}"
     );
 }
+
+#[test]
+fn a_bouncing_ball_stops_at_its_zeno_point_instead_of_falling_through_the_floor() {
+    // h(0) = 1, e = 0.8: the bounces accumulate at t1 + 2·e·v1/(g·(1 − e)), t1 = √(2/g), v1 = g·t1
+    let (g, e_r) = (9.81f64, 0.8);
+    let t1 = (2.0 / g).sqrt();
+    let t_zeno = t1 + 2.0 * e_r * g * t1 / (g * (1.0 - e_r));
+    let err = simulate(
+        "model Ball Real h(start = 1, fixed = true); Real v(start = 0, fixed = true); \
+         equation der(h) = v; der(v) = -9.81; \
+         when h < 0 then reinit(v, -0.8 * pre(v)); end when; end Ball;",
+        5.0,
+        0.01,
+    )
+    .unwrap_err();
+    assert_eq!(err.code(), "E0407", "{err}");
+    assert!(
+        err.message.contains("Zeno point") && err.message.contains("`v`"),
+        "{err}"
+    );
+    let at = err.message.split("accumulate at t ≈ ").nth(1).unwrap();
+    let t: f64 = at.split(';').next().unwrap().parse().unwrap();
+    assert!((t - t_zeno).abs() < 1e-4, "{t} vs {t_zeno}");
+    assert!(err.time.unwrap() < t_zeno);
+}
