@@ -15,7 +15,7 @@ use hmcc_compiler::expr::VarId;
 
 use crate::error::{EquationResidual, SimError, SimErrorKind};
 use crate::eval::{Program, Reg};
-use crate::events::{handle_event, DiscreteState};
+use crate::events::{handle_event, DiscreteState, ZenoWatch};
 use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
 use crate::init::initialize;
 pub use crate::model::CompiledModel;
@@ -442,6 +442,7 @@ impl CompiledModel {
         let mut chatter = 0usize;
         let mut tiny_steps = 0usize;
         let mut last_event_t = f64::NEG_INFINITY;
+        let mut zeno = ZenoWatch::default();
         let mut t = t0;
         {
             let ev = ida.problem_mut();
@@ -469,6 +470,9 @@ impl CompiledModel {
                     ev.load(ida_t_or(err.time, t), &ty, &typ);
                     err.equations = worst_equations(ev, 3);
                     if let (Some((i, _)), SimErrorKind::DomainError) = (ev.bad_residual, err.kind) {
+                        if let Some(why) = ev.explain_row(i) {
+                            err.message.push_str(&format!(": {why}"));
+                        }
                         let info = &self.residual_info[i];
                         err.equations.retain(|q| q.text != info.text);
                         err.equations.insert(
@@ -503,6 +507,9 @@ impl CompiledModel {
                 err.last_step = Some(h_last);
                 err.equations = worst_equations(ev, 3);
                 if let Some((i, _)) = ev.bad_residual {
+                    if let Some(why) = ev.explain_row(i) {
+                        err.message.push_str(&format!(": {why}"));
+                    }
                     let info = &self.residual_info[i];
                     err.equations.retain(|q| q.text != info.text);
                     err.equations.insert(
@@ -517,7 +524,9 @@ impl CompiledModel {
                 return Err(err);
             }
             if tiny_steps == 0 {
-                ida.problem_mut().bad_residual = None;
+                let ev = ida.problem_mut();
+                ev.bad_residual = None;
+                ev.bad_point = None;
             }
             // Output grid points passed by this step (an event instant gets its own rows).
             while grid(k_grid) <= t_new + end_eps && grid(k_grid) <= opts.stop_time + end_eps {
@@ -537,29 +546,56 @@ impl CompiledModel {
                 out.push(ev, tg)?;
                 k_grid += 1;
             }
+            let t_prev = t;
             t = t_new;
             let (yv, ypv) = (ida.y().to_vec(), ida.yp().to_vec());
             let h = ida.last_step();
-            {
+            let failed = {
                 let ev = ida.problem_mut();
                 ev.load(t, &yv, &ypv);
                 ev.run_main();
                 ev.run(&self.assertions);
-                if let Some(i) = self.assert_out.iter().position(|&r| ev.reg(r) == 0.0) {
-                    let a = &self.dae.assertions[i];
-                    let mut e = SimError::new(
-                        SimErrorKind::Assertion,
-                        format!("assertion failed: {}", a.message),
-                    )
-                    .at(t);
-                    e.last_step = Some(h);
-                    e.equations.push(EquationResidual {
-                        text: a.message.clone(),
-                        loc: a.loc,
-                        value: 0.0,
-                    });
-                    return Err(e);
+                self.assert_out.iter().position(|&r| ev.reg(r) == 0.0)
+            };
+            if let Some(i) = failed {
+                // The step shows only that the assertion fails at its end: bisect IDA's
+                // interpolant over the step for the instant it starts to fail.
+                let (mut lo, mut hi) = (t_prev, t);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    if mid <= lo || mid >= hi {
+                        break;
+                    }
+                    ida.dky(mid, 0, &mut buf_y).map_err(setup_err)?;
+                    ida.dky(mid, 1, &mut buf_yp).map_err(setup_err)?;
+                    let ev = ida.problem_mut();
+                    ev.load(mid, &buf_y, &buf_yp);
+                    ev.run_main();
+                    ev.run(&self.assertions);
+                    if ev.reg(self.assert_out[i]) == 0.0 {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
                 }
+                let a = &self.dae.assertions[i];
+                let mut e = SimError::new(
+                    SimErrorKind::Assertion,
+                    format!("assertion failed: {}", a.message),
+                )
+                .at(hi);
+                e.last_step = Some(h);
+                e.equations.push(EquationResidual {
+                    text: a.message.clone(),
+                    loc: a.loc,
+                    value: 0.0,
+                });
+                return Err(e);
+            }
+            {
+                let ev = ida.problem_mut();
+                ev.load(t, &yv, &ypv);
+                ev.run_main();
             }
             let crossed: Vec<(usize, i32)> = match &reason {
                 StopReason::Tout => {
@@ -613,11 +649,28 @@ impl CompiledModel {
                 chatter = 0;
             }
             last_event_t = t;
-            event_times.push(t);
             let ev = ida.problem_mut();
-            out.push(ev, t)?;
-            handle_event(ev, &mut ds, t, &crossed)?;
-            out.push(ev, t)?;
+            let before = ev.regs.clone();
+            let outcome = handle_event(ev, &mut ds, t, &crossed)?;
+            if let Some(why) = zeno.record(self, t, &outcome) {
+                let mut e = SimError::new(SimErrorKind::Chattering, why).at(t);
+                e.last_step = Some(h);
+                return Err(e);
+            }
+            if outcome.changed {
+                event_times.push(t);
+                let after = std::mem::replace(&mut ev.regs, before);
+                out.push(ev, t)?;
+                ev.regs = after;
+                out.push(ev, t)?;
+            } else {
+                // a relation flipped and changed nothing: no event of the model (the grid row
+                // left to the event's rows is written once)
+                stats.events -= 1;
+                if k_grid > 1 && (grid(k_grid - 1) - t).abs() <= end_eps {
+                    out.push(ev, t)?;
+                }
+            }
             ev.run_indicators();
             ev.set_root_bands();
             let tol = ds.crossing_tolerances();
