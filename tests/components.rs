@@ -656,3 +656,51 @@ fn hm1_switch_goes_from_h_to_hm1() {
         );
     }
 }
+
+/// Compares every trajectory of the array chain (`J[i].phi`, `J[i].w`) with the chain written
+/// out element by element (`Ji.phi`, `Ji.w`), row by row.
+fn assert_same_chain(array: &Trace, written: &Trace) {
+    assert_eq!(array.rows.len(), written.rows.len());
+    for i in 1..=4 {
+        for v in ["phi", "w"] {
+            let (a, b) = (
+                array.col(&format!("J[{i}].{v}")),
+                written.col(&format!("J{i}.{v}")),
+            );
+            for (ra, rb) in array.rows.iter().zip(&written.rows) {
+                assert_eq!(ra[0], rb[0]);
+                assert!(
+                    (ra[a] - rb[b]).abs() <= 1e-9,
+                    "J[{i}].{v} at t = {}: {} vs {}",
+                    ra[0],
+                    ra[a],
+                    rb[b]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn inertia_array_chain_equals_the_chain_written_out() {
+    let array = simulate("tests/components/inertia_array_chain.hmc", &[], &[]);
+    let written = simulate("tests/data/arrays/chain_written_out.hmc", &[], &[]);
+    assert_same_chain(&array, &written);
+    // the displacement has travelled: the last inertia moves
+    assert!(array.at("J[4].phi", 1.0).abs() > 1e-3);
+}
+
+#[test]
+fn set_on_elements_of_an_array_of_components() {
+    let array = simulate(
+        "tests/components/inertia_array_chain.hmc",
+        &[("J[2].J", 0.5), ("S[3].d", 3.0)],
+        &[],
+    );
+    let written = simulate(
+        "tests/data/arrays/chain_written_out.hmc",
+        &[("J2.J", 0.5), ("S3.d", 3.0)],
+        &[],
+    );
+    assert_same_chain(&array, &written);
+}

@@ -64,6 +64,12 @@ impl Flattener<'_, '_> {
             match &e.kind {
                 ElemKind::Scalar { .. } => self.scalar_leaf(n, k, out, rel),
                 ElemKind::Composite { node: Some(c), .. } => self.leaves(*c, out, &rel),
+                ElemKind::CompositeArray { dims, nodes, .. } => {
+                    for (idx, c) in super::tree::expand_indices(dims).iter().zip(nodes) {
+                        let name = format!("{rel}[{}]", super::tree::index_text(idx));
+                        self.leaves(*c, out, &name);
+                    }
+                }
                 _ => {}
             }
         }
@@ -121,6 +127,33 @@ impl Flattener<'_, '_> {
             )
             .with_primary(self.loc_in(c.scope, r.span), "here")),
         }
+    }
+
+    /// The name of the connector `r` of connection `c` with its subscripts evaluated
+    /// (`J[2].flange_a` for `J[i + 1].flange_a` in a `for` loop).
+    fn instance_name(&mut self, r: &ast::ComponentRef, c: &Connection) -> String {
+        let mut out = String::new();
+        for (k, p) in r.parts.iter().enumerate() {
+            if k > 0 {
+                out.push('.');
+            }
+            out.push_str(&p.ident.name);
+            if p.subscripts.is_empty() {
+                continue;
+            }
+            let mut idx = vec![];
+            for s in &p.subscripts {
+                idx.push(match s {
+                    ast::Subscript::Expr(x) => match self.eval(x, c.scope, &c.iters) {
+                        Ok(super::eval::Val::Num(v)) => crate::expr::fmt_number(v),
+                        _ => "?".to_string(),
+                    },
+                    ast::Subscript::Colon(_) => ":".to_string(),
+                });
+            }
+            out.push_str(&format!("[{}]", idx.join(",")));
+        }
+        out
     }
 
     /// Turns the collected connections into equations.
@@ -206,8 +239,8 @@ impl Flattener<'_, '_> {
                 );
                 continue;
             }
-            let an = ref_text(&c.a);
-            let bn = ref_text(&c.b);
+            let an = self.instance_name(&c.a, c);
+            let bn = self.instance_name(&c.b, c);
             let prefix = self.nodes[c.scope.node].path.clone();
             let full = |s: &str| {
                 if prefix.is_empty() {

@@ -38,6 +38,23 @@ impl Val {
         }
     }
 
+    /// Sets the element at a 1-based index tuple; false if there is none.
+    pub fn set(&mut self, idx: &[usize], x: f64) -> bool {
+        match (self, idx.split_first()) {
+            (Val::Num(v), None) => {
+                *v = x;
+                true
+            }
+            (Val::Arr(items), Some((i, rest))) => {
+                match i.checked_sub(1).and_then(|i| items.get_mut(i)) {
+                    Some(item) => item.set(rest, x),
+                    None => false,
+                }
+            }
+            _ => false,
+        }
+    }
+
     /// Rows of a 2-D value (a 1-D value is one row).
     pub fn rows(&self) -> Option<Vec<Vec<f64>>> {
         match self {
@@ -70,6 +87,8 @@ pub(super) enum Resolved {
     Scalar { node: usize, elem: usize },
     /// An instance of a class.
     Composite { node: usize },
+    /// An array of components, not indexed: its dimensions.
+    CompositeArray { dims: Vec<usize> },
     /// A removed conditional component.
     Removed,
     /// A value known at compile time (for-loop iterator, package constant).
@@ -96,8 +115,8 @@ impl Flattener<'_, '_> {
         )
     }
 
-    /// Resolves a component reference written in `scope`. Subscripts other than the last part's
-    /// are not supported (no arrays of components).
+    /// Resolves a component reference written in `scope`. Subscripts on a part that names an
+    /// array of components choose its element (`J[i].w`).
     pub fn resolve_ref(
         &mut self,
         r: &ast::ComponentRef,
@@ -173,6 +192,35 @@ impl Flattener<'_, '_> {
                     ElemKind::Composite { node: None, .. } => {
                         return Err(EvalError::NotConstant(part.ident.name.clone()));
                     }
+                    ElemKind::CompositeArray { dims, .. } => {
+                        if part.subscripts.is_empty() {
+                            if last {
+                                return Ok(Resolved::CompositeArray { dims: dims.clone() });
+                            }
+                            let d = Diagnostic::error(
+                                codes::UNSUPPORTED,
+                                format!(
+                                    "`{}` is an array of components; access to all its elements at once (`{}.{}`) is not supported",
+                                    part.ident.name, part.ident.name, r.parts[i + 1].ident.name
+                                ),
+                            )
+                            .with_primary(self.loc_in(scope, part.ident.span), "array of components")
+                            .with_hint(format!("index it, e.g. `{}[1].{}`, or use a `for` loop", part.ident.name, r.parts[i + 1].ident.name));
+                            return Err(EvalError::Error(d));
+                        }
+                        let dims = dims.clone();
+                        let pos = self.element_position(part, &dims, scope, iters)?;
+                        let ElemKind::CompositeArray { nodes, .. } =
+                            &self.nodes[node].elements.at(k).kind
+                        else {
+                            return Err(EvalError::NotConstant(part.ident.name.clone()));
+                        };
+                        let child = nodes[pos];
+                        if last {
+                            return Ok(Resolved::Composite { node: child });
+                        }
+                        node = child;
+                    }
                 }
             }
         }
@@ -204,6 +252,70 @@ impl Flattener<'_, '_> {
             d = d.with_hint(format!("did you mean `{s}`?"));
         }
         Err(EvalError::Error(d))
+    }
+
+    /// The position, in row-major order, of the element that the subscripts of `part` choose
+    /// in an array of components with dimensions `dims`.
+    fn element_position(
+        &mut self,
+        part: &ast::RefPart,
+        dims: &[usize],
+        scope: Scope,
+        iters: &[(String, f64)],
+    ) -> Result<usize, EvalError> {
+        let here = self.loc_in(scope, part.ident.span);
+        if part.subscripts.len() != dims.len() {
+            let d = Diagnostic::error(
+                codes::INVALID,
+                format!(
+                    "`{}` has {} dimensions but {} subscripts are given",
+                    part.ident.name,
+                    dims.len(),
+                    part.subscripts.len()
+                ),
+            )
+            .with_primary(here, "here");
+            return Err(EvalError::Error(d));
+        }
+        let mut pos = 0;
+        for (s, &n) in part.subscripts.iter().zip(dims) {
+            let i = match s {
+                ast::Subscript::Expr(x) => match self.eval(x, scope, iters) {
+                    Ok(Val::Num(v)) => v,
+                    Err(EvalError::Error(d)) => return Err(EvalError::Error(d)),
+                    Ok(Val::Arr(_)) | Err(EvalError::NotConstant(_)) => {
+                        let d = Diagnostic::error(
+                            codes::NOT_CONSTANT,
+                            "subscripts of an array of components must be known at compile time",
+                        )
+                        .with_primary(self.loc_in(scope, x.span), "not a parameter expression");
+                        return Err(EvalError::Error(d));
+                    }
+                },
+                ast::Subscript::Colon(span) => {
+                    let d = Diagnostic::error(
+                        codes::UNSUPPORTED,
+                        "slices of arrays of components are not supported",
+                    )
+                    .with_primary(self.loc_in(scope, *span), "slice")
+                    .with_hint("index the elements one by one in a `for` loop");
+                    return Err(EvalError::Error(d));
+                }
+            };
+            if i.fract() != 0.0 || i < 1.0 || i > n as f64 {
+                let d = Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "index {i} is out of range for `{}` (1..{n})",
+                        part.ident.name
+                    ),
+                )
+                .with_primary(here, "index out of range");
+                return Err(EvalError::Error(d));
+            }
+            pos = pos * n + (i as usize - 1);
+        }
+        Ok(pos)
     }
 
     /// A constant declared in an enclosing class or a package: `pi`, `Constants.g`, `StateSelect.prefer`.
@@ -520,8 +632,13 @@ impl Flattener<'_, '_> {
                     let Some(first) = args.first() else {
                         return Err(EvalError::NotConstant("size()".into()));
                     };
-                    let v = self.eval(&first.value, scope, iters)?;
-                    let shape = v.shape();
+                    let shape = match &first.value.kind {
+                        ExprKind::Ref(r) => match self.resolve_ref(r, scope, iters)? {
+                            Resolved::CompositeArray { dims } => dims,
+                            _ => self.eval(&first.value, scope, iters)?.shape(),
+                        },
+                        _ => self.eval(&first.value, scope, iters)?.shape(),
+                    };
                     return Ok(match args.get(1) {
                         Some(k) => {
                             let k = num(self.eval(&k.value, scope, iters)?)? as usize;
@@ -554,7 +671,7 @@ impl Flattener<'_, '_> {
         match self.resolve_ref(r, scope, iters)? {
             Resolved::Value(v) => Ok(v),
             Resolved::Time => Err(EvalError::NotConstant("time".into())),
-            Resolved::Removed | Resolved::Composite { .. } => {
+            Resolved::Removed | Resolved::Composite { .. } | Resolved::CompositeArray { .. } => {
                 Err(EvalError::NotConstant(r.parts[0].ident.name.clone()))
             }
             Resolved::Scalar { node, elem } => {
@@ -615,7 +732,32 @@ impl Flattener<'_, '_> {
                     Bound::Ast(x, s) => self.eval(&x.clone(), *s, &[]),
                 };
                 self.evaluating.pop();
-                let v = v?;
+                let mut v = v?;
+                // values given to single elements (`--set 'ratios[2]=1.9'`)
+                for (key, sub) in &el.modifier.subs {
+                    let Some(inner) = key.strip_prefix('[').and_then(|k| k.strip_suffix(']'))
+                    else {
+                        continue;
+                    };
+                    let idx: Vec<usize> = inner.split(',').filter_map(|i| i.parse().ok()).collect();
+                    let x = match sub.binding.as_ref().map(|b| b.at(node)) {
+                        Some(Bound::Value(x)) => x,
+                        Some(Bound::Ast(x, s)) => match self.eval(&x, s, &[])? {
+                            Val::Num(x) => x,
+                            Val::Arr(_) => continue,
+                        },
+                        None => continue,
+                    };
+                    if !v.set(&idx, x) {
+                        let d = Diagnostic::error(
+                            codes::INVALID,
+                            format!("`{flat}` has no element {key} (size {:?})", v.shape()),
+                        )
+                        .with_primary(el.loc, "declared here")
+                        .with_hint("give an index within the array's size");
+                        return Err(EvalError::Error(d));
+                    }
+                }
                 self.param_values.insert(flat, v.clone());
                 Ok(v)
             }

@@ -132,6 +132,7 @@ impl Flattener<'_, '_> {
                 Ok(Resolved::Value(Val::Num(v))) => Expr::Const(v),
                 Ok(Resolved::Value(Val::Arr(_)))
                 | Ok(Resolved::Composite { .. })
+                | Ok(Resolved::CompositeArray { .. })
                 | Ok(Resolved::Removed) => {
                     return Err(Diagnostic::error(
                         codes::INVALID,

@@ -54,6 +54,8 @@ pub(super) struct Modifier {
     pub binding: Option<Bound>,
     pub subs: FxIndexMap<String, Modifier>,
     pub loc: Option<Loc>,
+    /// Written with `each`: applies whole to every element of an array of components.
+    pub each: bool,
 }
 
 impl Modifier {
@@ -62,6 +64,7 @@ impl Modifier {
         if outer.binding.is_some() {
             self.binding = outer.binding.clone();
         }
+        self.each |= outer.each;
         for (k, v) in &outer.subs {
             let inner = self.subs.shift_remove(k).unwrap_or_default();
             self.subs.insert(k.clone(), inner.merged(v));
@@ -89,6 +92,9 @@ pub(super) enum ElemKind {
     Scalar { base: Base, type_mods: Rc<Modifier> },
     /// A component of a class (model, connector, record...).
     Composite { class: ClassId, node: Option<usize> },
+    /// An array of components of a class: the instances of its elements in row-major order
+    /// (named `J[1]`, `J[2]`, ... like the elements of an array of scalars).
+    CompositeArray { dims: Vec<usize>, nodes: Vec<usize> },
     /// A conditional component whose condition is false.
     Removed,
 }
@@ -349,6 +355,19 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     let inner = Rc::unwrap_or_clone(std::mem::take(&mut e.modifier));
                     e.modifier = Rc::new(inner.merged(sub));
                 }
+                None if element_key(name).is_some_and(|(b, _)| elements.position(b).is_some()) => {
+                    // `J[2].J = 3` or `ratios[2] = 1.9` (from `--set`): kept under the key
+                    // `[2]` of the array's modifier, for its element 2
+                    if let Some((base, key)) = element_key(name) {
+                        if let Some(k) = elements.position(base) {
+                            let e = Rc::make_mut(elements.at_mut(k));
+                            let mut inner = Rc::unwrap_or_clone(std::mem::take(&mut e.modifier));
+                            let prev = inner.subs.shift_remove(&key).unwrap_or_default();
+                            inner.subs.insert(key, prev.merged(sub));
+                            e.modifier = Rc::new(inner);
+                        }
+                    }
+                }
                 None => {
                     let loc = sub.loc.unwrap_or_else(|| {
                         self.table
@@ -407,19 +426,12 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 if stack.contains(&class) && stack.len() > MAX_DEPTH {
                     return;
                 }
-                if !elem.dims.is_empty() {
-                    self.error(
-                        Diagnostic::error(
-                            codes::UNSUPPORTED,
-                            format!("arrays of components (`{child_path}`) are not supported yet"),
-                        )
-                        .with_primary(elem.loc, "array of components")
-                        .with_hint("declare the components one by one"),
-                    );
-                    return;
-                }
                 let mut outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
                 Self::fix_scopes(&mut outer, id);
+                if !elem.dims.is_empty() {
+                    self.expand_array(id, k, class, &child_path, &outer, depth, stack);
+                    return;
+                }
                 if let Some(child) = self.instantiate(class, child_path, outer, depth + 1, stack) {
                     Rc::make_mut(self.nodes[id].elements.at_mut(k)).kind = ElemKind::Composite {
                         class,
@@ -430,7 +442,185 @@ impl<'t, 'l> Flattener<'t, 'l> {
             ElemKind::Scalar { .. } => {
                 // attribute modifiers are checked when declaring
             }
-            ElemKind::Removed => {}
+            ElemKind::CompositeArray { .. } | ElemKind::Removed => {}
+        }
+    }
+
+    /// Instantiates the elements of the array of components at position `k` of node `id`,
+    /// each with its part of the modifier `outer` (see [`Flattener::element_modifier`]).
+    #[allow(clippy::too_many_arguments)]
+    fn expand_array(
+        &mut self,
+        id: usize,
+        k: usize,
+        class: ClassId,
+        path: &str,
+        outer: &Modifier,
+        depth: usize,
+        stack: &mut Vec<ClassId>,
+    ) {
+        let elem = Rc::clone(self.nodes[id].elements.at(k));
+        let scope = Scope {
+            node: id,
+            lexical: elem.lexical,
+        };
+        let Some(dims) = self.dims(&elem, scope, None) else {
+            return;
+        };
+        if !self.check_element_keys(outer, &dims, &elem) {
+            return;
+        }
+        let indices = expand_indices(&dims);
+        let mut nodes = Vec::with_capacity(indices.len());
+        for idx in &indices {
+            let Some(m) = self.element_modifier(outer, idx, &dims, &elem) else {
+                return;
+            };
+            let child_path = format!("{path}[{}]", index_text(idx));
+            match self.instantiate(class, child_path, m, depth + 1, stack) {
+                Some(child) => nodes.push(child),
+                None => return,
+            }
+        }
+        Rc::make_mut(self.nodes[id].elements.at_mut(k)).kind =
+            ElemKind::CompositeArray { dims, nodes };
+    }
+
+    /// Whether every value given to a single element (key `[i]` of `m`) names an element of
+    /// an array with dimensions `dims`; reports those that do not.
+    fn check_element_keys(&mut self, m: &Modifier, dims: &[usize], elem: &Elem) -> bool {
+        let mut ok = true;
+        for (key, sub) in &m.subs {
+            let Some(inner) = key.strip_prefix('[').and_then(|k| k.strip_suffix(']')) else {
+                continue;
+            };
+            let idx: Vec<usize> = inner.split(',').filter_map(|i| i.parse().ok()).collect();
+            let inside = idx.len() == dims.len() && idx.iter().zip(dims).all(|(i, n)| i <= n);
+            if !inside {
+                ok = false;
+                self.error(
+                    Diagnostic::error(
+                        codes::UNKNOWN_MODIFIER,
+                        format!(
+                            "`{}` has no element {key}: its size is [{}]",
+                            elem.name,
+                            index_text(dims)
+                        ),
+                    )
+                    .with_primary(sub.loc.unwrap_or(elem.loc), "no such element")
+                    .with_hint("give an index within the array's size"),
+                );
+            }
+        }
+        ok
+    }
+
+    /// The part of the modifier `m` of an array of components that applies to its element
+    /// `idx`: a value written with `each` applies whole; an array value (a literal `{...}` or
+    /// an array parameter) gives its element `idx`; a scalar value applies to every element.
+    /// `None` after an error (an array value of the wrong size).
+    /// A modifier kept under the key `[i]` (see [`element_key`]) is merged on top for element `i`.
+    fn element_modifier(
+        &mut self,
+        m: &Modifier,
+        idx: &[usize],
+        dims: &[usize],
+        elem: &Elem,
+    ) -> Option<Modifier> {
+        if m.binding.is_none() && m.subs.is_empty() {
+            return Some(m.clone());
+        }
+        let binding = match &m.binding {
+            Some(b) if !m.each => {
+                Some(self.element_bound(b, idx, dims, m.loc.unwrap_or(elem.loc), elem)?)
+            }
+            other => other.clone(),
+        };
+        let mut subs = FxIndexMap::default();
+        for (name, sub) in &m.subs {
+            if name.starts_with('[') {
+                continue;
+            }
+            let sub = if m.each {
+                sub.clone()
+            } else {
+                self.element_modifier(sub, idx, dims, elem)?
+            };
+            subs.insert(name.clone(), sub);
+        }
+        let out = Modifier {
+            binding,
+            subs,
+            loc: m.loc,
+            each: false,
+        };
+        Some(match m.subs.get(&format!("[{}]", index_text(idx))) {
+            Some(at) => out.merged(at),
+            None => out,
+        })
+    }
+
+    /// The element `idx` of the modifier value `b` of an array of components (see
+    /// [`Flattener::element_modifier`]).
+    fn element_bound(
+        &mut self,
+        b: &Bound,
+        idx: &[usize],
+        dims: &[usize],
+        loc: Loc,
+        elem: &Elem,
+    ) -> Option<Bound> {
+        let Bound::Ast(e, scope) = b else {
+            return Some(b.clone());
+        };
+        let literal_len = match &e.kind {
+            ast::ExprKind::Array(items) => Some(items.len()),
+            ast::ExprKind::Matrix(rows) => Some(rows.len()),
+            _ => None,
+        };
+        if literal_len.is_some_and(|n| Some(&n) != dims.first()) {
+            self.error(
+                Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "this modifier value has {} elements, but `{}` has {}",
+                        literal_len.unwrap_or(0),
+                        elem.name,
+                        dims.first().copied().unwrap_or(0)
+                    ),
+                )
+                .with_primary(loc, "array value of the wrong size")
+                .with_hint("give one value per element of the array of components, or write `each` for one value for all"),
+            );
+            return None;
+        }
+        if let Some(x) = literal_element(e, idx) {
+            return Some(Bound::Ast(Rc::new(x), *scope));
+        }
+        if !matches!(e.kind, ast::ExprKind::Ref(_) | ast::ExprKind::Call { .. }) {
+            return Some(b.clone());
+        }
+        match self.eval_bound(b) {
+            Some(v @ super::eval::Val::Arr(_)) => match v.index(idx) {
+                Some(x) => Some(Bound::Value(x)),
+                None => {
+                    self.error(
+                        Diagnostic::error(
+                            codes::INVALID,
+                            format!(
+                                "this modifier value has size {:?}, but `{}` has no element [{}] in it",
+                                v.shape(),
+                                elem.name,
+                                index_text(idx)
+                            ),
+                        )
+                        .with_primary(loc, "array value of the wrong size")
+                        .with_hint("give one value per element of the array of components, or write `each` for one value for all"),
+                    );
+                    None
+                }
+            },
+            _ => Some(b.clone()),
         }
     }
 
@@ -658,6 +848,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             binding: None,
             subs: FxIndexMap::default(),
             loc: Some(Loc::new(source, m.span)),
+            each: false,
         };
         if let Some(b) = &m.binding {
             out.binding = Some(Bound::Ast(Rc::new(b.clone()), scope));
@@ -669,6 +860,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 .map(|mm| self.modifier_from_ast(mm, scope))
                 .unwrap_or_default();
             sub.loc = Some(Loc::new(source, a.span));
+            sub.each = a.each;
             // dotted names `w.start = 1` nest
             let parts: Vec<&str> = a.name.parts.iter().map(|p| p.name.as_str()).collect();
             let mut target = &mut out;
@@ -721,6 +913,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 ElemKind::Composite {
                     node: Some(child), ..
                 } => self.declare_node(*child),
+                ElemKind::CompositeArray { nodes, .. } => {
+                    for &child in nodes {
+                        self.declare_node(child);
+                    }
+                }
                 ElemKind::Scalar { base, type_mods } => {
                     self.declare_scalar(id, k, &elem, *base, type_mods)
                 }
@@ -769,7 +966,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             "quantity",
         ];
         for (k, v) in &m.subs {
-            if !ATTRS.contains(&k.as_str()) {
+            if !ATTRS.contains(&k.as_str()) && !k.starts_with('[') {
                 let loc = v.loc.unwrap_or(elem.loc);
                 let mut d = Diagnostic::error(
                     codes::UNKNOWN_MODIFIER,
@@ -819,6 +1016,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
             .get("fixed")
             .and_then(|f| f.binding.as_ref())
             .and_then(|b| self.eval_bound_bool(&b.at(node)));
+        if !self.check_element_keys(m, &dims, elem) {
+            return;
+        }
         let indices = expand_indices(&dims);
         let array_value =
             if dims.is_empty() || !matches!(kind, VarKind::Parameter | VarKind::Constant) {
@@ -868,7 +1068,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     self.pending_attrs.push((id, k, b.at(node)));
                 }
             }
-            if let Some(b) = &binding {
+            let element_value = if idx.is_empty() {
+                None
+            } else {
+                m.subs
+                    .get(&format!("[{}]", index_text(&idx)))
+                    .and_then(|o| o.binding.as_ref())
+            };
+            if let Some(b) = element_value {
+                // a value for this element alone (`--set 'ratios[2]=1.9'`)
+                self.pending_bindings.push((id, b.at(node)));
+            } else if let Some(b) = &binding {
                 if idx.is_empty() {
                     self.pending_bindings.push((id, b.clone()));
                 } else if let Some(Some(val)) = &array_value {
@@ -1060,11 +1270,19 @@ impl<'t, 'l> Flattener<'t, 'l> {
             }
         }
         for k in 0..self.nodes[id].elements.len() {
-            if let ElemKind::Composite {
-                node: Some(child), ..
-            } = self.nodes[id].elements.at(k).kind
-            {
-                self.convert_equations(child);
+            match &self.nodes[id].elements.at(k).kind {
+                ElemKind::Composite {
+                    node: Some(child), ..
+                } => {
+                    let child = *child;
+                    self.convert_equations(child);
+                }
+                ElemKind::CompositeArray { nodes, .. } => {
+                    for child in nodes.clone() {
+                        self.convert_equations(child);
+                    }
+                }
+                _ => {}
             }
         }
     }
@@ -1178,6 +1396,45 @@ pub(super) fn dotted(path: &str, name: &str) -> String {
     s.push('.');
     s.push_str(name);
     s
+}
+
+/// `("J", "[2]")` for a modifier name `J[2]` that gives a value to one element of an array
+/// (from `--set`), the subscripts without blanks; `None` for other names.
+fn element_key(name: &str) -> Option<(&str, String)> {
+    let (base, rest) = name.split_once('[')?;
+    let inner = rest.strip_suffix(']')?;
+    let idx: Option<Vec<usize>> = inner
+        .split(',')
+        .map(|i| i.trim().parse::<usize>().ok().filter(|i| *i > 0))
+        .collect();
+    Some((base, format!("[{}]", index_text(&idx?))))
+}
+
+/// The subscripts of an array element as written in its name: `2` or `1,3`.
+pub(super) fn index_text(idx: &[usize]) -> String {
+    idx.iter()
+        .map(|i| i.to_string())
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// The element `idx` (1-based) of an array literal `{...}` or matrix `[...]`, if `e` is one
+/// with that element (an empty `idx` is `e` itself).
+fn literal_element(e: &ast::Expr, idx: &[usize]) -> Option<ast::Expr> {
+    let Some((&i, rest)) = idx.split_first() else {
+        return Some(e.clone());
+    };
+    match &e.kind {
+        ast::ExprKind::Array(items) => literal_element(items.get(i.checked_sub(1)?)?, rest),
+        ast::ExprKind::Matrix(rows) => {
+            let row = rows.get(i.checked_sub(1)?)?;
+            match rest {
+                [j] => Some(row.get(j.checked_sub(1)?)?.clone()),
+                _ => None,
+            }
+        }
+        _ => None,
+    }
 }
 
 /// All index tuples of an array with these dimensions, in row-major order (1-based).

@@ -87,7 +87,7 @@ pub(super) fn reduce(
         s.var_to_diff[w_to_s[*v]] = Some(w_to_s[*dv]);
     }
     let mut hooks = Hooks {
-        wvars: wvars,
+        wvars,
         eqs: &mut eqs,
         w_to_s: &mut w_to_s,
         s_to_w: &mut s_to_w,
