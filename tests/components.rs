@@ -704,3 +704,16 @@ fn set_on_elements_of_an_array_of_components() {
     );
     assert_same_chain(&array, &written);
 }
+
+#[test]
+fn msl_si_types_and_constants() {
+    let r = simulate("tests/components/si_units.hmc", &[], &[]);
+    for t in [0.5, 1.0, 2.0] {
+        let w = 2.0 * PI + 1.5 * t;
+        let phi = 2.0 * PI * t + 0.75 * t * t;
+        assert!((r.at("w", t) - w).abs() < 1e-6, "w({t})");
+        assert!((r.at("phi", t) - phi).abs() < 1e-6, "phi({t})");
+        assert!((r.at("n", t) - w * 30.0 / PI).abs() < 1e-5, "n({t})");
+        assert!((r.at("turns", t) - phi / (2.0 * PI)).abs() < 1e-6, "turns({t})");
+    }
+}
