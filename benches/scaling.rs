@@ -8,6 +8,8 @@
 //! Pantelides, dummy derivatives, BLT, DAE construction); and compiling the DAE for the
 //! runtime (`CompiledModel::new`). For N = 10, 100, 1000 it also simulates 1 s. Each table ends
 //! with the ratio t(10N)/t(N) per stage: about 10 means linear scaling, about 100 quadratic.
+//! The compile table is repeated for the same chain written as arrays of components
+//! (`Inertia J[N]`, `SpringDamper S[N - 1]`, `connect` in a `for` loop).
 //!
 //! Run with `cargo bench --bench scaling`. `HMCC_BENCH_COMPILE=100,1000` and
 //! `HMCC_BENCH_SIMULATE=10,100` choose other sizes (an empty value skips the part).
@@ -57,6 +59,28 @@ fn chain_model(n: usize) -> String {
     }
     s.push_str(&format!("end Chain{n};\n"));
     s
+}
+
+/// A generator of the model text for size N.
+type ModelText = fn(usize) -> String;
+
+/// The same chain written as arrays of components, joined in a `for` loop.
+fn chain_array_model(n: usize) -> String {
+    let starts: Vec<&str> = (1..=n).map(|i| if i == 1 { "0.1" } else { "0" }).collect();
+    format!(
+        "model ChainArray{n} \"{n} inertias joined by spring-dampers, as arrays\"\n\
+        \x20 Rotational.Components.Inertia J[{n}](each J = 0.1, phi(start = {{{}}}, each fixed = true), each w(start = 0, fixed = true));\n\
+        \x20 Rotational.Components.SpringDamper S[{}](each c = 1000, each d = 1);\n\
+        equation\n\
+        \x20 for i in 1:{} loop\n\
+        \x20   connect(J[i].flange_b, S[i].flange_a);\n\
+        \x20   connect(S[i].flange_b, J[i + 1].flange_a);\n\
+        \x20 end for;\n\
+        end ChainArray{n};\n",
+        starts.join(", "),
+        n - 1,
+        n - 1
+    )
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -111,15 +135,25 @@ fn ratios(rows: &[(usize, Vec<f64>)], columns: usize) {
 fn main() -> Result<(), String> {
     let stdlib = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("stdlib");
     let compile_sizes = sizes("HMCC_BENCH_COMPILE", &[100, 1000, 10000]);
-    if !compile_sizes.is_empty() {
-        println!("compile (median seconds)");
+    let variants: [(&str, ModelText); 2] = [
+        ("compile (median seconds)", chain_model),
+        (
+            "\ncompile, the chain as arrays of components (median seconds)",
+            chain_array_model,
+        ),
+    ];
+    for (title, model) in variants {
+        if compile_sizes.is_empty() {
+            break;
+        }
+        println!("{title}");
         println!(
             "{:>8} {:>9} {:>10}{:>10}{:>10}{:>10}",
             "N", "flat vars", "parse", "flatten", "lower", "runtime"
         );
         let mut rows = vec![];
         for &n in &compile_sizes {
-            let text = chain_model(n);
+            let text = model(n);
             let runs = if n >= 10_000 { 3 } else { 5 };
             let mut per_stage = vec![vec![]; 4];
             let mut vars = 0;
