@@ -688,6 +688,21 @@ fn inertia_array_chain_equals_the_chain_written_out() {
     assert_same_chain(&array, &written);
     // the displacement has travelled: the last inertia moves
     assert!(array.at("J[4].phi", 1.0).abs() > 1e-3);
+    // J.w over the array of components: momentum conserved, max of the speeds
+    for row in &array.rows {
+        let w: Vec<f64> = (1..=4)
+            .map(|i| row[array.col(&format!("J[{i}].w"))])
+            .collect();
+        let momentum = 0.1 * w[0] + 0.2 * w[1] + 0.3 * w[2] + 0.4 * w[3];
+        assert!((row[array.col("L")] - momentum).abs() < 1e-9);
+        assert!(
+            row[array.col("L")].abs() < 1e-6,
+            "L = {}",
+            row[array.col("L")]
+        );
+        let hi = w.iter().cloned().fold(f64::MIN, f64::max);
+        assert!((row[array.col("wmax")] - hi).abs() < 1e-9);
+    }
 }
 
 #[test]
@@ -714,6 +729,43 @@ fn msl_si_types_and_constants() {
         assert!((r.at("w", t) - w).abs() < 1e-6, "w({t})");
         assert!((r.at("phi", t) - phi).abs() < 1e-6, "phi({t})");
         assert!((r.at("n", t) - w * 30.0 / PI).abs() < 1e-5, "n({t})");
-        assert!((r.at("turns", t) - phi / (2.0 * PI)).abs() < 1e-6, "turns({t})");
+        assert!(
+            (r.at("turns", t) - phi / (2.0 * PI)).abs() < 1e-6,
+            "turns({t})"
+        );
+    }
+}
+
+#[test]
+fn vector_equation_der_x_equals_a_x_matches_the_matrix_exponential() {
+    let r = simulate("tests/components/linear_system.hmc", &[], &[]);
+    for t in [0.3f64, 1.0, 2.0] {
+        // expm(A t) x0 in closed form: a damped rotation in (x1, x2), a decay in x3
+        let (c, s, e) = ((2.0 * t).cos(), (2.0 * t).sin(), (-t).exp());
+        let x = [
+            e * (c + 2.0 * s),
+            e * (-s + 2.0 * c),
+            3.0 * (-t / 2.0).exp(),
+        ];
+        for (i, xi) in x.iter().enumerate() {
+            let name = format!("x[{}]", i + 1);
+            assert!((r.at(&name, t) - xi).abs() < 1e-6, "{name}({t})");
+            let y = format!("y[{}]", i + 1);
+            assert!((r.at(&y, t) - (2.0 * xi + 1.0)).abs() < 1e-6, "{y}({t})");
+            let w = format!("w[{}]", i + 1);
+            assert!((r.at(&w, t) - (xi + 0.5)).abs() < 1e-6, "{w}({t})");
+            let ci = format!("c[{}]", i + 2);
+            assert!((r.at(&ci, t) - xi).abs() < 1e-6, "{ci}({t})");
+        }
+        let sum = x[0] + x[1] + x[2];
+        assert!((r.at("s", t) - sum).abs() < 1e-6);
+        assert!((r.at("c[1]", t) - sum).abs() < 1e-6);
+        assert!((r.at("z[1]", t) - (x[0] + x[2])).abs() < 1e-6);
+        assert!((r.at("z[2]", t) - (x[1] + x[2])).abs() < 1e-6);
+        assert!((r.at("hi", t) - x.iter().cloned().fold(f64::MIN, f64::max)).abs() < 1e-6);
+        assert!((r.at("lo", t) - x.iter().cloned().fold(f64::MAX, f64::min)).abs() < 1e-6);
+        assert!((r.at("p", t) - 6.0 * x[0]).abs() < 1e-5);
+        let dot: f64 = x.iter().map(|v| v * v).sum();
+        assert!((r.at("d", t) - dot).abs() < 1e-5);
     }
 }

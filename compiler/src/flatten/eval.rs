@@ -197,10 +197,11 @@ impl Flattener<'_, '_> {
                             if last {
                                 return Ok(Resolved::CompositeArray { dims: dims.clone() });
                             }
+                            self.array_hit = true;
                             let d = Diagnostic::error(
                                 codes::UNSUPPORTED,
                                 format!(
-                                    "`{}` is an array of components; access to all its elements at once (`{}.{}`) is not supported",
+                                    "`{}` is an array of components; access to all its elements at once (`{}.{}`) is not supported here",
                                     part.ident.name, part.ident.name, r.parts[i + 1].ident.name
                                 ),
                             )

@@ -22,7 +22,21 @@ impl Flattener<'_, '_> {
     }
 
     fn convert_or_report(&mut self, e: &ast::Expr, scope: Scope, iters: &Iters) -> Expr {
-        match self.convert(e, scope, iters) {
+        self.array_hit = false;
+        let r = match self.convert(e, scope, iters) {
+            Err(_) if self.array_hit => self.shaped(e, scope, iters).and_then(|s| {
+                if s.dims.is_empty() {
+                    Ok(s.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
+                } else {
+                    Err(
+                        Diagnostic::error(codes::INVALID, "expected a scalar, found an array")
+                            .with_primary(self.loc_in(scope, e.span), "array value"),
+                    )
+                }
+            }),
+            r => r,
+        };
+        match r {
             Ok(x) => x,
             Err(d) => {
                 self.error(d);
@@ -90,6 +104,7 @@ impl Flattener<'_, '_> {
                     .variables
                     .keys()
                     .any(|k| k.starts_with(&format!("{flat}[")));
+                self.array_hit |= is_array;
                 let msg = if is_array {
                     format!("`{name}` is an array (or the index is out of range); index it, e.g. `{flat}[1]`")
                 } else {
@@ -120,12 +135,13 @@ impl Flattener<'_, '_> {
                 .with_primary(self.loc_in(scope, e.span), "string"))
             }
             ExprKind::End | ExprKind::Range { .. } | ExprKind::Array(_) | ExprKind::Matrix(_) => {
+                self.array_hit = true;
                 return Err(Diagnostic::error(
                     codes::UNSUPPORTED,
                     "array expressions are only supported in parameter bindings",
                 )
                 .with_primary(self.loc_in(scope, e.span), "array expression")
-                .with_hint("write scalar equations, using a `for` loop for arrays"))
+                .with_hint("write scalar equations, using a `for` loop for arrays"));
             }
             ExprKind::Ref(r) => match self.resolve_ref(r, scope, iters) {
                 Ok(Resolved::Time) => Expr::Time,
@@ -307,6 +323,16 @@ impl Flattener<'_, '_> {
                     }
                 }
             }
+            _ if super::array::ARRAY_FUNCTIONS.contains(&name.as_str())
+                || (matches!(name.as_str(), "min" | "max") && args.len() == 1) =>
+            {
+                self.array_hit = true;
+                return Err(Diagnostic::error(
+                    codes::INVALID,
+                    format!("`{name}` of an array cannot be used here"),
+                )
+                .with_primary(loc, "array function"));
+            }
             _ => match Builtin::from_name(&name) {
                 Some(b) => {
                     arity(b.arity())?;
@@ -416,6 +442,7 @@ impl Flattener<'_, '_> {
         let origin = EquationOrigin::Component(path.to_string());
         match &eq.kind {
             EquationKind::Simple { lhs, rhs } => {
+                self.array_hit = false;
                 let l = self.convert(lhs, scope, iters);
                 let r = self.convert(rhs, scope, iters);
                 match (l, r) {
@@ -425,6 +452,14 @@ impl Flattener<'_, '_> {
                         origin,
                         loc,
                     }),
+                    _ if self.array_hit => {
+                        // an array equation: one scalar equation per element
+                        if let Err(d) =
+                            self.array_equation((lhs, rhs), scope, iters, origin, loc, out)
+                        {
+                            self.error(d);
+                        }
+                    }
                     (Err(d), _) | (_, Err(d)) => self.error(d),
                 }
             }

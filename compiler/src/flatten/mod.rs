@@ -6,6 +6,7 @@
 //! equations and bindings to [`Expr`], expand connections, evaluate parameters.
 //! Errors are collected; the result is returned only when there are none.
 
+mod array;
 mod connect;
 mod eval;
 mod expr;

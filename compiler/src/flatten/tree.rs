@@ -227,6 +227,14 @@ pub(super) struct Flattener<'t, 'l> {
     pub pending_attrs: Vec<(usize, usize, Bound)>,
     /// The elements and equations of each class with its bases, as collected once.
     collected: HashMap<ClassId, (Elements, Rc<Vec<PendingEq>>)>,
+    /// Each array of variables by flat name: its first variable (the others follow in
+    /// row-major order) and its dimensions.
+    pub array_vars: HashMap<String, (usize, Vec<usize>)>,
+    /// Set by the scalar converter when it meets an array (see `array.rs`).
+    pub array_hit: bool,
+    /// Bindings of arrays of variables (`Real y[3] = A*x`): first variable, dimensions,
+    /// value, flat name and declaration.
+    pending_array_bindings: Vec<(usize, Vec<usize>, Bound, String, Loc)>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -261,6 +269,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
             pending_bindings: vec![],
             pending_attrs: vec![],
             collected: HashMap::default(),
+            array_vars: HashMap::default(),
+            array_hit: false,
+            pending_array_bindings: vec![],
         }
     }
 
@@ -562,7 +573,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
 
     /// The element `idx` of the modifier value `b` of an array of components (see
     /// [`Flattener::element_modifier`]).
-    fn element_bound(
+    pub(super) fn element_bound(
         &mut self,
         b: &Bound,
         idx: &[usize],
@@ -1062,10 +1073,24 @@ impl<'t, 'l> Flattener<'t, 'l> {
             self.model.variables.insert(v.name.clone(), v);
             if idx.is_empty() {
                 self.nodes[node].scalar_vars[pos] = Some(id);
+            } else if idx.iter().all(|i| *i == 1) {
+                self.array_vars
+                    .insert(self.flat_name(node, pos), (id, dims.clone()));
             }
             for (k, key) in ["start", "nominal", "min", "max"].iter().enumerate() {
-                if let Some(b) = m.subs.get(*key).and_then(|a| a.binding.as_ref()) {
-                    self.pending_attrs.push((id, k, b.at(node)));
+                if let Some(a) = m.subs.get(*key) {
+                    if let Some(b) = &a.binding {
+                        let b = b.at(node);
+                        // an array's attribute: its element `idx` (`start = {1, 2, 3}`)
+                        let b = if idx.is_empty() || a.each {
+                            Some(b)
+                        } else {
+                            self.element_bound(&b, &idx, &dims, a.loc.unwrap_or(elem.loc), elem)
+                        };
+                        if let Some(b) = b {
+                            self.pending_attrs.push((id, k, b));
+                        }
+                    }
                 }
             }
             let element_value = if idx.is_empty() {
@@ -1086,16 +1111,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         self.model.variables[id].binding = Some(Expr::Const(x));
                         self.model.variables[id].value = Some(x);
                     }
-                } else if !matches!(kind, VarKind::Parameter | VarKind::Constant) {
-                    self.error(
-                        Diagnostic::error(
-                            codes::UNSUPPORTED,
-                            format!("array binding of `{full}` is not supported"),
-                        )
-                        .with_primary(elem.loc, "array variable with a binding")
-                        .with_hint("write the elements' equations in a `for` loop"),
-                    );
-                    return;
+                } else if !matches!(kind, VarKind::Parameter | VarKind::Constant)
+                    && idx.iter().all(|i| *i == 1)
+                {
+                    // `Real y[3] = A*x`: equations for all elements, once all variables exist
+                    self.pending_array_bindings.push((
+                        id,
+                        dims.clone(),
+                        b.clone(),
+                        full.clone(),
+                        elem.loc,
+                    ));
                 }
             }
         }
@@ -1243,6 +1269,26 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     origin: EquationOrigin::Binding(name),
                     loc,
                 });
+            }
+        }
+        for (first, dims, b, name, decl) in std::mem::take(&mut self.pending_array_bindings) {
+            let eqs = match &b {
+                Bound::Ast(x, s) => {
+                    let loc = Loc::new(self.source_of(s.lexical), x.span);
+                    self.array_binding((first, &dims), (x, *s), EquationOrigin::Binding(name), loc)
+                }
+                Bound::Value(v) => Ok((0..dims.iter().product::<usize>())
+                    .map(|k| FlatEquation {
+                        lhs: Expr::Var(first + k),
+                        rhs: Expr::Const(*v),
+                        origin: EquationOrigin::Binding(name.clone()),
+                        loc: decl,
+                    })
+                    .collect()),
+            };
+            match eqs {
+                Ok(eqs) => self.model.equations.extend(eqs),
+                Err(d) => self.error(d),
             }
         }
         // parameter values
