@@ -548,6 +548,13 @@ fn convert_pest_error(text: &str, e: &pest::error::Error<Rule>) -> ParseError {
             Span::new(pos - 1, end),
         );
     }
+    if tok == "for" && expected.iter().any(|e| e == "`)`" || e == "`}`") {
+        return ParseError::new(
+            "E0105",
+            "iterators in reductions and array constructors (`sum(x[i] for i in 1:n)`, `{f(i) for i in 1:n}`) are not supported; apply `sum`, `min`, `max`, `product` to an array (`sum(x)`) or write a `for` loop",
+            span,
+        );
+    }
     if let Some(unsupported) = unsupported_message(&kind, tok) {
         return ParseError::new("E0105", unsupported, span);
     }

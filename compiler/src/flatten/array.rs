@@ -222,19 +222,19 @@ impl Flattener<'_, '_> {
                 }
                 self.stack(out, here)?
             }
-            ExprKind::Range { .. } => {
-                match self.eval(e, scope, iters) {
-                    Ok(v) => Shaped::from_val(&v),
-                    Err(EvalError::Error(d)) => return Err(d),
-                    Err(EvalError::NotConstant(v)) => return Err(Diagnostic::error(
+            ExprKind::Range { .. } => match self.eval(e, scope, iters) {
+                Ok(v) => Shaped::from_val(&v),
+                Err(EvalError::Error(d)) => return Err(d),
+                Err(EvalError::NotConstant(v)) => {
+                    return Err(Diagnostic::error(
                         codes::NOT_CONSTANT,
                         format!(
                             "the bounds of a range must be known at compile time (`{v}` is not)"
                         ),
                     )
-                    .with_primary(here, "range")),
+                    .with_primary(here, "range"))
                 }
-            }
+            },
             ExprKind::Ref(r) => self.shaped_ref(e, r, scope, iters)?,
             ExprKind::Unary { op, operand } => {
                 let x = self.shaped(operand, scope, iters)?;

@@ -12,6 +12,25 @@ use hmcc_lang::{Diagnostic, Loc};
 
 type Iters = Vec<(String, f64)>;
 
+/// Modelica built-in operators and functions that hmcc does not provide: a call gets an
+/// "unsupported" error rather than "unknown function".
+const UNSUPPORTED_BUILTINS: [&str; 14] = [
+    "delay",
+    "spatialDistribution",
+    "cardinality",
+    "inStream",
+    "actualStream",
+    "semiLinear",
+    "getInstanceName",
+    "ndims",
+    "cross",
+    "skew",
+    "outerProduct",
+    "symmetric",
+    "diagonal",
+    "Integer",
+];
+
 impl Flattener<'_, '_> {
     /// The IR expression of a modifier value.
     pub fn bound_expr(&mut self, b: &Bound) -> Expr {
@@ -342,6 +361,24 @@ impl Flattener<'_, '_> {
                         .collect::<Result<Vec<_>, _>>()?;
                     Expr::Call(b, xs)
                 }
+                None if UNSUPPORTED_BUILTINS.contains(&name.as_str()) => {
+                    return Err(Diagnostic::error(
+                        codes::UNSUPPORTED,
+                        format!("the Modelica built-in `{name}` is not supported by hmcc"),
+                    )
+                    .with_primary(self.loc_in(scope, func.span), "unsupported built-in")
+                    .with_hint("see docs/language.md for the built-in functions hmcc provides"));
+                }
+                None if self.is_user_function(func, scope) => {
+                    return Err(Diagnostic::error(
+                        codes::UNSUPPORTED,
+                        format!("calls of user-defined functions (`{name}`) are not supported"),
+                    )
+                    .with_primary(self.loc_in(scope, func.span), "user-defined function")
+                    .with_hint(
+                        "write the function's result as an expression or an equation in the model",
+                    ));
+                }
                 None => {
                     let known = [
                         "der",
@@ -374,6 +411,18 @@ impl Flattener<'_, '_> {
                 }
             },
         })
+    }
+
+    /// Whether `func` names a `function` class visible from `scope`.
+    fn is_user_function(&mut self, func: &ast::ComponentRef, scope: Scope) -> bool {
+        let name = ast::Name {
+            parts: func.parts.iter().map(|p| p.ident.clone()).collect(),
+            span: func.span,
+        };
+        match self.table.lookup_name(&name, Some(scope.lexical), false) {
+            Ok(c) => matches!(self.table.get(c).def.kind, ast::ClassKind::Function),
+            Err(_) => false,
+        }
     }
 
     fn table_arg(
