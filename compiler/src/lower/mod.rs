@@ -29,6 +29,7 @@ mod conditions;
 mod diagnostic;
 mod equations;
 mod index_reduction;
+mod init_structure;
 mod initial;
 mod report;
 mod roles;
@@ -57,6 +58,8 @@ pub mod codes {
     pub const DISCRETE: &str = "E0306";
     /// An initial condition refers to a derivative that does not exist.
     pub const INITIAL: &str = "E0307";
+    /// `reinit` of a variable that is not a state.
+    pub const REINIT: &str = "E0308";
 }
 
 /// Lowers a flat model. See the module contract.
@@ -73,7 +76,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     let alias::Aliased {
         discrete, aliases, ..
     } = aliased;
-    let (mut dae, new_id) = tables::build(flat, &wvars, &aliases, discrete, &mut roles, sorted);
+    let (mut dae, new_id) = tables::build(flat, &wvars, &aliases, discrete, &mut roles, sorted)?;
     initial::initial_equations(
         flat,
         &wvars,
