@@ -769,3 +769,32 @@ fn vector_equation_der_x_equals_a_x_matches_the_matrix_exponential() {
         assert!((r.at("d", t) - dot).abs() < 1e-5);
     }
 }
+
+#[test]
+fn enumeration_parameter_and_discrete_variable() {
+    let r = simulate("tests/components/enumeration_gear.hmc", &[], &[]);
+    for t in [0.5f64, 0.9, 1.5, 2.0] {
+        let w = if t < 1.0 { 3.0 * t } else { 3.0 + 1.5 * (t - 1.0) };
+        assert!((r.at("w", t) - w).abs() < 1e-6, "w({t})");
+        let n = if t < 1.0 { 1.0 } else { 2.0 };
+        assert_eq!(r.at("gear", t), n, "gear({t})");
+        assert_eq!(r.at("n", t), n, "n({t})");
+    }
+    assert_eq!(r.last("startsHigh"), 0.0);
+    // starting in reverse (literal 3): decelerates at 1 rad/s2 until the shift to high
+    let rev = simulate(
+        "tests/components/enumeration_gear.hmc",
+        &[("startGear", 3.0)],
+        &[],
+    );
+    assert!((rev.at("w", 0.5) + 0.5).abs() < 1e-6);
+    assert!((rev.last("w") - (-1.0 + 1.5)).abs() < 1e-6);
+    assert_eq!(rev.at("n", 0.5), 3.0);
+    let high = simulate(
+        "tests/components/enumeration_gear.hmc",
+        &[("startGear", 2.0)],
+        &[],
+    );
+    assert_eq!(high.last("startsHigh"), 1.0);
+    assert!((high.last("w") - 3.0).abs() < 1e-6);
+}

@@ -92,6 +92,14 @@ pub enum ClassBody {
         /// The identifier after `end` (checked against the class name by the resolver).
         end_name: Ident,
     },
+    /// `type E = enumeration(a "first", b);`: the literals in order, each with its
+    /// description.
+    Enumeration {
+        /// The literals.
+        literals: Vec<(Ident, Option<StringLit>)>,
+        /// Annotation at the end.
+        annotation: Option<Annotation>,
+    },
     /// `type T = Real(unit = "N.m");` or `connector RealInput = input Real;`
     Short {
         /// Prefixes before the base name (`input`, `output`, ...).

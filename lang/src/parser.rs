@@ -731,7 +731,6 @@ fn unsupported_message(kind: &Token, tok: &str) -> Option<String> {
         (Token::Keyword, "class") => {
             "the `class` restriction is not supported; use `model`, `block`, `record`, ..."
         }
-        (Token::Keyword, "enumeration") => "enumeration types are not supported",
         (Token::Keyword, "replaceable" | "redeclare" | "constrainedby") => {
             "replaceable elements and redeclarations are not supported"
         }
@@ -886,6 +885,7 @@ impl Builder<'_> {
                 Rule::class_kind => kind = class_kind(&c),
                 Rule::long_class => result = Some(self.long_class(c)?),
                 Rule::short_class => result = Some(self.short_class(c)?),
+                Rule::enumeration_class => result = Some(self.enumeration_class(c)?),
                 _ => {}
             }
         }
@@ -953,6 +953,49 @@ impl Builder<'_> {
                 },
             )),
             _ => Err(ParseError::new("E0101", "class without a name", span)),
+        }
+    }
+
+    fn enumeration_class(
+        &mut self,
+        p: Pair<Rule>,
+    ) -> Result<(Ident, Option<StringLit>, ClassBody)> {
+        let span = span_of(&p);
+        let mut name = None;
+        let mut literals = vec![];
+        let mut description = None;
+        let mut annotation = None;
+        for c in p.into_inner() {
+            match c.as_rule() {
+                Rule::IDENT => name = Some(ident(&c)),
+                Rule::enumeration_literal => {
+                    let mut lit = None;
+                    let mut descr = None;
+                    for d in c.into_inner() {
+                        match d.as_rule() {
+                            Rule::IDENT => lit = Some(ident(&d)),
+                            Rule::comment => descr = self.comment(d)?.0,
+                            _ => {}
+                        }
+                    }
+                    if let Some(l) = lit {
+                        literals.push((l, descr));
+                    }
+                }
+                Rule::comment => (description, annotation) = self.comment(c)?,
+                _ => {}
+            }
+        }
+        match name {
+            Some(name) => Ok((
+                name,
+                description,
+                ClassBody::Enumeration {
+                    literals,
+                    annotation,
+                },
+            )),
+            None => Err(ParseError::new("E0101", "enumeration without a name", span)),
         }
     }
 

@@ -357,6 +357,12 @@ impl Flattener<'_, '_> {
                 .table
                 .lookup_name(&n, Some(scope.lexical), false)
                 .ok()?;
+            // `E.a`: the position of literal `a` of the enumeration `E`
+            if let ast::ClassBody::Enumeration { literals, .. } = &self.table.get(c).def.body {
+                let last = &r.parts.last()?.ident.name;
+                let k = literals.iter().position(|(l, _)| l.name == *last)?;
+                return Some(Val::Num((k + 1) as f64));
+            }
             let decl = self.class_constant(c, &r.parts.last()?.ident.name)?;
             (c, decl)
         };
@@ -647,6 +653,10 @@ impl Flattener<'_, '_> {
                         }
                         None => Val::Arr(shape.iter().map(|n| Val::Num(*n as f64)).collect()),
                     });
+                }
+                if fname == "Integer" && args.len() == 1 {
+                    // an enumeration value is the position of its literal already
+                    return self.eval(&args[0].value, scope, iters);
                 }
                 let Some(b) = Builtin::from_name(&fname) else {
                     return Err(EvalError::NotConstant(format!("{fname}()")));

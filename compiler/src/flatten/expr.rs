@@ -14,7 +14,7 @@ type Iters = Vec<(String, f64)>;
 
 /// Modelica built-in operators and functions that hmcc does not provide: a call gets an
 /// "unsupported" error rather than "unknown function".
-const UNSUPPORTED_BUILTINS: [&str; 14] = [
+const UNSUPPORTED_BUILTINS: [&str; 13] = [
     "delay",
     "spatialDistribution",
     "cardinality",
@@ -28,7 +28,6 @@ const UNSUPPORTED_BUILTINS: [&str; 14] = [
     "outerProduct",
     "symmetric",
     "diagonal",
-    "Integer",
 ];
 
 impl Flattener<'_, '_> {
@@ -269,6 +268,11 @@ impl Flattener<'_, '_> {
                 arity(1)?;
                 let v = var_of(self, &args[0].value)?;
                 Expr::Binary(BinOp::Ne, Box::new(Expr::Var(v)), Box::new(Expr::Pre(v)))
+            }
+            // the position of an enumeration literal: enumeration values already are
+            "Integer" => {
+                arity(1)?;
+                self.convert(&args[0].value, scope, iters)?
             }
             "initial" => Expr::Initial,
             "terminal" => Expr::Terminal,

@@ -136,7 +136,7 @@ impl PendingEq {
             ClassBody::Parts { equations, .. } => {
                 equations.get(self.section)?.equations.get(self.index)
             }
-            ClassBody::Short { .. } => None,
+            ClassBody::Short { .. } | ClassBody::Enumeration { .. } => None,
         }
     }
 }
@@ -761,6 +761,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     self.collect(b, ext_mod, elements, equations, stack);
                 }
             }
+            ClassBody::Enumeration { .. } => {}
         }
         stack.pop();
     }
@@ -846,6 +847,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         ));
                     }
                     return Some((ElemKind::Composite { class, node: None }, var, caus));
+                }
+                // an enumeration value is the Integer position of its literal (1, 2, ...)
+                ClassBody::Enumeration { .. } => {
+                    return Some((
+                        ElemKind::Scalar {
+                            base: Base::Integer,
+                            type_mods: Rc::new(mods),
+                        },
+                        var,
+                        caus,
+                    ));
                 }
             }
         }
