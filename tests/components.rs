@@ -774,7 +774,11 @@ fn vector_equation_der_x_equals_a_x_matches_the_matrix_exponential() {
 fn enumeration_parameter_and_discrete_variable() {
     let r = simulate("tests/components/enumeration_gear.hmc", &[], &[]);
     for t in [0.5f64, 0.9, 1.5, 2.0] {
-        let w = if t < 1.0 { 3.0 * t } else { 3.0 + 1.5 * (t - 1.0) };
+        let w = if t < 1.0 {
+            3.0 * t
+        } else {
+            3.0 + 1.5 * (t - 1.0)
+        };
         assert!((r.at("w", t) - w).abs() < 1e-6, "w({t})");
         let n = if t < 1.0 { 1.0 } else { 2.0 };
         assert_eq!(r.at("gear", t), n, "gear({t})");

@@ -274,7 +274,8 @@ impl<'t> Fast<'t> {
         Some(name)
     }
 
-    /// `class_definition = K_ENCAPSULATED? ~ K_PARTIAL? ~ class_kind ~ (short_class | long_class)`.
+    /// `class_definition = K_ENCAPSULATED? ~ K_PARTIAL? ~ class_kind ~ (enumeration_class |
+    /// short_class | long_class)`.
     fn class_definition(&mut self) -> R<ClassDef> {
         // Only these words can start one (`K_ENCAPSULATED? ~ K_PARTIAL? ~ class_kind`).
         let starts = matches!(
@@ -298,9 +299,12 @@ impl<'t> Fast<'t> {
             p.skip();
             let kind = p.class_kind()?;
             p.skip();
-            let (name, description, body) = match p.attempt(Self::short_class) {
-                Some(short) => short,
-                None => p.long_class()?,
+            let (name, description, body) = match p.attempt(Self::enumeration_class) {
+                Some(enumeration) => enumeration,
+                None => match p.attempt(Self::short_class) {
+                    Some(short) => short,
+                    None => p.long_class()?,
+                },
             };
             Some(ClassDef {
                 kind,
@@ -329,6 +333,49 @@ impl<'t> Fast<'t> {
         };
         self.pos += word.len();
         Some(kind)
+    }
+
+    /// `enumeration_class = IDENT ~ "=" ~ K_ENUMERATION ~ "(" ~ (enumeration_literal ~ ("," ~
+    /// enumeration_literal)*)? ~ ")" ~ comment`.
+    fn enumeration_class(&mut self) -> R<(Ident, Option<StringLit>, ClassBody)> {
+        let name = self.ident()?;
+        self.skip();
+        self.lit(b'=')?;
+        self.skip();
+        self.kw(b"enumeration").then_some(())?;
+        self.skip();
+        self.lit(b'(')?;
+        self.skip();
+        let mut literals = Vec::new();
+        if let Some(first) = self.attempt(Self::enumeration_literal) {
+            literals.push(first);
+            self.skip();
+            while let Some(l) = self.attempt(|p| {
+                p.skip();
+                p.lit(b',')?;
+                p.skip();
+                p.enumeration_literal()
+            }) {
+                literals.push(l);
+            }
+        }
+        self.skip();
+        self.lit(b')')?;
+        self.skip();
+        let (description, annotation) = self.comment();
+        let body = ClassBody::Enumeration {
+            literals,
+            annotation,
+        };
+        Some((name, description, body))
+    }
+
+    /// `enumeration_literal = IDENT ~ comment` (the annotation is dropped, as by the builder).
+    fn enumeration_literal(&mut self) -> R<(Ident, Option<StringLit>)> {
+        let name = self.ident()?;
+        self.skip();
+        let (description, _) = self.comment();
+        Some((name, description))
     }
 
     /// `short_class = IDENT ~ "=" ~ type_prefix ~ name ~ array_subscripts? ~ class_modification? ~ comment`.

@@ -54,6 +54,23 @@ fn class(out: &mut String, c: &ClassDef, ind: usize) {
     }
     let _ = write!(head, "{:?} {}{}", c.kind, c.name.name, desc(&c.description));
     match &c.body {
+        ClassBody::Enumeration {
+            literals,
+            annotation,
+        } => {
+            let lits: Vec<String> = literals
+                .iter()
+                .map(|(l, d)| format!("{}{}", l.name, desc(d)))
+                .collect();
+            let _ = writeln!(
+                out,
+                "{}{head} = enumeration({}){} {}",
+                pad(ind),
+                lits.join(", "),
+                annotation.as_ref().map(annot).unwrap_or_default(),
+                sp(c.span)
+            );
+        }
         ClassBody::Short {
             prefixes,
             base,
@@ -455,6 +472,12 @@ impl SpanCheck<'_> {
         self.ident(&c.name);
         self.desc(&c.description);
         match &c.body {
+            ClassBody::Enumeration { literals, .. } => {
+                for (l, d) in literals {
+                    self.ident(l);
+                    self.desc(d);
+                }
+            }
             ClassBody::Short {
                 base, modification, ..
             } => {
