@@ -281,18 +281,29 @@ impl Flattener<'_, '_> {
         let mut pos = 0;
         for (s, &n) in part.subscripts.iter().zip(dims) {
             let i = match s {
-                ast::Subscript::Expr(x) => match self.eval(x, scope, iters) {
-                    Ok(Val::Num(v)) => v,
-                    Err(EvalError::Error(d)) => return Err(EvalError::Error(d)),
-                    Ok(Val::Arr(_)) | Err(EvalError::NotConstant(_)) => {
-                        let d = Diagnostic::error(
+                ast::Subscript::Expr(x) => {
+                    match self.eval(x, scope, iters) {
+                        Ok(Val::Num(v)) => v,
+                        Err(EvalError::Error(d)) => return Err(EvalError::Error(d)),
+                        Ok(Val::Arr(_)) => {
+                            let d = Diagnostic::error(
+                            codes::UNSUPPORTED,
+                            "slices of arrays of components are not supported",
+                        )
+                        .with_primary(self.loc_in(scope, x.span), "a range of elements")
+                        .with_hint("index the elements one by one (`J[1].w`) or use `J.w` for all of them");
+                            return Err(EvalError::Error(d));
+                        }
+                        Err(EvalError::NotConstant(_)) => {
+                            let d = Diagnostic::error(
                             codes::NOT_CONSTANT,
                             "subscripts of an array of components must be known at compile time",
                         )
                         .with_primary(self.loc_in(scope, x.span), "not a parameter expression");
-                        return Err(EvalError::Error(d));
+                            return Err(EvalError::Error(d));
+                        }
                     }
-                },
+                }
                 ast::Subscript::Colon(span) => {
                     let d = Diagnostic::error(
                         codes::UNSUPPORTED,

@@ -601,7 +601,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     ),
                 )
                 .with_primary(loc, "array value of the wrong size")
-                .with_hint("give one value per element of the array of components, or write `each` for one value for all"),
+                .with_hint("give one value per element of the array, or write `each` for one value for all"),
             );
             return None;
         }
@@ -626,7 +626,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             ),
                         )
                         .with_primary(loc, "array value of the wrong size")
-                        .with_hint("give one value per element of the array of components, or write `each` for one value for all"),
+                        .with_hint("give one value per element of the array, or write `each` for one value for all"),
                     );
                     None
                 }
@@ -1049,6 +1049,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
             } else {
                 binding.as_ref().map(|b| self.eval_bound(b))
             };
+        // an attribute value of the wrong size is reported once, not for every element
+        let mut bad_attr = [false; 4];
         for idx in indices {
             let name = if idx.is_empty() {
                 // the only index tuple of a scalar: its name is the element's
@@ -1090,7 +1092,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     .insert(self.flat_name(node, pos), (id, dims.clone()));
             }
             for (k, key) in ["start", "nominal", "min", "max"].iter().enumerate() {
-                if let Some(a) = m.subs.get(*key) {
+                if let Some(a) = m.subs.get(*key).filter(|_| !bad_attr[k]) {
                     if let Some(b) = &a.binding {
                         let b = b.at(node);
                         // an array's attribute: its element `idx` (`start = {1, 2, 3}`)
@@ -1099,8 +1101,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         } else {
                             self.element_bound(&b, &idx, &dims, a.loc.unwrap_or(elem.loc), elem)
                         };
-                        if let Some(b) = b {
-                            self.pending_attrs.push((id, k, b));
+                        match b {
+                            Some(b) => self.pending_attrs.push((id, k, b)),
+                            None => bad_attr[k] = true,
                         }
                     }
                 }
