@@ -182,9 +182,7 @@ fn jacobian(ev: &mut Evaluator, cols: &[Col], with_init: bool) -> Vec<(usize, us
     trip
 }
 
-/// A factorized Jacobian (one lives at a time, so the size difference of the variants does
-/// not matter).
-#[allow(clippy::large_enum_variant)]
+/// A factorized Jacobian.
 enum Factor {
     /// Square: LU.
     Lu(Box<Lu<usize, f64>>),
