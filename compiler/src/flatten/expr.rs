@@ -12,6 +12,24 @@ use hmcc_lang::{Diagnostic, Loc};
 
 type Iters = Vec<(String, f64)>;
 
+/// Modelica built-in operators and functions that hmcc does not provide: a call gets an
+/// "unsupported" error rather than "unknown function".
+const UNSUPPORTED_BUILTINS: [&str; 13] = [
+    "delay",
+    "spatialDistribution",
+    "cardinality",
+    "inStream",
+    "actualStream",
+    "semiLinear",
+    "getInstanceName",
+    "ndims",
+    "cross",
+    "skew",
+    "outerProduct",
+    "symmetric",
+    "diagonal",
+];
+
 impl Flattener<'_, '_> {
     /// The IR expression of a modifier value.
     pub fn bound_expr(&mut self, b: &Bound) -> Expr {
@@ -22,7 +40,21 @@ impl Flattener<'_, '_> {
     }
 
     fn convert_or_report(&mut self, e: &ast::Expr, scope: Scope, iters: &Iters) -> Expr {
-        match self.convert(e, scope, iters) {
+        self.array_hit = false;
+        let r = match self.convert(e, scope, iters) {
+            Err(_) if self.array_hit => self.shaped(e, scope, iters).and_then(|s| {
+                if s.dims.is_empty() {
+                    Ok(s.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
+                } else {
+                    Err(
+                        Diagnostic::error(codes::INVALID, "expected a scalar, found an array")
+                            .with_primary(self.loc_in(scope, e.span), "array value"),
+                    )
+                }
+            }),
+            r => r,
+        };
+        match r {
             Ok(x) => x,
             Err(d) => {
                 self.error(d);
@@ -90,6 +122,7 @@ impl Flattener<'_, '_> {
                     .variables
                     .keys()
                     .any(|k| k.starts_with(&format!("{flat}[")));
+                self.array_hit |= is_array;
                 let msg = if is_array {
                     format!("`{name}` is an array (or the index is out of range); index it, e.g. `{flat}[1]`")
                 } else {
@@ -120,18 +153,20 @@ impl Flattener<'_, '_> {
                 .with_primary(self.loc_in(scope, e.span), "string"))
             }
             ExprKind::End | ExprKind::Range { .. } | ExprKind::Array(_) | ExprKind::Matrix(_) => {
+                self.array_hit = true;
                 return Err(Diagnostic::error(
                     codes::UNSUPPORTED,
                     "array expressions are only supported in parameter bindings",
                 )
                 .with_primary(self.loc_in(scope, e.span), "array expression")
-                .with_hint("write scalar equations, using a `for` loop for arrays"))
+                .with_hint("write scalar equations, using a `for` loop for arrays"));
             }
             ExprKind::Ref(r) => match self.resolve_ref(r, scope, iters) {
                 Ok(Resolved::Time) => Expr::Time,
                 Ok(Resolved::Value(Val::Num(v))) => Expr::Const(v),
                 Ok(Resolved::Value(Val::Arr(_)))
                 | Ok(Resolved::Composite { .. })
+                | Ok(Resolved::CompositeArray { .. })
                 | Ok(Resolved::Removed) => {
                     return Err(Diagnostic::error(
                         codes::INVALID,
@@ -234,6 +269,11 @@ impl Flattener<'_, '_> {
                 let v = var_of(self, &args[0].value)?;
                 Expr::Binary(BinOp::Ne, Box::new(Expr::Var(v)), Box::new(Expr::Pre(v)))
             }
+            // the position of an enumeration literal: enumeration values already are
+            "Integer" => {
+                arity(1)?;
+                self.convert(&args[0].value, scope, iters)?
+            }
             "initial" => Expr::Initial,
             "terminal" => Expr::Terminal,
             "noEvent" => {
@@ -306,6 +346,16 @@ impl Flattener<'_, '_> {
                     }
                 }
             }
+            _ if super::array::ARRAY_FUNCTIONS.contains(&name.as_str())
+                || (matches!(name.as_str(), "min" | "max") && args.len() == 1) =>
+            {
+                self.array_hit = true;
+                return Err(Diagnostic::error(
+                    codes::INVALID,
+                    format!("`{name}` of an array cannot be used here"),
+                )
+                .with_primary(loc, "array function"));
+            }
             _ => match Builtin::from_name(&name) {
                 Some(b) => {
                     arity(b.arity())?;
@@ -314,6 +364,24 @@ impl Flattener<'_, '_> {
                         .map(|a| self.convert(&a.value, scope, iters))
                         .collect::<Result<Vec<_>, _>>()?;
                     Expr::Call(b, xs)
+                }
+                None if UNSUPPORTED_BUILTINS.contains(&name.as_str()) => {
+                    return Err(Diagnostic::error(
+                        codes::UNSUPPORTED,
+                        format!("the Modelica built-in `{name}` is not supported by hmcc"),
+                    )
+                    .with_primary(self.loc_in(scope, func.span), "unsupported built-in")
+                    .with_hint("see docs/language.md for the built-in functions hmcc provides"));
+                }
+                None if self.is_user_function(func, scope) => {
+                    return Err(Diagnostic::error(
+                        codes::UNSUPPORTED,
+                        format!("calls of user-defined functions (`{name}`) are not supported"),
+                    )
+                    .with_primary(self.loc_in(scope, func.span), "user-defined function")
+                    .with_hint(
+                        "write the function's result as an expression or an equation in the model",
+                    ));
                 }
                 None => {
                     let known = [
@@ -347,6 +415,18 @@ impl Flattener<'_, '_> {
                 }
             },
         })
+    }
+
+    /// Whether `func` names a `function` class visible from `scope`.
+    fn is_user_function(&mut self, func: &ast::ComponentRef, scope: Scope) -> bool {
+        let name = ast::Name {
+            parts: func.parts.iter().map(|p| p.ident.clone()).collect(),
+            span: func.span,
+        };
+        match self.table.lookup_name(&name, Some(scope.lexical), false) {
+            Ok(c) => matches!(self.table.get(c).def.kind, ast::ClassKind::Function),
+            Err(_) => false,
+        }
     }
 
     fn table_arg(
@@ -415,6 +495,7 @@ impl Flattener<'_, '_> {
         let origin = EquationOrigin::Component(path.to_string());
         match &eq.kind {
             EquationKind::Simple { lhs, rhs } => {
+                self.array_hit = false;
                 let l = self.convert(lhs, scope, iters);
                 let r = self.convert(rhs, scope, iters);
                 match (l, r) {
@@ -424,6 +505,14 @@ impl Flattener<'_, '_> {
                         origin,
                         loc,
                     }),
+                    _ if self.array_hit => {
+                        // an array equation: one scalar equation per element
+                        if let Err(d) =
+                            self.array_equation((lhs, rhs), scope, iters, origin, loc, out)
+                        {
+                            self.error(d);
+                        }
+                    }
                     (Err(d), _) | (_, Err(d)) => self.error(d),
                 }
             }
