@@ -10,7 +10,8 @@
 //! warning). `--confirm` simulates the comprehensive optimum and the baseline (the model's own
 //! values) and adds both to the report. `hmcc doe analyze DATA.csv --study STUDY.toml`
 //! analyses results measured elsewhere. A failed run does not stop the study: it is listed in
-//! the report and left out of the analysis.
+//! the report and left out of the analysis. While the runs go, stderr shows a progress bar on
+//! a terminal and one line per finished run otherwise.
 
 use crate::compile::{read_input, Compiled, Session};
 use crate::error::CliError;
@@ -27,7 +28,7 @@ use hmcc_study::report::{
     paper_reference, runs_csv,
 };
 use hmcc_study::{
-    analyze as analyze_results, analyze_csv, execute, Analysis, Metric, Runner, Study,
+    analyze as analyze_results, analyze_csv, execute, Analysis, Metric, RunResult, Runner, Study,
 };
 use std::fmt::Write as _;
 use std::io::IsTerminal;
@@ -404,7 +405,7 @@ fn confirmation(
 }
 
 /// Output speed, torque and filtered jerk of the baseline and of the optimum on one time grid,
-/// one panel each (the paper's Figure 19).
+/// the two overlaid in one panel per quantity (the paper's Figure 19).
 fn figure19(
     base: &SimResult,
     opt: &SimResult,
@@ -412,7 +413,7 @@ fn figure19(
     code: &str,
     path: &Path,
 ) -> Result<(), CliError> {
-    use hmcc_runtime::result::{Column, ColumnKind};
+    use hmcc_runtime::result::Column;
     let err = |e: String| CliError::Model(format!("--plot: {e}"));
     let series = |r: &SimResult| -> Result<[Vec<f64>; 3], String> {
         let col = |n: &str| r.series(n).ok_or_else(|| format!("no column `{n}`"));
@@ -428,21 +429,20 @@ fn figure19(
         let w = (x - t[i - 1]) / (t[i] - t[i - 1]);
         y[i - 1] + w * (y[i] - y[i - 1])
     };
-    let names = [
-        (format!("baseline: {}", spec.speed), None),
-        (format!("{code}: {}", spec.speed), None),
-        (format!("baseline: {}", spec.torque), Some("N.m")),
-        (format!("{code}: {}", spec.torque), Some("N.m")),
-        ("baseline: jerk (filtered)".to_string(), Some("m/s3")),
-        (format!("{code}: jerk (filtered)"), Some("m/s3")),
+    let unit = |c: &str| base.column(c).and_then(|i| base.columns[i].unit.clone());
+    let quantities = [
+        (spec.speed.clone(), unit(&spec.speed)),
+        (spec.torque.clone(), unit(&spec.torque)),
+        ("jerk (filtered)".to_string(), Some("m/s3".to_string())),
     ];
-    let columns = names
+    let columns = quantities
         .iter()
-        .map(|(n, u)| Column {
-            name: n.clone(),
-            unit: u.map(str::to_string),
-            description: None,
-            kind: ColumnKind::Variable,
+        .flat_map(|(n, u)| {
+            [format!("{n} (baseline)"), format!("{n} ({code})")].map(|name| Column {
+                name,
+                unit: u.clone(),
+                ..Column::default()
+            })
         })
         .collect();
     let data = base
@@ -462,9 +462,12 @@ fn figure19(
         data,
         ..SimResult::default()
     };
-    let cols: Vec<usize> = (0..6).collect();
-    let title = format!("{}: baseline and optimum {code}", base.model);
-    hmcc_runtime::plot::plot(&fig, &cols, path, &title).map_err(CliError::Model)
+    let figure = hmcc_runtime::plot::Figure {
+        title: format!("{}: baseline and optimum {code}", base.model),
+        panels: vec![vec![0, 1], vec![2, 3], vec![4, 5]],
+        window: None,
+    };
+    hmcc_runtime::plot::plot_figure(&fig, &figure, path).map_err(CliError::Model)
 }
 
 /// `hmcc doe STUDY.toml`.
@@ -515,7 +518,36 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
         study: &study,
         base,
     };
-    let results = execute(&study, &runner, std::io::stderr().is_terminal());
+    let total = study.runs().len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(total as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} runs, {elapsed} ({eta} left)",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_prefix(study.name.clone());
+        bar
+    });
+    let progress = |r: &RunResult| {
+        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        match &bar {
+            Some(bar) => bar.inc(1),
+            None => eprintln!(
+                "{}: run {k}/{total} finished (array row {}, repeat {}) in {:.3} s{}",
+                study.name,
+                r.plan.row,
+                r.plan.repeat,
+                r.seconds,
+                if r.error.is_some() { ", failed" } else { "" }
+            ),
+        }
+    };
+    let results = execute(&study, &runner, &progress);
+    if let Some(bar) = bar {
+        bar.finish();
+    }
     let failed = results.runs.iter().filter(|r| r.error.is_some()).count();
     for r in results.runs.iter().filter(|r| r.error.is_some()) {
         eprintln!(

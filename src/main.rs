@@ -119,12 +119,20 @@ struct SimulateArgs {
     /// Result file: `.csv`, or `.mat` for MAT v4 (default: <Model>_res.csv).
     #[arg(short = 'o', long = "output", value_name = "FILE")]
     output: Option<PathBuf>,
-    /// Comma-separated glob patterns of the variables to write and plot (default: all).
+    /// Comma-separated glob patterns of the variables to write and plot, `'*'` for all
+    /// (default: the top-level variables, the states and the shift-quality columns).
     #[arg(long, value_name = "GLOB,...", value_delimiter = ',')]
     vars: Vec<String>,
-    /// Also plot the variables to an `.svg` or `.png` file.
+    /// Also plot the variables to an `.svg` or `.png` file, one panel each in `--vars` order.
     #[arg(long, value_name = "FILE")]
     plot: Option<PathBuf>,
+    /// Panels of the plot: `;` separates panels, `,` the variables (globs) overlaid in one,
+    /// e.g. `C1.tau,C2.tau;J_O.w`. The variables are recorded too.
+    #[arg(long, value_name = "GLOB,...;...", requires = "plot")]
+    plot_group: Option<String>,
+    /// Time window of the plot, `FROM:TO` in s (either side may be left out: `19:`).
+    #[arg(long, value_name = "FROM:TO", requires = "plot", value_parser = parse_window, allow_hyphen_values = true)]
+    plot_window: Option<(Option<f64>, Option<f64>)>,
     /// Write the shift-quality metrics as JSON (needs a `__hmc(shiftQuality(...))` annotation).
     #[arg(long, value_name = "FILE")]
     metrics_json: Option<PathBuf>,
@@ -199,6 +207,31 @@ fn parse_set(text: &str) -> Result<Override, String> {
     })
 }
 
+/// Parses `--plot-window FROM:TO`; an empty side is open.
+fn parse_window(text: &str) -> Result<(Option<f64>, Option<f64>), String> {
+    let (a, b) = text
+        .split_once(':')
+        .ok_or_else(|| format!("`{text}` is not FROM:TO (for example 19:23)"))?;
+    let side = |s: &str| -> Result<Option<f64>, String> {
+        let s = s.trim();
+        if s.is_empty() {
+            return Ok(None);
+        }
+        s.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .map(Some)
+            .ok_or_else(|| format!("`{s}` in `{text}` is not a finite time"))
+    };
+    let (a, b) = (side(a)?, side(b)?);
+    if let (Some(x), Some(y)) = (a, b) {
+        if x >= y {
+            return Err(format!("`{text}`: FROM must be before TO"));
+        }
+    }
+    Ok((a, b))
+}
+
 fn run(cli: Cli) -> Result<(), CliError> {
     let session = Session { libs: cli.libs };
     match cli.command {
@@ -225,6 +258,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 output: a.output,
                 vars: a.vars,
                 plot: a.plot,
+                plot_group: a.plot_group,
+                plot_window: a.plot_window,
                 metrics_json: a.metrics_json,
             },
         ),
@@ -310,5 +345,15 @@ mod tests {
         assert!(parse_set("=1").is_err());
         assert!(parse_set("x=abc").is_err());
         assert!(parse_set("x=inf").is_err());
+    }
+
+    #[test]
+    fn plot_windows() {
+        assert_eq!(parse_window("19:23"), Ok((Some(19.0), Some(23.0))));
+        assert_eq!(parse_window("19:"), Ok((Some(19.0), None)));
+        assert_eq!(parse_window(":-1"), Ok((None, Some(-1.0))));
+        assert!(parse_window("23:19").is_err());
+        assert!(parse_window("19").is_err());
+        assert!(parse_window("a:2").is_err());
     }
 }

@@ -5,8 +5,14 @@
 //! Interval (stop − start)/500. `--set` values are applied as modifiers when the model is
 //! compiled, so structural parameters (array sizes, conditional components, `if` equations on
 //! parameters) take effect too. The result goes to `-o FILE` (`.csv` or `.mat`, MAT v4;
-//! default `<Model>_res.csv` in the current directory); `--vars` picks the columns written and
-//! plotted (default plot: the shift-quality speed and torque, then states, six at most). A summary of the solver statistics goes to stderr. When the model's vendor
+//! default `<Model>_res.csv` in the current directory); `--vars` picks the columns recorded,
+//! written and plotted, and without it a run records the top-level variables, the states and
+//! the shift-quality columns (with a MAT file also the top-level parameters; `--vars '*'`:
+//! every column). `--plot` draws one panel per `--vars` column in the order given,
+//! `--plot-group` overlays columns in panels, `--plot-window` limits the time range (default
+//! plot: the shift-quality speed, torque and filtered jerk, then the top-level variables, then
+//! states that are not angles, six panels at most). A summary of the solver statistics goes to
+//! stderr. When the model's vendor
 //! annotation holds `__hmc(shiftQuality(...))`, the shift-quality table is printed to stdout
 //! and, with `--metrics-json`, written as JSON.
 
@@ -17,6 +23,7 @@ use hmcc_compiler::flat::AnnotationValue;
 use hmcc_compiler::flatten::Override;
 use hmcc_runtime::metrics::{shift_quality, ShiftQuality, ShiftQualitySpec};
 use hmcc_runtime::output::{csv::write_csv, mat::write_mat, select_columns};
+use hmcc_runtime::plot::{plot_figure, Figure};
 use hmcc_runtime::result::{ColumnKind, SimResult};
 use hmcc_runtime::simulate::{result_columns, CompiledModel, SimOptions};
 use std::path::{Path, PathBuf};
@@ -47,6 +54,10 @@ pub struct SimulateRequest {
     pub vars: Vec<String>,
     /// `--plot`.
     pub plot: Option<PathBuf>,
+    /// `--plot-group`: panels separated by `;`, globs of one panel by `,`.
+    pub plot_group: Option<String>,
+    /// `--plot-window`: the plotted time range; an open side is the run's start or end.
+    pub plot_window: Option<(Option<f64>, Option<f64>)>,
     /// `--metrics-json`.
     pub metrics_json: Option<PathBuf>,
 }
@@ -172,34 +183,100 @@ fn is_mat(path: &Path) -> Result<bool, CliError> {
     }
 }
 
-/// Columns to plot: the `--vars` selection; else the speed and torque named by the
-/// shift-quality annotation, if any, followed by the first states, up to
-/// [`DEFAULT_PLOT_VARS`]; else the first time-varying columns.
-fn plot_columns(
+/// Indices of the columns (into `columns`) that the glob `patterns` match, in the order of
+/// the patterns (within one pattern, in column order), each once.
+fn ordered_selection(
+    columns: &[hmcc_runtime::result::Column],
+    patterns: &[String],
+) -> Result<Vec<usize>, String> {
+    let mut out = Vec::new();
+    for p in patterns {
+        for c in select_columns(columns, std::slice::from_ref(p))? {
+            if !out.contains(&c) {
+                out.push(c);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The panels of `--plot-group`: `;` separates panels, `,` the glob patterns of one panel.
+fn plot_groups(text: &str) -> Result<Vec<Vec<String>>, CliError> {
+    let groups: Vec<Vec<String>> = text
+        .split(';')
+        .map(|g| {
+            g.split(',')
+                .map(|p| p.trim().to_string())
+                .filter(|p| !p.is_empty())
+                .collect::<Vec<_>>()
+        })
+        .filter(|g| !g.is_empty())
+        .collect();
+    if groups.is_empty() {
+        return Err(CliError::Usage(format!(
+            "--plot-group `{text}` names no variables (example: 'C1.tau,C2.tau;J_O.w')"
+        )));
+    }
+    Ok(groups)
+}
+
+/// Whether a result column is a model-level one: declared in the model itself, not inside a
+/// component (no `.` in its name) and not a derivative.
+fn top_level(name: &str) -> bool {
+    !name.contains('.') && !name.contains('(')
+}
+
+/// Indices into [`result_columns`] of what a run records without `--vars`: the top-level
+/// variables (with `parameters`, the top-level parameters too) and the states, in
+/// declaration order. The shift-quality columns are added by [`recorded_columns`].
+pub fn default_columns(dae: &DaeSystem, parameters: bool) -> Vec<usize> {
+    let states: std::collections::HashSet<&str> = dae
+        .unknowns
+        .iter()
+        .filter(|u| u.differential)
+        .filter_map(|u| dae.variables.get(u.var).map(|v| v.name.as_str()))
+        .collect();
+    result_columns(dae)
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| match c.kind {
+            ColumnKind::Variable => top_level(&c.name) || states.contains(c.name.as_str()),
+            ColumnKind::Parameter => parameters && top_level(&c.name),
+        })
+        .map(|(i, _)| i)
+        .collect()
+}
+
+/// Panels of the default plot: the speed and torque named by the shift-quality annotation
+/// (the filtered jerk is inserted after them by the caller), then the top-level variables,
+/// then the states that are not angles (unit `rad`), up to [`DEFAULT_PLOT_VARS`] in all; for a
+/// result without such columns, its first time-varying columns.
+fn default_plot_columns(
     dae: &DaeSystem,
     result: &SimResult,
-    vars: &[String],
     spec: Option<&ShiftQualitySpec>,
-) -> Result<Vec<usize>, CliError> {
-    if !vars.is_empty() {
-        return select_columns(&result.columns, vars).map_err(CliError::Usage);
-    }
+) -> Vec<usize> {
     let mut cols: Vec<usize> = spec
         .into_iter()
         .flat_map(|s| [s.speed.as_str(), s.torque.as_str()])
         .filter_map(|n| result.column(n))
         .collect();
+    let limit = DEFAULT_PLOT_VARS - usize::from(spec.is_some());
+    let top = result
+        .columns
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.kind == ColumnKind::Variable && top_level(&c.name))
+        .map(|(i, _)| i);
     let states = dae
         .unknowns
         .iter()
         .filter(|u| u.differential)
-        .filter_map(|u| {
-            dae.variables
-                .get(u.var)
-                .and_then(|v| result.column(&v.name))
-        });
-    for c in states {
-        if cols.len() >= DEFAULT_PLOT_VARS {
+        .filter_map(|u| dae.variables.get(u.var))
+        .filter(|v| v.unit.as_deref() != Some("rad"))
+        .filter_map(|v| result.column(&v.name));
+    for c in top.chain(states) {
+        if cols.len() >= limit {
             break;
         }
         if !cols.contains(&c) {
@@ -216,7 +293,7 @@ fn plot_columns(
             .take(DEFAULT_PLOT_VARS)
             .collect();
     }
-    Ok(cols)
+    cols
 }
 
 /// `hmcc simulate`.
@@ -259,13 +336,23 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
             c.dae.name
         )));
     }
-    if !req.vars.is_empty() {
-        let names = select_columns(&result_columns(&c.dae), &req.vars)
-            .map_err(|e| CliError::Usage(format!("--vars: {e}")))?;
-        opts.outputs = Some(recorded_columns(&c.dae, &names, spec.as_ref()));
-    }
-    let result = run_compiled(&c, &opts)?;
     let output = output.unwrap_or_else(|| default_output(&c.dae.name));
+    let all_columns = result_columns(&c.dae);
+    let mut selected = if req.vars.is_empty() {
+        default_columns(&c.dae, is_mat(&output)?)
+    } else {
+        select_columns(&all_columns, &req.vars)
+            .map_err(|e| CliError::Usage(format!("--vars: {e}")))?
+    };
+    let groups = req.plot_group.as_deref().map(plot_groups).transpose()?;
+    for g in groups.iter().flatten() {
+        selected.extend(
+            select_columns(&all_columns, g)
+                .map_err(|e| CliError::Usage(format!("--plot-group: {e}")))?,
+        );
+    }
+    opts.outputs = Some(recorded_columns(&c.dae, &selected, spec.as_ref()));
+    let result = run_compiled(&c, &opts)?;
     let vars = (!req.vars.is_empty()).then_some(req.vars.as_slice());
     let written = if is_mat(&output)? {
         write_mat(&result, vars, &output)
@@ -286,10 +373,17 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
         output.display()
     );
     if let Some(p) = &req.plot {
-        let mut cols = plot_columns(&c.dae, &result, &req.vars, spec.as_ref())?;
+        let default_plot = req.vars.is_empty() && groups.is_none();
+        let mut cols = if default_plot {
+            default_plot_columns(&c.dae, &result, spec.as_ref())
+        } else if groups.is_none() {
+            ordered_selection(&result.columns, &req.vars).map_err(CliError::Usage)?
+        } else {
+            Vec::new()
+        };
         // with a shift-quality annotation and no --vars, the filtered jerk joins speed and
         // torque (the paper's Figure 19)
-        let jerk = match (&spec, req.vars.is_empty()) {
+        let jerk = match (&spec, default_plot) {
             (Some(s), true) => hmcc_runtime::metrics::jerk_series(&result, s).ok(),
             _ => None,
         };
@@ -299,8 +393,7 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
                 r.columns.push(hmcc_runtime::result::Column {
                     name: "jerk (filtered)".to_string(),
                     unit: Some("m/s3".to_string()),
-                    description: None,
-                    kind: ColumnKind::Variable,
+                    ..Default::default()
                 });
                 for (row, x) in r.data.iter_mut().zip(j) {
                     row.push(x);
@@ -310,7 +403,31 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
             }
             None => std::borrow::Cow::Borrowed(&result),
         };
-        hmcc_runtime::plot::plot(&plotted, &cols, p, &c.dae.name).map_err(CliError::Model)?;
+        let panels = match &groups {
+            Some(groups) => groups
+                .iter()
+                .map(|g| ordered_selection(&plotted.columns, g))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|e| CliError::Usage(format!("--plot-group: {e}")))?,
+            None => cols.iter().map(|&c| vec![c]).collect(),
+        };
+        let (first, last) = (result.time[0], result.time[result.time.len() - 1]);
+        let window = req
+            .plot_window
+            .map(|(a, b)| (a.unwrap_or(first), b.unwrap_or(last)));
+        if let Some((a, b)) = window {
+            if a >= b || b < first || a > last {
+                return Err(CliError::Usage(format!(
+                    "--plot-window {a}:{b} does not overlap the run ({first} to {last} s)"
+                )));
+            }
+        }
+        let figure = Figure {
+            title: c.dae.name.clone(),
+            panels,
+            window,
+        };
+        plot_figure(&plotted, &figure, p).map_err(CliError::Model)?;
         eprintln!("  plot written to {}", p.display());
     }
     if let Some(spec) = spec {

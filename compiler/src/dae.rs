@@ -48,6 +48,11 @@ pub struct DaeVariable {
     pub nominal: f64,
     /// Unit, if declared.
     pub unit: Option<String>,
+    /// Description string of the declaration, if any.
+    pub description: Option<String>,
+    /// Position of the declaration in the flat model (derivative variables come after every
+    /// declared one); result columns are listed in this order.
+    pub declared: usize,
 }
 
 /// One entry of IDA's unknown vector.
@@ -108,7 +113,10 @@ pub struct Condition {
     pub text: String,
 }
 
-/// `name = scale * var + offset` for an eliminated variable (`var = None`: a constant).
+/// `name = scale * var + offset` for an eliminated variable (`var = None`: a constant, such as
+/// a structural parameter folded into the equations). The unit and description are the
+/// eliminated variable's own: they differ from the representative's when a scale converts
+/// between units (`n = 30/pi * w`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Alias {
     /// Dotted name of the eliminated variable.
@@ -119,6 +127,12 @@ pub struct Alias {
     pub scale: f64,
     /// Offset (the constant for `a = const`).
     pub offset: f64,
+    /// Unit of the eliminated variable, if declared.
+    pub unit: Option<String>,
+    /// Description string of the eliminated variable, if any.
+    pub description: Option<String>,
+    /// Position of the declaration in the flat model.
+    pub declared: usize,
 }
 
 /// The lowered system.

@@ -1112,6 +1112,8 @@ mod tests {
                 start: 2.0,
                 nominal: 1.0,
                 unit: None,
+                description: None,
+                declared: 0,
             }],
             ..Default::default()
         };

@@ -1,25 +1,60 @@
 //! `SimResult`: the trajectories of one simulation, as written to result files.
 
 /// Whether a column varies in time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ColumnKind {
     /// A parameter or constant: the same in every row.
     Parameter,
     /// A time-varying variable (including aliases and discrete variables).
+    #[default]
     Variable,
 }
 
+/// A column whose values are those of an earlier column, or their negation (an alias that
+/// alias elimination merged with `a = b` or `a = -b`). Result files may store such a column
+/// once (MAT v4 `dataInfo` with a negative index for a negated alias).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Repeat {
+    /// Index of the column repeated, always smaller than the repeating column's own.
+    pub of: usize,
+    /// Whether the values are negated.
+    pub negated: bool,
+}
+
 /// One result column.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Column {
     /// Dotted Modelica name.
     pub name: String,
-    /// Unit, if declared.
+    /// Unit of the column's own declaration, if declared.
     pub unit: Option<String>,
-    /// Description string, if any.
+    /// Description string of the column's own declaration, if any.
     pub description: Option<String>,
     /// Parameter or variable.
     pub kind: ColumnKind,
+    /// Set when the values repeat an earlier column up to sign.
+    pub repeats: Option<Repeat>,
+}
+
+impl Column {
+    /// The column's label for axes and file headers: `name [unit]`, or `name` without a unit.
+    pub fn label(&self) -> String {
+        match self.unit.as_deref().filter(|u| !u.is_empty()) {
+            Some(u) => format!("{} [{u}]", self.name),
+            None => self.name.clone(),
+        }
+    }
+
+    /// The MAT `description` text (Dymola's convention): `description [unit]`, either part
+    /// left out when it is unknown.
+    pub fn described(&self) -> String {
+        let d = self.description.as_deref().unwrap_or("").trim();
+        match self.unit.as_deref().filter(|u| !u.is_empty()) {
+            Some(u) if d.is_empty() => format!("[{u}]"),
+            Some(u) => format!("{d} [{u}]"),
+            None => d.to_string(),
+        }
+    }
 }
 
 /// Solver statistics of one run.

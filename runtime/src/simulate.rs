@@ -3,9 +3,10 @@
 //! Contract: [`CompiledModel::new`] compiles a [`DaeSystem`] once; [`CompiledModel::simulate`]
 //! may then run concurrently from several threads with different [`SimOptions`]. Output rows lie
 //! on the grid `start + k·interval` plus two rows (before, after) at each event instant.
-//! Columns: every non-parameter variable in table order, then the aliases, then the
-//! parameters (constant, [`ColumnKind::Parameter`]), or the subset [`SimOptions::outputs`]
-//! names, in the same order. A result is only returned complete; any
+//! Columns: the variables, aliases and parameters (constant, [`ColumnKind::Parameter`]) in
+//! declaration order, each with its own unit and description, or the subset
+//! [`SimOptions::outputs`] names, in the same order; a column equal to an earlier one up to
+//! sign is marked as its [`Repeat`]. A result is only returned complete; any
 //! failure is a [`SimError`] carrying the time, IDA's last step and the worst equations.
 
 use std::time::Instant;
@@ -20,7 +21,7 @@ use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
 use crate::init::initialize;
 pub use crate::model::CompiledModel;
 use crate::model::{CondKind, Evaluator};
-use crate::result::{Column, ColumnKind, SimResult, SimStats};
+use crate::result::{Column, ColumnKind, Repeat, SimResult, SimStats};
 
 /// Unknown count from which the sparse (KLU) linear solver is used.
 pub const SPARSE_FROM: usize = 20;
@@ -200,45 +201,81 @@ struct ColumnOrigin {
     offset: f64,
 }
 
-/// Every result column with its origin: non-parameter variables (not the internal `$` ones),
-/// then the aliases, then the parameters.
+/// Every result column with its origin, in declaration order (the order of the model text;
+/// derivative variables after the declared ones): the variables (not the internal `$` ones),
+/// the aliases, and the parameters. Each column carries the unit and description of its own
+/// declaration, so an alias `n = 30/pi * w` keeps `1/min` while `w` keeps `rad/s`.
 fn column_table(d: &DaeSystem) -> Vec<(Column, ColumnOrigin)> {
-    let own = |i| ColumnOrigin {
-        var: Some(i),
-        scale: 1.0,
-        offset: 0.0,
-    };
-    let col = |name: &str, unit: &Option<String>, kind| Column {
-        name: name.to_string(),
-        unit: unit.clone(),
-        description: None,
-        kind,
-    };
-    let mut cols = Vec::new();
+    let mut cols: Vec<(usize, Column, ColumnOrigin)> =
+        Vec::with_capacity(d.variables.len() + d.aliases.len());
     for (i, v) in d.variables.iter().enumerate() {
-        if v.role != VarRole::Parameter && !v.name.starts_with('$') {
-            cols.push((col(&v.name, &v.unit, ColumnKind::Variable), own(i)));
+        if v.name.starts_with('$') {
+            continue;
         }
+        let kind = if v.role == VarRole::Parameter {
+            ColumnKind::Parameter
+        } else {
+            ColumnKind::Variable
+        };
+        let column = Column {
+            name: v.name.clone(),
+            unit: v.unit.clone(),
+            description: v.description.clone(),
+            kind,
+            repeats: None,
+        };
+        let origin = ColumnOrigin {
+            var: Some(i),
+            scale: 1.0,
+            offset: 0.0,
+        };
+        cols.push((v.declared, column, origin));
     }
     for a in &d.aliases {
-        let (unit, kind) = match a.var.and_then(|v| d.variables.get(v)) {
-            Some(v) if v.role != VarRole::Parameter => (v.unit.clone(), ColumnKind::Variable),
-            Some(v) => (v.unit.clone(), ColumnKind::Parameter),
-            None => (None, ColumnKind::Parameter),
+        let kind = match a.var.and_then(|v| d.variables.get(v)) {
+            Some(v) if v.role != VarRole::Parameter => ColumnKind::Variable,
+            _ => ColumnKind::Parameter,
+        };
+        let column = Column {
+            name: a.name.clone(),
+            unit: a.unit.clone(),
+            description: a.description.clone(),
+            kind,
+            repeats: None,
         };
         let origin = ColumnOrigin {
             var: a.var,
             scale: a.scale,
             offset: a.offset,
         };
-        cols.push((col(&a.name, &unit, kind), origin));
+        cols.push((a.declared, column, origin));
     }
-    for (i, v) in d.variables.iter().enumerate() {
-        if v.role == VarRole::Parameter {
-            cols.push((col(&v.name, &v.unit, ColumnKind::Parameter), own(i)));
+    // declaration indices are unique among the columns
+    cols.sort_unstable_by_key(|c| c.0);
+    cols.into_iter().map(|(_, c, o)| (c, o)).collect()
+}
+
+/// Marks each column of `columns` whose origin is `±var` with the first such column of the
+/// same variable as a [`Repeat`] of it.
+fn mark_repeats(columns: &mut [Column], origins: &[ColumnOrigin]) {
+    let mut first: std::collections::HashMap<VarId, (usize, f64)> = Default::default();
+    for (i, o) in origins.iter().enumerate() {
+        let Some(v) = o.var else { continue };
+        if o.offset != 0.0 || o.scale.abs() != 1.0 {
+            continue;
+        }
+        match first.get(&v) {
+            Some(&(of, scale)) => {
+                columns[i].repeats = Some(Repeat {
+                    of,
+                    negated: scale != o.scale,
+                })
+            }
+            None => {
+                first.insert(v, (i, o.scale));
+            }
         }
     }
-    cols
 }
 
 impl CompiledModel {
@@ -291,12 +328,15 @@ impl CompiledModel {
                 }
             })
             .collect();
+        let mut columns: Vec<Column> = keep.iter().map(|&i| columns[i].clone()).collect();
+        let kept: Vec<ColumnOrigin> = keep.iter().map(|&i| origins[i]).collect();
+        mark_repeats(&mut columns, &kept);
         let needed: Vec<Reg> = sources.iter().filter_map(|s| s.reg).collect();
         let observe = self.main.slice(&needed);
         let yp = (self.yp0 as Reg)..(self.yp0 + self.n) as Reg;
         let needs_yp = observe.reads_any(yp.clone()) || needed.iter().any(|r| yp.contains(r));
         Ok(OutputPlan {
-            columns: keep.iter().map(|&i| columns[i].clone()).collect(),
+            columns,
             sources,
             observe,
             needs_yp,

@@ -1,7 +1,8 @@
 //! Running a study through a caller-supplied [`Runner`] and analysing its results.
 //!
-//! Contract: [`execute`] performs every row × repeat of the study in parallel (rayon), with an
-//! optional progress bar on stderr. A run fails when the runner returns an error or panics; a
+//! Contract: [`execute`] performs every row × repeat of the study in parallel (rayon) and
+//! hands each finished run to the caller's progress callback (the CLI draws a bar or prints
+//! a line). A run fails when the runner returns an error or panics; a
 //! single response is missing when the runner omits it or returns a non-finite value. Failures
 //! are kept in [`StudyResults`] and listed by [`analyze`], which analyses each response on the
 //! observations it has: range analysis whenever every level has data, ANOVA only when every
@@ -13,7 +14,6 @@ use crate::anova::{anova, AnovaOptions, AnovaTable};
 use crate::error::StudyError;
 use crate::range::{comprehensive_optimum, range_analysis, ComprehensiveOptimum, RangeAnalysis};
 use crate::study::{Goal, Study};
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -106,21 +106,14 @@ pub struct Analysis {
     pub failed: Vec<FailedRun>,
 }
 
-/// Runs every row × repeat of `study` through `runner` in parallel.
-pub fn execute(study: &Study, runner: &impl Runner, progress: bool) -> StudyResults {
+/// Runs every row × repeat of `study` through `runner` in parallel; `progress` is called
+/// with each run as soon as it has finished (from the worker thread that ran it).
+pub fn execute(
+    study: &Study,
+    runner: &impl Runner,
+    progress: &(dyn Fn(&RunResult) + Sync),
+) -> StudyResults {
     let plans = study.runs();
-    let bar = if progress {
-        let bar = ProgressBar::new(plans.len() as u64);
-        if let Ok(style) = ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} runs, {elapsed} ({eta} left)",
-        ) {
-            bar.set_style(style.progress_chars("=> "));
-        }
-        bar.set_prefix(study.name.clone());
-        Some(bar)
-    } else {
-        None
-    };
     let names: Vec<&str> = study.responses.iter().map(|r| r.name.as_str()).collect();
     let runs: Vec<RunResult> = plans
         .into_par_iter()
@@ -129,10 +122,7 @@ pub fn execute(study: &Study, runner: &impl Runner, progress: bool) -> StudyResu
             let outcome = catch_unwind(AssertUnwindSafe(|| runner.run(plan.index, &plan.params)))
                 .unwrap_or_else(|_| Err("the simulation panicked".to_string()));
             let seconds = start.elapsed().as_secs_f64();
-            if let Some(bar) = &bar {
-                bar.inc(1);
-            }
-            match outcome {
+            let run = match outcome {
                 Ok(values) => {
                     let (values, notes) = collect_values(&names, &values);
                     RunResult {
@@ -150,12 +140,11 @@ pub fn execute(study: &Study, runner: &impl Runner, progress: bool) -> StudyResu
                     notes: Vec::new(),
                     seconds,
                 },
-            }
+            };
+            progress(&run);
+            run
         })
         .collect();
-    if let Some(bar) = bar {
-        bar.finish();
-    }
     StudyResults { runs }
 }
 

@@ -477,6 +477,21 @@ pub fn analysis_json(analysis: &Analysis) -> Result<String, StudyError> {
     serde_json::to_string_pretty(analysis).map_err(|e| StudyError::Io(format!("JSON: {e}")))
 }
 
+/// Largest magnitude a main-effects axis reaches; level means beyond it are drawn at it.
+const AXIS_LIMIT: f64 = 1e300;
+
+/// The y range of a main-effects plot around the level means [lo, hi]: clamped to
+/// ±[`AXIS_LIMIT`], padded by 10 %, and at least 1e-6 of its magnitude wide, so that the
+/// range and its ticks stay finite (a mean of ±1e308 would otherwise hang the axis layout).
+fn axis_range(lo: f64, hi: f64) -> (f64, f64) {
+    if !(lo <= hi) {
+        return (0.0, 1.0);
+    }
+    let (lo, hi) = (lo.clamp(-AXIS_LIMIT, AXIS_LIMIT), hi.clamp(-AXIS_LIMIT, AXIS_LIMIT));
+    let pad = ((0.5 * hi - 0.5 * lo) * 0.2).max(hi.abs().max(lo.abs()).max(1e-12) * 1e-6);
+    (lo - pad, hi + pad)
+}
+
 /// Main-effects plot of one response as SVG: one panel per factor with the level means and a
 /// dashed line at the grand mean, all panels on the same scale.
 pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<String, StudyError> {
@@ -514,8 +529,7 @@ pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<St
         .flat_map(|m| m.iter())
         .copied()
         .fold(f64::NEG_INFINITY, f64::max);
-    let pad = ((hi - lo).abs() * 0.1).max(hi.abs().max(1e-12) * 1e-6);
-    let (y0, y1) = (lo - pad, hi + pad);
+    let (y0, y1) = axis_range(lo, hi);
     let levels = study.design.array().levels() as usize;
     let width = (220 * nf as u32).max(320) + 60;
     register_font()?;
@@ -555,9 +569,9 @@ pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<St
             let pts: Vec<(f64, f64)> = means[k]
                 .iter()
                 .enumerate()
-                .map(|(l, &m)| (l as f64 + 1.0, m))
+                .map(|(l, &m)| (l as f64 + 1.0, m.clamp(-AXIS_LIMIT, AXIS_LIMIT)))
                 .collect();
-            let g = range.grand_mean;
+            let g = range.grand_mean.clamp(-AXIS_LIMIT, AXIS_LIMIT);
             chart
                 .draw_series(DashedLineSeries::new(
                     vec![(0.5, g), (levels as f64 + 0.5, g)],

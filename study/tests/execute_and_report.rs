@@ -82,7 +82,7 @@ fn execute_runs_every_plan_and_analysis_matches_the_model() {
         calls: AtomicUsize::new(0),
         fail: None,
     };
-    let results = execute(&s, &toy, false);
+    let results = execute(&s, &toy, &|_| {});
     assert_eq!(toy.calls.load(Ordering::SeqCst), 16);
     assert_eq!(results.runs.len(), 16);
     for (i, r) in results.runs.iter().enumerate() {
@@ -122,7 +122,7 @@ fn failed_runs_are_listed_and_skipped() {
         calls: AtomicUsize::new(0),
         fail: Some(3),
     };
-    let results = execute(&s, &toy, false);
+    let results = execute(&s, &toy, &|_| {});
     let a = analyze(&s, &results);
     assert_eq!(a.failed.len(), 1);
     assert_eq!(
@@ -166,7 +166,7 @@ fn reports_render() {
                 calls: AtomicUsize::new(0),
                 fail: None,
             },
-            false,
+            &|_| {},
         ),
     );
     let md = markdown(&s, &a);

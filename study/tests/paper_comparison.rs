@@ -84,7 +84,7 @@ fn comparison_reports_agreement_per_item() {
         ),
     ];
     let runner = PaperTables(tables, study.clone());
-    let analysis = analyze(&study, &execute(&study, &runner, false));
+    let analysis = analyze(&study, &execute(&study, &runner, &|_| {}));
     let text = paper_comparison(&study, &analysis, &paper_reference());
     for code in ["A1D1C2B1", "A2D2C1B2", "C1D2A2B2", "A1D1C1B1"] {
         let line = text

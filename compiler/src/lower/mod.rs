@@ -514,6 +514,11 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             start,
             nominal: v.nominal,
             unit: v.unit.clone(),
+            description: flat
+                .variables
+                .get_index(w)
+                .and_then(|(_, f)| f.description.clone()),
+            declared: w,
         });
     };
     for &w in &ida_vars {
@@ -564,6 +569,8 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             start: 0.0,
             nominal: 1.0,
             unit: None,
+            description: None,
+            declared: usize::MAX,
         });
         dae.unknowns.push(Unknown {
             var: id,
@@ -752,7 +759,12 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             }
         }
     }
-    // aliases for output
+    // aliases for output, each with its own unit and description
+    let description = |w: usize| {
+        flat.variables
+            .get_index(w)
+            .and_then(|(_, f)| f.description.clone())
+    };
     for (w, a) in &aliases {
         let target = a.var.and_then(|r| new_id.get(r));
         dae.aliases.push(crate::dae::Alias {
@@ -760,10 +772,30 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
             var: target,
             scale: if target.is_some() { a.scale } else { 0.0 },
             offset: a.offset,
+            unit: wvars[*w].unit.clone(),
+            description: description(*w),
+            declared: *w,
         });
     }
-    // names are unique, so an unstable sort gives the one order
-    dae.aliases.sort_unstable_by(|a, b| a.name.cmp(&b.name));
+    // structural parameters (array sizes, table data such as an engine map) were folded into
+    // the equations: they stay in the results as constants
+    for (w, v) in wvars.iter().enumerate().take(n_flat) {
+        if v.kind == VarKind::Parameter && v.structural && !aliases.contains_key(&w) {
+            if let Some(value) = v.value {
+                dae.aliases.push(crate::dae::Alias {
+                    name: v.name.clone(),
+                    var: None,
+                    scale: 0.0,
+                    offset: value,
+                    unit: v.unit.clone(),
+                    description: description(w),
+                    declared: w,
+                });
+            }
+        }
+    }
+    // declaration order: the order of the model text, which result columns follow
+    dae.aliases.sort_unstable_by_key(|a| a.declared);
     conditions::extract(&mut dae);
     Ok((dae, report))
 }

@@ -12,16 +12,17 @@
 //! |---|---|---|---|
 //! | `Aclass` | 51 | 4 × 11 | rows `Atrajectory`, `1.1`, (empty), `binTrans`, NUL-padded |
 //! | `name` | 51 | L × n | column j = name j (`time` first), NUL-padded; L = longest + 1 |
-//! | `description` | 51 | L × n | column j = description j, with ` [unit]` appended if known |
+//! | `description` | 51 | L × n | column j = `description [unit]` (Dymola's convention) |
 //! | `dataInfo` | 20 | 4 × n | column j = [block, index, 0, -1] |
 //! | `data_1` | 0 | (1 + p) × 2 | column 1 at start time, column 2 at stop time; row 1 = time |
 //! | `data_2` | 0 | (1 + v) × rows | one column per result row; row 1 = time |
 //!
 //! `block` is 1 for parameters (`data_1`), 2 for time-varying columns (`data_2`) and 0 for
-//! time; `index` is the 1-based row in that block (time: 1). A negative index would mark a
-//! sign-inverted alias; [`SimResult`] stores aliases as their own columns, so all indices
-//! written here are positive. Both rows of an event instant are written as two `data_2`
-//! columns with equal time, as Dymola does.
+//! time; `index` is the 1-based row in that block (time: 1). A column that repeats another
+//! written column up to sign ([`crate::result::Repeat`], an alias) gets no row of its own: its
+//! `dataInfo` points at the other column's row, with a negative index for a negated alias, as
+//! in the files of Dymola and OpenModelica. Both rows of an event instant are written as two
+//! `data_2` columns with equal time, as Dymola does.
 
 use super::{check_shape, resolve_columns, write_atomic};
 use crate::result::{ColumnKind, SimResult};
@@ -48,39 +49,35 @@ pub fn write_mat(result: &SimResult, vars: Option<&[String]>, path: &Path) -> io
         ));
     };
     let cols = resolve_columns(result, vars, |_| true)?;
-    let params: Vec<usize> = cols
-        .iter()
-        .copied()
-        .filter(|&c| result.columns[c].kind == ColumnKind::Parameter)
-        .collect();
-    let vars: Vec<usize> = cols
-        .iter()
-        .copied()
-        .filter(|&c| result.columns[c].kind == ColumnKind::Variable)
-        .collect();
-
     let mut names = vec!["time".to_string()];
     let mut descriptions = vec!["Time [s]".to_string()];
     let mut info: Vec<[i32; 4]> = vec![[0, 1, 0, -1]];
-    // Rows of data_1 / data_2 after the time row.
-    let (mut next_param, mut next_var) = (2usize, 2usize);
+    // The written columns that get a row of their own, per block.
+    let (mut params, mut vars) = (Vec::new(), Vec::new());
+    // (block, row) of each result column given its own row, for the repeats that follow.
+    let mut row_of: Vec<Option<(i32, i32)>> = vec![None; result.columns.len()];
     for &c in &cols {
         let col = &result.columns[c];
         names.push(col.name.clone());
-        let mut d = col.description.clone().unwrap_or_default();
-        if let Some(u) = col.unit.as_deref().filter(|u| !u.is_empty()) {
-            if !d.is_empty() {
-                d.push(' ');
+        descriptions.push(col.described());
+        let repeated = col
+            .repeats
+            .and_then(|r| row_of.get(r.of).copied().flatten().map(|at| (at, r.negated)));
+        let (block, index) = match repeated {
+            Some(((block, index), negated)) => (block, if negated { -index } else { index }),
+            None => {
+                let (block, rows) = match col.kind {
+                    ColumnKind::Parameter => (1, &mut params),
+                    ColumnKind::Variable => (2, &mut vars),
+                };
+                rows.push(c);
+                // row 1 of each block is time
+                let index = to_i32(rows.len() + 1)?;
+                row_of[c] = Some((block, index));
+                (block, index)
             }
-            d.push_str(&format!("[{u}]"));
-        }
-        descriptions.push(d);
-        let (block, index) = match col.kind {
-            ColumnKind::Parameter => (1, &mut next_param),
-            ColumnKind::Variable => (2, &mut next_var),
         };
-        info.push([block, to_i32(*index)?, 0, -1]);
-        *index += 1;
+        info.push([block, index, 0, -1]);
     }
 
     let first = &result.data[0];
@@ -95,21 +92,21 @@ pub fn write_mat(result: &SimResult, vars: Option<&[String]>, path: &Path) -> io
         write_text(w, "Aclass", &["Atrajectory", "1.1", "", "binTrans"], false)?;
         write_text(w, "name", &names, true)?;
         write_text(w, "description", &descriptions, true)?;
-        let flat: Vec<i32> = info.iter().flatten().copied().collect();
         write_header(w, "dataInfo", TYPE_INT32, 4, info.len())?;
-        for v in flat {
-            w.write_all(&v.to_le_bytes())?;
-        }
+        let info_bytes: Vec<u8> = info.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+        w.write_all(&info_bytes)?;
         write_header(w, "data_1", TYPE_DOUBLE, params.len() + 1, 2)?;
-        for v in data_1 {
-            w.write_all(&v.to_le_bytes())?;
-        }
+        let bytes: Vec<u8> = data_1.iter().flat_map(|v| v.to_le_bytes()).collect();
+        w.write_all(&bytes)?;
         write_header(w, "data_2", TYPE_DOUBLE, vars.len() + 1, result.time.len())?;
+        let mut row_bytes = Vec::with_capacity(8 * (vars.len() + 1));
         for (t, row) in result.time.iter().zip(&result.data) {
-            w.write_all(&t.to_le_bytes())?;
+            row_bytes.clear();
+            row_bytes.extend_from_slice(&t.to_le_bytes());
             for &c in &vars {
-                w.write_all(&row[c].to_le_bytes())?;
+                row_bytes.extend_from_slice(&row[c].to_le_bytes());
             }
+            w.write_all(&row_bytes)?;
         }
         Ok(())
     })

@@ -240,20 +240,28 @@ pub(crate) fn check_shape(result: &SimResult) -> io::Result<()> {
     Ok(())
 }
 
+/// Capacity of the buffer in front of a result file.
+const BUFFER: usize = 1 << 20;
+
 /// Writes a file through `write`, completely or not at all: the bytes go to a temporary file
-/// next to `path` (same directory, so the rename stays on one file system), which is flushed,
-/// synced and renamed over `path`. On any error the temporary file is removed and `path` is
+/// next to `path` (same directory, so the rename stays on one file system), which is flushed
+/// and renamed over `path`. On any error the temporary file is removed and `path` is
 /// untouched.
+///
+/// Durability: the file is not synced (`fsync` cost 10 ms and more per file, a fifth of a
+/// small run). Readers, and a crash or kill of hmcc, therefore see either the old file or
+/// the complete new one; after a power failure or an operating-system crash in the seconds
+/// after the run, the new file may be missing or empty (the file system writes it back
+/// later). Run `sync` after hmcc when results must survive that.
 pub fn write_atomic(
     path: &Path,
     write: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
 ) -> io::Result<()> {
     let tmp = temp_path(path)?;
     let outcome = (|| {
-        let mut w = BufWriter::new(File::create(&tmp)?);
+        let mut w = BufWriter::with_capacity(BUFFER, File::create(&tmp)?);
         write(&mut w)?;
         w.flush()?;
-        w.get_ref().sync_all()?;
         drop(w);
         fs::rename(&tmp, path)
     })();

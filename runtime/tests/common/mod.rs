@@ -50,6 +50,8 @@ impl Builder {
             start,
             nominal: 1.0,
             unit: None,
+            description: None,
+            declared: self.dae.variables.len(),
         });
         let id = self.dae.variables.len() - 1;
         match role {
