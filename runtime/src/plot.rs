@@ -4,7 +4,7 @@
 //! panels from five panels on), each panel overlaying one or more columns in distinct colours
 //! over the same time range (the whole run, or [`Figure::window`]). Every panel has the axis
 //! labels `time [s]` and `name [unit]` (several columns with one unit: `[unit]`), a grid,
-//! tick labels in engineering notation (`20e6`, `1.5e-3`, plain between 0.001 and 99999,
+//! tick labels in engineering notation (`20e6`, `-150e-9`, plain between 0.001 and 99999,
 //! no trailing zeros)
 //! and a legend in a band right of the data, never over it. The format follows the file
 //! extension (`.svg` or `.png`, case-insensitive). Text is set in DejaVu Sans, embedded in the
@@ -371,7 +371,8 @@ fn nice_step(width: f64, n: usize) -> f64 {
 
 /// A tick label in engineering notation: plain decimals while the axis' largest magnitude
 /// `scale` lies in [0.001, 1e5), else a mantissa and an exponent that is a multiple of 3
-/// (`20e6`, `-1.5e-3`); as many decimals as the tick spacing `step` needs.
+/// (`20e6`, `-150e-9`); the fewest decimals that show the tick exactly at the resolution of
+/// the tick spacing `step`.
 pub fn engineering(v: f64, step: f64, scale: f64) -> String {
     let exponent = if scale == 0.0 || (1e-3..1e5).contains(&scale) {
         0
@@ -380,11 +381,19 @@ pub fn engineering(v: f64, step: f64, scale: f64) -> String {
     };
     let unit = 10f64.powi(exponent);
     let (m, s) = (v / unit, step / unit);
-    let decimals = if s > 0.0 && s.is_finite() {
-        (-(s.log10() - 1e-9).floor()).clamp(0.0, 12.0) as usize
+    // the fewest decimals that show the tick exactly at the resolution of the spacing (a tick
+    // of 12.5 on a spacing of 2.5 or 5 keeps its decimal)
+    let resolution = if s > 0.0 && s.is_finite() {
+        1e-6 * s
     } else {
-        0
+        1e-6
     };
+    let decimals = (0..12)
+        .find(|&d| {
+            let p = 10f64.powi(d);
+            ((m * p).round() / p - m).abs() <= resolution
+        })
+        .unwrap_or(12) as usize;
     // a tick at zero of a rounded axis reads `0`, not `-0` or `0.000e6`
     if m.abs() < 0.5 * s || m == 0.0 {
         return "0".to_string();
@@ -409,7 +418,9 @@ mod tests {
     fn engineering_ticks() {
         assert_eq!(engineering(20_000_000.0, 5e6, 2e7), "20e6");
         assert_eq!(engineering(2_500_000.0, 5e5, 2e7), "2.5e6");
-        assert_eq!(engineering(0.0015, 5e-4, 0.0004), "1.5e-3");
+        assert_eq!(engineering(0.0015, 5e-4, 0.002), "0.0015");
+        assert_eq!(engineering(0.0006, 2e-4, 0.0008), "600e-6");
+        assert_eq!(engineering(-1.5e-7, 5e-8, 2e-7), "-150e-9");
         assert_eq!(engineering(12.5, 2.5, 100.0), "12.5");
         assert_eq!(engineering(100.0, 20.0, 100.0), "100");
         assert_eq!(engineering(-1e-17, 0.5, 3.0), "0");
@@ -427,7 +438,10 @@ mod tests {
             (-5.0, 3.0),
         ] {
             let (a, b) = safe_range(lo, hi, 0.05);
-            assert!(a.is_finite() && b.is_finite() && a < b, "{lo} {hi}: {a} {b}");
+            assert!(
+                a.is_finite() && b.is_finite() && a < b,
+                "{lo} {hi}: {a} {b}"
+            );
             assert!(b - a >= 1e-9 * a.abs().max(b.abs()), "{lo} {hi}");
             assert!((b - a).is_finite());
         }

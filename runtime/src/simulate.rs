@@ -55,6 +55,91 @@ pub struct SimOptions {
     /// selected columns in [`CompiledModel::columns`] order; only what they depend on is
     /// evaluated at the output points.
     pub outputs: Option<Vec<String>>,
+    /// How the output points between IDA's steps are computed.
+    pub interpolation: Interpolation,
+}
+
+/// How the values at the output points inside an IDA step are computed. Both evaluate IDA's
+/// interpolating polynomial of the step; they differ in round-off only.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Interpolation {
+    /// The polynomial's Taylor coefficients are read once per step (`IDAGetDky` of orders
+    /// 0 to the step's order at its end) and evaluated in Rust at each output point.
+    #[default]
+    StepPolynomial,
+    /// `IDAGetDky` at every output point (once for y, once more for y' if needed): the
+    /// reference the step polynomial is tested against.
+    PerPoint,
+}
+
+/// IDA's interpolating polynomial over the last step, as Taylor coefficients about the step
+/// end `tn`: y(t) = Σ_j a_j (t − tn)^j, with a_j = y^(j)(tn)/j!, j = 0 ..= order.
+struct StepPolynomial {
+    tn: f64,
+    /// Number of coefficients (order + 1).
+    terms: usize,
+    /// `coef[j*n .. (j+1)*n]` = a_j.
+    coef: Vec<f64>,
+    n: usize,
+}
+
+impl StepPolynomial {
+    fn new(n: usize) -> StepPolynomial {
+        StepPolynomial {
+            tn: f64::NAN,
+            terms: 0,
+            coef: vec![0.0; n * (crate::ida::MAX_ORDER + 1)],
+            n,
+        }
+    }
+
+    /// Reads the polynomial of the step that ended at `tn`.
+    fn read<P: crate::ida::Problem>(&mut self, ida: &mut Ida<P>, tn: f64) -> Result<(), IdaError> {
+        let order = ida.last_order().min(crate::ida::MAX_ORDER);
+        let n = self.n;
+        let mut factorial = 1.0;
+        for j in 0..=order {
+            if j > 0 {
+                factorial *= j as f64;
+            }
+            let a = &mut self.coef[j * n..(j + 1) * n];
+            ida.dky(tn, j as i32, a)?;
+            if j > 1 {
+                a.iter_mut().for_each(|x| *x /= factorial);
+            }
+        }
+        self.tn = tn;
+        self.terms = order + 1;
+        Ok(())
+    }
+
+    /// y(t) into `y` and, if given, y'(t) into `yp` (Horner's scheme).
+    fn eval(&self, t: f64, y: &mut [f64], yp: Option<&mut [f64]>) {
+        let (n, s, last) = (self.n, t - self.tn, self.terms - 1);
+        let a = |j: usize| &self.coef[j * n..(j + 1) * n];
+        y.copy_from_slice(a(last));
+        for j in (0..last).rev() {
+            for (yi, aj) in y.iter_mut().zip(a(j)) {
+                *yi = *yi * s + aj;
+            }
+        }
+        if let Some(yp) = yp {
+            if last == 0 {
+                yp.fill(0.0);
+                return;
+            }
+            let lf = last as f64;
+            for (d, aj) in yp.iter_mut().zip(a(last)) {
+                *d = lf * aj;
+            }
+            for j in (1..last).rev() {
+                let jf = j as f64;
+                for (d, aj) in yp.iter_mut().zip(a(j)) {
+                    *d = *d * s + jf * aj;
+                }
+            }
+        }
+    }
 }
 
 impl SimOptions {
@@ -71,6 +156,7 @@ impl SimOptions {
             parameters: Vec::new(),
             max_events: 100_000,
             outputs: None,
+            interpolation: Interpolation::default(),
         }
     }
 }
@@ -343,6 +429,17 @@ impl CompiledModel {
         })
     }
 
+    /// The part of the main program that the assertions and the root indicators read: what
+    /// must run after every step.
+    fn step_program(&self) -> Program {
+        let mut needed = self.assertions.sources();
+        needed.extend(self.indicators.sources());
+        // an output may be a register of `main` itself (an indicator that is one variable)
+        needed.extend(&self.assert_out);
+        needed.extend(&self.ind_out);
+        self.main.slice(&needed)
+    }
+
     fn apply_parameters(&self, ev: &mut Evaluator, opts: &SimOptions) -> Result<(), SimError> {
         let mut overridden = vec![false; self.dae.variables.len()];
         for (name, value) in &opts.parameters {
@@ -477,12 +574,14 @@ impl CompiledModel {
         let setup_err = |e: IdaError| {
             SimError::new(SimErrorKind::Integration, format!("cannot set up IDA: {e}")).at(t0)
         };
+        let step_program = self.step_program();
         let mut ida = Ida::new(ev, t0, &y0, &yp0, &cfg).map_err(setup_err)?;
         let mut k_grid: u64 = 1;
         let grid = |k: u64| t0 + k as f64 * opts.interval;
         let end_eps = 1e-12 * (1.0 + opts.stop_time.abs());
         let mut buf_y = vec![0.0; n];
         let mut buf_yp = vec![0.0; n];
+        let mut poly = StepPolynomial::new(n);
         let mut chatter = 0usize;
         let mut tiny_steps = 0usize;
         let mut last_event_t = f64::NEG_INFINITY;
@@ -563,7 +662,9 @@ impl CompiledModel {
             if tiny_steps == 0 {
                 ida.problem_mut().bad_residual = None;
             }
-            // Output grid points passed by this step (an event instant gets its own rows).
+            // Output grid points passed by this step (an event instant gets its own rows),
+            // from the step's interpolating polynomial, read once when a point needs it.
+            let mut poly_read = false;
             while grid(k_grid) <= t_new + end_eps && grid(k_grid) <= opts.stop_time + end_eps {
                 let tg = grid(k_grid).min(t_new);
                 let at_event = !matches!(reason, StopReason::Tout) && (tg - t_new).abs() <= end_eps;
@@ -571,9 +672,21 @@ impl CompiledModel {
                     k_grid += 1;
                     continue;
                 }
-                ida.dky(tg, 0, &mut buf_y).map_err(setup_err)?;
-                if plan.needs_yp {
-                    ida.dky(tg, 1, &mut buf_yp).map_err(setup_err)?;
+                match opts.interpolation {
+                    Interpolation::StepPolynomial => {
+                        if !poly_read {
+                            poly.read(&mut ida, t_new).map_err(setup_err)?;
+                            poly_read = true;
+                        }
+                        let yp = plan.needs_yp.then_some(buf_yp.as_mut_slice());
+                        poly.eval(tg, &mut buf_y, yp);
+                    }
+                    Interpolation::PerPoint => {
+                        ida.dky(tg, 0, &mut buf_y).map_err(setup_err)?;
+                        if plan.needs_yp {
+                            ida.dky(tg, 1, &mut buf_yp).map_err(setup_err)?;
+                        }
+                    }
                 }
                 let ev = ida.problem_mut();
                 ev.load(tg, &buf_y, &buf_yp);
@@ -587,7 +700,9 @@ impl CompiledModel {
             {
                 let ev = ida.problem_mut();
                 ev.load(t, &yv, &ypv);
-                ev.run_main();
+                // only what the assertions and the root indicators read; an event runs the
+                // whole main program below
+                ev.run(&step_program);
                 ev.run(&self.assertions);
                 if let Some(i) = self.assert_out.iter().position(|&r| ev.reg(r) == 0.0) {
                     let a = &self.dae.assertions[i];
@@ -659,6 +774,7 @@ impl CompiledModel {
             last_event_t = t;
             event_times.push(t);
             let ev = ida.problem_mut();
+            ev.run_main();
             out.push(ev, t)?;
             handle_event(ev, &mut ds, t, &crossed)?;
             out.push(ev, t)?;

@@ -30,12 +30,14 @@ fn result(
                 unit: unit.map(str::to_string),
                 description: None,
                 kind: ColumnKind::Variable,
+                repeats: None,
             },
             Column {
                 name: "out.tau".to_string(),
                 unit: Some("N.m".to_string()),
                 description: None,
                 kind: ColumnKind::Variable,
+                repeats: None,
             },
         ],
         time,
@@ -319,6 +321,7 @@ fn switch_time_can_come_from_a_parameter_column() {
         unit: Some("s".to_string()),
         description: None,
         kind: ColumnKind::Parameter,
+        repeats: None,
     });
     for row in &mut r.data {
         row.push(ts);

@@ -13,6 +13,7 @@ fn col(name: &str, kind: ColumnKind) -> Column {
         unit: None,
         description: None,
         kind,
+        repeats: None,
     }
 }
 
@@ -84,12 +85,13 @@ fn parse_header(line: &str) -> Vec<String> {
 
 #[test]
 fn header_follows_the_reference_files() {
-    // shared/ lies beside the repository (locally and in CI).
-    let reference = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/reference/coupled_clutches/MAP-LIB_v4.0.0_Dymola2020x_J1-J4.csv"
+    // The header line of the Dymola 2020x reference result of CoupledClutches
+    // (shared/reference/coupled_clutches/MAP-LIB_v4.0.0_Dymola2020x_J1-J4.csv, copied here
+    // so that the test reads nothing outside the repository).
+    let text = concat!(
+        r#""time","J1.w","J2.w","J3.w","J4.w","clutch1.mode","clutch2.mode","clutch3.mode""#,
+        "\n"
     );
-    let text = fs::read_to_string(reference).expect("reference CSV beside the repository");
     // The reference layout: every name quoted, time first.
     let first = text.lines().next().unwrap();
     assert_eq!(

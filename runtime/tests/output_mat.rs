@@ -5,7 +5,7 @@
 //! The scipy test needs python3 with scipy; it fails (does not skip) without them.
 
 use hmcc_runtime::output::mat::write_mat;
-use hmcc_runtime::result::{Column, ColumnKind, SimResult};
+use hmcc_runtime::result::{Column, ColumnKind, Repeat, SimResult};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -16,6 +16,7 @@ fn col(name: &str, unit: Option<&str>, description: Option<&str>, kind: ColumnKi
         unit: unit.map(str::to_string),
         description: description.map(str::to_string),
         kind,
+        repeats: None,
     }
 }
 
@@ -332,4 +333,50 @@ fn scipy_loadmat_round_trip() {
         signals[2]["description"].as_str().unwrap(),
         "Moment of inertia [kg.m2]"
     );
+}
+
+#[test]
+fn aliases_are_stored_once_through_data_info() {
+    let mut r = sample();
+    // an alias `J1.w_neg = -J1.w` and one `J1.J2 = J1.J` of the parameter
+    r.columns.push(Column {
+        repeats: Some(Repeat {
+            of: 0,
+            negated: true,
+        }),
+        ..col("J1.w_neg", Some("rad/s"), None, ColumnKind::Variable)
+    });
+    r.columns.push(Column {
+        repeats: Some(Repeat {
+            of: 1,
+            negated: false,
+        }),
+        ..col("J1.J2", Some("kg.m2"), None, ColumnKind::Parameter)
+    });
+    for row in &mut r.data {
+        let (w, j) = (row[0], row[1]);
+        row.push(-w);
+        row.push(j);
+    }
+    let d = tmpdir("alias");
+    let p = d.join("alias.mat");
+    write_mat(&r, None, &p).unwrap();
+    let m = read_matrices(&p);
+    let (info, d1, d2) = (&m[3], &m[4], &m[5]);
+    let column = |j: usize| [0, 1, 2, 3].map(|i| info.i32_at(i, j));
+    // the alias points at J1.w's row with a negative index, the parameter alias at J1.J's
+    assert_eq!(column(6), [2, -2, 0, -1]);
+    assert_eq!(column(7), [1, 2, 0, -1]);
+    // no rows of their own
+    assert_eq!((d1.mrows, d2.mrows), (3, 4));
+    // read back through dataInfo, the alias has its values
+    for k in 0..r.time.len() {
+        assert_eq!(-d2.f64_at(1, k), r.data[k][5]);
+    }
+    // selected without the column it repeats, the alias gets a row of its own
+    write_mat(&r, Some(&["J1.w_neg".to_string()]), &p).unwrap();
+    let m = read_matrices(&p);
+    assert_eq!(m[3].i32_at(1, 1), 2);
+    assert_eq!(m[5].mrows, 2);
+    let _ = std::fs::remove_dir_all(&d);
 }

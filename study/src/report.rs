@@ -487,7 +487,10 @@ fn axis_range(lo: f64, hi: f64) -> (f64, f64) {
     if !(lo <= hi) {
         return (0.0, 1.0);
     }
-    let (lo, hi) = (lo.clamp(-AXIS_LIMIT, AXIS_LIMIT), hi.clamp(-AXIS_LIMIT, AXIS_LIMIT));
+    let (lo, hi) = (
+        lo.clamp(-AXIS_LIMIT, AXIS_LIMIT),
+        hi.clamp(-AXIS_LIMIT, AXIS_LIMIT),
+    );
     let pad = ((0.5 * hi - 0.5 * lo) * 0.2).max(hi.abs().max(lo.abs()).max(1e-12) * 1e-6);
     (lo - pad, hi + pad)
 }

@@ -189,3 +189,21 @@ fn reports_render() {
     assert!(cmp.contains("Not compared: the study has no response with metric `velocity_drop`"));
     assert!(cmp.contains("no factor named D"));
 }
+
+#[test]
+fn main_effects_of_extreme_responses_plot_without_hanging() {
+    // level means of ±1e308 overflow the axis width; a constant of 1e16 leaves no room for
+    // ticks: both used to loop forever inside the plotting crate
+    let s = study(1);
+    for (y_even, y_odd) in [(1e308, -1e308), (1e16, 1e16)] {
+        let mut csv = String::from("run,y,z\n");
+        for run in 1..=8 {
+            let y: f64 = if run % 2 == 0 { y_even } else { y_odd };
+            csv.push_str(&format!("{run},{y:e},{run}\n"));
+        }
+        let a = analyze_csv(&s, &csv).expect("analysis");
+        let svg = main_effects_svg(&s, &a.responses[0]).expect("svg");
+        assert!(svg.contains("Main effects: y"));
+        assert!(!svg.contains("NaN") && !svg.contains("inf"), "{svg}");
+    }
+}

@@ -38,6 +38,10 @@ impl CallbackResult {
     }
 }
 
+/// IDA's largest method order (its default, which hmcc keeps): the degree of the
+/// interpolating polynomial of a step is at most this.
+pub const MAX_ORDER: usize = 5;
+
 /// The functions IDA calls: `F(t, y, y') = 0`, its iteration matrix and the root functions.
 pub trait Problem {
     /// Writes the residuals `F(t, y, y')` into `r`.
@@ -694,6 +698,15 @@ impl<P: Problem> Ida<P> {
             out.copy_from_slice(slice(self.dky, n));
         }
         Ok(())
+    }
+
+    /// The order of the last internal step: IDA's interpolating polynomial over that step has
+    /// this degree, so its derivatives of orders 0 to this at the step end determine it.
+    pub fn last_order(&self) -> usize {
+        let mut k: c_int = 0;
+        // SAFETY: `mem` is a live IDA memory block; IDAGetLastOrder only writes `k`.
+        unsafe { sys::IDAGetLastOrder(self.mem, &mut k) };
+        usize::try_from(k).unwrap_or(0)
     }
 
     /// The size of the last internal step.

@@ -60,9 +60,13 @@ pub fn write_mat(result: &SimResult, vars: Option<&[String]>, path: &Path) -> io
         let col = &result.columns[c];
         names.push(col.name.clone());
         descriptions.push(col.described());
-        let repeated = col
-            .repeats
-            .and_then(|r| row_of.get(r.of).copied().flatten().map(|at| (at, r.negated)));
+        let repeated = col.repeats.and_then(|r| {
+            row_of
+                .get(r.of)
+                .copied()
+                .flatten()
+                .map(|at| (at, r.negated))
+        });
         let (block, index) = match repeated {
             Some(((block, index), negated)) => (block, if negated { -index } else { index }),
             None => {
@@ -93,7 +97,11 @@ pub fn write_mat(result: &SimResult, vars: Option<&[String]>, path: &Path) -> io
         write_text(w, "name", &names, true)?;
         write_text(w, "description", &descriptions, true)?;
         write_header(w, "dataInfo", TYPE_INT32, 4, info.len())?;
-        let info_bytes: Vec<u8> = info.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+        let info_bytes: Vec<u8> = info
+            .iter()
+            .flatten()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
         w.write_all(&info_bytes)?;
         write_header(w, "data_1", TYPE_DOUBLE, params.len() + 1, 2)?;
         let bytes: Vec<u8> = data_1.iter().flat_map(|v| v.to_le_bytes()).collect();

@@ -121,6 +121,7 @@ pub fn opts(stop: f64, tol: f64, interval: f64) -> SimOptions {
         parameters: vec![],
         max_events: 10_000,
         outputs: None,
+        interpolation: Default::default(),
     }
 }
 
