@@ -61,6 +61,13 @@ fn study_file(root: &Path, dir: &Path) -> Result<PathBuf, String> {
     Ok(study)
 }
 
+/// One timed command: its label, the arguments of `hmcc`, and (floor, goal) in seconds.
+struct Case<'a> {
+    label: &'a str,
+    args: Vec<&'a str>,
+    limits: Option<(f64, f64)>,
+}
+
 fn run() -> Result<(), String> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let dir = std::env::temp_dir().join(format!("hmcc-bench-results-{}", std::process::id()));
@@ -77,34 +84,39 @@ fn run() -> Result<(), String> {
         .to_string();
     let study = study_file(&root, &dir)?.display().to_string();
     let out = dir.join("doe_out").display().to_string();
-    // (label, arguments, floor, goal) in seconds; no floor for the comparison rows
-    let cases: Vec<(&str, Vec<&str>, Option<(f64, f64)>)> = vec![
-        (
+    // no floor for the comparison rows
+    let case = |label, args, limits| Case {
+        label,
+        args,
+        limits,
+    };
+    let cases = [
+        case(
             "simulate hm1_switch (default output)",
             vec!["simulate", &hm1],
             Some((0.5, 0.1)),
         ),
-        (
+        case(
             "simulate hm1_switch --vars '*' (CSV)",
             vec!["simulate", &hm1, "--vars", "*"],
             None,
         ),
-        (
+        case(
             "simulate hm1_switch --vars '*' -o .mat",
             vec!["simulate", &hm1, "--vars", "*", "-o", "all.mat"],
             None,
         ),
-        (
+        case(
             "simulate two_inertias (default output)",
             vec!["simulate", &small],
             Some((0.03, 0.02)),
         ),
-        (
+        case(
             "doe hm1_switch_l16 -j 1",
             vec!["doe", &study, "--out", &out, "-j", "1"],
             None,
         ),
-        (
+        case(
             "doe hm1_switch_l16 -j 2",
             vec!["doe", &study, "--out", &out, "-j", "2"],
             Some((1.0, 0.5)),
@@ -117,7 +129,12 @@ fn run() -> Result<(), String> {
         "command", "median s", "floor", "goal"
     );
     let mut doe = Vec::new();
-    for (label, args, limits) in cases {
+    for Case {
+        label,
+        args,
+        limits,
+    } in cases
+    {
         let t = time_hmcc(&dir, &args, times)?;
         if label.starts_with("doe") {
             doe.push(t);

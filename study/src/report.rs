@@ -484,7 +484,7 @@ const AXIS_LIMIT: f64 = 1e300;
 /// ±[`AXIS_LIMIT`], padded by 10 %, and at least 1e-6 of its magnitude wide, so that the
 /// range and its ticks stay finite (a mean of ±1e308 would otherwise hang the axis layout).
 fn axis_range(lo: f64, hi: f64) -> (f64, f64) {
-    if !(lo <= hi) {
+    if lo.is_nan() || hi.is_nan() || lo > hi {
         return (0.0, 1.0);
     }
     let (lo, hi) = (
