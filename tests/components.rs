@@ -87,7 +87,8 @@ fn scratch_dir(tag: &str) -> PathBuf {
 }
 
 /// Runs `hmcc simulate` on `model` (relative to the package root) with the given `--set`
-/// values and extra arguments, and reads the CSV result.
+/// values and extra arguments, recording every column (`--vars '*'`), and reads the CSV
+/// result.
 fn simulate(model: &str, sets: &[(&str, f64)], extra: &[&str]) -> Trace {
     let tag: String = model
         .chars()
@@ -104,7 +105,7 @@ fn simulate(model: &str, sets: &[(&str, f64)], extra: &[&str]) -> Trace {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_hmcc"));
     cmd.arg("simulate")
         .arg(package_file(model))
-        .arg("-o")
+        .args(["--vars", "*", "-o"])
         .arg(&csv);
     for (name, value) in sets {
         cmd.arg("--set").arg(format!("{name}={value}"));
@@ -127,9 +128,12 @@ fn simulate(model: &str, sets: &[(&str, f64)], extra: &[&str]) -> Trace {
 fn parse_csv(text: &str) -> Trace {
     let mut lines = text.lines();
     let header = lines.next().expect("CSV header");
+    // every name is quoted, and a name may hold a comma (`clutch.mu_pos[1,2]`)
     let names: Vec<String> = header
-        .split(',')
-        .map(|s| s.trim().trim_matches('"').to_string())
+        .trim()
+        .trim_matches('"')
+        .split("\",\"")
+        .map(str::to_string)
         .collect();
     let rows: Vec<Vec<f64>> = lines
         .filter(|l| !l.trim().is_empty())

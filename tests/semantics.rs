@@ -12,7 +12,7 @@ fn run(name: &str, model: &str) -> (String, String) {
     let o = Command::new(env!("CARGO_BIN_EXE_hmcc"))
         .arg("simulate")
         .arg(&file)
-        .arg("-o")
+        .args(["--vars", "*", "-o"])
         .arg(&out)
         .output()
         .unwrap();
@@ -30,11 +30,13 @@ fn run(name: &str, model: &str) -> (String, String) {
 
 fn column(csv: &str, name: &str) -> Vec<f64> {
     let mut lines = csv.lines();
+    // every name is quoted, and a name may hold a comma (`t[1,2]`)
     let header: Vec<&str> = lines
         .next()
         .unwrap()
-        .split(',')
-        .map(|s| s.trim_matches('"'))
+        .trim()
+        .trim_matches('"')
+        .split("\",\"")
         .collect();
     let c = header
         .iter()
