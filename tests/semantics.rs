@@ -160,5 +160,8 @@ fn doe_confirm_plots_baseline_and_optimum() {
         "{report}"
     );
     let svg = std::fs::read_to_string(&fig).unwrap();
-    assert!(svg.contains("baseline: w") && svg.contains("jerk (filtered)"));
+    // baseline and optimum overlaid in one panel per quantity: three panels, six legend lines
+    assert!(svg.contains("w (baseline)") && svg.contains("w (A1B1)"), "{svg}");
+    assert!(svg.contains("jerk (filtered) (baseline)") && svg.contains("jerk (filtered) (A1B1)"));
+    assert!(svg.contains(&format!("height=\"{}\"", 40 + 3 * 260)));
 }
