@@ -405,7 +405,8 @@ fn confirmation(
 }
 
 /// Output speed, torque and filtered jerk of the baseline and of the optimum on one time grid,
-/// the two overlaid in one panel per quantity (the paper's Figure 19).
+/// the two overlaid in one panel per quantity, from 1 s before to 3 s after the switch (the
+/// paper's Figure 19).
 fn figure19(
     base: &SimResult,
     opt: &SimResult,
@@ -462,10 +463,20 @@ fn figure19(
         data,
         ..SimResult::default()
     };
+    // the switch instant of the baseline (a parameter column or the annotation's number)
+    let ts = match &spec.switch_time_from {
+        Some(c) => base.series(c).and_then(|v| v.first().copied()),
+        None => Some(spec.switch_time),
+    };
+    let (first, last) = (base.time[0], base.time[base.time.len() - 1]);
+    let window = ts
+        .filter(|t| t.is_finite())
+        .map(|t| ((t - 1.0).max(first), (t + 3.0).min(last)))
+        .filter(|(a, b)| a < b);
     let figure = hmcc_runtime::plot::Figure {
         title: format!("{}: baseline and optimum {code}", base.model),
         panels: vec![vec![0, 1], vec![2, 3], vec![4, 5]],
-        window: None,
+        window,
     };
     hmcc_runtime::plot::plot_figure(&fig, &figure, path).map_err(CliError::Model)
 }

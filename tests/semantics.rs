@@ -161,7 +161,10 @@ fn doe_confirm_plots_baseline_and_optimum() {
     );
     let svg = std::fs::read_to_string(&fig).unwrap();
     // baseline and optimum overlaid in one panel per quantity: three panels, six legend lines
-    assert!(svg.contains("w (baseline)") && svg.contains("w (A1B1)"), "{svg}");
+    assert!(
+        svg.contains("w (baseline)") && svg.contains("w (A1B1)"),
+        "{svg}"
+    );
     assert!(svg.contains("jerk (filtered) (baseline)") && svg.contains("jerk (filtered) (A1B1)"));
     assert!(svg.contains(&format!("height=\"{}\"", 40 + 3 * 260)));
 }

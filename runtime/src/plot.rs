@@ -33,7 +33,7 @@ const PANEL_HEIGHT: u32 = 260;
 /// Height of the title band, pixels.
 const TITLE_HEIGHT: u32 = 40;
 /// Width of the legend band right of each panel's data, pixels.
-const LEGEND_WIDTH: u32 = 210;
+const LEGEND_WIDTH: u32 = 250;
 /// Panels from which the figure uses two columns of panels.
 const TWO_COLUMNS_FROM: usize = 5;
 
@@ -286,7 +286,7 @@ fn draw<DB: DrawingBackend>(
             };
             legend_area
                 .draw(&Text::new(
-                    shorten(&text, 26),
+                    shorten(&text, 30),
                     (36, y - 7),
                     ("sans-serif", 13).into_font(),
                 ))

@@ -160,12 +160,12 @@ fn legend_is_beside_the_data() {
     plot(&r, &[0], &p, "Legend").unwrap();
     let img = image::open(&p).unwrap().to_rgb8();
     // the legend's line sample is drawn in the series colour right of the plotting area,
-    // inside the band of the last 210 pixels
+    // inside the band of the last 250 pixels
     let blue = |x: u32, y: u32| {
         let [r, g, b] = img.get_pixel(x, y).0;
         b > 150 && r < 80 && g > 90 && g < 150
     };
-    let band_blue = (790..1000)
+    let band_blue = (750..1000)
         .flat_map(|x| (40..300).map(move |y| (x, y)))
         .filter(|&(x, y)| blue(x, y))
         .count();
