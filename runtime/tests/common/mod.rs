@@ -50,6 +50,8 @@ impl Builder {
             start,
             nominal: 1.0,
             unit: None,
+            description: None,
+            declared: self.dae.variables.len(),
         });
         let id = self.dae.variables.len() - 1;
         match role {
@@ -119,6 +121,7 @@ pub fn opts(stop: f64, tol: f64, interval: f64) -> SimOptions {
         parameters: vec![],
         max_events: 10_000,
         outputs: None,
+        interpolation: Default::default(),
     }
 }
 
