@@ -6,7 +6,7 @@
 //! afresh with them as `--set` modifiers), measures the responses, analyses them (range
 //! analysis, ANOVA, comprehensive optimum) and writes the report files (`report.md`,
 //! `runs.csv`, `analysis.csv`, `analysis.json`, `main_effects_*.svg`) to the output directory
-//! (default `<study name>_results/` in the current directory; a plot that cannot be drawn is a
+//! (default `<study name>_results/` next to the study file; a plot that cannot be drawn is a
 //! warning). `--confirm` simulates the comprehensive optimum and the baseline (the model's own
 //! values) and adds both to the report. `hmcc doe analyze DATA.csv --study STUDY.toml`
 //! analyses results measured elsewhere. A failed run does not stop the study: it is listed in
@@ -244,9 +244,14 @@ fn window_mean(t: &[f64], y: &[f64], t0: f64, t1: f64) -> Option<f64> {
     Some(integral / (t1 - t0))
 }
 
-fn output_dir(study: &Study, out: Option<&Path>) -> PathBuf {
-    out.map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from(format!("{}_results", study.name)))
+/// The report directory: `--out`, else `<study name>_results` next to the study file.
+fn output_dir(study: &Study, study_file: &Path, out: Option<&Path>) -> PathBuf {
+    out.map(Path::to_path_buf).unwrap_or_else(|| {
+        study_file
+            .parent()
+            .unwrap_or(Path::new(""))
+            .join(format!("{}_results", study.name))
+    })
 }
 
 /// The paper comparison, for a study that measures the paper's four indices.
@@ -268,9 +273,10 @@ fn write_reports(
     results: Option<&hmcc_study::StudyResults>,
     analysis: &Analysis,
     extra: &str,
+    study_file: &Path,
     out: Option<&Path>,
 ) -> Result<(), CliError> {
-    let dir = output_dir(study, out);
+    let dir = output_dir(study, study_file, out);
     let mut extra = extra.to_string();
     if let Some(p) = paper_section(study, analysis) {
         extra.push_str(&p);
@@ -543,6 +549,7 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
         Some(&results),
         &analysis,
         &extra,
+        &req.study,
         req.out.as_deref(),
     )
 }
@@ -553,7 +560,7 @@ pub fn analyze(data: &Path, study_file: &Path, out: Option<&Path>) -> Result<(),
     let csv = read_input(data)?;
     let analysis = analyze_csv(&study, &csv)
         .map_err(|e| CliError::Model(format!("{}: {e}", data.display())))?;
-    write_reports(&study, None, &analysis, "", out)
+    write_reports(&study, None, &analysis, "", study_file, out)
 }
 
 #[cfg(test)]

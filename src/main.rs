@@ -4,7 +4,8 @@
 //! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]) and `doe`
 //! ([`doe`]). It is the only crate of the workspace that does file IO or prints. Exit codes:
 //! 0 success, 1 model errors (rendered diagnostics on stderr), 2 usage errors (clap's own
-//! code, and missing or unreadable input files).
+//! code, and missing or unreadable input files), 130 after an interrupt (the temporary file of
+//! a result being written is removed first).
 
 mod compile;
 mod doe;
@@ -254,8 +255,18 @@ fn run(cli: Cli) -> Result<(), CliError> {
 /// recursive descent, and a 20,000-deep parenthesis must give a diagnostic, not a crash.
 const COMPILER_STACK_BYTES: usize = 256 << 20;
 
+/// Exit code after an interrupt (128 + SIGINT, as shells report it).
+const INTERRUPTED_EXIT: i32 = 130;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // SIGINT, SIGTERM or SIGHUP while a result file is written: remove its temporary file,
+    // then stop. Without a handler the process would die leaving the temporary file behind.
+    // If no handler can be installed, the default action (stop at once) remains.
+    let _ = ctrlc::set_handler(|| {
+        hmcc_runtime::output::remove_pending_files();
+        std::process::exit(INTERRUPTED_EXIT);
+    });
     let outcome = std::thread::Builder::new()
         .stack_size(COMPILER_STACK_BYTES)
         .spawn(move || run(cli));

@@ -75,22 +75,55 @@ pub fn options(dae: &DaeSystem, s: RunSettings) -> Result<SimOptions, CliError> 
         .interval
         .or(e.interval)
         .unwrap_or((stop_time - start_time) / 500.0);
-    let bad = |m: String| Err(CliError::Usage(m));
+    // a value read from the experiment annotation is an error in the model file (exit 1),
+    // one given on the command line is a usage error (exit 2)
+    let annotated = [
+        s.start_time.is_none() && e.start_time.is_some(),
+        s.stop_time.is_none() && e.stop_time.is_some(),
+        s.tolerance.is_none() && e.tolerance.is_some(),
+        s.interval.is_none() && e.interval.is_some(),
+    ];
+    let blame = |which: &[usize], m: String| {
+        if which.iter().any(|&i| annotated[i]) {
+            CliError::Model(format!(
+                "the experiment annotation of model {}: {m}",
+                dae.name
+            ))
+        } else {
+            CliError::Usage(m)
+        }
+    };
     if !(start_time.is_finite() && stop_time.is_finite()) || stop_time <= start_time {
-        return bad(format!(
-            "the stop time ({stop_time}) must be after the start time ({start_time})"
+        return Err(blame(
+            &[0, 1],
+            format!("the stop time ({stop_time}) must be after the start time ({start_time})"),
+        ));
+    }
+    if !(stop_time - start_time).is_finite() {
+        return Err(blame(
+            &[0, 1],
+            format!(
+                "the run from {start_time} s to {stop_time} s spans more time than a \
+                 floating-point number holds; give a shorter run with --start-time/--stop-time"
+            ),
         ));
     }
     if !(tolerance.is_finite() && tolerance > 0.0) {
-        return bad(format!(
-            "the tolerance must be a positive number, not {tolerance}"
+        return Err(blame(
+            &[2],
+            format!("the tolerance must be a positive number, not {tolerance}"),
         ));
     }
     if !(interval.is_finite() && interval > 0.0) {
-        return bad(format!(
-            "the output interval must be a positive number, not {interval}"
+        return Err(blame(
+            &[3],
+            format!("the output interval must be a positive number, not {interval}"),
         ));
     }
+    check_grid(start_time, stop_time, interval, max_output_rows()?).map_err(|e| match e {
+        CliError::Usage(m) => blame(&[0, 1, 3], m),
+        other => other,
+    })?;
     Ok(SimOptions {
         start_time,
         stop_time,
@@ -98,6 +131,59 @@ pub fn options(dae: &DaeSystem, s: RunSettings) -> Result<SimOptions, CliError> 
         interval,
         ..SimOptions::from_experiment(dae)
     })
+}
+
+/// The default of the largest output grid a run may ask for, in rows.
+pub const DEFAULT_MAX_OUTPUT_ROWS: u64 = 10_000_000;
+
+/// The environment variable that lifts (or lowers) [`DEFAULT_MAX_OUTPUT_ROWS`].
+pub const MAX_ROWS_VAR: &str = "HMCC_MAX_ROWS";
+
+/// The row limit: `HMCC_MAX_ROWS` if set, else [`DEFAULT_MAX_OUTPUT_ROWS`].
+fn max_output_rows() -> Result<u64, CliError> {
+    match std::env::var(MAX_ROWS_VAR) {
+        Err(_) => Ok(DEFAULT_MAX_OUTPUT_ROWS),
+        Ok(v) => v.trim().parse::<u64>().map_err(|_| {
+            CliError::Usage(format!(
+                "{MAX_ROWS_VAR}={v}: give the largest number of output rows as a whole number"
+            ))
+        }),
+    }
+}
+
+/// Refuses an output grid that cannot be walked: an interval too small to advance time from
+/// the start or stop time (in floating point `t + dt == t`), a span that overflows, or more
+/// rows than `max_rows`.
+pub fn check_grid(start: f64, stop: f64, interval: f64, max_rows: u64) -> Result<(), CliError> {
+    let span = stop - start;
+    let advances = start + interval > start && stop - interval < stop;
+    if !span.is_finite() {
+        return Err(CliError::Usage(format!(
+            "the run from {start} s to {stop} s spans more time than a floating-point number holds; \
+             give a shorter run with --start-time/--stop-time"
+        )));
+    }
+    if !advances {
+        return Err(CliError::Usage(format!(
+            "the output interval {interval} s is too small to advance time at {} s \
+             (t + interval == t in floating point); give a larger --interval",
+            if start + interval > start {
+                stop
+            } else {
+                start
+            }
+        )));
+    }
+    let rows = span / interval + 1.0;
+    if rows > max_rows as f64 {
+        return Err(CliError::Usage(format!(
+            "the output interval {interval} s asks for {rows:.3e} rows from {start} s to {stop} s, \
+             more than the limit of {max_rows}; give an --interval of at least {:e} s, or lift \
+             the limit with the environment variable {MAX_ROWS_VAR}=N",
+            span / (max_rows as f64 - 1.0).max(1.0)
+        )));
+    }
+    Ok(())
 }
 
 /// Names of the columns a run records: the columns `selected` (indices into
@@ -248,7 +334,10 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
         tolerance: req.tolerance,
         interval: req.interval,
     };
-    let mut opts = options(&c.dae, settings)?;
+    let mut opts = options(&c.dae, settings).map_err(|e| match e {
+        CliError::Model(m) => CliError::Model(format!("{}: {m}", req.file.display())),
+        usage => usage,
+    })?;
     // a malformed metrics annotation is reported before the (possibly long) run
     let spec = shift_quality_spec(&c.dae)
         .transpose()

@@ -1,5 +1,5 @@
 //! The MSL CoupledClutches example (`models/coupled_clutches.hmc`) against the published
-//! reference results in `shared/reference/coupled_clutches/`: Dymola 2020x (MAP-LIB v4.0.0,
+//! reference results in `tests/data/reference/coupled_clutches/` (see its `SOURCES.md`): Dymola 2020x (MAP-LIB v4.0.0,
 //! the current model with `sin2.phase = pi/2`), and MapleSim 2021.2 and SimulationX 3.7
 //! (the older model with `phase = 1.57`). Trajectories J1.w..J4.w, the event instants and the
 //! clutch mode sequence are compared.
@@ -76,7 +76,7 @@ fn root() -> PathBuf {
 
 fn reference(name: &str) -> PathBuf {
     root()
-        .join("../shared/reference/coupled_clutches")
+        .join("tests/data/reference/coupled_clutches")
         .join(name)
 }
 

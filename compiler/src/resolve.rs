@@ -87,7 +87,16 @@ pub struct ClassTable<'l> {
     /// Errors met while loading library files.
     pub diagnostics: Vec<Diagnostic>,
     lookup_cache: rustc_hash::FxHashMap<(Option<ClassId>, bool, String), ClassId>,
+    /// Classes whose bases are being searched for a member right now. A base name is never
+    /// looked up among the inherited members of the class that names it, so a class met again
+    /// here (`model M extends M.X; end M;`) has no inherited member to offer: the lookup ends
+    /// with "no class named" instead of recursing forever.
+    searching_bases: rustc_hash::FxHashSet<ClassId>,
 }
+
+/// How many base-class searches may be nested (through `extends`, imports and dotted names)
+/// before a lookup gives up.
+const MAX_BASE_SEARCH_DEPTH: usize = 64;
 
 impl<'l> ClassTable<'l> {
     /// An empty table loading library classes through `loader`.
@@ -100,6 +109,7 @@ impl<'l> ClassTable<'l> {
             sources,
             diagnostics: vec![],
             lookup_cache: Default::default(),
+            searching_bases: Default::default(),
         }
     }
 
@@ -225,20 +235,25 @@ impl<'l> ClassTable<'l> {
         if let Some(c) = self.classes[id].children.get(name) {
             return Some(*c);
         }
-        if depth > 32 {
+        if depth > 32
+            || self.searching_bases.len() >= MAX_BASE_SEARCH_DEPTH
+            || !self.searching_bases.insert(id)
+        {
             return None;
         }
+        let mut found = None;
         for (_, base) in self.extends_of(id) {
             if let Ok(b) = base {
                 if b != id {
                     if let Some(c) = self.member_class(b, name, depth + 1) {
-                        return Some(c);
+                        found = Some(c);
+                        break;
                     }
                 }
             }
         }
-        // short class definitions `type T = Base(...)` / `connector C = input Real`: follow the base
-        None
+        self.searching_bases.remove(&id);
+        found
     }
 
     /// Resolves a dotted class name written inside class `scope` (or at top level with `None`).
@@ -254,8 +269,9 @@ impl<'l> ClassTable<'l> {
             return Ok(*id);
         }
         let r = self.lookup_uncached(name, from, skip_from_members);
-        if let Ok(id) = r {
-            self.lookup_cache.insert(key, id);
+        // a lookup made while some base search is cut short may differ from the full one
+        if let (Ok(id), true) = (&r, self.searching_bases.is_empty()) {
+            self.lookup_cache.insert(key, *id);
         }
         r
     }
@@ -383,12 +399,31 @@ pub fn name_text(n: &ast::Name) -> String {
         .join(".")
 }
 
+/// Names longer than this (in characters) get no "did you mean" hint: a typo hint is for
+/// names a person typed, and the edit distance costs the product of the two lengths.
+const MAX_SUGGESTED_NAME_CHARS: usize = 64;
+
 /// The candidate closest to `name` by edit distance, if close enough to be a likely typo.
+/// Candidates whose length alone differs by more than the allowed distance are skipped
+/// before any distance is computed, so the cost is bounded by the length cap.
 pub fn closest<'a>(name: &str, candidates: impl Iterator<Item = &'a str>) -> Option<&'a str> {
+    let name_chars = name.chars().count();
+    if name_chars > MAX_SUGGESTED_NAME_CHARS {
+        return None;
+    }
+    let lower: Vec<char> = name.to_lowercase().chars().collect();
     let mut best: Option<(usize, &str)> = None;
     for c in candidates {
-        let d = edit_distance(&name.to_lowercase(), &c.to_lowercase());
+        let c_chars = c.chars().count();
+        if c_chars > MAX_SUGGESTED_NAME_CHARS {
+            continue;
+        }
         let limit = (name.len().max(c.len()) / 3).max(1);
+        if name_chars.abs_diff(c_chars) > limit {
+            continue;
+        }
+        let other: Vec<char> = c.to_lowercase().chars().collect();
+        let d = edit_distance(&lower, &other);
         if d <= limit && best.is_none_or(|(bd, _)| d < bd) {
             best = Some((d, c));
         }
@@ -396,17 +431,43 @@ pub fn closest<'a>(name: &str, candidates: impl Iterator<Item = &'a str>) -> Opt
     best.map(|(_, c)| c)
 }
 
-fn edit_distance(a: &str, b: &str) -> usize {
-    let a: Vec<char> = a.chars().collect();
-    let b: Vec<char> = b.chars().collect();
+fn edit_distance(a: &[char], b: &[char]) -> usize {
     let mut prev: Vec<usize> = (0..=b.len()).collect();
+    let mut cur = vec![0; b.len() + 1];
     for i in 1..=a.len() {
-        let mut cur = vec![i; b.len() + 1];
+        cur[0] = i;
         for j in 1..=b.len() {
             let cost = usize::from(a[i - 1] != b[j - 1]);
             cur[j] = (prev[j] + 1).min(cur[j - 1] + 1).min(prev[j - 1] + cost);
         }
-        prev = cur;
+        std::mem::swap(&mut prev, &mut cur);
     }
     prev[b.len()]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::closest;
+
+    #[test]
+    fn a_typo_is_suggested() {
+        let names = ["flange_a", "flange_b", "phi"];
+        assert_eq!(closest("flange_c", names.into_iter()), Some("flange_a"));
+        assert_eq!(closest("zzz", names.into_iter()), None);
+    }
+
+    #[test]
+    fn huge_names_cost_nothing() {
+        let long = "x".repeat(200_000);
+        let other = "y".repeat(200_000);
+        let started = std::time::Instant::now();
+        assert_eq!(closest(&long, [other.as_str(), "x"].into_iter()), None);
+        let near = format!("{}z", "x".repeat(60));
+        assert_eq!(
+            closest(&near[..61], [&near[..], &long[..]].into_iter()),
+            Some(&near[..])
+        );
+        // a full 200k × 200k distance takes minutes; the bounded one is immediate
+        assert!(started.elapsed().as_secs() < 5);
+    }
 }

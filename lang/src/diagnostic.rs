@@ -131,28 +131,98 @@ fn render_one(sources: &SourceMap, d: &Diagnostic, out: &mut String) {
             let _ = writeln!(out, "{:gutter$}--> {}", "", sources.describe(l.loc));
         }
         let _ = writeln!(out, "{:gutter$} |", "");
-        let _ = writeln!(out, "{line} | {line_text}");
         let span_chars = sources
             .snippet(l.loc)
             .lines()
             .next()
-            .map(|s| s.chars().count())
+            .map(|s| s.chars().take(2 * EXCERPT_CONTEXT).count())
             .unwrap_or(0)
             .max(1);
-        let avail = line_text.chars().count().saturating_sub(col - 1).max(1);
-        let width = span_chars.min(avail);
+        let excerpt = Excerpt::around(line_text, col - 1, span_chars);
+        let _ = writeln!(out, "{line} | {}", excerpt.text);
         let mark = if l.primary { '^' } else { '-' };
-        let marks: String = std::iter::repeat_n(mark, width).collect();
-        let _ = writeln!(
-            out,
-            "{:gutter$} | {:pad$}{marks} {}",
-            "",
-            "",
-            l.message,
-            pad = col - 1
-        );
+        let marks: String = std::iter::repeat_n(mark, excerpt.marks).collect();
+        let pad = " ".repeat(excerpt.pad);
+        let _ = writeln!(out, "{:gutter$} | {pad}{marks} {}", "", l.message);
     }
     for h in &d.hints {
         let _ = writeln!(out, "  = help: {h}");
+    }
+}
+
+/// How many characters of the source line an excerpt shows on either side of the column.
+const EXCERPT_CONTEXT: usize = 60;
+
+/// The part of a source line shown under a diagnostic header: a long line is cut to a window
+/// around the labelled column (with `…` where text is left out), so that a 50 MB line gives a
+/// short excerpt and the caret stays under the right character.
+struct Excerpt {
+    /// The shown text.
+    text: String,
+    /// Characters before the first caret.
+    pad: usize,
+    /// Number of carets.
+    marks: usize,
+}
+
+impl Excerpt {
+    /// The window of `line` around the character column `col0` (0-based) for a label that is
+    /// `span_chars` characters wide.
+    fn around(line: &str, col0: usize, span_chars: usize) -> Excerpt {
+        let start = col0.saturating_sub(EXCERPT_CONTEXT);
+        let take = col0 - start + span_chars.min(EXCERPT_CONTEXT) + EXCERPT_CONTEXT;
+        let mut chars = line.chars().skip(start);
+        let mut text = String::new();
+        if start > 0 {
+            text.push('…');
+        }
+        let mut shown = 0usize;
+        for c in chars.by_ref().take(take) {
+            text.push(c);
+            shown += 1;
+        }
+        if chars.next().is_some() {
+            text.push('…');
+        }
+        let pad = col0 - start + usize::from(start > 0);
+        let avail = shown.saturating_sub(col0 - start).max(1);
+        Excerpt {
+            text,
+            pad,
+            marks: span_chars.min(avail),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::source::SourceMap;
+    use crate::Span;
+
+    #[test]
+    fn an_error_far_out_on_a_long_line_renders_a_short_excerpt() {
+        let col = 100_000;
+        let text = format!("model M\n  Real x = {}y;\nend M;\n", " ".repeat(col));
+        let mut sources = SourceMap::default();
+        let at = text.find('y').unwrap();
+        let sid = sources.add("long.hmc".to_string(), text);
+        let d = Diagnostic::error("E0204", "unknown variable `y`")
+            .with_primary(Loc::new(sid, Span::new(at, at + 1)), "not found");
+        let out = render(&sources, &[d]);
+        assert!(out.starts_with("long.hmc:2:"), "{out}");
+        assert!(out.len() < 1_000, "excerpt too long: {} bytes", out.len());
+        let lines: Vec<&str> = out.lines().collect();
+        let src = lines.iter().find(|l| l.starts_with("2 | ")).unwrap();
+        let caret = lines.iter().find(|l| l.contains('^')).unwrap();
+        let y = src.chars().position(|c| c == 'y').unwrap();
+        assert_eq!(caret.chars().position(|c| c == '^'), Some(y), "{out}");
+    }
+
+    #[test]
+    fn a_short_line_is_shown_whole() {
+        let e = Excerpt::around("  x = y + 1;", 6, 1);
+        assert_eq!(e.text, "  x = y + 1;");
+        assert_eq!((e.pad, e.marks), (6, 1));
     }
 }

@@ -10,6 +10,7 @@ pub mod ast;
 pub mod diagnostic;
 mod fast;
 mod lexer;
+mod nesting;
 pub mod parser;
 pub mod source;
 

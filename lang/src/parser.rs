@@ -51,7 +51,7 @@ pub struct ParseError {
 }
 
 impl ParseError {
-    fn new(code: &'static str, message: impl Into<String>, span: Span) -> Self {
+    pub(crate) fn new(code: &'static str, message: impl Into<String>, span: Span) -> Self {
         ParseError {
             code,
             message: message.into(),
@@ -234,7 +234,7 @@ fn lexical_check(text: &str) -> Result<()> {
             format!("expression nested too deeply ({max_depth} levels; at most {MAX_BRACKET_DEPTH} are supported)"),
             Span::new(at, at + 1),
         )),
-        None => Ok(()),
+        None => crate::nesting::block_nesting_check(text),
     }
 }
 

@@ -372,8 +372,12 @@ impl CompiledModel {
 
     /// Runs one simulation.
     pub fn simulate(&self, opts: &SimOptions) -> Result<SimResult, SimError> {
-        let valid =
-            opts.stop_time >= opts.start_time && opts.interval > 0.0 && opts.tolerance > 0.0;
+        // the grid must advance time: `t + interval == t` would never reach the stop time
+        let valid = opts.stop_time >= opts.start_time
+            && opts.interval > 0.0
+            && opts.tolerance > 0.0
+            && opts.start_time + opts.interval > opts.start_time
+            && ((opts.stop_time - opts.start_time) / opts.interval).is_finite();
         if !valid {
             return Err(SimError::new(
                 SimErrorKind::Parameter,

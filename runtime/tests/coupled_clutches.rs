@@ -1,6 +1,6 @@
 //! The MSL CoupledClutches benchmark through the whole pipeline (stdlib + `models/`), checked
-//! against the independent closed-form solution in
-//! `/work/shared/reference/coupled_clutches/SUMMARY.md` §4 (event times and final speeds).
+//! against the independent closed-form solution of the MSL setup (event times and final
+//! speeds; the published tool results are in `tests/data/reference/coupled_clutches/`).
 
 use hmcc_compiler::pipeline::{flatten_file, lower, CompileInput};
 use hmcc_compiler::resolve::SourceLoader;

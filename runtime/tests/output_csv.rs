@@ -84,12 +84,12 @@ fn parse_header(line: &str) -> Vec<String> {
 
 #[test]
 fn header_follows_the_reference_files() {
-    // shared/ lies beside the repository (locally and in CI).
+    // a published reference file kept in the repository (see its SOURCES.md)
     let reference = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/reference/coupled_clutches/MAP-LIB_v4.0.0_Dymola2020x_J1-J4.csv"
+        "/../tests/data/reference/coupled_clutches/MAP-LIB_v4.0.0_Dymola2020x_J1-J4.csv"
     );
-    let text = fs::read_to_string(reference).expect("reference CSV beside the repository");
+    let text = fs::read_to_string(reference).expect("reference CSV in tests/data/reference");
     // The reference layout: every name quoted, time first.
     let first = text.lines().next().unwrap();
     assert_eq!(

@@ -516,6 +516,16 @@ pub fn main_effects_svg(study: &Study, response: &ResponseAnalysis) -> Result<St
         .fold(f64::NEG_INFINITY, f64::max);
     let pad = ((hi - lo).abs() * 0.1).max(hi.abs().max(1e-12) * 1e-6);
     let (y0, y1) = (lo - pad, hi + pad);
+    // the axis needs a finite range that floating point can step through: a response of
+    // ±1e308 overflows it, and a range far below the values' own spacing never advances
+    if !(y0.is_finite() && y1.is_finite() && (y1 - y0).is_finite())
+        || y1 - y0 <= 1e-9 * y0.abs().max(y1.abs())
+    {
+        return Err(StudyError::Analysis(format!(
+            "the level means of '{}' ({lo:e} to {hi:e}) cannot be drawn on one axis",
+            response.name
+        )));
+    }
     let levels = study.design.array().levels() as usize;
     let width = (220 * nf as u32).max(320) + 60;
     register_font()?;

@@ -336,6 +336,29 @@ pub struct RunPlan {
     pub params: Vec<(String, f64)>,
 }
 
+/// The most repeats of each array row a study may ask for (the runs of a study are planned,
+/// listed and held in memory at once).
+pub const MAX_REPEATS: usize = 1_000;
+
+/// Checks that a study name can name the report directory `<name>_results` beside the study
+/// file: letters, digits, `_`, `-`, `.` and spaces, not starting with `.` or a space, at most
+/// 100 characters. A name with a path separator or `..` would put the report elsewhere.
+fn check_study_name(name: &str) -> Result<(), String> {
+    let ok_char = |c: char| c.is_alphanumeric() || matches!(c, '_' | '-' | '.' | ' ');
+    if name.is_empty()
+        || name.chars().count() > 100
+        || name.starts_with(['.', ' '])
+        || !name.chars().all(ok_char)
+    {
+        return Err(format!(
+            "'name' = {name:?} must be 1 to 100 letters, digits, '_', '-', '.' or spaces, not \
+             starting with '.' or a space (it names the report directory <name>_results, so it \
+             cannot hold a path)"
+        ));
+    }
+    Ok(())
+}
+
 impl Study {
     /// Reads and validates a study file; a relative `model` path is taken relative to the
     /// file's folder, and the default name is the file stem.
@@ -476,6 +499,14 @@ impl Study {
         let repeats = spec.repeats.unwrap_or(1);
         if repeats == 0 {
             return Err(spec_err("'repeats' must be at least 1".into()));
+        }
+        if repeats > MAX_REPEATS {
+            return Err(spec_err(format!(
+                "'repeats' = {repeats} is more than the {MAX_REPEATS} repeats a study may have"
+            )));
+        }
+        if let Some(name) = &spec.name {
+            check_study_name(name).map_err(spec_err)?;
         }
         let sim = &spec.simulation;
         for (what, v) in [

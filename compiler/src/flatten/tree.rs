@@ -221,6 +221,8 @@ pub(super) struct Flattener<'t, 'l> {
     pub pending_attrs: Vec<(usize, usize, Bound)>,
     /// The elements and equations of each class with its bases, as collected once.
     collected: HashMap<ClassId, (Elements, Rc<Vec<PendingEq>>)>,
+    /// The classes of the instances being built, from the model down to the current one.
+    instantiating: Vec<ClassId>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -240,6 +242,10 @@ fn builtin_base(name: &ast::Name) -> Option<Base> {
 
 const MAX_DEPTH: usize = 64;
 
+/// The most instances one model may have (conditional components of their own class could
+/// otherwise double the tree at every level).
+const MAX_INSTANCES: usize = 1_000_000;
+
 impl<'t, 'l> Flattener<'t, 'l> {
     pub fn new(table: &'t mut ClassTable<'l>) -> Self {
         Flattener {
@@ -255,6 +261,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             pending_bindings: vec![],
             pending_attrs: vec![],
             collected: HashMap::default(),
+            instantiating: vec![],
         }
     }
 
@@ -341,6 +348,21 @@ impl<'t, 'l> Flattener<'t, 'l> {
         };
         let is_connector = matches!(self.table.get(class).def.kind, ClassKind::Connector);
         let id = self.nodes.len();
+        if id >= MAX_INSTANCES {
+            let e = self.table.get(class);
+            let loc = e.loc(e.def.name.span);
+            self.error(
+                Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "the model has more than {MAX_INSTANCES} component instances (at `{path}`)"
+                    ),
+                )
+                .with_primary(loc, "instantiated here")
+                .with_hint("a class probably contains components of its own type"),
+            );
+            return None;
+        }
         // apply the outer modifier
         for (name, sub) in &m.subs {
             match elements.position(name) {
@@ -376,9 +398,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
             is_connector,
         });
         // resolve element types and expand children
+        self.instantiating.push(class);
         for k in 0..self.nodes[id].elements.len() {
             self.expand_element(id, k, depth, stack);
         }
+        self.instantiating.pop();
         Some(id)
     }
 
@@ -404,7 +428,19 @@ impl<'t, 'l> Flattener<'t, 'l> {
             ElemKind::Composite { class, .. } => {
                 let class = *class;
                 let child_path = dotted(&self.nodes[id].path, name);
-                if stack.contains(&class) && stack.len() > MAX_DEPTH {
+                if elem.condition.is_none() && self.instantiating.contains(&class) {
+                    let cname = self.table.get(class).full_name.clone();
+                    self.error(
+                        Diagnostic::error(
+                            codes::INVALID,
+                            format!(
+                                "component `{child_path}` is of class `{cname}`, which contains it: \
+                                 the model would be infinite"
+                            ),
+                        )
+                        .with_primary(elem.loc, "a component of an enclosing class")
+                        .with_hint("a class cannot contain a component of its own type"),
+                    );
                     return;
                 }
                 if !elem.dims.is_empty() {
@@ -555,9 +591,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     }
                 }
             }
+            ClassBody::Short { base, .. } if builtin_base(base).is_some() => {}
             ClassBody::Short { base, .. } => {
-                if let Ok(b) = self.table.lookup_name(base, Some(class), true) {
-                    self.collect(b, ext_mod, elements, equations, stack);
+                match self.table.lookup_name(base, Some(class), true) {
+                    Ok(b) => self.collect(b, ext_mod, elements, equations, stack),
+                    Err(d) => self.error(d),
                 }
             }
         }
@@ -591,7 +629,33 @@ impl<'t, 'l> Flattener<'t, 'l> {
         let mut mods = Modifier::default();
         let mut var = None;
         let mut caus = None;
-        for _ in 0..32 {
+        let mut chain: Vec<ClassId> = vec![];
+        loop {
+            if chain.contains(&class) || chain.len() > MAX_DEPTH {
+                let names: Vec<String> = chain
+                    .iter()
+                    .skip_while(|c| **c != class)
+                    .chain(std::iter::once(&class))
+                    .map(|c| self.table.get(*c).full_name.clone())
+                    .collect();
+                let e = self.table.get(class);
+                let loc = e.loc(e.def.name.span);
+                self.error(
+                    Diagnostic::error(
+                        codes::RECURSIVE_EXTENDS,
+                        format!(
+                            "the type of `{}` is defined by itself: {}",
+                            c.name.name,
+                            names.join(" = ")
+                        ),
+                    )
+                    .with_primary(loc, "this definition refers back to itself")
+                    .with_secondary(self.table.get(lexical).loc(c.type_name.span), "used here")
+                    .with_hint("define the type from a built-in type such as `Real`"),
+                );
+                return None;
+            }
+            chain.push(class);
             let entry = self.table.get(class).clone();
             match &entry.def.body {
                 ClassBody::Short {
@@ -648,7 +712,6 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
         }
-        None
     }
 
     /// Converts an AST modification into a [`Modifier`] whose expressions are evaluated in `scope`.
@@ -1016,6 +1079,29 @@ impl<'t, 'l> Flattener<'t, 'l> {
             let e = self.bound_expr(&b);
             let var = &self.model.variables[id];
             if matches!(var.kind, VarKind::Parameter | VarKind::Constant) {
+                if let Some(what) = self.time_varying_part(&e) {
+                    let loc = match &b {
+                        Bound::Ast(x, s) => Loc::new(self.source_of(s.lexical), x.span),
+                        Bound::Value(_) => var.loc,
+                    };
+                    let (kind, name) = (var.kind, var.name.clone());
+                    let kind = if kind == VarKind::Constant {
+                        "constant"
+                    } else {
+                        "parameter"
+                    };
+                    self.error(
+                        Diagnostic::error(
+                            codes::INVALID,
+                            format!("the binding of {kind} `{name}` uses {what}, which changes in time"),
+                        )
+                        .with_primary(loc, "not a parameter expression")
+                        .with_hint(format!(
+                            "bind a {kind} to constants and parameters only, or declare `{name}` without `{kind}`"
+                        )),
+                    );
+                    continue;
+                }
                 // evaluated through the instance tree, which reports cycles and missing values
                 if let Some(super::eval::Val::Num(x)) = self.eval_bound(&b) {
                     self.model.variables[id].value = Some(x);
@@ -1045,6 +1131,32 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
         }
+    }
+
+    /// What makes `e` vary in time, if anything does: `der`, `pre`, `time`, an event operator
+    /// or a continuous or discrete variable.
+    fn time_varying_part(&self, e: &Expr) -> Option<String> {
+        let mut found = None;
+        e.walk(&mut |n| {
+            if found.is_some() {
+                return;
+            }
+            found = match n {
+                Expr::Der(_) => Some("`der(...)`".to_string()),
+                Expr::Pre(_) => Some("`pre(...)`".to_string()),
+                Expr::Time => Some("`time`".to_string()),
+                Expr::Initial | Expr::Terminal | Expr::Sample(..) => {
+                    Some("an event operator".to_string())
+                }
+                Expr::Var(v) => {
+                    let var = &self.model.variables[*v];
+                    matches!(var.kind, VarKind::Continuous | VarKind::Discrete)
+                        .then(|| format!("the variable `{}`", var.name))
+                }
+                _ => None,
+            };
+        });
+        found
     }
 
     fn convert_equations(&mut self, id: usize) {

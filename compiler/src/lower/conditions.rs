@@ -11,6 +11,10 @@ struct Extractor<'a> {
     variables: &'a [DaeVariable],
     tables: &'a [crate::expr::Table],
     conds: Vec<Condition>,
+    /// The conditions by the text of their relation (names are unique, so equal texts mean
+    /// equal relations, which is checked anyway), so that finding a repeated relation does
+    /// not scan every condition: 100k distinct relations would make that quadratic.
+    by_text: rustc_hash::FxHashMap<String, Vec<usize>>,
 }
 
 impl Extractor<'_> {
@@ -58,10 +62,19 @@ impl Extractor<'_> {
     }
 
     fn cond(&mut self, relation: Expr, kind: ConditionKind, indicator: Expr) -> Expr {
-        if let Some(k) = self.conds.iter().position(|c| c.relation == relation) {
+        let text = self.text(&relation);
+        let same = self.by_text.get(&text).and_then(|ks| {
+            ks.iter()
+                .copied()
+                .find(|&k| self.conds[k].relation == relation)
+        });
+        if let Some(k) = same {
             return Expr::Cond(k);
         }
-        let text = self.text(&relation);
+        self.by_text
+            .entry(text.clone())
+            .or_default()
+            .push(self.conds.len());
         self.conds.push(Condition {
             relation,
             indicator,
@@ -176,6 +189,7 @@ pub(crate) fn extract(dae: &mut DaeSystem) {
         variables: &dae.variables,
         tables: &dae.tables,
         conds: vec![],
+        by_text: Default::default(),
     };
     let take = |e: &mut Expr| std::mem::replace(e, Expr::Const(0.0));
     for r in &mut dae.residuals {

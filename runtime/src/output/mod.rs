@@ -13,7 +13,7 @@ use crate::result::{Column, SimResult};
 use std::fs::{self, File};
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 /// Indices of the columns named by any of the glob `patterns`, in the result's column order,
 /// each index once.
@@ -244,46 +244,145 @@ pub(crate) fn check_shape(result: &SimResult) -> io::Result<()> {
 /// next to `path` (same directory, so the rename stays on one file system), which is flushed,
 /// synced and renamed over `path`. On any error the temporary file is removed and `path` is
 /// untouched.
+///
+/// The temporary file is `.<name>.<random>.tmp`, created with create-new semantics
+/// (`O_CREAT | O_EXCL`, through the `tempfile` crate): a name planted in advance, a symlink
+/// included, makes creation retry another name and is never followed or overwritten. While
+/// it exists it is listed for [`remove_pending_files`], which an interrupt handler calls.
 pub fn write_atomic(
     path: &Path,
     write: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
 ) -> io::Result<()> {
-    let tmp = temp_path(path)?;
-    let outcome = (|| {
-        let mut w = BufWriter::new(File::create(&tmp)?);
-        write(&mut w)?;
-        w.flush()?;
-        w.get_ref().sync_all()?;
-        drop(w);
-        fs::rename(&tmp, path)
-    })();
-    if outcome.is_err() {
-        // Best effort: the temporary file may not exist if creating it failed.
-        let _ = fs::remove_file(&tmp);
-    }
-    outcome
-}
-
-/// `dir/.name.tmp-<pid>-<n>` for `dir/name`, with n counting the writes of this process, so
-/// that concurrent writers (threads or processes) never share a temporary file.
-fn temp_path(path: &Path) -> io::Result<PathBuf> {
-    static COUNTER: AtomicUsize = AtomicUsize::new(0);
     let name = path.file_name().ok_or_else(|| {
         io::Error::new(
             io::ErrorKind::InvalidInput,
             format!("`{}` is not a file path", path.display()),
         )
     })?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(name);
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
-    Ok(path.with_file_name(tmp_name))
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mut prefix = std::ffi::OsString::from(".");
+    prefix.push(name);
+    prefix.push(".");
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(".tmp").rand_bytes(12);
+    // the mode `File::create` gives (0666 less the umask), not the private 0600 of temp files
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+    let (file, tmp) = builder.tempfile_in(dir)?.into_parts();
+    let tmp_path = tmp.to_path_buf();
+    pending().push(tmp_path.clone());
+    let outcome = (|| {
+        let mut w = BufWriter::new(file);
+        write(&mut w)?;
+        w.flush()?;
+        w.get_ref().sync_all()?;
+        drop(w);
+        // on failure the returned `TempPath` is dropped, which removes the file
+        tmp.persist(path).map_err(|e| e.error)
+    })();
+    pending().retain(|p| *p != tmp_path);
+    outcome
+}
+
+/// The temporary files being written now (see [`write_atomic`]).
+fn pending() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    static PENDING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+    // a writer that panicked leaves a valid list behind
+    PENDING.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Removes the temporary files of the writes still in progress. It is meant for an interrupt
+/// (SIGINT/SIGTERM) handler that then ends the process, so that an interrupted run leaves
+/// neither a partial result nor its temporary file behind.
+pub fn remove_pending_files() {
+    for p in pending().drain(..) {
+        // the file may have been renamed or removed a moment ago
+        let _ = fs::remove_file(p);
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Serializes the tests that write files: one of them removes every pending file.
+    static WRITERS: Mutex<()> = Mutex::new(());
+
+    /// A fresh directory for one test.
+    fn scratch(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("hmcc-atomic-{tag}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&d);
+        fs::create_dir_all(&d).expect("scratch dir");
+        d
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn planted_symlinks_are_never_followed() {
+        let _serial = WRITERS.lock().unwrap_or_else(|e| e.into_inner());
+        let dir = scratch("symlink");
+        let victim = dir.join("victim.txt");
+        fs::write(&victim, "keep me").expect("victim");
+        // every name of the old scheme (`.name.tmp-<pid>-<n>`) and a few guesses of the new
+        // one point at the victim
+        let pid = std::process::id();
+        for n in 0..200 {
+            let _ =
+                std::os::unix::fs::symlink(&victim, dir.join(format!(".res.csv.tmp-{pid}-{n}")));
+        }
+        let _ = std::os::unix::fs::symlink(&victim, dir.join(".res.csv..tmp"));
+        let target = dir.join("res.csv");
+        for _ in 0..3 {
+            write_atomic(&target, |w| w.write_all(b"time\n0\n")).expect("write");
+        }
+        assert_eq!(fs::read_to_string(&victim).expect("victim"), "keep me");
+        assert_eq!(fs::read_to_string(&target).expect("result"), "time\n0\n");
+        assert!(!pending().iter().any(|p| p.starts_with(&dir)));
+        let _ = fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn temporary_names_are_unpredictable_and_removed_on_failure() {
+        let _serial = WRITERS.lock().unwrap_or_else(|e| e.into_inner());
+        let dir = scratch("names");
+        let target = dir.join("r.csv");
+        let mut seen = vec![];
+        for _ in 0..2 {
+            let _ = write_atomic(&target, |w| {
+                let tmp: Vec<PathBuf> = pending().clone();
+                seen.extend(tmp.into_iter().filter(|p| p.starts_with(&dir)));
+                w.write_all(b"partial")?;
+                Err(io::Error::other("stop"))
+            });
+        }
+        assert_eq!(seen.len(), 2);
+        assert_ne!(seen[0], seen[1]);
+        for p in &seen {
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            assert!(
+                name.starts_with(".r.csv.") && name.ends_with(".tmp"),
+                "{name}"
+            );
+            assert!(name.len() >= ".r.csv.".len() + 12 + ".tmp".len(), "{name}");
+            assert!(!p.exists(), "{name} left behind");
+        }
+        assert!(!target.exists());
+        // an interrupt handler removes a file still being written
+        write_atomic(&target, |w| {
+            w.write_all(b"x")?;
+            w.flush()?;
+            let tmp = pending().clone();
+            assert!(tmp.iter().all(|p| p.exists()));
+            remove_pending_files();
+            assert!(tmp.iter().all(|p| !p.exists()));
+            Ok(())
+        })
+        .expect_err("the file was removed under the writer");
+        let _ = fs::remove_dir_all(dir);
+    }
 
     fn g(p: &str, n: &str) -> bool {
         Glob::parse(p).unwrap().matches(n)

@@ -1,0 +1,488 @@
+//! Bad input found by fuzzing, one test per class of defect: every case must end, in bounded
+//! time, with exit code 1 (model error) or 2 (usage error) and a diagnostic that names the
+//! file and, for model errors, the line and column. No panic, no signal, no hang.
+//!
+//! Each test writes its inputs into a scratch directory and runs the `hmcc` binary there with
+//! a time limit (a run that is still going after it is killed and the test fails).
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// What one run of `hmcc` gave.
+struct Run {
+    code: Option<i32>,
+    stdout: String,
+    stderr: String,
+}
+
+/// Time limit of one run: generous for the debug build on a loaded machine, far below what
+/// the defects took (endless loops, minutes of quadratic work).
+const LIMIT: Duration = Duration::from_secs(60);
+
+fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hmcc-robust-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create scratch dir");
+    d
+}
+
+/// Runs `hmcc args` in `dir` with extra environment `env`, killing it after [`LIMIT`].
+fn hmcc_env(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Run {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_hmcc"));
+    cmd.current_dir(dir)
+        .args(args)
+        .env_remove("HMC_PATH")
+        .env_remove("HMCC_MAX_ROWS")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().expect("run hmcc");
+    let mut out = child.stdout.take().expect("stdout");
+    let mut err = child.stderr.take().expect("stderr");
+    let out_reader = std::thread::spawn(move || {
+        let mut s = Vec::new();
+        let _ = out.read_to_end(&mut s);
+        s
+    });
+    let err_reader = std::thread::spawn(move || {
+        let mut s = Vec::new();
+        let _ = err.read_to_end(&mut s);
+        s
+    });
+    let started = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            break s;
+        }
+        if started.elapsed() > LIMIT {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("hmcc {args:?} did not finish within {LIMIT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let stdout = String::from_utf8_lossy(&out_reader.join().expect("stdout")).into_owned();
+    let stderr = String::from_utf8_lossy(&err_reader.join().expect("stderr")).into_owned();
+    Run {
+        code: status.code(),
+        stdout,
+        stderr,
+    }
+}
+
+fn hmcc(dir: &Path, args: &[&str]) -> Run {
+    hmcc_env(dir, args, &[])
+}
+
+/// Writes `text` as `dir/name` and runs `hmcc check name` there.
+fn check_text(dir: &Path, name: &str, text: &str, extra: &[&str]) -> Run {
+    std::fs::write(dir.join(name), text).expect("write model");
+    let mut args = vec!["check", name];
+    args.extend_from_slice(extra);
+    hmcc(dir, &args)
+}
+
+/// Asserts a model error: exit 1, no panic, and a `FILE:LINE:COL: error[` header for `file`.
+fn assert_located(r: &Run, file: &str, what: &str) {
+    assert_eq!(r.code, Some(1), "{what}: exit code; stderr:\n{}", r.stderr);
+    assert!(
+        !r.stderr.contains("panic") && !r.stderr.contains("internal compiler error"),
+        "{what}: {}",
+        r.stderr
+    );
+    let located = r.stderr.lines().any(|l| {
+        l.strip_prefix(file)
+            .and_then(|rest| rest.strip_prefix(':'))
+            .is_some_and(|rest| {
+                let mut it = rest.splitn(3, ':');
+                let line = it.next().is_some_and(|x| x.parse::<u32>().is_ok());
+                let col = it.next().is_some_and(|x| x.parse::<u32>().is_ok());
+                line && col && it.next().is_some_and(|x| x.contains("error["))
+            })
+    });
+    assert!(
+        located,
+        "{what}: no `{file}:LINE:COL: error[` header:\n{}",
+        r.stderr
+    );
+    assert!(r.stdout.is_empty(), "{what}: stdout: {}", r.stdout);
+}
+
+/// Asserts a usage error: exit 2 and a message that contains `needle`.
+fn assert_usage(r: &Run, needle: &str, what: &str) {
+    assert_eq!(r.code, Some(2), "{what}: exit code; stderr:\n{}", r.stderr);
+    assert!(
+        r.stderr.contains(needle),
+        "{what}: expected `{needle}` in:\n{}",
+        r.stderr
+    );
+    assert!(!r.stderr.contains("panic"), "{what}: {}", r.stderr);
+}
+
+const SMALL: &str =
+    "model Small\n  Real x(start = 1, fixed = true);\nequation\n  der(x) = -x;\nend Small;\n";
+
+// ---- item 1 and 14: recursion in name lookup and flattening ----
+
+#[test]
+fn recursive_class_structures_are_located_errors() {
+    let dir = scratch("recursion");
+    let cases = [
+        ("extends_own_member", "model M\n  extends M.X;\nend M;\n", None),
+        (
+            "extends_through_package",
+            "package P\n  model A\n    extends P.A.B;\n  end A;\nend P;\n",
+            Some("P.A"),
+        ),
+        (
+            "extends_nested_member",
+            "model M\n  model N\n    extends M.N.Q;\n  end N;\n  N n;\nend M;\n",
+            None,
+        ),
+        (
+            "cyclic_extends",
+            "package P\n  model A\n    extends B;\n  end A;\n  model B\n    extends A;\n  end B;\nend P;\n",
+            Some("P.A"),
+        ),
+        (
+            "type_is_itself",
+            "package P\n  type T = T;\n  model M\n    T x;\n  equation\n    x = 1;\n  end M;\nend P;\n",
+            Some("P.M"),
+        ),
+        (
+            "type_cycle",
+            "package P\n  type A = B;\n  type B = A;\n  model M\n    A x;\n  equation\n    x = 1;\n  end M;\nend P;\n",
+            Some("P.M"),
+        ),
+        ("own_type_component", "model M\n  M inner1;\n  M inner2;\nend M;\n", None),
+        (
+            "own_type_deeper",
+            "package P\n  model A\n    B b;\n  end A;\n  model B\n    A a;\n  end B;\n  model Top\n    A a;\n  end Top;\nend P;\n",
+            Some("P.Top"),
+        ),
+    ];
+    for (stem, text, model) in cases {
+        let file = format!("{stem}.hmc");
+        let extra: Vec<&str> = model.map(|m| vec!["--model", m]).unwrap_or_default();
+        let r = check_text(&dir, &file, text, &extra);
+        assert_located(&r, &file, stem);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_type_defined_by_itself_is_named_in_the_error() {
+    let dir = scratch("typecycle");
+    let text = "package P\n  type A = B;\n  type B = A;\n  model M\n    A x;\n    Real y;\n  equation\n    y = 1;\n  end M;\nend P;\n";
+    let r = check_text(&dir, "t.hmc", text, &["--model", "P.M"]);
+    assert_located(&r, "t.hmc", "type cycle");
+    assert!(r.stderr.contains("P.A = P.B = P.A"), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 2: the output grid ----
+
+#[test]
+fn an_output_grid_that_cannot_be_walked_is_a_usage_error() {
+    let dir = scratch("grid");
+    std::fs::write(dir.join("small.hmc"), SMALL).expect("write");
+    let r = hmcc(
+        &dir,
+        &[
+            "simulate",
+            "small.hmc",
+            "--interval",
+            "1e-17",
+            "--start-time",
+            "1",
+            "--stop-time",
+            "2",
+        ],
+    );
+    assert_usage(&r, "too small to advance time", "interval 1e-17");
+    let r = hmcc(
+        &dir,
+        &[
+            "simulate",
+            "small.hmc",
+            "--start-time",
+            "-1e308",
+            "--stop-time",
+            "1e308",
+        ],
+    );
+    assert_usage(&r, "spans more time", "±1e308");
+    let r = hmcc(&dir, &["simulate", "small.hmc", "--interval", "1e-10"]);
+    assert_usage(&r, "HMCC_MAX_ROWS", "1e10 rows");
+    assert!(r.stderr.contains("10000000"), "{}", r.stderr);
+    // the limit can be lifted (and lowered)
+    let r = hmcc_env(
+        &dir,
+        &["simulate", "small.hmc", "--interval", "0.1"],
+        &[("HMCC_MAX_ROWS", "5")],
+    );
+    assert_usage(&r, "limit of 5", "lowered limit");
+    let r = hmcc_env(
+        &dir,
+        &["simulate", "small.hmc", "--interval", "0.1", "-o", "ok.csv"],
+        &[("HMCC_MAX_ROWS", "11")],
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    // from the experiment annotation it is an error of the model file
+    let annotated = SMALL.replace(
+        "end Small;",
+        "  annotation(experiment(StopTime = 1, Interval = 1e-300));\nend Small;",
+    );
+    std::fs::write(dir.join("annotated.hmc"), annotated).expect("write");
+    let r = hmcc(&dir, &["simulate", "annotated.hmc"]);
+    assert_eq!(r.code, Some(1), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("annotated.hmc") && r.stderr.contains("experiment"),
+        "{}",
+        r.stderr
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 4: diagnostics far out on a long line ----
+
+#[test]
+fn an_error_past_column_65535_is_rendered_with_a_short_excerpt() {
+    let dir = scratch("column");
+    let text = format!(
+        "model Wide\n  Real x;\nequation\n  x = {}undefined_name;\nend Wide;\n",
+        " ".repeat(70_000)
+    );
+    let r = check_text(&dir, "wide.hmc", &text, &[]);
+    assert_located(&r, "wide.hmc", "wide line");
+    assert!(r.stderr.contains("undefined_name"), "{}", r.stderr);
+    assert!(r.stderr.len() < 4_000, "stderr is {} bytes", r.stderr.len());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 6: "did you mean" on huge names ----
+
+#[test]
+fn huge_unknown_names_are_reported_quickly() {
+    let dir = scratch("hugename");
+    let a = "a".repeat(100_000);
+    let b = format!("{}b", "a".repeat(99_999));
+    let text = format!("model Huge\n  Real {a};\nequation\n  {a} = {b};\nend Huge;\n");
+    let r = check_text(&dir, "huge.hmc", &text, &[]);
+    assert_located(&r, "huge.hmc", "huge names");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 7: long elseif chains and deep nesting ----
+
+#[test]
+fn long_elseif_chains_compile_in_linear_time() {
+    let dir = scratch("elseif");
+    let n = 20_000;
+    let mut text =
+        String::from("model Chain\n  Real x;\nequation\n  if time < 0 then\n    x = 0;\n");
+    for k in 1..n {
+        text.push_str(&format!("  elseif time < {k} then\n    x = {k};\n"));
+    }
+    text.push_str("  else\n    x = -1;\n  end if;\nend Chain;\n");
+    let r = check_text(&dir, "chain.hmc", &text, &[]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    // the same chain as an expression
+    let mut e = String::from("model ExprChain\n  Real x;\nequation\n  x = if time < 0 then 0");
+    for k in 1..n {
+        e.push_str(&format!(" elseif time < {k} then {k}"));
+    }
+    e.push_str(" else -1;\nend ExprChain;\n");
+    let r = check_text(&dir, "exprchain.hmc", &e, &[]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn deeply_nested_if_equations_are_refused_quickly() {
+    let dir = scratch("nestedif");
+    let n = 100_000;
+    let mut text = String::from("model Nested\n  Real x;\nequation\n");
+    for _ in 0..n {
+        text.push_str("if time < 1 then\n");
+    }
+    text.push_str("x = 1;\n");
+    for _ in 0..n {
+        text.push_str("else x = 2; end if;\n");
+    }
+    text.push_str("end Nested;\n");
+    let r = check_text(&dir, "nested.hmc", &text, &[]);
+    assert_located(&r, "nested.hmc", "nested if");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 8: study repeats ----
+
+fn write_study(dir: &Path, body: &str) {
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/selfcontained/Drive.hmc"),
+        dir.join("Drive.hmc"),
+    )
+    .expect("copy Drive.hmc");
+    let study = format!(
+        r#"{body}
+model = "Drive.hmc"
+class = "Drive.TwoInertias"
+array = "L4"
+
+[[factor]]
+name = "A"
+parameter = "source.tau0"
+levels = [5.0, 10.0]
+
+[[factor]]
+name = "B"
+parameter = "J2.J"
+levels = [2.0, 4.0]
+
+[[response]]
+name = "w1"
+metric = "final(J1.w)"
+
+[simulation]
+stop_time = 0.1
+"#
+    );
+    std::fs::write(dir.join("s.toml"), study).expect("write study");
+}
+
+#[test]
+fn absurd_repeats_are_refused_before_planning() {
+    let dir = scratch("repeats");
+    write_study(&dir, "repeats = 100000000");
+    let r = hmcc(&dir, &["doe", "s.toml", "--dry-run"]);
+    assert_usage(&r, "repeats", "repeats = 1e8");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 9: the study name and the report directory ----
+
+#[test]
+fn a_study_name_cannot_hold_a_path() {
+    let dir = scratch("studyname");
+    for name in ["../../x", "/tmp/abs", "a/b", "..", ".hidden", ""] {
+        write_study(&dir, &format!("name = {name:?}"));
+        let r = hmcc(&dir, &["doe", "s.toml", "--dry-run"]);
+        assert_usage(&r, "'name'", name);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn reports_go_next_to_the_study_file_by_default() {
+    let dir = scratch("reportdir");
+    let sub = dir.join("sub");
+    std::fs::create_dir_all(&sub).expect("mkdir");
+    write_study(&sub, "name = \"nextto\"");
+    std::fs::write(sub.join("data.csv"), "run,w1\n1,1.0\n2,2.0\n3,3.5\n4,4.0\n")
+        .expect("write data");
+    let r = hmcc(
+        &dir,
+        &["doe", "analyze", "sub/data.csv", "--study", "sub/s.toml"],
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    assert!(
+        sub.join("nextto_results/report.md").is_file(),
+        "{}",
+        r.stderr
+    );
+    assert!(!dir.join("nextto_results").exists());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 3 (study part): responses of ±1e308 ----
+
+#[test]
+fn huge_responses_do_not_hang_the_report() {
+    let dir = scratch("hugeresp");
+    write_study(&dir, "name = \"huge\"");
+    std::fs::write(
+        dir.join("data.csv"),
+        "run,w1\n1,1e308\n2,-1e308\n3,1e308\n4,-1e308\n",
+    )
+    .expect("write data");
+    let r = hmcc(
+        &dir,
+        &[
+            "doe", "analyze", "data.csv", "--study", "s.toml", "--out", "out",
+        ],
+    );
+    assert!(matches!(r.code, Some(0 | 1)), "{}", r.stderr);
+    if r.code == Some(0) {
+        assert!(dir.join("out/report.md").is_file());
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 11: an interrupt while the result is written ----
+
+#[cfg(unix)]
+#[test]
+fn an_interrupt_while_writing_leaves_no_temporary_file() {
+    let dir = scratch("sigint");
+    let model = "model Wide\n  Real x(start = 1, fixed = true);\n  Real y[20];\nequation\n  der(x) = -x;\n  for i in 1:20 loop\n    y[i] = i * x;\n  end for;\nend Wide;\n";
+    std::fs::write(dir.join("wide.hmc"), model).expect("write");
+    // 200,001 rows of 22 columns: tens of megabytes, seconds of writing in a debug build
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .current_dir(&dir)
+        .args([
+            "simulate",
+            "wide.hmc",
+            "--interval",
+            "5e-6",
+            "-o",
+            "big.csv",
+        ])
+        .env_remove("HMC_PATH")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("run hmcc");
+    let temporary = |dir: &Path| {
+        std::fs::read_dir(dir)
+            .expect("list")
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".tmp"))
+            .collect::<Vec<_>>()
+    };
+    let started = Instant::now();
+    loop {
+        if !temporary(&dir).is_empty() {
+            break;
+        }
+        if let Some(s) = child.try_wait().expect("wait") {
+            panic!("hmcc finished ({s}) before its temporary file was seen");
+        }
+        assert!(started.elapsed() < LIMIT, "no temporary file appeared");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill -INT");
+    assert!(kill.success());
+    let status = child.wait().expect("wait");
+    assert_eq!(status.code(), Some(130), "{status}");
+    assert!(
+        temporary(&dir).is_empty(),
+        "left behind: {:?}",
+        temporary(&dir)
+    );
+    assert!(
+        !dir.join("big.csv").exists(),
+        "a partial result was written"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
