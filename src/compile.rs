@@ -40,6 +40,41 @@ pub fn read_input(path: &Path) -> Result<String, CliError> {
         .map_err(|e| CliError::Usage(format!("cannot read {}: {e}", path.display())))
 }
 
+/// Reads a model file. A file that cannot be read is a usage error; a file that is not text
+/// (invalid UTF-8, random bytes, a NUL byte) is an error in the model file (exit 1), reported
+/// as `FILE:LINE:COL: error[E0101]` at the first offending byte.
+pub fn read_model_text(path: &Path) -> Result<String, CliError> {
+    let bytes = std::fs::read(path)
+        .map_err(|e| CliError::Usage(format!("cannot read {}: {e}", path.display())))?;
+    let at = |offset: usize, what: String| {
+        let before = &bytes[..offset];
+        let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+        let line_start = before
+            .iter()
+            .rposition(|&b| b == b'\n')
+            .map_or(0, |k| k + 1);
+        let col = String::from_utf8_lossy(&before[line_start..])
+            .chars()
+            .count()
+            + 1;
+        CliError::Model(format!(
+            "{}:{line}:{col}: error[E0101]: {what}\n  = help: a model file is UTF-8 text\n",
+            path.display()
+        ))
+    };
+    let text = String::from_utf8(bytes.clone()).map_err(|e| {
+        let k = e.utf8_error().valid_up_to();
+        at(
+            k,
+            format!("the file is not valid UTF-8 (byte 0x{:02x})", bytes[k]),
+        )
+    })?;
+    if let Some(k) = text.find('\0') {
+        return Err(at(k, "the file contains a NUL byte".to_string()));
+    }
+    Ok(text)
+}
+
 /// Renders diagnostics as a model error.
 pub fn model_error(sources: &SourceMap, diagnostics: &[Diagnostic]) -> CliError {
     CliError::Model(hmcc_lang::render(sources, diagnostics))
@@ -59,7 +94,7 @@ impl Session {
         model: Option<&str>,
         overrides: &[Override],
     ) -> Result<Flattened, CliError> {
-        let text = read_input(file)?;
+        let text = read_model_text(file)?;
         let input = CompileInput {
             file_name: file.display().to_string(),
             text,

@@ -185,7 +185,7 @@ fn metric_value(
 ) -> Result<f64, String> {
     let quality = || match quality {
         Some(Ok(q)) => Ok(*q),
-        Some(Err(e)) => Err(format!("shift quality: {e}")),
+        Some(Err(e)) => Err(e.clone()),
         None => Err(format!(
             "metric {metric} needs a __hmc(shiftQuality(...)) annotation on the model"
         )),

@@ -403,8 +403,16 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
         eprintln!("  plot written to {}", p.display());
     }
     if let Some(spec) = spec {
-        let q = shift_quality(&result, &spec)
-            .map_err(|e| CliError::Model(format!("shift quality: {e}")))?;
+        // the result is written: metrics that cannot be computed (a run too short for the
+        // switch time, say) are a warning, unless --metrics-json asked for them
+        let q = match (shift_quality(&result, &spec), &req.metrics_json) {
+            (Ok(q), _) => q,
+            (Err(e), Some(_)) => return Err(CliError::Model(e)),
+            (Err(e), None) => {
+                eprintln!("warning: {e}");
+                return Ok(());
+            }
+        };
         print!("{}", q.table());
         if let Some(path) = &req.metrics_json {
             std::fs::write(path, q.to_json())

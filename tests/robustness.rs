@@ -486,3 +486,151 @@ fn an_interrupt_while_writing_leaves_no_temporary_file() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+// ---- items 12 and 13: variables assigned in `when` ----
+
+#[test]
+fn a_when_assigned_variable_read_by_an_equation_is_balanced() {
+    let dir = scratch("whenread");
+    let cases = [
+        "model W\n  discrete Real k;\n  Real y;\nequation\n  when time > 0.5 then\n    k = 1;\n  end when;\n  y = k;\nend W;\n",
+        "model W\n  Real x(start = 0, fixed = true);\n  discrete Real u;\nequation\n  when time > 0.5 then\n    u = 1;\n  end when;\n  der(x) = u;\nend W;\n",
+    ];
+    for (k, text) in cases.iter().enumerate() {
+        std::fs::write(dir.join("w.hmc"), text).expect("write");
+        let r = hmcc(&dir, &["simulate", "w.hmc", "-o", "w.csv"]);
+        assert_eq!(r.code, Some(0), "case {k}: {}", r.stderr);
+        let csv = std::fs::read_to_string(dir.join("w.csv")).expect("csv");
+        let last: Vec<f64> = csv
+            .lines()
+            .last()
+            .expect("rows")
+            .split(',')
+            .map(|x| x.parse().expect("number"))
+            .collect();
+        // y = k = 1 after the event; x = ∫u = 0.5 at t = 1
+        let want = if k == 0 { 1.0 } else { 0.5 };
+        assert!(
+            last[1..].iter().any(|v| (v - want).abs() < 1e-6),
+            "case {k}: {last:?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn an_equation_beside_a_when_assignment_is_over_determined() {
+    let dir = scratch("whenover");
+    let text = "model W\n  Real y;\nequation\n  y = 2;\n  when time > 0.5 then\n    y = 1;\n  end when;\nend W;\n";
+    let r = check_text(&dir, "w.hmc", text, &[]);
+    assert_located(&r, "w.hmc", "equation and when");
+    assert!(r.stderr.contains("E0301"), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 15: a parameter bound to something that varies in time ----
+
+#[test]
+fn a_parameter_bound_to_der_is_a_located_error() {
+    let dir = scratch("paramder");
+    for (stem, binding) in [("der", "der(p)"), ("time", "2 * time"), ("var", "p")] {
+        let text = format!(
+            "model P\n  Real p(start = 1, fixed = true);\n  parameter Real c = {binding};\nequation\n  der(p) = -p;\nend P;\n"
+        );
+        let file = format!("{stem}.hmc");
+        let r = check_text(&dir, &file, &text, &[]);
+        assert_located(&r, &file, binding);
+        assert!(r.stderr.contains("parameter `c`"), "{}", r.stderr);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 18: a metric that cannot be computed is a warning ----
+
+#[test]
+fn a_run_too_short_for_the_switch_time_warns_once() {
+    let dir = scratch("shortswitch");
+    let model = "model S\n  Real w(start = 1, fixed = true);\n  Real tau = 1;\nequation\n  der(w) = -w;\n  annotation(__hmc(shiftQuality(speed = \"w\", torque = \"tau\", switchTime = 20, wheelRadius = 1, axleRatio = 1)));\nend S;\n";
+    std::fs::write(dir.join("s.hmc"), model).expect("write");
+    let r = hmcc(&dir, &["simulate", "s.hmc", "-o", "s.csv"]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    assert!(dir.join("s.csv").is_file());
+    assert!(r.stderr.contains("warning: shift quality:"), "{}", r.stderr);
+    assert!(
+        !r.stderr.contains("shift quality: shift quality"),
+        "{}",
+        r.stderr
+    );
+    // asked for explicitly, the metrics are an error (once prefixed)
+    let r = hmcc(
+        &dir,
+        &[
+            "simulate",
+            "s.hmc",
+            "-o",
+            "s.csv",
+            "--metrics-json",
+            "m.json",
+        ],
+    );
+    assert_eq!(r.code, Some(1), "{}", r.stderr);
+    assert!(
+        !r.stderr.contains("shift quality: shift quality"),
+        "{}",
+        r.stderr
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- items 18 and 19: files that are not text, experiment annotation errors ----
+
+#[test]
+fn a_model_file_that_is_not_text_is_a_model_error() {
+    let dir = scratch("nottext");
+    let cases: [(&str, Vec<u8>); 3] = [
+        ("utf8.hmc", b"model M\n  Real x = 1\xff;\nend M;\n".to_vec()),
+        (
+            "random.hmc",
+            (0..400u64)
+                .map(|k| (k * 2_654_435_761 % 251) as u8)
+                .collect(),
+        ),
+        ("nul.hmc", b"model M\n  Real x\0 = 1;\nend M;\n".to_vec()),
+    ];
+    for (file, bytes) in &cases {
+        std::fs::write(dir.join(file), bytes).expect("write");
+        let r = hmcc(&dir, &["check", file]);
+        assert_located(&r, file, file);
+    }
+    let r = hmcc(&dir, &["check", "utf8.hmc"]);
+    assert!(r.stderr.starts_with("utf8.hmc:2:13:"), "{}", r.stderr);
+    let r = hmcc(&dir, &["check", "nul.hmc"]);
+    assert!(r.stderr.contains("NUL"), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn an_experiment_annotation_error_names_the_model_file() {
+    let dir = scratch("experiment");
+    for (k, ann) in ["StopTime = -1", "Tolerance = 0", "Interval = -0.1"]
+        .iter()
+        .enumerate()
+    {
+        let text = SMALL.replace(
+            "end Small;",
+            &format!("  annotation(experiment({ann}));\nend Small;"),
+        );
+        std::fs::write(dir.join("e.hmc"), text).expect("write");
+        let r = hmcc(&dir, &["simulate", "e.hmc", "-o", "e.csv"]);
+        assert_eq!(r.code, Some(1), "case {k}: {}", r.stderr);
+        assert!(
+            r.stderr.contains("e.hmc") && r.stderr.contains("experiment"),
+            "{}",
+            r.stderr
+        );
+    }
+    // the same values on the command line stay usage errors
+    let r = hmcc(&dir, &["simulate", "e.hmc", "--interval", "-0.1"]);
+    assert_eq!(r.code, Some(2), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}

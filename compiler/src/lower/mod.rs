@@ -153,19 +153,70 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
     // continuous and discrete equations
     let mut eqs: Vec<WEq> = vec![];
     let mut discrete: Vec<(VarId, Expr, Loc)> = vec![];
-    let is_discrete =
-        |e: &Expr| matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete);
+    // a variable assigned in a `when` clause has its equation there: an equation elsewhere
+    // that defines it over-determines it, and one that merely reads it defines something else
+    let mut when_assigned: rustc_hash::FxHashMap<VarId, Loc> = Default::default();
+    for w in &flat.when_clauses {
+        for b in &w.branches {
+            for st in &b.statements {
+                if let WhenStatement::Assign { var, loc, .. } = st {
+                    when_assigned.entry(*var).or_insert(*loc);
+                }
+            }
+        }
+    }
+    let mut defined: rustc_hash::FxHashMap<VarId, Loc> = Default::default();
+    let is_discrete = |e: &Expr| {
+        matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete
+            && !when_assigned.contains_key(v))
+    };
     for (i, e) in flat.equations.iter().enumerate() {
         let (lhs, rhs) = (fold(e.lhs.clone()), fold(e.rhs.clone()));
+        if let Expr::Var(v) = lhs {
+            if let Some(at) = when_assigned.get(&v) {
+                if flat.var(v).kind == VarKind::Discrete && !rhs.any_var(|u| u == v) {
+                    diags.push(
+                        Diagnostic::error(
+                            codes::OVER_DETERMINED,
+                            format!(
+                                "`{}` is assigned in a `when` clause and by this equation",
+                                flat.var(v).name
+                            ),
+                        )
+                        .with_primary(e.loc, "a second equation for the variable")
+                        .with_secondary(*at, "assigned here at events")
+                        .with_hint("keep one of the two; a variable assigned in `when` keeps its value between events"),
+                    );
+                    continue;
+                }
+            }
+        }
+        let mut take_discrete = |v: VarId, value: Expr, loc: Loc| {
+            if let Some(first) = defined.insert(v, loc) {
+                diags.push(
+                    Diagnostic::error(
+                        codes::OVER_DETERMINED,
+                        format!(
+                            "the discrete variable `{}` has two equations",
+                            flat.var(v).name
+                        ),
+                    )
+                    .with_primary(loc, "a second equation")
+                    .with_secondary(first, "the first equation")
+                    .with_hint("remove one of them"),
+                );
+            }
+            discrete.push((v, value, loc));
+        };
         if is_discrete(&lhs) {
             if let Expr::Var(v) = lhs {
-                discrete.push((v, rhs, e.loc));
+                take_discrete(v, rhs, e.loc);
                 continue;
             }
         }
         if is_discrete(&rhs) && !lhs.any_var(|v| flat.var(v).kind == VarKind::Discrete) {
             if let Expr::Var(v) = rhs {
-                discrete.push((v, lhs, e.loc));
+                take_discrete(v, lhs, e.loc);
                 continue;
             }
         }
