@@ -634,3 +634,76 @@ fn an_experiment_annotation_error_names_the_model_file() {
     assert_eq!(r.code, Some(2), "{}", r.stderr);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+// ---- item 16: what --set may set ----
+
+#[test]
+fn set_takes_only_public_parameters_with_values_of_their_type() {
+    let dir = scratch("set");
+    let model = "model S\n  parameter Real k = 1;\n  parameter Boolean on = true;\n  parameter Integer n = 2;\n  Sub sub;\n  Real x(start = 1, fixed = true);\nprotected\n  constant Real c = 3;\n  parameter Real hidden = 4;\nequation\n  der(x) = -k * x * c * hidden * n;\nend S;\nmodel Sub\n  parameter Real g = 9.81;\nend Sub;\n";
+    std::fs::write(dir.join("s.hmc"), model).expect("write");
+    let refused = [
+        ("c=5", "protected"),
+        ("hidden=5", "protected"),
+        ("on=2", "Boolean"),
+        ("n=1.5", "Integer"),
+        ("x=2", "not a parameter"),
+        ("sub=1", "is a component"),
+    ];
+    for (set, why) in refused {
+        let r = hmcc(&dir, &["check", "s.hmc", "--model", "S", "--set", set]);
+        // check has no --set; simulate does
+        let r = if r.code == Some(2) && r.stderr.contains("unexpected argument") {
+            hmcc(
+                &dir,
+                &[
+                    "simulate", "s.hmc", "--model", "S", "--set", set, "-o", "s.csv",
+                ],
+            )
+        } else {
+            r
+        };
+        assert_eq!(r.code, Some(1), "--set {set}: {}", r.stderr);
+        assert!(
+            r.stderr.contains("--set") && r.stderr.contains(why),
+            "--set {set}: {}",
+            r.stderr
+        );
+        assert!(
+            r.stderr.len() < 2_000,
+            "--set {set}: {} bytes of stderr",
+            r.stderr.len()
+        );
+    }
+    for set in ["k=2", "on=false", "n=3", "sub.g=1"] {
+        let r = hmcc(
+            &dir,
+            &[
+                "simulate", "s.hmc", "--model", "S", "--set", set, "-o", "s.csv",
+            ],
+        );
+        assert_eq!(r.code, Some(0), "--set {set}: {}", r.stderr);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- found by the mutation test: a singular initialization Jacobian ----
+
+#[test]
+fn a_structurally_singular_initialization_fails_without_a_panic() {
+    // a pump displacement of -6 m3 (a mutant of 75e-6) leaves the Newton matrix singular
+    let dir = scratch("singularinit");
+    let model =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/h_mode.hmc"))
+            .expect("h_mode.hmc")
+            .replace("= 75e-6 \"Pump displacement", "= 0-6 \"Pump displacement");
+    std::fs::write(dir.join("h.hmc"), model).expect("write");
+    let r = hmcc(
+        &dir,
+        &["simulate", "h.hmc", "--stop-time", "0.05", "-o", "h.csv"],
+    );
+    assert_eq!(r.code, Some(1), "{}", r.stderr);
+    assert!(!r.stderr.contains("panicked"), "{}", r.stderr);
+    assert!(r.stderr.contains("singular"), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}

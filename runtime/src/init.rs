@@ -143,6 +143,20 @@ fn solve(trip: &[(usize, usize, f64)], rows: usize, cols: usize, f: &[f64]) -> O
     if hit_col.iter().any(|h| !h) || (rows == cols && hit_row.iter().any(|h| !h)) {
         return None;
     }
+    // a structurally rank-deficient matrix is singular; faer's sparse LU is not given one
+    // (it overflows an index on such input)
+    let mut incidence = vec![Vec::new(); rows];
+    for &(i, j, _) in trip {
+        incidence[i].push(j);
+    }
+    for row in &mut incidence {
+        row.sort_unstable();
+        row.dedup();
+    }
+    let graph = hmcc_compiler::structure::BipartiteGraph::from_incidence(cols, incidence);
+    if hmcc_compiler::structure::maximum_matching(&graph, |_, _| true).len() < cols {
+        return None;
+    }
     let result = catch_unwind(AssertUnwindSafe(|| {
         let a = SparseColMat::<usize, f64>::try_new_from_triplets(rows, cols, trip).ok()?;
         let mut rhs = faer::Col::<f64>::from_fn(rows, |i| -f[i]);

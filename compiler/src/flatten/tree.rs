@@ -110,6 +110,8 @@ pub(super) struct Elem {
     pub variability: Option<ast::Variability>,
     pub causality: Option<ast::Causality>,
     pub flow: bool,
+    /// Declared in a `protected` section.
+    pub protected: bool,
     pub loc: Loc,
 }
 
@@ -293,6 +295,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
         if !self.diagnostics.is_empty() {
             return None;
         }
+        for o in overrides {
+            if let Err(why) = self.settable(root, &o.name, o.value) {
+                self.error(
+                    Diagnostic::error(codes::INVALID, format!("--set {}={}: {why}", o.name, o.value))
+                        .with_hint("--set takes a public, non-constant parameter of the model and a value of its type"),
+                );
+            }
+        }
+        if !self.diagnostics.is_empty() {
+            return None;
+        }
         self.convert_bindings();
         let written: usize = self.nodes.iter().map(|n| n.equations.len()).sum();
         self.model.equations.reserve(written);
@@ -304,6 +317,73 @@ impl<'t, 'l> Flattener<'t, 'l> {
             return None;
         }
         Some(std::mem::take(&mut self.model))
+    }
+
+    /// Whether `--set name=value` may set the element `name` (dotted, from the model's
+    /// instance `root`): a public parameter, through public components, with a value of its
+    /// type. The reason why not otherwise.
+    fn settable(&self, root: usize, name: &str, value: f64) -> Result<(), String> {
+        let mut node = root;
+        let parts: Vec<&str> = name.split('.').collect();
+        for (k, part) in parts.iter().enumerate() {
+            let n = &self.nodes[node];
+            // an unknown name is reported where the modifier is applied
+            let Some(pos) = n.elements.position(part) else {
+                return Ok(());
+            };
+            let elem = n.elements.at(pos);
+            let shown = parts[..=k].join(".");
+            if elem.protected {
+                return Err(format!(
+                    "`{shown}` is protected and cannot be set from outside"
+                ));
+            }
+            match (&elem.kind, k + 1 == parts.len()) {
+                (ElemKind::Composite { node: Some(c), .. }, false) => node = *c,
+                (ElemKind::Composite { .. }, true) => {
+                    return Err(format!("`{shown}` is a component, not a parameter; set one of its parameters (`{shown}.NAME=VALUE`)"));
+                }
+                (ElemKind::Removed, _) => return Ok(()),
+                (ElemKind::Scalar { .. }, false)
+                | (ElemKind::Composite { node: None, .. }, false) => {
+                    return Err(format!("`{shown}` has no element `{}`", parts[k + 1]));
+                }
+                (ElemKind::Scalar { base, .. }, true) => {
+                    let var = self.model.variables.get(name);
+                    let kind = var.map(|v| v.kind).or(match elem.variability {
+                        Some(ast::Variability::Constant) => Some(VarKind::Constant),
+                        Some(ast::Variability::Parameter) => Some(VarKind::Parameter),
+                        _ => None,
+                    });
+                    match kind {
+                        Some(VarKind::Parameter) => {}
+                        Some(VarKind::Constant) => {
+                            return Err(format!(
+                                "`{name}` is a constant; only parameters can be set"
+                            ))
+                        }
+                        _ if !elem.dims.is_empty() && var.is_none() => {}
+                        _ => {
+                            return Err(format!(
+                            "`{name}` is a variable, not a parameter; only parameters can be set"
+                        ))
+                        }
+                    }
+                    match base {
+                        Base::Boolean if value != 0.0 && value != 1.0 => {
+                            return Err(format!(
+                                "`{name}` is a Boolean: give true or false (or 1 or 0)"
+                            ));
+                        }
+                        Base::Integer if value.fract() != 0.0 => {
+                            return Err(format!("`{name}` is an Integer: give a whole number"));
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Builds the instance of `class` at `path` with the outer modifier `m`.
@@ -573,6 +653,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                 variability: c.prefixes.variability.or(var),
                                 causality: c.prefixes.causality.or(caus),
                                 flow: c.prefixes.flow,
+                                protected: el.visibility == ast::Visibility::Protected,
                                 loc,
                             }));
                         }
