@@ -707,3 +707,23 @@ fn a_structurally_singular_initialization_fails_without_a_panic() {
     assert!(r.stderr.contains("singular"), "{}", r.stderr);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+// ---- item 17 (part): sample intervals that never advance ----
+
+#[test]
+fn a_sample_interval_that_does_not_advance_is_refused() {
+    let dir = scratch("sample");
+    for (k, args) in ["0, 0", "0, -1", "0, 0/0", "0/0, 1"].iter().enumerate() {
+        let text = format!(
+            "model S\n  discrete Real n(start = 0, fixed = true);\nequation\n  when sample({args}) then\n    n = pre(n) + 1;\n  end when;\nend S;\n"
+        );
+        let file = format!("s{k}.hmc");
+        let r = check_text(&dir, &file, &text, &[]);
+        assert_located(&r, &file, args);
+        assert!(r.stderr.contains("sample"), "{}", r.stderr);
+    }
+    let ok = "model S\n  discrete Real n(start = 0, fixed = true);\nequation\n  when sample(0, 0.1) then\n    n = pre(n) + 1;\n  end when;\nend S;\n";
+    let r = check_text(&dir, "ok.hmc", ok, &[]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -256,6 +256,20 @@ impl Flattener<'_, '_> {
             }
             "sample" => {
                 arity(2)?;
+                // a known interval must advance time, or the sample instants never end
+                for (k, what) in [(0, "start"), (1, "interval")] {
+                    if let Ok(Val::Num(x)) = self.eval(&args[k].value, scope, iters) {
+                        let bad = !x.is_finite() || (k == 1 && x <= 0.0);
+                        if bad {
+                            return Err(Diagnostic::error(
+                                codes::INVALID,
+                                format!("the {what} of `sample(start, interval)` is {x}"),
+                            )
+                            .with_primary(self.loc_in(scope, args[k].value.span), "here")
+                            .with_hint("the start must be finite and the interval positive"));
+                        }
+                    }
+                }
                 let a = self.convert(&args[0].value, scope, iters)?;
                 let b = self.convert(&args[1].value, scope, iters)?;
                 Expr::Sample(Box::new(a), Box::new(b))

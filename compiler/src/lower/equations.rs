@@ -76,7 +76,10 @@ pub(super) fn collect(
                 diags.push(
                     Diagnostic::error(
                         codes::OVER_DETERMINED,
-                        format!("the discrete variable `{}` has two equations", flat.var(v).name),
+                        format!(
+                            "the discrete variable `{}` has two equations",
+                            flat.var(v).name
+                        ),
                     )
                     .with_primary(loc, "a second equation")
                     .with_secondary(first, "the first equation")
