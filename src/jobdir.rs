@@ -583,7 +583,14 @@ pub fn report(out: &Path, job: &Job, study: &Study, collected: &Collected) -> Re
     let mut shown = study.clone();
     shown.model = job.manifest.model_shown.clone();
     let analysis = analyze(&shown, &results);
-    write_reports(&shown, Some(&results), &analysis, "", Path::new(""), Some(out))
+    write_reports(
+        &shown,
+        Some(&results),
+        &analysis,
+        "",
+        Path::new(""),
+        Some(out),
+    )
 }
 
 #[cfg(test)]
