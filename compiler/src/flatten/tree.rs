@@ -116,6 +116,8 @@ pub(super) struct Elem {
     pub variability: Option<ast::Variability>,
     pub causality: Option<ast::Causality>,
     pub flow: bool,
+    /// Declared in a `protected` section.
+    pub protected: bool,
     pub loc: Loc,
 }
 
@@ -235,6 +237,8 @@ pub(super) struct Flattener<'t, 'l> {
     /// Bindings of arrays of variables (`Real y[3] = A*x`): first variable, dimensions,
     /// value, flat name and declaration.
     pending_array_bindings: Vec<(usize, Vec<usize>, Bound, String, Loc)>,
+    /// The classes of the instances being built, from the model down to the current one.
+    instantiating: Vec<ClassId>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -254,6 +258,10 @@ fn builtin_base(name: &ast::Name) -> Option<Base> {
 
 const MAX_DEPTH: usize = 64;
 
+/// The most instances one model may have (conditional components of their own class could
+/// otherwise double the tree at every level).
+const MAX_INSTANCES: usize = 1_000_000;
+
 impl<'t, 'l> Flattener<'t, 'l> {
     pub fn new(table: &'t mut ClassTable<'l>) -> Self {
         Flattener {
@@ -272,6 +280,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             array_vars: HashMap::default(),
             array_hit: false,
             pending_array_bindings: vec![],
+            instantiating: vec![],
         }
     }
 
@@ -303,6 +312,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
         if !self.diagnostics.is_empty() {
             return None;
         }
+        for o in overrides {
+            if let Err(why) = self.settable(root, &o.name, o.value) {
+                self.error(
+                    Diagnostic::error(codes::INVALID, format!("--set {}={}: {why}", o.name, o.value))
+                        .with_hint("--set takes a public, non-constant parameter of the model and a value of its type"),
+                );
+            }
+        }
+        if !self.diagnostics.is_empty() {
+            return None;
+        }
         self.convert_bindings();
         let written: usize = self.nodes.iter().map(|n| n.equations.len()).sum();
         self.model.equations.reserve(written);
@@ -314,6 +334,78 @@ impl<'t, 'l> Flattener<'t, 'l> {
             return None;
         }
         Some(std::mem::take(&mut self.model))
+    }
+
+    /// Whether `--set name=value` may set the element `name` (dotted, from the model's
+    /// instance `root`): a public parameter, through public components, with a value of its
+    /// type. The reason why not otherwise.
+    fn settable(&self, root: usize, name: &str, value: f64) -> Result<(), String> {
+        let mut node = root;
+        let parts: Vec<&str> = name.split('.').collect();
+        for (k, part) in parts.iter().enumerate() {
+            let n = &self.nodes[node];
+            // an unknown name is reported where the modifier is applied
+            let Some(pos) = n.elements.position(part) else {
+                return Ok(());
+            };
+            let elem = n.elements.at(pos);
+            let shown = parts[..=k].join(".");
+            if elem.protected {
+                return Err(format!(
+                    "`{shown}` is protected and cannot be set from outside"
+                ));
+            }
+            match (&elem.kind, k + 1 == parts.len()) {
+                (ElemKind::Composite { node: Some(c), .. }, false) => node = *c,
+                (ElemKind::Composite { .. }, true) => {
+                    return Err(format!("`{shown}` is a component, not a parameter; set one of its parameters (`{shown}.NAME=VALUE`)"));
+                }
+                (ElemKind::Removed, _) | (ElemKind::CompositeArray { .. }, false) => {
+                    return Ok(())
+                }
+                (ElemKind::CompositeArray { .. }, true) => {
+                    return Err(format!("`{shown}` is an array of components, not a parameter; set a parameter of one element (`{shown}[1].NAME=VALUE`)"));
+                }
+                (ElemKind::Scalar { .. }, false)
+                | (ElemKind::Composite { node: None, .. }, false) => {
+                    return Err(format!("`{shown}` has no element `{}`", parts[k + 1]));
+                }
+                (ElemKind::Scalar { base, .. }, true) => {
+                    let var = self.model.variables.get(name);
+                    let kind = var.map(|v| v.kind).or(match elem.variability {
+                        Some(ast::Variability::Constant) => Some(VarKind::Constant),
+                        Some(ast::Variability::Parameter) => Some(VarKind::Parameter),
+                        _ => None,
+                    });
+                    match kind {
+                        Some(VarKind::Parameter) => {}
+                        Some(VarKind::Constant) => {
+                            return Err(format!(
+                                "`{name}` is a constant; only parameters can be set"
+                            ))
+                        }
+                        _ if !elem.dims.is_empty() && var.is_none() => {}
+                        _ => {
+                            return Err(format!(
+                            "`{name}` is a variable, not a parameter; only parameters can be set"
+                        ))
+                        }
+                    }
+                    match base {
+                        Base::Boolean if value != 0.0 && value != 1.0 => {
+                            return Err(format!(
+                                "`{name}` is a Boolean: give true or false (or 1 or 0)"
+                            ));
+                        }
+                        Base::Integer if value.fract() != 0.0 => {
+                            return Err(format!("`{name}` is an Integer: give a whole number"));
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Builds the instance of `class` at `path` with the outer modifier `m`.
@@ -358,6 +450,21 @@ impl<'t, 'l> Flattener<'t, 'l> {
         };
         let is_connector = matches!(self.table.get(class).def.kind, ClassKind::Connector);
         let id = self.nodes.len();
+        if id >= MAX_INSTANCES {
+            let e = self.table.get(class);
+            let loc = e.loc(e.def.name.span);
+            self.error(
+                Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "the model has more than {MAX_INSTANCES} component instances (at `{path}`)"
+                    ),
+                )
+                .with_primary(loc, "instantiated here")
+                .with_hint("a class probably contains components of its own type"),
+            );
+            return None;
+        }
         // apply the outer modifier
         for (name, sub) in &m.subs {
             match elements.position(name) {
@@ -406,9 +513,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
             is_connector,
         });
         // resolve element types and expand children
+        self.instantiating.push(class);
         for k in 0..self.nodes[id].elements.len() {
             self.expand_element(id, k, depth, stack);
         }
+        self.instantiating.pop();
         Some(id)
     }
 
@@ -434,7 +543,19 @@ impl<'t, 'l> Flattener<'t, 'l> {
             ElemKind::Composite { class, .. } => {
                 let class = *class;
                 let child_path = dotted(&self.nodes[id].path, name);
-                if stack.contains(&class) && stack.len() > MAX_DEPTH {
+                if elem.condition.is_none() && self.instantiating.contains(&class) {
+                    let cname = self.table.get(class).full_name.clone();
+                    self.error(
+                        Diagnostic::error(
+                            codes::INVALID,
+                            format!(
+                                "component `{child_path}` is of class `{cname}`, which contains it: \
+                                 the model would be infinite"
+                            ),
+                        )
+                        .with_primary(elem.loc, "a component of an enclosing class")
+                        .with_hint("a class cannot contain a component of its own type"),
+                    );
                     return;
                 }
                 let mut outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
@@ -738,6 +859,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                 variability: c.prefixes.variability.or(var),
                                 causality: c.prefixes.causality.or(caus),
                                 flow: c.prefixes.flow,
+                                protected: el.visibility == ast::Visibility::Protected,
                                 loc,
                             }));
                         }
@@ -756,9 +878,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     }
                 }
             }
+            ClassBody::Short { base, .. } if builtin_base(base).is_some() => {}
             ClassBody::Short { base, .. } => {
-                if let Ok(b) = self.table.lookup_name(base, Some(class), true) {
-                    self.collect(b, ext_mod, elements, equations, stack);
+                match self.table.lookup_name(base, Some(class), true) {
+                    Ok(b) => self.collect(b, ext_mod, elements, equations, stack),
+                    Err(d) => self.error(d),
                 }
             }
             ClassBody::Enumeration { .. } => {}
@@ -793,7 +917,33 @@ impl<'t, 'l> Flattener<'t, 'l> {
         let mut mods = Modifier::default();
         let mut var = None;
         let mut caus = None;
-        for _ in 0..32 {
+        let mut chain: Vec<ClassId> = vec![];
+        loop {
+            if chain.contains(&class) || chain.len() > MAX_DEPTH {
+                let names: Vec<String> = chain
+                    .iter()
+                    .skip_while(|c| **c != class)
+                    .chain(std::iter::once(&class))
+                    .map(|c| self.table.get(*c).full_name.clone())
+                    .collect();
+                let e = self.table.get(class);
+                let loc = e.loc(e.def.name.span);
+                self.error(
+                    Diagnostic::error(
+                        codes::RECURSIVE_EXTENDS,
+                        format!(
+                            "the type of `{}` is defined by itself: {}",
+                            c.name.name,
+                            names.join(" = ")
+                        ),
+                    )
+                    .with_primary(loc, "this definition refers back to itself")
+                    .with_secondary(self.table.get(lexical).loc(c.type_name.span), "used here")
+                    .with_hint("define the type from a built-in type such as `Real`"),
+                );
+                return None;
+            }
+            chain.push(class);
             let entry = self.table.get(class).clone();
             match &entry.def.body {
                 ClassBody::Short {
@@ -861,7 +1011,6 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
         }
-        None
     }
 
     /// Converts an AST modification into a [`Modifier`] whose expressions are evaluated in `scope`.
@@ -1267,6 +1416,29 @@ impl<'t, 'l> Flattener<'t, 'l> {
             let e = self.bound_expr(&b);
             let var = &self.model.variables[id];
             if matches!(var.kind, VarKind::Parameter | VarKind::Constant) {
+                if let Some(what) = self.time_varying_part(&e) {
+                    let loc = match &b {
+                        Bound::Ast(x, s) => Loc::new(self.source_of(s.lexical), x.span),
+                        Bound::Value(_) => var.loc,
+                    };
+                    let (kind, name) = (var.kind, var.name.clone());
+                    let kind = if kind == VarKind::Constant {
+                        "constant"
+                    } else {
+                        "parameter"
+                    };
+                    self.error(
+                        Diagnostic::error(
+                            codes::INVALID,
+                            format!("the binding of {kind} `{name}` uses {what}, which changes in time"),
+                        )
+                        .with_primary(loc, "not a parameter expression")
+                        .with_hint(format!(
+                            "bind a {kind} to constants and parameters only, or declare `{name}` without `{kind}`"
+                        )),
+                    );
+                    continue;
+                }
                 // evaluated through the instance tree, which reports cycles and missing values
                 if let Some(super::eval::Val::Num(x)) = self.eval_bound(&b) {
                     self.model.variables[id].value = Some(x);
@@ -1316,6 +1488,32 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
         }
+    }
+
+    /// What makes `e` vary in time, if anything does: `der`, `pre`, `time`, an event operator
+    /// or a continuous or discrete variable.
+    fn time_varying_part(&self, e: &Expr) -> Option<String> {
+        let mut found = None;
+        e.walk(&mut |n| {
+            if found.is_some() {
+                return;
+            }
+            found = match n {
+                Expr::Der(_) => Some("`der(...)`".to_string()),
+                Expr::Pre(_) => Some("`pre(...)`".to_string()),
+                Expr::Time => Some("`time`".to_string()),
+                Expr::Initial | Expr::Terminal | Expr::Sample(..) => {
+                    Some("an event operator".to_string())
+                }
+                Expr::Var(v) => {
+                    let var = &self.model.variables[*v];
+                    matches!(var.kind, VarKind::Continuous | VarKind::Discrete)
+                        .then(|| format!("the variable `{}`", var.name))
+                }
+                _ => None,
+            };
+        });
+        found
     }
 
     fn convert_equations(&mut self, id: usize) {
