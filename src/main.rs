@@ -2,13 +2,14 @@
 //!
 //! Contract: this file only declares the command line (clap derive) and maps each subcommand
 //! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]) and `doe`
-//! ([`doe`]). It is the only crate of the workspace that does file IO or prints. Exit codes:
+//! ([`doe`]) and `fmu` ([`fmu`]). It is the only crate of the workspace that does file IO or prints. Exit codes:
 //! 0 success, 1 model errors (rendered diagnostics on stderr), 2 usage errors (clap's own
 //! code, and missing or unreadable input files).
 
 mod compile;
 mod doe;
 mod error;
+mod fmu;
 mod inspect;
 mod loader;
 mod simulate;
@@ -45,6 +46,31 @@ enum Command {
     Simulate(SimulateArgs),
     /// Run a design-of-experiments study (orthogonal array) or analyse its results.
     Doe(DoeArgs),
+    /// Export the model as an FMI 2.0 FMU (co-simulation and/or model exchange).
+    Fmu(FmuArgs),
+}
+
+/// The FMI interfaces of an exported FMU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum FmuKindArg {
+    /// Co-simulation: the FMU integrates itself (SUNDIALS IDA inside).
+    Cs,
+    /// Model exchange: the master's integrator solves the ODE form.
+    Me,
+    /// Both interfaces in one FMU.
+    Both,
+}
+
+#[derive(Debug, Args)]
+struct FmuArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Which FMI interfaces to provide.
+    #[arg(long, value_enum, default_value_t = FmuKindArg::Cs)]
+    kind: FmuKindArg,
+    /// The FMU file to write (`.fmu`).
+    #[arg(short = 'o', long = "output", value_name = "OUT.fmu")]
+    output: PathBuf,
 }
 
 /// The model to compile: a file and, if it holds several models, which one.
@@ -226,6 +252,19 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 vars: a.vars,
                 plot: a.plot,
                 metrics_json: a.metrics_json,
+            },
+        ),
+        Command::Fmu(a) => fmu::command(
+            &session,
+            &fmu::FmuRequest {
+                file: a.model.file,
+                model: a.model.model,
+                kind: match a.kind {
+                    FmuKindArg::Cs => fmu::FmuKind::CoSimulation,
+                    FmuKindArg::Me => fmu::FmuKind::ModelExchange,
+                    FmuKindArg::Both => fmu::FmuKind::Both,
+                },
+                output: a.output,
             },
         ),
         Command::Doe(a) => match a.action {

@@ -19,7 +19,7 @@ use hmcc_lang::Loc;
 use indexmap::IndexMap;
 
 /// What the runtime does with a variable.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum VarRole {
     /// In IDA's y, with its derivative in y' (id 1).
     State,
@@ -34,7 +34,7 @@ pub enum VarRole {
 }
 
 /// One variable of the DAE.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DaeVariable {
     /// Dotted name (`der(x)` for dummy derivatives).
     pub name: String,
@@ -51,7 +51,7 @@ pub struct DaeVariable {
 }
 
 /// One entry of IDA's unknown vector.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Unknown {
     /// The variable.
     pub var: VarId,
@@ -60,7 +60,7 @@ pub struct Unknown {
 }
 
 /// A residual `expr = 0` with where it came from.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Residual {
     /// Must be zero.
     pub expr: Expr,
@@ -71,7 +71,7 @@ pub struct Residual {
 }
 
 /// `var := expr`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Assignment {
     /// Target.
     pub var: VarId,
@@ -80,7 +80,7 @@ pub struct Assignment {
 }
 
 /// How a condition's changes are found.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum ConditionKind {
     /// A state event: the indicator crosses zero.
     State,
@@ -96,7 +96,7 @@ pub enum ConditionKind {
 }
 
 /// A relation outside `noEvent`, held constant between events.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Condition {
     /// The relation, evaluated with current values at events (no `Cond` inside).
     pub relation: Expr,
@@ -109,7 +109,7 @@ pub struct Condition {
 }
 
 /// `name = scale * var + offset` for an eliminated variable (`var = None`: a constant).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Alias {
     /// Dotted name of the eliminated variable.
     pub name: String,
@@ -122,7 +122,7 @@ pub struct Alias {
 }
 
 /// The lowered system.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct DaeSystem {
     /// Model name.
     pub name: String,

@@ -28,7 +28,7 @@ pub enum VarKind {
 }
 
 /// The scalar type.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum ScalarType {
     /// `Real`
     Real,
@@ -157,7 +157,7 @@ pub struct FlatEquation {
 }
 
 /// One statement inside a `when` branch.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum WhenStatement {
     /// `v = expr` assigned at the event.
     Assign {
@@ -189,7 +189,7 @@ pub enum WhenStatement {
 }
 
 /// One branch `when cond then ...` (or `elsewhen`).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WhenBranch {
     /// The triggering condition (fires when it becomes true).
     pub condition: Expr,
@@ -198,7 +198,7 @@ pub struct WhenBranch {
 }
 
 /// A `when ... elsewhen ... end when` clause.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WhenClause {
     /// Branches in priority order.
     pub branches: Vec<WhenBranch>,
@@ -207,7 +207,7 @@ pub struct WhenClause {
 }
 
 /// `assert(condition, message)` checked during simulation.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Assertion {
     /// Must hold.
     pub condition: Expr,
@@ -218,7 +218,7 @@ pub struct Assertion {
 }
 
 /// A literal value inside a vendor annotation.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum AnnotationValue {
     /// A number.
     Number(f64),
@@ -231,7 +231,7 @@ pub enum AnnotationValue {
 }
 
 /// The `experiment(...)` annotation.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Experiment {
     /// StartTime.
     pub start_time: Option<f64>,

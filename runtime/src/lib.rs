@@ -15,3 +15,4 @@ pub mod output;
 pub mod plot;
 pub mod result;
 pub mod simulate;
+pub mod stepper;

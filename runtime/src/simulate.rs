@@ -303,7 +303,7 @@ impl CompiledModel {
         })
     }
 
-    fn apply_parameters(&self, ev: &mut Evaluator, opts: &SimOptions) -> Result<(), SimError> {
+    pub(crate) fn apply_parameters(&self, ev: &mut Evaluator, opts: &SimOptions) -> Result<(), SimError> {
         let mut overridden = vec![false; self.dae.variables.len()];
         for (name, value) in &opts.parameters {
             match self.dae.var_id(name) {
@@ -338,7 +338,7 @@ impl CompiledModel {
     }
 
     /// Times of the time and sample events strictly after `t` (sorted, the first is next).
-    fn next_time_event(&self, ev: &Evaluator, t: f64) -> Option<(f64, Vec<usize>)> {
+    pub(crate) fn next_time_event(&self, ev: &Evaluator, t: f64) -> Option<(f64, Vec<usize>)> {
         let eps = 1e-12 * (1.0 + t.abs());
         let mut best: Option<(f64, Vec<usize>)> = None;
         for (k, kind) in self.cond_kind.iter().enumerate() {

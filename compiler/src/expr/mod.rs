@@ -26,7 +26,7 @@ pub fn eval_builtin(f: Builtin, args: &[f64]) -> Option<f64> {
 pub type VarId = usize;
 
 /// Binary operators.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum BinOp {
     /// `a + b`
     Add,
@@ -67,7 +67,7 @@ impl BinOp {
 }
 
 /// Built-in scalar functions.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum Builtin {
     /// sin
     Sin,
@@ -200,7 +200,7 @@ impl Builtin {
 }
 
 /// A parameter table used by the interpolation built-ins (rows of numbers).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Table {
     /// Name for display (the parameter it came from).
     pub name: String,
@@ -209,7 +209,7 @@ pub struct Table {
 }
 
 /// A symbolic scalar expression.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Expr {
     /// A number (also Booleans as 0/1 and Integers).
     Const(f64),
