@@ -99,7 +99,7 @@ pub fn command(session: &Session, req: &FmuRequest) -> Result<(), CliError> {
 /// the running `hmcc` and in its `deps/` directory (cargo builds it there as a dependency of
 /// `hmcc` and copies it up only when the `hmcc-fmu` package itself is built).
 fn find_library() -> Result<PathBuf, CliError> {
-    if let Some(p) = std::env::var_os(LIBRARY_ENV) {
+    if let Some(p) = std::env::var_os(LIBRARY_ENV).filter(|p| !p.is_empty()) {
         return Ok(PathBuf::from(p));
     }
     let exe = std::env::current_exe()

@@ -188,7 +188,7 @@ impl FmuModel {
             };
             vr_of_var[i] = Some(variables.len());
             variables.push(FmuVariable {
-                name: v.name.clone(),
+                name: fmi_name(&v.name),
                 aliases: Vec::new(),
                 ty: v.ty,
                 causality,
@@ -206,7 +206,7 @@ impl FmuModel {
             let plain = a.scale == 1.0 && a.offset == 0.0;
             match rep {
                 Some(vr) if plain && !is_output(&a.name) => {
-                    variables[vr].aliases.push(a.name.clone());
+                    variables[vr].aliases.push(fmi_name(&a.name));
                 }
                 _ => {
                     let (ty, unit, rep_var) = match a.var {
@@ -236,7 +236,7 @@ impl FmuModel {
                         None => Source::Constant(a.offset),
                     };
                     variables.push(FmuVariable {
-                        name: a.name.clone(),
+                        name: fmi_name(&a.name),
                         aliases: Vec::new(),
                         ty,
                         causality: if output {
@@ -308,17 +308,32 @@ impl FmuModel {
     }
 }
 
-/// The name of the time derivative of `name` in FMI's structured convention: `der(x)`, and
-/// `der(x,k+1)` for `der(x)` (k = 1) or `der(x,k)`.
+/// `name` with its nested derivatives `der(der(x))` written `der(x,2)`, as FMI's structured
+/// naming convention spells them; `(x, k)` for `der` of order `k` of `x`.
+fn split_derivative(name: &str) -> (&str, u32) {
+    let mut inner = name;
+    let mut order = 0;
+    while let Some(x) = inner.strip_prefix("der(").and_then(|r| r.strip_suffix(')')) {
+        inner = x;
+        order += 1;
+    }
+    (inner, order)
+}
+
+/// The FMI name of a DAE variable (nested `der` as `der(x,k)`).
+pub fn fmi_name(name: &str) -> String {
+    match split_derivative(name) {
+        (x, 0) => x.to_string(),
+        (x, 1) => format!("der({x})"),
+        (x, k) => format!("der({x},{k})"),
+    }
+}
+
+/// The FMI name of the time derivative of the DAE variable `name`.
 pub fn derivative_name(name: &str) -> String {
-    let Some(inner) = name.strip_prefix("der(").and_then(|r| r.strip_suffix(')')) else {
-        return format!("der({name})");
-    };
-    match inner.rsplit_once(',') {
-        Some((x, k)) if k.trim().parse::<u32>().is_ok() => {
-            format!("der({x},{})", k.trim().parse::<u32>().unwrap_or(1) + 1)
-        }
-        _ => format!("der({inner},2)"),
+    match split_derivative(name) {
+        (x, 0) => format!("der({x})"),
+        (x, k) => format!("der({x},{})", k + 1),
     }
 }
 

@@ -53,6 +53,8 @@ pub struct Stepper<'m> {
     events: u64,
     chatter: usize,
     last_event_t: f64,
+    /// Model exchange: the next time event announced to the caller, with its conditions.
+    announced: Option<(f64, Vec<usize>)>,
 }
 
 fn ida_error(e: &IdaError, message: &str) -> SimError {
@@ -118,7 +120,9 @@ impl<'m> Stepper<'m> {
             events: 0,
             chatter: 0,
             last_event_t: f64::NEG_INFINITY,
+            announced: None,
         };
+        s.announced = m.next_time_event(s.ida.problem(), t0);
         s.arm_roots();
         Ok(s)
     }
@@ -385,16 +389,15 @@ impl<'m> Stepper<'m> {
         ev.roots(t, &y, &yp, g);
     }
 
-    /// The next time or sample event strictly after the current time.
+    /// The next time or sample event (model exchange: the one [`Stepper::event_update`]
+    /// fires when the caller reaches it).
     pub fn next_time_event(&self) -> Option<f64> {
-        self.m
-            .next_time_event(self.ida.problem(), self.t)
-            .map(|(t, _)| t)
+        self.announced.as_ref().map(|(t, _)| *t)
     }
 
     /// Handles an event of the ODE form at the current point: the indicators whose sign
-    /// differs from `before` and the time events due now fire. Returns whether a continuous
-    /// state was re-initialized.
+    /// differs from `before` and the announced time event, if it is due, fire. Returns whether
+    /// a continuous state was re-initialized.
     pub fn event_update(&mut self, before: &[f64]) -> Result<bool, SimError> {
         let m = self.m;
         let t = self.t;
@@ -407,8 +410,8 @@ impl<'m> Stepper<'m> {
             }
         }
         let eps = 1e-12 * (1.0 + t.abs());
-        if let Some((te, ks)) = m.next_time_event(self.ida.problem(), t - 2.0 * eps) {
-            if (te - t).abs() <= 2.0 * eps {
+        if let Some((te, ks)) = &self.announced {
+            if t >= te - eps {
                 crossed.extend(ks.iter().map(|&k| (k, 0)));
             }
         }
@@ -418,6 +421,7 @@ impl<'m> Stepper<'m> {
             .map(|&i| self.unknown(i))
             .collect();
         self.event(&crossed)?;
+        self.announced = m.next_time_event(self.ida.problem(), t);
         let changed = self
             .state_indices()
             .iter()
