@@ -1,0 +1,79 @@
+"""Runs an FMU in fmpy for tests/fmu.rs (an FMI client independent of hmcc).
+
+  validate FMU                                   print the problems fmpy finds, one per line
+  simulate FMU CS|ME OUT.csv VARS STEP           simulate_fmu with the FMU's default experiment,
+                                                 recording VARS (comma-separated) every STEP s
+  rig FMU OUT.csv STEP                           co-simulate ClutchRig, setting the input `cmd`
+                                                 before every step: 0 before 0.2 s, then a ramp
+                                                 to 1 over 0.1 s; writes time,cmd,J1.w,J2.w,w_out
+"""
+import csv
+import sys
+
+import fmpy
+from fmpy import read_model_description, extract
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+
+def write(path, names, rows):
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        w.writerows(rows)
+
+
+def simulate(fmu, kind, out, names, step):
+    result = fmpy.simulate_fmu(
+        fmu,
+        fmi_type="CoSimulation" if kind == "CS" else "ModelExchange",
+        output=names,
+        output_interval=step,
+    )
+    write(out, ["time"] + names, [[row[0]] + [row[1 + i] for i in range(len(names))] for row in result])
+
+
+def command(t):
+    return min(1.0, max(0.0, (t - 0.2) / 0.1))
+
+
+def rig(fmu, out, step):
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="rig")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    names = ["J1.w", "J2.w", "w_out"]
+    refs = [vr[n] for n in names]
+    rows = []
+    n = round(1.0 / step)
+    for k in range(n + 1):
+        t = k * step
+        u = command(t)
+        slave.setReal([vr["cmd"]], [u])
+        rows.append([t, u] + slave.getReal(refs))
+        if k < n:
+            slave.doStep(currentCommunicationPoint=t, communicationStepSize=step)
+    slave.terminate()
+    slave.freeInstance()
+    write(out, ["time", "cmd"] + names, rows)
+
+
+def main():
+    what = sys.argv[1]
+    if what == "validate":
+        for p in validate_fmu(sys.argv[2]):
+            print(p)
+    elif what == "simulate":
+        simulate(sys.argv[2], sys.argv[3], sys.argv[4], sys.argv[5].split(","), float(sys.argv[6]))
+    elif what == "rig":
+        rig(sys.argv[2], sys.argv[3], float(sys.argv[4]))
+    else:
+        sys.exit(f"unknown action {what}")
+
+
+if __name__ == "__main__":
+    main()
