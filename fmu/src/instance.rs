@@ -429,6 +429,9 @@ impl Instance {
     /// event; returns whether the model terminated.
     pub fn completed_step(&mut self) -> Result<bool, String> {
         self.require(&[Phase::Continuous], "fmi2CompletedIntegratorStep")?;
+        self.running()?;
+        self.refresh()?;
+        self.running()?.accept_point();
         self.indicators_before = self.indicators()?;
         let s = self.running()?;
         let (t, terminated) = (s.time(), s.terminated().is_some());

@@ -389,6 +389,16 @@ impl<'m> Stepper<'m> {
         ev.roots(t, &y, &yp, g);
     }
 
+    /// Accepts the loaded point as a completed step of the caller's integrator (after
+    /// [`Stepper::derivatives`]): records the indicator magnitudes and relaxes the root shifts,
+    /// as an accepted IDA step does.
+    pub fn accept_point(&mut self) {
+        let ev = self.ida.problem_mut();
+        ev.run_indicators();
+        self.ds.record_indicators(ev);
+        ev.relax_root_shifts();
+    }
+
     /// The next time or sample event (model exchange: the one [`Stepper::event_update`]
     /// fires when the caller reaches it).
     pub fn next_time_event(&self) -> Option<f64> {

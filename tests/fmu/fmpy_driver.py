@@ -30,7 +30,8 @@ def simulate(fmu, kind, out, names, step):
         output=names,
         output_interval=step,
     )
-    write(out, ["time"] + names, [[row[0]] + [row[1 + i] for i in range(len(names))] for row in result])
+    columns = [result["time"]] + [result[n] for n in names]
+    write(out, ["time"] + names, zip(*columns))
 
 
 def command(t):
