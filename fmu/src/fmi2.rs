@@ -705,8 +705,8 @@ pub unsafe extern "C" fn fmi2CompletedIntegratorStep(
         if enter_event.is_null() || terminate.is_null() {
             return Err("null output pointer".into());
         }
-        let term = comp.instance.completed_step()?;
-        *enter_event = 0;
+        let (event, term) = comp.instance.completed_step()?;
+        *enter_event = c_int::from(event);
         *terminate = c_int::from(term);
         Ok(OK)
     })

@@ -425,18 +425,27 @@ impl Instance {
         Ok(())
     }
 
-    /// `fmi2CompletedIntegratorStep`: records the indicators as the left side of the next
-    /// event; returns whether the model terminated.
-    pub fn completed_step(&mut self) -> Result<bool, String> {
+    /// `fmi2CompletedIntegratorStep`: returns (enter event mode, terminate). An indicator
+    /// whose sign differs from the last completed step or event asks for event mode, and the
+    /// indicators before the crossing stay the reference of that event; otherwise the
+    /// indicators now become the reference.
+    pub fn completed_step(&mut self) -> Result<(bool, bool), String> {
         self.require(&[Phase::Continuous], "fmi2CompletedIntegratorStep")?;
         self.running()?;
         self.refresh()?;
         self.running()?.accept_point();
-        self.indicators_before = self.indicators()?;
+        let g = self.indicators()?;
+        let crossed = g
+            .iter()
+            .zip(&self.indicators_before)
+            .any(|(&a, &b)| (a > 0.0) != (b > 0.0));
+        if !crossed {
+            self.indicators_before = g;
+        }
         let s = self.running()?;
         let (t, terminated) = (s.time(), s.terminated().is_some());
         self.last_time = t;
-        Ok(terminated)
+        Ok((crossed, terminated))
     }
 
     // States.
