@@ -75,11 +75,13 @@ pub fn command(session: &Session, req: &FmuRequest) -> Result<(), CliError> {
     let xml = model_description(&model, req.kind)
         .map_err(|e| CliError::Model(format!("cannot write modelDescription.xml: {e}")))?;
     let so = std::fs::read(&library).map_err(|e| {
-        CliError::Model(format!("cannot read the FMU binary {}: {e}", library.display()))
+        CliError::Model(format!(
+            "cannot read the FMU binary {}: {e}",
+            library.display()
+        ))
     })?;
-    write_zip(&req.output, &model, &xml, &so).map_err(|e| {
-        CliError::Model(format!("cannot write {}: {e}", req.output.display()))
-    })?;
+    write_zip(&req.output, &model, &xml, &so)
+        .map_err(|e| CliError::Model(format!("cannot write {}: {e}", req.output.display())))?;
     eprintln!(
         "wrote {} ({} variables, {} states, {} event indicators; {})",
         req.output.display(),
@@ -257,9 +259,15 @@ pub fn model_description(
         ("fmiVersion", "2.0".to_string()),
         ("modelName", model.dae.name.clone()),
         ("guid", model.guid.clone()),
-        ("generationTool", format!("hmcc {}", env!("CARGO_PKG_VERSION"))),
+        (
+            "generationTool",
+            format!("hmcc {}", env!("CARGO_PKG_VERSION")),
+        ),
         ("variableNamingConvention", "structured".to_string()),
-        ("numberOfEventIndicators", model.event_indicators.to_string()),
+        (
+            "numberOfEventIndicators",
+            model.event_indicators.to_string(),
+        ),
     ];
     start(&mut w, "fmiModelDescription", &attrs)?;
     let common = [
@@ -433,14 +441,14 @@ fn write_zip(path: &Path, model: &FmuModel, xml: &[u8], so: &[u8]) -> std::io::R
             .unix_permissions(0o755);
         zip.start_file("modelDescription.xml", deflate)?;
         zip.write_all(xml)?;
-        zip.start_file(
-            format!("binaries/linux64/{}.so", model.identifier),
-            stored,
-        )?;
+        zip.start_file(format!("binaries/linux64/{}.so", model.identifier), stored)?;
         zip.write_all(so)?;
         zip.start_file("resources/model.bin", deflate)?;
         zip.write_all(&model.to_bytes())?;
-        zip.finish()?.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        zip.finish()?
+            .into_inner()
+            .map_err(|e| e.into_error())?
+            .sync_all()?;
         std::fs::rename(&tmp, path)
     })();
     if result.is_err() {

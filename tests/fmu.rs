@@ -19,7 +19,9 @@ fn root() -> PathBuf {
 }
 
 fn work_dir(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("fmu").join(name);
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("fmu")
+        .join(name);
     std::fs::create_dir_all(&d).expect("create the test directory");
     d
 }
@@ -45,18 +47,29 @@ fn fmpy() -> Option<&'static Path> {
                 .arg(&venv)
                 .status()
                 .expect("run /usr/bin/python3 -m venv");
-            assert!(made.success(), "python3 -m venv failed (install python3-venv)");
+            assert!(
+                made.success(),
+                "python3 -m venv failed (install python3-venv)"
+            );
             let pip = Command::new(venv.join("bin").join("pip"))
                 .args(["install", "--quiet", "fmpy"])
                 .output()
                 .expect("run pip");
             if !pip.status.success() {
                 let err = String::from_utf8_lossy(&pip.stderr);
-                let offline = ["Network", "connection", "resolve", "Temporary failure", "No matching distribution"]
-                    .iter()
-                    .any(|w| err.contains(w));
+                let offline = [
+                    "Network",
+                    "connection",
+                    "resolve",
+                    "Temporary failure",
+                    "No matching distribution",
+                ]
+                .iter()
+                .any(|w| err.contains(w));
                 assert!(offline, "pip install fmpy failed:\n{err}");
-                eprintln!("SKIPPED: fmpy cannot be installed, no package registry reachable:\n{err}");
+                eprintln!(
+                    "SKIPPED: fmpy cannot be installed, no package registry reachable:\n{err}"
+                );
                 return None;
             }
             assert!(has_fmpy(&python), "fmpy installed but cannot be imported");
@@ -97,7 +110,10 @@ fn hmcc(args: &[&str]) {
 fn export_valid(python: &Path, model: &str, kind: &str, fmu: &Path) {
     hmcc(&["fmu", model, "--kind", kind, "-o", fmu.to_str().unwrap()]);
     let problems = driver(python, &["validate", fmu.to_str().unwrap()]);
-    assert!(problems.trim().is_empty(), "fmpy validation of {model}:\n{problems}");
+    assert!(
+        problems.trim().is_empty(),
+        "fmpy validation of {model}:\n{problems}"
+    );
 }
 
 /// A CSV with a header of (possibly quoted) names.
@@ -196,12 +212,29 @@ fn coupled_clutches_matches_simulate_in_co_simulation_and_model_exchange() {
     export_valid(py, "models/coupled_clutches.hmc", "both", &fmu);
     let reference = dir.join("ref.csv");
     let vars = "J1.w,J2.w,J3.w,J4.w";
-    hmcc(&["simulate", "models/coupled_clutches.hmc", "--vars", vars, "-o", reference.to_str().unwrap()]);
+    hmcc(&[
+        "simulate",
+        "models/coupled_clutches.hmc",
+        "--vars",
+        vars,
+        "-o",
+        reference.to_str().unwrap(),
+    ]);
     let reference = Table::read(&reference);
     let cols = ["J1.w", "J2.w", "J3.w", "J4.w"];
     for kind in ["CS", "ME"] {
         let out = dir.join(format!("{kind}.csv"));
-        driver(py, &["simulate", fmu.to_str().unwrap(), kind, out.to_str().unwrap(), vars, "0.001"]);
+        driver(
+            py,
+            &[
+                "simulate",
+                fmu.to_str().unwrap(),
+                kind,
+                out.to_str().unwrap(),
+                vars,
+                "0.001",
+            ],
+        );
         let ours = Table::read(&out);
         let d = max_difference(&reference, &ours, &cols, 1.5, 0.001, 0.002);
         eprintln!("CoupledClutches {kind}: max |Δw| = {d:e} rad/s");
@@ -210,7 +243,10 @@ fn coupled_clutches_matches_simulate_in_co_simulation_and_model_exchange() {
         // communication point (1 ms late, docs/fmu.md "Limits"), which costs 5e-4 rad/s; this
         // bound guards the current state.
         let bound = if kind == "CS" { 1e-4 } else { 1e-3 };
-        assert!(d <= bound, "{kind}: speeds differ from hmcc simulate by {d} rad/s");
+        assert!(
+            d <= bound,
+            "{kind}: speeds differ from hmcc simulate by {d} rad/s"
+        );
     }
 }
 
@@ -218,7 +254,12 @@ fn hm1_metrics(table: &Table) -> [f64; 4] {
     let mut spec = ShiftQualitySpec::new("J_O.w", "torqueSensor.tau", 20.0, 0.85, 29.0);
     spec.speed_unit = Some(SpeedUnit::RadPerSec);
     let q = shift_quality(&table.result(), &spec).expect("shift-quality metrics");
-    [q.velocity_drop, q.dynamic_load_coefficient, q.impact_strength, q.switching_time]
+    [
+        q.velocity_drop,
+        q.dynamic_load_coefficient,
+        q.impact_strength,
+        q.switching_time,
+    ]
 }
 
 #[test]
@@ -229,14 +270,40 @@ fn hm1_switch_co_simulation_matches_shift_quality_metrics() {
     export_valid(py, "models/hm1_switch.hmc", "cs", &fmu);
     let vars = "J_O.w,torqueSensor.tau";
     let reference = dir.join("ref.csv");
-    hmcc(&["simulate", "models/hm1_switch.hmc", "--vars", vars, "-o", reference.to_str().unwrap()]);
+    hmcc(&[
+        "simulate",
+        "models/hm1_switch.hmc",
+        "--vars",
+        vars,
+        "-o",
+        reference.to_str().unwrap(),
+    ]);
     let out = dir.join("CS.csv");
-    driver(py, &["simulate", fmu.to_str().unwrap(), "CS", out.to_str().unwrap(), vars, "0.001"]);
-    let (want, got) = (hm1_metrics(&Table::read(&reference)), hm1_metrics(&Table::read(&out)));
-    for (name, (w, g)) in ["delta", "gamma", "J", "switching time"].iter().zip(want.iter().zip(&got)) {
+    driver(
+        py,
+        &[
+            "simulate",
+            fmu.to_str().unwrap(),
+            "CS",
+            out.to_str().unwrap(),
+            vars,
+            "0.001",
+        ],
+    );
+    let (want, got) = (
+        hm1_metrics(&Table::read(&reference)),
+        hm1_metrics(&Table::read(&out)),
+    );
+    for (name, (w, g)) in ["delta", "gamma", "J", "switching time"]
+        .iter()
+        .zip(want.iter().zip(&got))
+    {
         let rel = (g - w).abs() / w.abs();
         eprintln!("HM1Switch CS {name}: simulate {w}, FMU {g}, relative difference {rel:e}");
-        assert!(rel <= 0.01, "{name}: {g} from the FMU, {w} from hmcc simulate");
+        assert!(
+            rel <= 0.01,
+            "{name}: {g} from the FMU, {w} from hmcc simulate"
+        );
     }
 }
 
@@ -248,7 +315,15 @@ fn a_rig_commands_the_clutch_input_every_step() {
     export_valid(py, "tests/data/fmu/ClutchRig.hmc", "cs", &fmu);
     let out = dir.join("rig.csv");
     let h = 0.0005;
-    driver(py, &["rig", fmu.to_str().unwrap(), out.to_str().unwrap(), &h.to_string()]);
+    driver(
+        py,
+        &[
+            "rig",
+            fmu.to_str().unwrap(),
+            out.to_str().unwrap(),
+            &h.to_string(),
+        ],
+    );
     let t = Table::read(&out);
     let (cmd, w1, w2, wo) = (t.col("cmd"), t.col("J1.w"), t.col("J2.w"), t.col("w_out"));
     // The command is held over each step: while sliding, J1 loses 15*cmd*h/J1 per step.
@@ -271,14 +346,19 @@ fn a_rig_commands_the_clutch_input_every_step() {
                 e2 = 10.0 / 3.0;
             }
         } else {
-            worst = worst.max((r[w1] - 10.0 / 3.0).abs()).max((r[w2] - 10.0 / 3.0).abs());
+            worst = worst
+                .max((r[w1] - 10.0 / 3.0).abs())
+                .max((r[w2] - 10.0 / 3.0).abs());
             locked_checked += 1;
         }
         assert_eq!(r[wo], r[w2], "the output w_out is J2.w");
     }
     eprintln!("ClutchRig: max deviation from the held-input closed form {worst:e} rad/s");
     assert!(locked_checked > 100, "the clutch must lock well before 1 s");
-    assert!(worst <= 1e-6, "speeds deviate from the closed form by {worst}");
+    assert!(
+        worst <= 1e-6,
+        "speeds deviate from the closed form by {worst}"
+    );
 }
 
 #[test]
@@ -289,17 +369,34 @@ fn an_unseen_model_matches_its_closed_form_at_half_millisecond_steps() {
     export_valid(py, "tests/data/fmu/Oscillator.hmc", "both", &fmu);
     for kind in ["CS", "ME"] {
         let out = dir.join(format!("{kind}.csv"));
-        driver(py, &["simulate", fmu.to_str().unwrap(), kind, out.to_str().unwrap(), "inertia.w", "0.0005"]);
+        driver(
+            py,
+            &[
+                "simulate",
+                fmu.to_str().unwrap(),
+                kind,
+                out.to_str().unwrap(),
+                "inertia.w",
+                "0.0005",
+            ],
+        );
         let t = Table::read(&out);
         let w = t.col("inertia.w");
-        assert!(t.rows.len() >= 2000, "{kind}: {} rows for 1 s at 0.5 ms", t.rows.len());
+        assert!(
+            t.rows.len() >= 2000,
+            "{kind}: {} rows for 1 s at 0.5 ms",
+            t.rows.len()
+        );
         let worst = t
             .rows
             .iter()
             .map(|r| (r[w] + 2.0 * (20.0 * r[0]).sin()).abs())
             .fold(0.0f64, f64::max);
         eprintln!("Oscillator {kind}: max |w - (-2 sin 20t)| = {worst:e} rad/s");
-        assert!(worst <= 1e-3, "{kind}: w deviates from -2 sin(20 t) by {worst}");
+        assert!(
+            worst <= 1e-3,
+            "{kind}: w deviates from -2 sin(20 t) by {worst}"
+        );
     }
 }
 
@@ -307,7 +404,12 @@ fn an_unseen_model_matches_its_closed_form_at_half_millisecond_steps() {
 fn the_shipped_binary_needs_no_sundials_or_suitesparse() {
     let dir = work_dir("ldd");
     let fmu = dir.join("Oscillator.fmu");
-    hmcc(&["fmu", "tests/data/fmu/Oscillator.hmc", "-o", fmu.to_str().unwrap()]);
+    hmcc(&[
+        "fmu",
+        "tests/data/fmu/Oscillator.hmc",
+        "-o",
+        fmu.to_str().unwrap(),
+    ]);
     let so = dir.join("Oscillator.so");
     let unzip = Command::new("/usr/bin/python3")
         .args([
@@ -318,18 +420,44 @@ fn the_shipped_binary_needs_no_sundials_or_suitesparse() {
         .arg(&so)
         .status()
         .expect("run python3");
-    assert!(unzip.success(), "the FMU has no binaries/linux64/Oscillator.so");
+    assert!(
+        unzip.success(),
+        "the FMU has no binaries/linux64/Oscillator.so"
+    );
     let ldd = Command::new("ldd").arg(&so).output().expect("run ldd");
     let text = String::from_utf8_lossy(&ldd.stdout).into_owned();
     eprintln!("ldd Oscillator.so:\n{text}");
-    assert!(ldd.status.success(), "ldd failed: {}", String::from_utf8_lossy(&ldd.stderr));
-    for lib in ["sundials", "klu", "suitesparse", "amd", "colamd", "btf", "not found"] {
-        assert!(!text.contains(lib), "the FMU binary depends on {lib}:\n{text}");
+    assert!(
+        ldd.status.success(),
+        "ldd failed: {}",
+        String::from_utf8_lossy(&ldd.stderr)
+    );
+    for lib in [
+        "sundials",
+        "klu",
+        "suitesparse",
+        "amd",
+        "colamd",
+        "btf",
+        "not found",
+    ] {
+        assert!(
+            !text.contains(lib),
+            "the FMU binary depends on {lib}:\n{text}"
+        );
     }
-    let nm = Command::new("nm").args(["-D", "--defined-only"]).arg(&so).output();
+    let nm = Command::new("nm")
+        .args(["-D", "--defined-only"])
+        .arg(&so)
+        .output();
     if let Ok(nm) = nm {
         let syms = String::from_utf8_lossy(&nm.stdout);
-        for f in ["fmi2Instantiate", "fmi2DoStep", "fmi2GetDerivatives", "fmi2NewDiscreteStates"] {
+        for f in [
+            "fmi2Instantiate",
+            "fmi2DoStep",
+            "fmi2GetDerivatives",
+            "fmi2NewDiscreteStates",
+        ] {
             assert!(syms.contains(f), "{f} is not exported");
         }
     }

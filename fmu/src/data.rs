@@ -163,10 +163,16 @@ impl FmuModel {
                 VarRole::Parameter if inputs.contains(&v.name) => {
                     (FmiCausality::Input, kind_variability(v.ty), Some(v.start))
                 }
-                VarRole::Parameter if bound[i] => {
-                    (FmiCausality::CalculatedParameter, FmiVariability::Fixed, None)
-                }
-                VarRole::Parameter => (FmiCausality::Parameter, FmiVariability::Fixed, Some(v.start)),
+                VarRole::Parameter if bound[i] => (
+                    FmiCausality::CalculatedParameter,
+                    FmiVariability::Fixed,
+                    None,
+                ),
+                VarRole::Parameter => (
+                    FmiCausality::Parameter,
+                    FmiVariability::Fixed,
+                    Some(v.start),
+                ),
                 VarRole::Discrete => (
                     if is_output(&v.name) {
                         FmiCausality::Output

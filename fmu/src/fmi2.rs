@@ -19,14 +19,8 @@ const DISCARD: Status = 2;
 const ERROR: Status = 3;
 const FATAL: Status = 4;
 
-type Logger = unsafe extern "C" fn(
-    *mut c_void,
-    *const c_char,
-    Status,
-    *const c_char,
-    *const c_char,
-    ...
-);
+type Logger =
+    unsafe extern "C" fn(*mut c_void, *const c_char, Status, *const c_char, *const c_char, ...);
 
 /// `fmi2CallbackFunctions`.
 #[repr(C)]
@@ -81,7 +75,11 @@ impl Component {
 
 /// Runs `f` on the component behind `c`, mapping errors to `fmi2Error` and panics to
 /// `fmi2Fatal`.
-fn with(c: *mut c_void, call: &str, f: impl FnOnce(&mut Component) -> Result<Status, String>) -> Status {
+fn with(
+    c: *mut c_void,
+    call: &str,
+    f: impl FnOnce(&mut Component) -> Result<Status, String>,
+) -> Status {
     if c.is_null() {
         return ERROR;
     }
@@ -94,7 +92,11 @@ fn with(c: *mut c_void, call: &str, f: impl FnOnce(&mut Component) -> Result<Sta
             ERROR
         }
         Err(_) => {
-            comp.log(FATAL, "logError", &format!("{call}: internal error (panic)"));
+            comp.log(
+                FATAL,
+                "logError",
+                &format!("{call}: internal error (panic)"),
+            );
             FATAL
         }
     }
@@ -155,8 +157,7 @@ fn resource_dir(location: &str) -> Result<PathBuf, String> {
 fn load_model(location: &str, guid: &str) -> Result<FmuModel, String> {
     let dir = resource_dir(location)?;
     let path = dir.join("model.bin");
-    let bytes =
-        std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let bytes = std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     // Deep expression trees recurse while decoding and compiling: use a large stack.
     let model = std::thread::Builder::new()
         .stack_size(256 << 20)
@@ -414,7 +415,13 @@ pub extern "C" fn fmi2SetBoolean(
     n: usize,
     v: *const c_int,
 ) -> Status {
-    set_values(c, "fmi2SetBoolean", vr, n, v, |b| if b != 0 { 1.0 } else { 0.0 })
+    set_values(c, "fmi2SetBoolean", vr, n, v, |b| {
+        if b != 0 {
+            1.0
+        } else {
+            0.0
+        }
+    })
 }
 
 fn unsupported(c: *mut c_void, call: &str, what: &str) -> Status {
@@ -556,7 +563,11 @@ pub extern "C" fn fmi2SetRealInputDerivatives(
     _order: *const c_int,
     _v: *const f64,
 ) -> Status {
-    unsupported(c, "fmi2SetRealInputDerivatives", "input derivatives (inputs are held over a step)")
+    unsupported(
+        c,
+        "fmi2SetRealInputDerivatives",
+        "input derivatives (inputs are held over a step)",
+    )
 }
 
 /// `fmi2GetRealOutputDerivatives` (not supported: `maxOutputDerivativeOrder` is 0).
@@ -574,11 +585,13 @@ pub extern "C" fn fmi2GetRealOutputDerivatives(
 /// `fmi2DoStep`.
 #[no_mangle]
 pub extern "C" fn fmi2DoStep(c: *mut c_void, t: f64, h: f64, _no_prior_state: c_int) -> Status {
-    with(c, "fmi2DoStep", |comp| match comp.instance.do_step(t, h)? {
-        StepOutcome::Done => Ok(OK),
-        StepOutcome::Terminated(msg) => {
-            comp.log(OK, "logInfo", &format!("terminate: {msg}"));
-            Ok(DISCARD)
+    with(c, "fmi2DoStep", |comp| {
+        match comp.instance.do_step(t, h)? {
+            StepOutcome::Done => Ok(OK),
+            StepOutcome::Terminated(msg) => {
+                comp.log(OK, "logInfo", &format!("terminate: {msg}"));
+                Ok(DISCARD)
+            }
         }
     })
 }
@@ -622,7 +635,11 @@ pub unsafe extern "C" fn fmi2GetRealStatus(c: *mut c_void, kind: c_int, v: *mut 
 /// `fmi2GetIntegerStatus` (no integer status exists).
 #[no_mangle]
 pub extern "C" fn fmi2GetIntegerStatus(c: *mut c_void, kind: c_int, _v: *mut c_int) -> Status {
-    unsupported(c, "fmi2GetIntegerStatus", &format!("integer status kind {kind}"))
+    unsupported(
+        c,
+        "fmi2GetIntegerStatus",
+        &format!("integer status kind {kind}"),
+    )
 }
 
 /// `fmi2GetBooleanStatus` (`fmi2Terminated`).
@@ -630,7 +647,11 @@ pub extern "C" fn fmi2GetIntegerStatus(c: *mut c_void, kind: c_int, _v: *mut c_i
 /// # Safety
 /// `v` points to a writable Boolean.
 #[no_mangle]
-pub unsafe extern "C" fn fmi2GetBooleanStatus(c: *mut c_void, kind: c_int, v: *mut c_int) -> Status {
+pub unsafe extern "C" fn fmi2GetBooleanStatus(
+    c: *mut c_void,
+    kind: c_int,
+    v: *mut c_int,
+) -> Status {
     with(c, "fmi2GetBooleanStatus", |comp| {
         if kind != 3 || v.is_null() {
             return Err(format!("status kind {kind} is not a Boolean status"));
@@ -647,7 +668,11 @@ pub extern "C" fn fmi2GetStringStatus(
     kind: c_int,
     _v: *mut *const c_char,
 ) -> Status {
-    unsupported(c, "fmi2GetStringStatus", &format!("string status kind {kind}"))
+    unsupported(
+        c,
+        "fmi2GetStringStatus",
+        &format!("string status kind {kind}"),
+    )
 }
 
 // Model exchange.
@@ -715,7 +740,9 @@ pub unsafe extern "C" fn fmi2CompletedIntegratorStep(
 /// `fmi2SetTime`.
 #[no_mangle]
 pub extern "C" fn fmi2SetTime(c: *mut c_void, t: f64) -> Status {
-    with(c, "fmi2SetTime", |comp| comp.instance.set_time(t).map(|()| OK))
+    with(c, "fmi2SetTime", |comp| {
+        comp.instance.set_time(t).map(|()| OK)
+    })
 }
 
 /// `fmi2SetContinuousStates`.
@@ -771,5 +798,11 @@ pub extern "C" fn fmi2GetNominalsOfContinuousStates(
     x: *mut f64,
     n: usize,
 ) -> Status {
-    copy_out(c, "fmi2GetNominalsOfContinuousStates", x, n, Instance::nominals)
+    copy_out(
+        c,
+        "fmi2GetNominalsOfContinuousStates",
+        x,
+        n,
+        Instance::nominals,
+    )
 }

@@ -93,7 +93,12 @@ impl Drop for Instance {
 
 impl Instance {
     /// Compiles `data` for a new instance.
-    pub fn new(name: String, kind: Kind, logging: bool, data: FmuModel) -> Result<Instance, String> {
+    pub fn new(
+        name: String,
+        kind: Kind,
+        logging: bool,
+        data: FmuModel,
+    ) -> Result<Instance, String> {
         let model = CompiledModel::new(&data.dae).map_err(|e| e.to_string())?;
         let n = data.variables.len();
         Ok(Instance {
@@ -323,7 +328,9 @@ impl Instance {
 
     /// True if the model called `terminate(...)`.
     pub fn terminated_by_model(&self) -> bool {
-        self.stepper.as_ref().is_some_and(|s| s.terminated().is_some())
+        self.stepper
+            .as_ref()
+            .is_some_and(|s| s.terminated().is_some())
     }
 
     // Model exchange.
@@ -349,7 +356,11 @@ impl Instance {
         let s = self.running()?;
         let idx = s.state_indices();
         if x.len() != idx.len() {
-            return Err(format!("{} states given, the model has {}", x.len(), idx.len()));
+            return Err(format!(
+                "{} states given, the model has {}",
+                x.len(),
+                idx.len()
+            ));
         }
         let t = s.time();
         let pairs: Vec<(usize, f64)> = idx.into_iter().zip(x.iter().copied()).collect();
@@ -367,7 +378,11 @@ impl Instance {
     /// `fmi2GetNominalsOfContinuousStates`.
     pub fn nominals(&mut self) -> Result<Vec<f64>, String> {
         let s = self.running()?;
-        let vars: Vec<VarId> = s.state_indices().iter().map(|&i| s.unknown_var(i)).collect();
+        let vars: Vec<VarId> = s
+            .state_indices()
+            .iter()
+            .map(|&i| s.unknown_var(i))
+            .collect();
         let dae = &self.data.dae;
         Ok(vars
             .iter()
@@ -380,8 +395,7 @@ impl Instance {
         self.running()?;
         self.refresh()?;
         let s = self.running()?;
-        Ok(s
-            .state_indices()
+        Ok(s.state_indices()
             .iter()
             .map(|&i| s.unknown_derivative(i))
             .collect())

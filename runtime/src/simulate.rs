@@ -303,7 +303,11 @@ impl CompiledModel {
         })
     }
 
-    pub(crate) fn apply_parameters(&self, ev: &mut Evaluator, opts: &SimOptions) -> Result<(), SimError> {
+    pub(crate) fn apply_parameters(
+        &self,
+        ev: &mut Evaluator,
+        opts: &SimOptions,
+    ) -> Result<(), SimError> {
         let mut overridden = vec![false; self.dae.variables.len()];
         for (name, value) in &opts.parameters {
             match self.dae.var_id(name) {

@@ -286,10 +286,7 @@ impl<'m> Stepper<'m> {
             if m.dae.variables[v].role != VarRole::Parameter {
                 return Err(SimError::new(
                     SimErrorKind::Parameter,
-                    format!(
-                        "`{}` is not a parameter or input",
-                        m.dae.variables[v].name
-                    ),
+                    format!("`{}` is not a parameter or input", m.dae.variables[v].name),
                 ));
             }
             ev.set_var(v, x);
