@@ -250,6 +250,23 @@ fn coupled_clutches_matches_simulate_in_co_simulation_and_model_exchange() {
     }
 }
 
+#[test]
+fn saved_states_and_reset_reproduce_a_co_simulation() {
+    let Some(py) = fmpy() else { return };
+    let dir = work_dir("replay");
+    let fmu = dir.join("CoupledClutches.fmu");
+    export_valid(py, "models/coupled_clutches.hmc", "cs", &fmu);
+    let out = driver(py, &["replay", fmu.to_str().unwrap(), "J1.w"]);
+    let v: Vec<f64> = out.split_whitespace().map(|x| x.parse().unwrap()).collect();
+    eprintln!("J1.w at 1 s: straight {}, after fmi2SetFMUstate {}, after fmi2Reset {}", v[0], v[1], v[2]);
+    // J1.w(1 s) = 3.0 rad/s (the reference of tests/coupled_clutches.rs)
+    assert!((v[0] - 3.0).abs() < 1e-4, "J1.w(1 s) = {}", v[0]);
+    // A restored state restarts IDA (its step history is not part of the state), so the
+    // continued run agrees to the solver tolerance, not bit for bit; a reset run is identical.
+    assert!((v[1] - v[0]).abs() <= 1e-5, "restored run: {v:?}");
+    assert_eq!(v[2], v[0], "reset run: {v:?}");
+}
+
 fn hm1_metrics(table: &Table) -> [f64; 4] {
     let mut spec = ShiftQualitySpec::new("J_O.w", "torqueSensor.tau", 20.0, 0.85, 29.0);
     spec.speed_unit = Some(SpeedUnit::RadPerSec);

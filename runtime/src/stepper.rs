@@ -19,7 +19,8 @@ use hmcc_compiler::expr::VarId;
 use crate::error::{SimError, SimErrorKind};
 use crate::events::{algebraic_columns, handle_event, DiscreteState};
 use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, Problem, StopReason};
-use crate::init::{initialize, named, newton, FTOL};
+use crate::init::{initialize, named};
+use crate::newton::newton;
 use crate::model::{CompiledModel, Evaluator};
 use crate::simulate::{SimOptions, CHATTER_LIMIT, MIN_STEP, SPARSE_FROM, TINY_STEP_LIMIT};
 
@@ -79,6 +80,7 @@ impl<'m> Stepper<'m> {
         }
         let t0 = opts.start_time;
         let mut ev = m.evaluator();
+        ev.tolerances = m.tolerances(opts.tolerance);
         m.apply_parameters(&mut ev, opts)?;
         let mut ds = DiscreteState::default();
         initialize(&mut ev, &mut ds, t0)?;
@@ -86,12 +88,7 @@ impl<'m> Stepper<'m> {
         let (y0, yp0) = (ev.y().to_vec(), ev.yp().to_vec());
         let cfg = IdaConfig {
             rtol: opts.tolerance,
-            atol: m
-                .dae
-                .unknowns
-                .iter()
-                .map(|u| opts.tolerance * m.dae.variables[u.var].nominal.abs().max(1e-12))
-                .collect(),
+            atol: ev.tolerances.atol.clone(),
             id: m
                 .differential
                 .iter()
@@ -365,7 +362,8 @@ impl<'m> Stepper<'m> {
         let t = self.t;
         let ev = self.ida.problem_mut();
         let cols = algebraic_columns(ev);
-        if let Err(fail) = newton(ev, &cols, false, FTOL) {
+        let tol = ev.tolerances.clone();
+        if let Err(fail) = newton(ev, &cols, false, &tol) {
             let mut e = SimError::new(
                 SimErrorKind::Integration,
                 format!("cannot solve for the derivatives: {}", fail.reason),

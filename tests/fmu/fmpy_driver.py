@@ -3,6 +3,10 @@
   validate FMU                                   print the problems fmpy finds, one per line
   simulate FMU CS|ME OUT.csv VARS STEP           simulate_fmu with the FMU's default experiment,
                                                  recording VARS (comma-separated) every STEP s
+  replay FMU VAR                                 co-simulate to 0.5 s in 1 ms steps, save the FMU
+                                                 state, go on to 1 s; restore the state and go on
+                                                 to 1 s again; reset and run 0..1 s; print VAR at
+                                                 1 s of the three runs
   rig FMU OUT.csv STEP                           co-simulate ClutchRig, setting the input `cmd`
                                                  before every step: 0 before 0.2 s, then a ramp
                                                  to 1 over 0.1 s; writes time,cmd,J1.w,J2.w,w_out
@@ -63,6 +67,38 @@ def rig(fmu, out, step):
     write(out, ["time", "cmd"] + names, rows)
 
 
+def replay(fmu, var):
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}[var]
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="replay")
+    slave.instantiate()
+
+    def start():
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+
+    def run(k0, k1):
+        for k in range(k0, k1):
+            slave.doStep(currentCommunicationPoint=k * 0.001, communicationStepSize=0.001)
+        return slave.getReal([vr])[0]
+
+    start()
+    run(0, 500)
+    state = slave.getFMUstate()
+    first = run(500, 1000)
+    slave.setFMUstate(state)
+    second = run(500, 1000)
+    slave.freeFMUstate(state)
+    slave.reset()
+    start()
+    third = run(0, 1000)
+    slave.terminate()
+    slave.freeInstance()
+    print(repr(first), repr(second), repr(third))
+
+
 def main():
     what = sys.argv[1]
     if what == "validate":
@@ -70,6 +106,8 @@ def main():
             print(p)
     elif what == "simulate":
         simulate(sys.argv[2], sys.argv[3], sys.argv[4], sys.argv[5].split(","), float(sys.argv[6]))
+    elif what == "replay":
+        replay(sys.argv[2], sys.argv[3])
     elif what == "rig":
         rig(sys.argv[2], sys.argv[3], float(sys.argv[4]))
     else:
