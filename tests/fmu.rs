@@ -258,7 +258,10 @@ fn saved_states_and_reset_reproduce_a_co_simulation() {
     export_valid(py, "models/coupled_clutches.hmc", "cs", &fmu);
     let out = driver(py, &["replay", fmu.to_str().unwrap(), "J1.w"]);
     let v: Vec<f64> = out.split_whitespace().map(|x| x.parse().unwrap()).collect();
-    eprintln!("J1.w at 1 s: straight {}, after fmi2SetFMUstate {}, after fmi2Reset {}", v[0], v[1], v[2]);
+    eprintln!(
+        "J1.w at 1 s: straight {}, after fmi2SetFMUstate {}, after fmi2Reset {}",
+        v[0], v[1], v[2]
+    );
     // J1.w(1 s) = 3.0 rad/s (the reference of tests/coupled_clutches.rs)
     assert!((v[0] - 3.0).abs() < 1e-4, "J1.w(1 s) = {}", v[0]);
     // A restored state restarts IDA (its step history is not part of the state), so the

@@ -20,8 +20,8 @@ use crate::error::{SimError, SimErrorKind};
 use crate::events::{algebraic_columns, handle_event, DiscreteState};
 use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, Problem, StopReason};
 use crate::init::{initialize, named};
-use crate::newton::newton;
 use crate::model::{CompiledModel, Evaluator};
+use crate::newton::newton;
 use crate::simulate::{SimOptions, CHATTER_LIMIT, MIN_STEP, SPARSE_FROM, TINY_STEP_LIMIT};
 
 /// How a call to [`Stepper::advance`] ended.
