@@ -238,11 +238,7 @@ fn coupled_clutches_matches_simulate_in_co_simulation_and_model_exchange() {
         let ours = Table::read(&out);
         let d = max_difference(&reference, &ours, &cols, 1.5, 0.001, 0.002);
         eprintln!("CoupledClutches {kind}: max |Δw| = {d:e} rad/s");
-        // Co-simulation meets the 1e-4 rad/s of the issue. Model exchange does not yet: in the
-        // chain of clutch events at 0.8311 s one event is found only at the next
-        // communication point (1 ms late, docs/fmu.md "Limits"), which costs 5e-4 rad/s; this
-        // bound guards the current state.
-        let bound = if kind == "CS" { 1e-4 } else { 1e-3 };
+        let bound = 1e-4;
         assert!(
             d <= bound,
             "{kind}: speeds differ from hmcc simulate by {d} rad/s"
