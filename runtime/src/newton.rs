@@ -187,7 +187,7 @@ fn jacobian(ev: &mut Evaluator, cols: &[Col], with_init: bool) -> Vec<(usize, us
 #[allow(clippy::large_enum_variant)]
 enum Factor {
     /// Square: LU.
-    Lu(Lu<usize, f64>),
+    Lu(Box<Lu<usize, f64>>),
     /// More rows than columns: QR for least squares.
     Qr(Qr<usize, f64>),
 }
@@ -212,7 +212,7 @@ impl Factor {
         quietly(|| {
             let a = SparseColMat::<usize, f64>::try_new_from_triplets(rows, cols, trip).ok()?;
             if rows == cols {
-                a.sp_lu().ok().map(Factor::Lu)
+                a.sp_lu().ok().map(|lu| Factor::Lu(Box::new(lu)))
             } else {
                 a.sp_qr().ok().map(Factor::Qr)
             }
