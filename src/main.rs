@@ -3,8 +3,8 @@
 //! Contract: this file only declares the command line (clap derive) and maps each subcommand
 //! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]), `doe`
 //! ([`doe`]; `--executor slurm` and `doe collect` in [`slurm`], `doe run-rows` in
-//! [`jobdir`]) and `fit` ([`fit`]). It is the only crate of the workspace that does file IO
-//! or prints. Exit codes:
+//! [`jobdir`]), `fit` ([`fit`]) and `fmu` ([`fmu`]). It is the only crate of the
+//! workspace that does file IO or prints. Exit codes:
 //! 0 success, 1 model errors (rendered diagnostics on stderr), 2 usage errors (clap's own
 //! code, and missing or unreadable input files), 130 after an interrupt (the temporary file of
 //! a result being written is removed first).
@@ -13,6 +13,7 @@ mod compile;
 mod doe;
 mod error;
 mod fit;
+mod fmu;
 mod inspect;
 mod jobdir;
 mod loader;
@@ -54,6 +55,31 @@ enum Command {
     Doe(DoeArgs),
     /// Calibrate model parameters to measured trajectories and metrics.
     Fit(FitArgs),
+    /// Export the model as an FMI 2.0 FMU (co-simulation and/or model exchange).
+    Fmu(FmuArgs),
+}
+
+/// The FMI interfaces of an exported FMU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum FmuKindArg {
+    /// Co-simulation: the FMU integrates itself (SUNDIALS IDA inside).
+    Cs,
+    /// Model exchange: the master's integrator solves the ODE form.
+    Me,
+    /// Both interfaces in one FMU.
+    Both,
+}
+
+#[derive(Debug, Args)]
+struct FmuArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Which FMI interfaces to provide.
+    #[arg(long, value_enum, default_value_t = FmuKindArg::Cs)]
+    kind: FmuKindArg,
+    /// The FMU file to write (`.fmu`).
+    #[arg(short = 'o', long = "output", value_name = "OUT.fmu")]
+    output: PathBuf,
 }
 
 /// The model to compile: a file and, if it holds several models, which one.
@@ -340,6 +366,19 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 plot_group: a.plot_group,
                 plot_window: a.plot_window,
                 metrics_json: a.metrics_json,
+            },
+        ),
+        Command::Fmu(a) => fmu::command(
+            &session,
+            &fmu::FmuRequest {
+                file: a.model.file,
+                model: a.model.model,
+                kind: match a.kind {
+                    FmuKindArg::Cs => fmu::FmuKind::CoSimulation,
+                    FmuKindArg::Me => fmu::FmuKind::ModelExchange,
+                    FmuKindArg::Both => fmu::FmuKind::Both,
+                },
+                output: a.output,
             },
         ),
         Command::Doe(a) => match a.action {

@@ -19,7 +19,7 @@ use hmcc_lang::Loc;
 use indexmap::IndexMap;
 
 /// What the runtime does with a variable.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum VarRole {
     /// In IDA's y, with its derivative in y' (id 1).
     State,
@@ -34,7 +34,7 @@ pub enum VarRole {
 }
 
 /// One variable of the DAE.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DaeVariable {
     /// Dotted name (`der(x)` for dummy derivatives).
     pub name: String,
@@ -56,7 +56,7 @@ pub struct DaeVariable {
 }
 
 /// One entry of IDA's unknown vector.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Unknown {
     /// The variable.
     pub var: VarId,
@@ -65,7 +65,7 @@ pub struct Unknown {
 }
 
 /// A residual `expr = 0` with where it came from.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Residual {
     /// Must be zero.
     pub expr: Expr,
@@ -76,7 +76,7 @@ pub struct Residual {
 }
 
 /// `var := expr`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Assignment {
     /// Target.
     pub var: VarId,
@@ -85,7 +85,7 @@ pub struct Assignment {
 }
 
 /// How a condition's changes are found.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum ConditionKind {
     /// A state event: the indicator crosses zero.
     State,
@@ -101,7 +101,7 @@ pub enum ConditionKind {
 }
 
 /// A relation outside `noEvent`, held constant between events.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Condition {
     /// The relation, evaluated with current values at events (no `Cond` inside).
     pub relation: Expr,
@@ -125,7 +125,7 @@ impl Condition {
 /// a structural parameter folded into the equations). The unit and description are the
 /// eliminated variable's own: they differ from the representative's when a scale converts
 /// between units (`n = 30/pi * w`).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Alias {
     /// Dotted name of the eliminated variable.
     pub name: String,
@@ -144,7 +144,7 @@ pub struct Alias {
 }
 
 /// The lowered system.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct DaeSystem {
     /// Model name.
     pub name: String,
