@@ -360,9 +360,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 (ElemKind::Composite { .. }, true) => {
                     return Err(format!("`{shown}` is a component, not a parameter; set one of its parameters (`{shown}.NAME=VALUE`)"));
                 }
-                (ElemKind::Removed, _) | (ElemKind::CompositeArray { .. }, false) => {
-                    return Ok(())
-                }
+                (ElemKind::Removed, _) | (ElemKind::CompositeArray { .. }, false) => return Ok(()),
                 (ElemKind::CompositeArray { .. }, true) => {
                     return Err(format!("`{shown}` is an array of components, not a parameter; set a parameter of one element (`{shown}[1].NAME=VALUE`)"));
                 }
