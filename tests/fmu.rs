@@ -176,6 +176,7 @@ impl Table {
                     unit: None,
                     description: None,
                     kind: ColumnKind::Variable,
+                    repeats: None,
                 })
                 .collect(),
             time: self.rows.iter().map(|r| r[0]).collect(),
