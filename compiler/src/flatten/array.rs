@@ -509,17 +509,7 @@ impl Flattener<'_, '_> {
     ) -> Result<Shaped, Diagnostic> {
         let name = super::expr::ref_text(func);
         let here = self.loc_in(scope, e.span);
-        let arity = |n: usize| -> Result<(), Diagnostic> {
-            if args.len() == n {
-                Ok(())
-            } else {
-                Err(Diagnostic::error(
-                    codes::INVALID,
-                    format!("`{name}` takes {n} argument(s), {} given", args.len()),
-                )
-                .with_primary(here, "here"))
-            }
-        };
+        let arity = |n: usize| super::expr::check_arity(&name, args.len(), n, here);
         let count = |me: &mut Self, a: &ast::Expr| -> Result<usize, Diagnostic> {
             match me.eval(a, scope, iters) {
                 Ok(Val::Num(n)) if n >= 0.0 && n.fract() == 0.0 && n <= 1e6 => Ok(n as usize),

@@ -225,17 +225,7 @@ impl Flattener<'_, '_> {
     ) -> Result<Expr, Diagnostic> {
         let name = ref_text(func);
         let loc = self.loc_in(scope, e.span);
-        let arity = |n: usize| -> Result<(), Diagnostic> {
-            if args.len() == n {
-                Ok(())
-            } else {
-                Err(Diagnostic::error(
-                    codes::INVALID,
-                    format!("`{name}` takes {n} argument(s), {} given", args.len()),
-                )
-                .with_primary(loc, "here"))
-            }
-        };
+        let arity = |n: usize| check_arity(&name, args.len(), n, loc);
         let var_of = |me: &mut Self, a: &ast::Expr| -> Result<usize, Diagnostic> {
             match me.convert(a, scope, iters)? {
                 Expr::Var(v) => Ok(v),
@@ -868,4 +858,22 @@ pub(super) fn ref_text(r: &ast::ComponentRef) -> String {
         .map(|p| p.ident.name.as_str())
         .collect::<Vec<_>>()
         .join(".")
+}
+
+/// An error unless the call of `name` at `loc` has `want` arguments (it has `given`).
+pub(super) fn check_arity(
+    name: &str,
+    given: usize,
+    want: usize,
+    loc: Loc,
+) -> Result<(), Diagnostic> {
+    if given == want {
+        Ok(())
+    } else {
+        Err(Diagnostic::error(
+            codes::INVALID,
+            format!("`{name}` takes {want} argument(s), {given} given"),
+        )
+        .with_primary(loc, "here"))
+    }
 }
