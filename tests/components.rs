@@ -806,3 +806,64 @@ fn enumeration_parameter_and_discrete_variable() {
     assert_eq!(high.last("startsHigh"), 1.0);
     assert!((high.last("w") - 3.0).abs() < 1e-6);
 }
+
+#[test]
+fn functions_with_algorithms_match_their_closed_forms() {
+    let r = simulate("tests/components/functions.hmc", &[], &[]);
+    let k = 0.5 * 1.2 * 0.7;
+    assert!((r.last("rootOf2") - 2f64.sqrt()).abs() < 1e-14);
+    for t in [0.0f64, 0.25, 0.5, 1.0, 1.5, 2.0] {
+        // quadratic drag: the function and the written-out law give the same run, and both
+        // follow v0 / (1 + k v0 t / m)
+        let v = 30.0 / (1.0 + k * 30.0 * t / 1200.0);
+        assert!((r.at("v", t) - v).abs() < 1e-5 * v, "v({t})");
+        assert!(
+            (r.at("v", t) - r.at("vDirect", t)).abs() < 1e-9,
+            "v({t}) against the written-out drag"
+        );
+        // while loop (Newton) and for loop (Horner), default and named inputs
+        assert!(
+            (r.at("root", t) - (1.0 + t).sqrt()).abs() < 1e-13,
+            "root({t})"
+        );
+        assert!((r.at("e", t) - (t / 2.0).exp()).abs() < 1e-13, "e({t})");
+        let h = t / 2.0;
+        let e3 = 1.0 + h + h * h / 2.0 + h * h * h / 6.0;
+        assert!((r.at("e3", t) - e3).abs() < 1e-13, "e3({t})");
+        // two outputs of one call
+        assert!((r.at("r", t) - 2.0).abs() < 1e-13, "r({t})");
+        assert!((r.at("phi", t) - t).abs() < 1e-13, "phi({t})");
+        // index reduction differentiated x = cube(time) (annotated derivative) and
+        // x2 = poly3(time) (derivative of the loop)
+        assert!((r.at("vx", t) - 3.0 * t * t).abs() < 1e-9, "vx({t})");
+        assert!((r.at("vx2", t) - 3.0 * t * t).abs() < 1e-9, "vx2({t})");
+        // an algebraic equation through a function, solved with its derivative
+        assert!((r.at("z", t) - (2.0 + t).powi(2)).abs() < 1e-8, "z({t})");
+    }
+}
+
+#[test]
+fn reductions_with_iterators_match_their_closed_forms() {
+    let r = simulate("tests/components/reductions.hmc", &[], &[]);
+    assert_eq!(r.last("tri"), 25.0);
+    for t in [0.0f64, 0.5, 1.0] {
+        let e = (-t).exp();
+        let close = |name: &str, want: f64| {
+            let got = r.at(name, t);
+            assert!(
+                (got - want).abs() < 1e-4 * want.abs().max(1.0),
+                "{name}({t}) = {got}, expected {want}"
+            );
+        };
+        close("s", 6.0 * e);
+        close("q", 14.0 * e);
+        close("p", 6.0 * e.powi(3));
+        close("hi", 3.0 * e);
+        close("lo", 3.0 * e - 3.0);
+        for (i, w) in [1.0, 3.0, 6.0].iter().enumerate() {
+            let k = (i + 1) as f64;
+            close(&format!("sq[{}]", i + 1), k * k * e * e);
+            close(&format!("w[{}]", i + 1), w * e);
+        }
+    }
+}

@@ -60,7 +60,11 @@ fn stem(p: &Path) -> String {
 fn snapshot_flat(dir: &str) {
     for file in hmc_files(dir) {
         let text = flatten(&file, &[]);
-        let first = text.lines().next().unwrap_or_default();
+        // the functions the model calls come before its `model` line
+        let first = text
+            .lines()
+            .find(|l| l.starts_with("model "))
+            .unwrap_or_default();
         let name = first
             .strip_prefix("model ")
             .unwrap_or_else(|| panic!("{}: no `model` header", file.display()));

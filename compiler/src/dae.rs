@@ -174,6 +174,9 @@ pub struct DaeSystem {
     pub aliases: Vec<Alias>,
     /// Interpolation tables.
     pub tables: Vec<Table>,
+    /// User-defined functions and the derivative functions the runtime needs: every
+    /// `Expr::Fn` refers to one, and so does its next derivative.
+    pub functions: crate::function::Functions,
     /// Simulation defaults.
     pub experiment: Experiment,
     /// The `__hmc(...)` vendor annotation of the model.

@@ -260,6 +260,8 @@ pub struct FlatModel {
     pub assertions: Vec<Assertion>,
     /// Interpolation tables referred to by `Expr::Interp1`/`Interp2`.
     pub tables: Vec<Table>,
+    /// User-defined functions referred to by `Expr::Fn`.
+    pub functions: crate::function::Functions,
     /// Simulation defaults.
     pub experiment: Experiment,
     /// The `__hmc(...)` vendor annotation of the model class, if any.

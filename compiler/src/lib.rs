@@ -9,6 +9,7 @@ pub mod dae;
 pub mod expr;
 pub mod flat;
 pub mod flatten;
+pub mod function;
 pub mod lower;
 pub mod pipeline;
 pub mod pretty;

@@ -2,6 +2,7 @@
 
 use crate::expr::{fmt_number, Expr, ExprDisplay};
 use crate::flat::{Causality, FlatModel, ScalarType, VarKind};
+use crate::function::{Function, Stmt};
 use serde_json::{json, Value};
 use std::borrow::Cow;
 
@@ -17,6 +18,7 @@ pub fn flat_expr(model: &FlatModel, e: &Expr) -> String {
         expr: e,
         names: &names,
         tables: &model.tables,
+        functions: &model.functions.base,
     }
     .to_string()
 }
@@ -38,9 +40,153 @@ fn type_text(t: ScalarType) -> &'static str {
     }
 }
 
-/// The flat model as text: one declaration per line, then one equation per line with its origin.
+/// A function definition as text: its locals, then its algorithm, one statement per line.
+pub fn function_text(f: &Function, functions: &[Function]) -> String {
+    let names = |k: usize| {
+        f.slots.get(k).map_or_else(
+            || Cow::Owned(format!("v{k}")),
+            |s| Cow::Borrowed(s.name.as_str()),
+        )
+    };
+    let show = |e: &Expr| {
+        ExprDisplay {
+            expr: e,
+            names: &names,
+            tables: &[],
+            functions,
+        }
+        .to_string()
+    };
+    let mut out = format!("function {}\n", f.name);
+    let loop_vars = loop_variables(&f.body);
+    let mut protected = String::new();
+    for (k, slot) in f.slots.iter().enumerate() {
+        if loop_vars.contains(&k) {
+            continue;
+        }
+        let line = format!("{} {};\n", type_text(slot.ty), slot.name);
+        if k < f.n_inputs {
+            out += &format!("  input {line}");
+        } else if f.outputs.contains(&k) {
+            out += &format!("  output {line}");
+        } else {
+            protected += &format!("  {line}");
+        }
+    }
+    if !protected.is_empty() {
+        out += "protected\n";
+        out += &protected;
+    }
+    out += "algorithm\n";
+    fn stmts(
+        out: &mut String,
+        body: &[Stmt],
+        depth: usize,
+        show: &dyn Fn(&Expr) -> String,
+        name: &dyn Fn(usize) -> String,
+        functions: &[Function],
+    ) {
+        let pad = "  ".repeat(depth);
+        for st in body {
+            match st {
+                Stmt::Assign(k, e) => *out += &format!("{pad}{} := {};\n", name(*k), show(e)),
+                Stmt::Call {
+                    targets,
+                    func,
+                    args,
+                } => {
+                    let targets: Vec<String> = targets
+                        .iter()
+                        .map(|t| t.map(name).unwrap_or_default())
+                        .collect();
+                    let args: Vec<String> = args.iter().map(|a| show(a)).collect();
+                    let fname = functions
+                        .get(func.id as usize)
+                        .map_or("?", |f| f.name.as_str());
+                    let primes = "'".repeat(func.order as usize);
+                    *out += &format!(
+                        "{pad}({}) := {fname}{primes}({});\n",
+                        targets.join(", "),
+                        args.join(", ")
+                    );
+                }
+                Stmt::If(branches, other) => {
+                    for (i, (c, b)) in branches.iter().enumerate() {
+                        let kw = if i == 0 { "if" } else { "elseif" };
+                        *out += &format!("{pad}{kw} {} then\n", show(c));
+                        stmts(out, b, depth + 1, show, name, functions);
+                    }
+                    if !other.is_empty() {
+                        *out += &format!("{pad}else\n");
+                        stmts(out, other, depth + 1, show, name, functions);
+                    }
+                    *out += &format!("{pad}end if;\n");
+                }
+                Stmt::For {
+                    var,
+                    start,
+                    step,
+                    stop,
+                    body,
+                } => {
+                    let range = match step.as_const() {
+                        Some(h) if h == 1.0 => format!("{}:{}", show(start), show(stop)),
+                        _ => format!("{}:{}:{}", show(start), show(step), show(stop)),
+                    };
+                    *out += &format!("{pad}for {} in {range} loop\n", name(*var));
+                    stmts(out, body, depth + 1, show, name, functions);
+                    *out += &format!("{pad}end for;\n");
+                }
+                Stmt::While(c, body) => {
+                    *out += &format!("{pad}while {} loop\n", show(c));
+                    stmts(out, body, depth + 1, show, name, functions);
+                    *out += &format!("{pad}end while;\n");
+                }
+                Stmt::Break => *out += &format!("{pad}break;\n"),
+                Stmt::Return => *out += &format!("{pad}return;\n"),
+            }
+        }
+    }
+    let name = |k: usize| names(k).into_owned();
+    stmts(&mut out, &f.body, 1, &show, &name, functions);
+    if let Some(d) = f.derivative.and_then(|d| functions.get(d as usize)) {
+        out += &format!("  annotation(derivative = {});\n", d.name);
+    }
+    out += &format!("end {};\n", f.name);
+    out
+}
+
+/// Slots of `for` loop variables (declared by their loops, not as locals).
+fn loop_variables(body: &[Stmt]) -> Vec<usize> {
+    let mut out = vec![];
+    for st in body {
+        match st {
+            Stmt::For { var, body, .. } => {
+                out.push(*var);
+                out.extend(loop_variables(body));
+            }
+            Stmt::While(_, body) => out.extend(loop_variables(body)),
+            Stmt::If(branches, other) => {
+                for (_, b) in branches {
+                    out.extend(loop_variables(b));
+                }
+                out.extend(loop_variables(other));
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+/// The flat model as text: the functions it calls, then one declaration per line, then one
+/// equation per line with its origin.
 pub fn flat_text(model: &FlatModel) -> String {
-    let mut out = format!("model {}\n", model.name);
+    let mut out = String::new();
+    for f in &model.functions.base {
+        out += &function_text(f, &model.functions.base);
+        out += "\n";
+    }
+    out += &format!("model {}\n", model.name);
     for v in model.variables.values() {
         let mut attrs = vec![];
         if let Some(s) = &v.start {

@@ -87,6 +87,8 @@ pub enum ClassBody {
         elements: Vec<Element>,
         /// Equation sections, in order.
         equations: Vec<EquationSection>,
+        /// Algorithm sections, in order.
+        algorithms: Vec<AlgorithmSection>,
         /// Class annotation (the last `annotation(...);` of the class).
         annotation: Option<Annotation>,
         /// The identifier after `end` (checked against the class name by the resolver).
@@ -337,6 +339,91 @@ pub enum EquationKind {
         /// Arguments.
         args: Vec<FunctionArg>,
     },
+    /// `(a, b) = f(x);`: the outputs of a call with several outputs (`None`: dropped).
+    Tuple {
+        /// The targets, one per output in order.
+        targets: Vec<Option<ComponentRef>>,
+        /// The right side (a call).
+        rhs: Expr,
+    },
+}
+
+/// `algorithm` or `initial algorithm` section.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AlgorithmSection {
+    /// `initial algorithm`.
+    pub initial: bool,
+    /// The statements, in order.
+    pub statements: Vec<Statement>,
+    /// Whole section.
+    pub span: Span,
+}
+
+/// One statement of an algorithm with its description.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Statement {
+    /// What kind.
+    pub kind: StatementKind,
+    /// Description string.
+    pub description: Option<StringLit>,
+    /// Whole statement.
+    pub span: Span,
+}
+
+/// The forms of statements.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StatementKind {
+    /// `x := e;`
+    Assign {
+        /// The assigned variable.
+        target: ComponentRef,
+        /// The value.
+        value: Expr,
+    },
+    /// `(a, b) := f(x);`
+    TupleAssign {
+        /// The targets, one per output in order (`None`: dropped).
+        targets: Vec<Option<ComponentRef>>,
+        /// The right side (a call).
+        value: Expr,
+    },
+    /// A call as a statement: `assert(c, "m");`.
+    Call {
+        /// The function name.
+        name: ComponentRef,
+        /// Arguments.
+        args: Vec<FunctionArg>,
+    },
+    /// `if c then ... elseif d then ... else ... end if;`
+    If {
+        /// Conditions with their statements.
+        branches: Vec<(Expr, Vec<Statement>)>,
+        /// The `else` statements (empty if absent).
+        else_branch: Vec<Statement>,
+    },
+    /// `for i in 1:n loop ... end for;`
+    For {
+        /// Iterators.
+        iterators: Vec<ForIterator>,
+        /// Body.
+        body: Vec<Statement>,
+    },
+    /// `while c loop ... end while;`
+    While {
+        /// Loop condition.
+        condition: Expr,
+        /// Body.
+        body: Vec<Statement>,
+    },
+    /// `when c then ... elsewhen d then ... end when;`
+    When {
+        /// Conditions with their statements.
+        branches: Vec<(Expr, Vec<Statement>)>,
+    },
+    /// `return;`
+    Return,
+    /// `break;`
+    Break,
 }
 
 /// `i in range` of a `for` loop.
@@ -505,4 +592,14 @@ pub enum ExprKind {
     },
     /// `end` inside a subscript.
     End,
+    /// A reduction or array comprehension with iterators: `sum(x[i] for i in 1:n)`
+    /// (`func` is `sum`) or `{f(i) for i in 1:n}` (`func` is `None`).
+    Reduction {
+        /// The reduction function, `None` for an array constructor.
+        func: Option<ComponentRef>,
+        /// The expression evaluated for each combination of the iterators.
+        body: Box<Expr>,
+        /// The iterators, outermost first.
+        iterators: Vec<ForIterator>,
+    },
 }

@@ -4,7 +4,9 @@
 //!
 //! Contract: [`parse`] returns `Some(file)` only if the pest path would return `Ok(file)`
 //! with the very same tree (spans included); otherwise it returns `None` and the caller runs
-//! the pest path, which produces the error. It never panics and its recursion is bounded by
+//! the pest path, which produces the error. Algorithm sections, `(a, b) = f(x)` equations,
+//! reductions and comprehensions (`sum(e for i in r)`, `{e for i in r}`) are not mirrored
+//! here: a file that uses them is read by the pest path. It never panics and its recursion is bounded by
 //! [`MAX_NESTING`].
 //!
 //! How it stays identical: it is a scannerless recursive-descent mirror of the grammar. Each
@@ -420,6 +422,7 @@ impl<'t> Fast<'t> {
         let body = ClassBody::Parts {
             elements: body.elements,
             equations: body.equations,
+            algorithms: Vec::new(),
             annotation: body.annotation,
             end_name,
         };

@@ -754,6 +754,25 @@ fn unsupported_message(kind: &Token, tok: &str) -> Option<String> {
 // ------------------------------------------------------------------------------------------
 // Tree building
 
+/// A call, or a reduction when the single argument was followed by iterators.
+fn call_kind(
+    func: ComponentRef,
+    mut args: Vec<FunctionArg>,
+    iterators: Option<Vec<ForIterator>>,
+) -> ExprKind {
+    match (iterators, args.pop()) {
+        (Some(iterators), Some(body)) => ExprKind::Reduction {
+            func: Some(func),
+            body: Box::new(body.value),
+            iterators,
+        },
+        (_, last) => {
+            args.extend(last);
+            ExprKind::Call { func, args }
+        }
+    }
+}
+
 fn span_of(p: &Pair<Rule>) -> Span {
     Span::new(p.as_span().start(), p.as_span().end())
 }
@@ -910,6 +929,7 @@ impl Builder<'_> {
         let mut description = None;
         let mut elements = Vec::new();
         let mut equations = Vec::new();
+        let mut algorithms = Vec::new();
         let mut annotation = None;
         let mut end_name = None;
         for c in it.by_ref() {
@@ -928,6 +948,9 @@ impl Builder<'_> {
                                 }
                             }
                             Rule::equation_section => equations.push(self.equation_section(item)?),
+                            Rule::algorithm_section => {
+                                algorithms.push(self.algorithm_section(item)?)
+                            }
                             Rule::annotation_item => {
                                 if let Some(a) = item.into_inner().next() {
                                     annotation = Some(self.annotation(a)?);
@@ -948,6 +971,7 @@ impl Builder<'_> {
                 ClassBody::Parts {
                     elements,
                     equations,
+                    algorithms,
                     annotation,
                     end_name,
                 },
@@ -1342,6 +1366,15 @@ impl Builder<'_> {
             match c.as_rule() {
                 Rule::comment => description = self.comment(c)?.0,
                 Rule::simple_equation => kind = Some(self.simple_equation(c)?),
+                Rule::tuple_equation => {
+                    let mut it = c.into_inner();
+                    if let (Some(l), Some(r)) = (it.next(), it.next()) {
+                        kind = Some(EquationKind::Tuple {
+                            targets: self.output_list(l)?,
+                            rhs: self.expr(r)?.0,
+                        });
+                    }
+                }
                 Rule::connect_clause => {
                     let mut refs = c
                         .into_inner()
@@ -1418,6 +1451,173 @@ impl Builder<'_> {
             description,
             span,
         })
+    }
+
+    /// `(a, , b)`: one entry per output, `None` for an empty place.
+    fn output_list(&mut self, p: Pair<Rule>) -> Result<Vec<Option<ComponentRef>>> {
+        let mut out = Vec::new();
+        for item in p.into_inner() {
+            match item.into_inner().next() {
+                Some(r) => out.push(Some(self.component_ref(r)?.0)),
+                None => out.push(None),
+            }
+        }
+        Ok(out)
+    }
+
+    // -------------------------------------------------------------------------- algorithms
+
+    fn algorithm_section(&mut self, p: Pair<Rule>) -> Result<AlgorithmSection> {
+        let span = span_of(&p);
+        let mut initial = false;
+        let mut statements = Vec::new();
+        for c in p.into_inner() {
+            match c.as_rule() {
+                Rule::K_INITIAL => initial = true,
+                Rule::statement => statements.push(self.statement(c)?),
+                _ => {}
+            }
+        }
+        Ok(AlgorithmSection {
+            initial,
+            statements,
+            span,
+        })
+    }
+
+    fn statement_list(&mut self, p: Pair<Rule>) -> Result<Vec<Statement>> {
+        p.into_inner().map(|s| self.statement(s)).collect()
+    }
+
+    /// Conditions with their statement lists, and the `else` list, of an `if` or `when`.
+    fn statement_branches(
+        &mut self,
+        p: Pair<Rule>,
+    ) -> Result<(Vec<(Expr, Vec<Statement>)>, Vec<Statement>)> {
+        let mut branches = Vec::new();
+        let mut else_branch = Vec::new();
+        let mut cond = None;
+        let mut in_else = false;
+        for x in p.into_inner() {
+            match x.as_rule() {
+                Rule::expression => cond = Some(self.expr(x)?.0),
+                Rule::K_ELSE => in_else = true,
+                Rule::statement_list if in_else => else_branch = self.statement_list(x)?,
+                Rule::statement_list => {
+                    let body = self.statement_list(x)?;
+                    if let Some(cond) = cond.take() {
+                        branches.push((cond, body));
+                    }
+                }
+                _ => {}
+            }
+        }
+        Ok((branches, else_branch))
+    }
+
+    fn statement(&mut self, p: Pair<Rule>) -> Result<Statement> {
+        let span = span_of(&p);
+        let mut kind = None;
+        let mut description = None;
+        for c in p.into_inner() {
+            match c.as_rule() {
+                Rule::comment => description = self.comment(c)?.0,
+                Rule::K_RETURN => kind = Some(StatementKind::Return),
+                Rule::K_BREAK => kind = Some(StatementKind::Break),
+                Rule::assign_statement => {
+                    let mut it = c.into_inner();
+                    let (Some(target), Some(rest)) = (it.next(), it.next()) else {
+                        continue;
+                    };
+                    kind = Some(match (target.as_rule(), rest.as_rule()) {
+                        (Rule::output_list, _) => StatementKind::TupleAssign {
+                            targets: self.output_list(target)?,
+                            value: self.expr(rest)?.0,
+                        },
+                        (_, Rule::call_args) => {
+                            let name = self.component_ref(target)?.0;
+                            let (args, _, iterators) = self.call_args(rest)?;
+                            if iterators.is_some() {
+                                return Err(ParseError::new(
+                                    "E0105",
+                                    "a reduction is not a statement",
+                                    span,
+                                ));
+                            }
+                            StatementKind::Call { name, args }
+                        }
+                        _ => StatementKind::Assign {
+                            target: self.component_ref(target)?.0,
+                            value: self.expr(rest)?.0,
+                        },
+                    });
+                }
+                Rule::if_statement => {
+                    self.enter_block(&c)?;
+                    let (branches, else_branch) = self.statement_branches(c)?;
+                    self.leave_block();
+                    kind = Some(StatementKind::If {
+                        branches,
+                        else_branch,
+                    });
+                }
+                Rule::when_statement => {
+                    self.enter_block(&c)?;
+                    let (branches, _) = self.statement_branches(c)?;
+                    self.leave_block();
+                    kind = Some(StatementKind::When { branches });
+                }
+                Rule::while_statement => {
+                    self.enter_block(&c)?;
+                    let mut condition = None;
+                    let mut body = Vec::new();
+                    for x in c.into_inner() {
+                        match x.as_rule() {
+                            Rule::expression => condition = Some(self.expr(x)?.0),
+                            Rule::statement_list => body = self.statement_list(x)?,
+                            _ => {}
+                        }
+                    }
+                    self.leave_block();
+                    if let Some(condition) = condition {
+                        kind = Some(StatementKind::While { condition, body });
+                    }
+                }
+                Rule::for_statement => {
+                    self.enter_block(&c)?;
+                    let mut iterators = Vec::new();
+                    let mut body = Vec::new();
+                    for x in c.into_inner() {
+                        match x.as_rule() {
+                            Rule::for_index => iterators.push(self.for_index(x)?),
+                            Rule::statement_list => body = self.statement_list(x)?,
+                            _ => {}
+                        }
+                    }
+                    self.leave_block();
+                    kind = Some(StatementKind::For { iterators, body });
+                }
+                _ => {}
+            }
+        }
+        let kind = kind.ok_or_else(|| ParseError::new("E0101", "empty statement", span))?;
+        Ok(Statement {
+            kind,
+            description,
+            span,
+        })
+    }
+
+    fn for_index(&mut self, x: Pair<Rule>) -> Result<ForIterator> {
+        let span = span_of(&x);
+        let mut parts = x.into_inner().filter(|y| y.as_rule() != Rule::K_IN);
+        match (parts.next(), parts.next()) {
+            (Some(n), Some(r)) => Ok(ForIterator {
+                name: ident(&n),
+                range: self.expr(r)?.0,
+            }),
+            _ => Err(ParseError::new("E0101", "malformed iterator", span)),
+        }
     }
 
     fn simple_equation(&mut self, p: Pair<Rule>) -> Result<EquationKind> {
@@ -1597,7 +1797,7 @@ impl Builder<'_> {
     fn builtin_call(&mut self, p: Pair<Rule>) -> Result<Deep> {
         let span = span_of(&p);
         let mut func = None;
-        let mut args = (Vec::new(), 0);
+        let mut args = (Vec::new(), 0, None);
         for c in p.clone().into_inner() {
             match c.as_rule() {
                 Rule::K_DER | Rule::K_INITIAL => {
@@ -1617,7 +1817,7 @@ impl Builder<'_> {
         self.depth_check(args.1 + 1, &p)?;
         Ok((
             Expr {
-                kind: ExprKind::Call { func, args: args.0 },
+                kind: call_kind(func, args.0, args.2),
                 span,
             },
             args.1 + 1,
@@ -1639,12 +1839,12 @@ impl Builder<'_> {
         let (cref, dr) =
             cref.ok_or_else(|| ParseError::new("E0101", "malformed reference", span))?;
         match args {
-            Some((args, da)) => {
+            Some((args, da, iterators)) => {
                 let d = dr.max(da) + 1;
                 self.depth_check(d, &p)?;
                 Ok((
                     Expr {
-                        kind: ExprKind::Call { func: cref, args },
+                        kind: call_kind(cref, args, iterators),
                         span,
                     },
                     d,
@@ -1660,18 +1860,33 @@ impl Builder<'_> {
         }
     }
 
-    /// `{a, b, c}`.
+    /// `{a, b, c}`, or `{e for i in r}`.
     fn array(&mut self, p: Pair<Rule>) -> Result<Deep> {
         let span = span_of(&p);
-        let (items, d) = self.expr_list(p.clone().into_inner())?;
+        let mut iterators = None;
+        let items = p.clone().into_inner().filter(|c| {
+            if c.as_rule() == Rule::comprehension {
+                iterators = Some(c.clone());
+                false
+            } else {
+                true
+            }
+        });
+        let items: Vec<_> = items.collect();
+        let (mut items, d) = self.expr_list(items.into_iter())?;
         self.depth_check(d + 1, &p)?;
-        Ok((
-            Expr {
-                kind: ExprKind::Array(items),
-                span,
+        let kind = match (iterators, items.pop()) {
+            (Some(c), Some(body)) => ExprKind::Reduction {
+                func: None,
+                body: Box::new(body),
+                iterators: self.comprehension(c)?,
             },
-            d + 1,
-        ))
+            (_, last) => {
+                items.extend(last);
+                ExprKind::Array(items)
+            }
+        };
+        Ok((Expr { kind, span }, d + 1))
     }
 
     /// `[a, b; c, d]`.
@@ -1694,7 +1909,10 @@ impl Builder<'_> {
         ))
     }
 
-    fn expr_list(&mut self, pairs: pest::iterators::Pairs<Rule>) -> Result<(Vec<Expr>, u32)> {
+    fn expr_list<'i>(
+        &mut self,
+        pairs: impl Iterator<Item = Pair<'i, Rule>>,
+    ) -> Result<(Vec<Expr>, u32)> {
         let mut items = Vec::new();
         let mut depth = 0;
         for c in pairs {
@@ -1779,10 +1997,20 @@ impl Builder<'_> {
         folder.operand(base, exponent)
     }
 
-    fn call_args(&mut self, p: Pair<Rule>) -> Result<(Vec<FunctionArg>, u32)> {
+    /// The arguments, their depth, and the iterators when the only argument is followed by
+    /// `for` (a reduction).
+    fn call_args(
+        &mut self,
+        p: Pair<Rule>,
+    ) -> Result<(Vec<FunctionArg>, u32, Option<Vec<ForIterator>>)> {
         let mut args = Vec::new();
         let mut depth = 0;
+        let mut iterators = None;
         for a in p.into_inner() {
+            if a.as_rule() == Rule::comprehension {
+                iterators = Some(self.comprehension(a)?);
+                continue;
+            }
             for c in a.into_inner() {
                 match c.as_rule() {
                     Rule::named_arg => {
@@ -1804,7 +2032,14 @@ impl Builder<'_> {
                 }
             }
         }
-        Ok((args, depth))
+        Ok((args, depth, iterators))
+    }
+
+    fn comprehension(&mut self, p: Pair<Rule>) -> Result<Vec<ForIterator>> {
+        p.into_inner()
+            .filter(|x| x.as_rule() == Rule::for_index)
+            .map(|x| self.for_index(x))
+            .collect()
     }
 
     fn component_ref(&mut self, p: Pair<Rule>) -> Result<(ComponentRef, u32)> {

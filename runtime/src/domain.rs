@@ -35,6 +35,7 @@ impl<'m> Diagnosis<'_, 'm> {
             expr: e,
             names: &names,
             tables: &dae.tables,
+            functions: &dae.functions.base,
         }
         .to_string()
     }
@@ -118,6 +119,20 @@ impl<'m> Diagnosis<'_, 'm> {
                         ),
                         _ => format!("`{}` overflows ({} and {})", self.text(e), num(x), num(y)),
                     };
+                    self.note(what);
+                }
+                r
+            }
+            Expr::Fn(f, args) => {
+                let xs: Vec<f64> = args.iter().map(|a| self.eval(a)).collect();
+                let r = m.dae().functions.call(*f, &xs);
+                if !r.is_finite() && xs.iter().all(|x| x.is_finite()) {
+                    let what = format!(
+                        "`{}` has no finite value (inputs {}; a failed call, a `while` loop over {} iterations or a domain error inside the function)",
+                        self.text(e),
+                        xs.iter().map(|x| num(*x)).collect::<Vec<_>>().join(", "),
+                        hmcc_compiler::function::MAX_LOOP_ITERATIONS
+                    );
                     self.note(what);
                 }
                 r

@@ -15,7 +15,10 @@
 use std::collections::{HashMap, HashSet};
 
 use hmcc_compiler::dae::DaeSystem;
+use std::sync::Arc;
+
 use hmcc_compiler::expr::{BinOp, Builtin, Expr, Table, VarId};
+use hmcc_compiler::function::{FuncRef, Functions};
 
 /// Register index.
 pub type Reg = u32;
@@ -207,6 +210,14 @@ pub enum Op {
         start: u32,
         len: u32,
     },
+    /// `d = f(x...)` of a user-defined function, the arguments being the registers of
+    /// `terms[start..start + len]` (their coefficients are unused).
+    Fn {
+        d: Reg,
+        f: FuncRef,
+        start: u32,
+        len: u32,
+    },
 }
 
 impl Op {
@@ -230,7 +241,8 @@ impl Op {
             | Op::Interp1 { d, .. }
             | Op::Interp2 { d, .. }
             | Op::Sample { d, .. }
-            | Op::Lin { d, .. } => d,
+            | Op::Lin { d, .. }
+            | Op::Fn { d, .. } => d,
         }
     }
 }
@@ -274,7 +286,7 @@ impl Op {
                 f(start);
                 f(interval);
             }
-            Op::Lin { start, len, .. } => {
+            Op::Lin { start, len, .. } | Op::Fn { start, len, .. } => {
                 for &(_, x) in &terms[start as usize..(start + len) as usize] {
                     f(x);
                 }
@@ -288,8 +300,11 @@ impl Op {
 pub struct Program {
     /// Instructions in execution order.
     pub ops: Vec<Op>,
-    /// Coefficients and registers of the linear combinations (`Op::Lin`).
+    /// Coefficients and registers of the linear combinations (`Op::Lin`) and the arguments
+    /// of function calls (`Op::Fn`).
     pub terms: Vec<(f64, Reg)>,
+    /// The model's functions, when the program calls one.
+    pub functions: Option<Arc<Functions>>,
 }
 
 fn truth(x: f64) -> bool {
@@ -477,10 +492,13 @@ impl Program {
                 op.for_each_source(&self.terms, |r| live[r as usize] = true);
             }
         }
-        let mut out = Program::default();
+        let mut out = Program {
+            functions: self.functions.clone(),
+            ..Program::default()
+        };
         for (op, _) in self.ops.iter().zip(&keep).filter(|(_, &k)| k) {
             let mut op = *op;
-            if let Op::Lin { start, len, .. } = &mut op {
+            if let Op::Lin { start, len, .. } | Op::Fn { start, len, .. } = &mut op {
                 let from = *start as usize;
                 *start = out.terms.len() as u32;
                 out.terms
@@ -586,6 +604,24 @@ impl Program {
                     }
                     regs[d as usize] = a0 + a1;
                 }
+                Op::Fn { d, f, start, len } => {
+                    let (start, len) = (start as usize, len as usize);
+                    let mut buf = [0.0; 16];
+                    let mut long = Vec::new();
+                    let args: &mut [f64] = if len <= buf.len() {
+                        &mut buf[..len]
+                    } else {
+                        long.resize(len, 0.0);
+                        &mut long
+                    };
+                    for (a, &(_, x)) in args.iter_mut().zip(&self.terms[start..start + len]) {
+                        *a = regs[x as usize];
+                    }
+                    regs[d as usize] = self
+                        .functions
+                        .as_ref()
+                        .map_or(f64::NAN, |fs| fs.call(f, args));
+                }
                 Op::Sample { d, start, interval } => {
                     regs[d as usize] = sample(
                         regs[TIME as usize],
@@ -613,6 +649,7 @@ enum Key {
     Interp1(usize, usize, Reg, u8),
     Interp2(usize, Reg, Reg, u8),
     Sample(Reg, Reg),
+    Fn(FuncRef, Vec<Reg>),
 }
 
 /// Builds programs over one register file: constant pool, temporaries, CSE scopes.
@@ -625,6 +662,7 @@ pub struct TapeBuilder {
     const_val: HashMap<Reg, f64>,
     memo: HashMap<Key, Reg>,
     last: Option<(Key, Reg)>,
+    functions: Arc<Functions>,
 }
 
 /// Something an expression cannot be compiled from.
@@ -642,6 +680,7 @@ impl TapeBuilder {
             const_val: HashMap::new(),
             memo: HashMap::new(),
             last: None,
+            functions: Arc::new(dae.functions.clone()),
         }
     }
 
@@ -949,6 +988,44 @@ impl TapeBuilder {
                     match self.cval(a) {
                         Some(x) => self.constant(call1(f, x)),
                         None => self.emit(prog, Key::Call1(f, a), |d| Op::Call1 { d, f, a }),
+                    }
+                }
+            }
+            Expr::Fn(f, args) => {
+                let func = self
+                    .functions
+                    .get(*f)
+                    .ok_or_else(|| CompileError(format!("no compiled function for call {f:?}")))?;
+                if func.n_inputs != args.len() {
+                    return Err(CompileError(format!(
+                        "{} takes {} arguments",
+                        func.name, func.n_inputs
+                    )));
+                }
+                let mut regs = Vec::with_capacity(args.len());
+                for a in args {
+                    regs.push(self.compile(a, prog)?);
+                }
+                let vals: Option<Vec<f64>> = regs.iter().map(|&r| self.cval(r)).collect();
+                match vals {
+                    Some(xs) => {
+                        let y = self.functions.call(*f, &xs);
+                        self.constant(y)
+                    }
+                    None => {
+                        if prog.functions.is_none() {
+                            prog.functions = Some(Arc::clone(&self.functions));
+                        }
+                        let f = *f;
+                        let key = Key::Fn(f, regs.clone());
+                        if let Some(&r) = self.memo.get(&key) {
+                            self.last = None;
+                            return Ok(r);
+                        }
+                        let start = prog.terms.len() as u32;
+                        let len = regs.len() as u32;
+                        prog.terms.extend(regs.iter().map(|&r| (0.0, r)));
+                        self.emit(prog, key, |d| Op::Fn { d, f, start, len })
                     }
                 }
             }

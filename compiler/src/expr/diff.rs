@@ -109,6 +109,24 @@ fn chain(e: &Expr, leaf: &mut Leaf<'_>) -> Result<Expr, DiffError> {
             Box::new(chain(b, leaf)?),
         ),
         Call(f, args) => call_derivative(*f, args, leaf)?,
+        // f(u)' = f'(u, u'): the derivative function is linear in its last inputs
+        Fn(r, args) => {
+            let mut all = args.clone();
+            let mut zero = true;
+            for a in args {
+                let d = simplify(chain(a, leaf)?);
+                zero &= d.as_const() == Some(0.0);
+                all.push(d);
+            }
+            if zero {
+                c(0.0)
+            } else {
+                let d = r.derivative().ok_or_else(|| {
+                    DiffError::Unsupported("a function derivative of order 256".into())
+                })?;
+                Fn(d, all)
+            }
+        }
         Interp1 {
             table,
             column,

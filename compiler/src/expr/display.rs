@@ -12,6 +12,8 @@ pub struct ExprDisplay<'a, 'n> {
     pub names: &'a dyn Fn(VarId) -> Cow<'n, str>,
     /// Tables, for the names of interpolation calls.
     pub tables: &'a [Table],
+    /// User-defined functions, for the names of their calls.
+    pub functions: &'a [crate::function::Function],
 }
 
 /// Formats a number canonically: integers without a fraction, others in shortest round-trip form.
@@ -57,6 +59,7 @@ impl<'a, 'n> ExprDisplay<'a, 'n> {
             expr: e,
             names: self.names,
             tables: self.tables,
+            functions: self.functions,
         }
     }
 
@@ -184,6 +187,37 @@ impl fmt::Display for ExprDisplay<'_, '_> {
                 )
             }
             Expr::Cond(k) => write!(f, "cond[{k}]"),
+            Expr::Fn(r, args) => {
+                let func = self.functions.get(r.id as usize);
+                match func {
+                    Some(func) => f.write_str(&func.name)?,
+                    None => write!(f, "function{}", r.id)?,
+                }
+                for _ in 0..r.order {
+                    f.write_str("'")?;
+                }
+                f.write_str("(")?;
+                for (i, a) in args.iter().enumerate() {
+                    if i > 0 {
+                        f.write_str(", ")?;
+                    }
+                    write!(f, "{}", self.sub(a))?;
+                }
+                f.write_str(")")?;
+                // which output, when the function has several (and this is not a derivative,
+                // whose slots have generated names)
+                match func {
+                    Some(func) if func.outputs.len() > 1 && r.order == 0 => {
+                        let slot = func.outputs.get(r.output as usize);
+                        match slot.and_then(|&k| func.slots.get(k)) {
+                            Some(s) => write!(f, ".{}", s.name),
+                            None => write!(f, ".{}", r.output + 1),
+                        }
+                    }
+                    _ if r.output > 0 => write!(f, ".{}", r.output + 1),
+                    _ => Ok(()),
+                }
+            }
         }
     }
 }

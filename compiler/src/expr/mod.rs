@@ -268,6 +268,9 @@ pub enum Expr {
     },
     /// The held value of condition `k` of a `DaeSystem` (only after lowering).
     Cond(usize),
+    /// A call of a user-defined function (or of one of its derivatives) with all its
+    /// inputs; the value is the output the reference names.
+    Fn(crate::function::FuncRef, Vec<Expr>),
 }
 
 impl Expr {
@@ -323,7 +326,7 @@ impl Expr {
                 f(a);
                 f(b)
             }
-            Expr::Call(_, args) => args.iter().for_each(f),
+            Expr::Call(_, args) | Expr::Fn(_, args) => args.iter().for_each(f),
             Expr::If(c, a, b) => {
                 f(c);
                 f(a);
@@ -350,7 +353,9 @@ impl Expr {
                 a.map_in_place(f);
                 b.map_in_place(f);
             }
-            Expr::Call(_, args) => args.iter_mut().for_each(|a| a.map_in_place(f)),
+            Expr::Call(_, args) | Expr::Fn(_, args) => {
+                args.iter_mut().for_each(|a| a.map_in_place(f))
+            }
             Expr::If(c, a, b) => {
                 c.map_in_place(f);
                 a.map_in_place(f);

@@ -183,6 +183,11 @@ impl Flattener<'_, '_> {
     ) -> Result<Shaped, Diagnostic> {
         let here = self.loc_in(scope, e.span);
         Ok(match &e.kind {
+            ExprKind::Reduction {
+                func: None,
+                body,
+                iterators,
+            } => self.comprehension_shaped(e, body, iterators, scope, iters)?,
             ExprKind::Array(items) => {
                 let mut parts = vec![];
                 for i in items {
@@ -305,7 +310,7 @@ impl Flattener<'_, '_> {
     }
 
     /// `{a, b, c}` of equal shapes: one more leading dimension.
-    fn stack(&mut self, parts: Vec<Shaped>, here: Loc) -> Result<Shaped, Diagnostic> {
+    pub(super) fn stack(&mut self, parts: Vec<Shaped>, here: Loc) -> Result<Shaped, Diagnostic> {
         let inner = parts.first().map(|p| p.dims.clone()).unwrap_or_default();
         if parts.iter().any(|p| p.dims != inner) {
             return Err(Diagnostic::error(

@@ -331,7 +331,7 @@ impl Flattener<'_, '_> {
     }
 
     /// A constant declared in an enclosing class or a package: `pi`, `Constants.g`, `StateSelect.prefer`.
-    fn lexical_constant(&mut self, r: &ast::ComponentRef, scope: Scope) -> Option<Val> {
+    pub(super) fn lexical_constant(&mut self, r: &ast::ComponentRef, scope: Scope) -> Option<Val> {
         if r.parts.len() == 2 && r.parts[0].ident.name == "StateSelect" {
             let v = match r.parts[1].ident.name.as_str() {
                 "never" => 1.0,
@@ -457,7 +457,16 @@ impl Flattener<'_, '_> {
             ),
             o => o,
         });
-        crate::expr::simplify(sub).as_const()
+        let sub = crate::expr::simplify(sub);
+        match sub.as_const() {
+            Some(x) => Some(x),
+            // a call of a user-defined function with constant arguments
+            None if !self.model.functions.is_empty() && sub.vars().is_empty() => {
+                let x = crate::function::eval_expr(&sub, &[], &self.model.functions, 0);
+                x.is_finite().then_some(x)
+            }
+            None => None,
+        }
     }
 
     /// Evaluates a modifier value.
@@ -531,6 +540,11 @@ impl Flattener<'_, '_> {
             ExprKind::Bool(b) => Val::Num(if *b { 1.0 } else { 0.0 }),
             ExprKind::String(_) => return Err(EvalError::NotConstant("a string".into())),
             ExprKind::End => return Err(EvalError::NotConstant("end".into())),
+            ExprKind::Reduction {
+                func,
+                body,
+                iterators,
+            } => self.reduction_value(e, func.as_ref(), body, iterators, scope, iters)?,
             ExprKind::Ref(r) => {
                 let v = self.ref_value(r, scope, iters)?;
                 let subs = &r

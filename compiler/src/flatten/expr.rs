@@ -212,6 +212,11 @@ impl Flattener<'_, '_> {
                 out
             }
             ExprKind::Call { func, args } => self.convert_call(e, func, args, scope, iters)?,
+            ExprKind::Reduction {
+                func,
+                body,
+                iterators,
+            } => self.reduction_expr(e, func.as_ref(), body, iterators, scope, iters)?,
         })
     }
 
@@ -377,17 +382,16 @@ impl Flattener<'_, '_> {
                     .with_primary(self.loc_in(scope, func.span), "unsupported built-in")
                     .with_hint("see docs/language.md for the built-in functions hmcc provides"));
                 }
-                None if self.is_user_function(func, scope) => {
-                    return Err(Diagnostic::error(
-                        codes::UNSUPPORTED,
-                        format!("calls of user-defined functions (`{name}`) are not supported"),
-                    )
-                    .with_primary(self.loc_in(scope, func.span), "user-defined function")
-                    .with_hint(
-                        "write the function's result as an expression or an equation in the model",
-                    ));
-                }
                 None => {
+                    if let Some(class) = self.user_function(func, scope.lexical) {
+                        let Some(id) = self.function_id(class) else {
+                            return Ok(Expr::Const(0.0));
+                        };
+                        let xs = self.call_inputs(id, func, args, loc, &mut |me, a| {
+                            me.convert(a, scope, iters)
+                        })?;
+                        return self.function_value(id, func, xs, loc);
+                    }
                     let known = [
                         "der",
                         "pre",
@@ -419,18 +423,6 @@ impl Flattener<'_, '_> {
                 }
             },
         })
-    }
-
-    /// Whether `func` names a `function` class visible from `scope`.
-    fn is_user_function(&mut self, func: &ast::ComponentRef, scope: Scope) -> bool {
-        let name = ast::Name {
-            parts: func.parts.iter().map(|p| p.ident.clone()).collect(),
-            span: func.span,
-        };
-        match self.table.lookup_name(&name, Some(scope.lexical), false) {
-            Ok(c) => matches!(self.table.get(c).def.kind, ast::ClassKind::Function),
-            Err(_) => false,
-        }
     }
 
     fn table_arg(
@@ -518,6 +510,32 @@ impl Flattener<'_, '_> {
                         }
                     }
                     (Err(d), _) | (_, Err(d)) => self.error(d),
+                }
+            }
+            EquationKind::Tuple { targets, rhs } => {
+                let values =
+                    self.function_outputs(rhs, targets.len(), loc, scope.lexical, &mut |me, a| {
+                        me.convert(a, scope, iters)
+                    });
+                let values = match values {
+                    Ok(v) => v,
+                    Err(d) => return self.error(d),
+                };
+                for (t, value) in targets.iter().zip(values) {
+                    let Some(t) = t else { continue };
+                    let e = ast::Expr {
+                        kind: ExprKind::Ref(t.clone()),
+                        span: t.span,
+                    };
+                    match self.convert(&e, scope, iters) {
+                        Ok(lhs) => out.push(FlatEquation {
+                            lhs,
+                            rhs: value,
+                            origin: origin.clone(),
+                            loc,
+                        }),
+                        Err(d) => self.error(d),
+                    }
                 }
             }
             EquationKind::Connect { a, b } => {

@@ -10,6 +10,8 @@ mod array;
 mod connect;
 mod eval;
 mod expr;
+mod function;
+mod reduction;
 mod tree;
 
 use crate::flat::FlatModel;

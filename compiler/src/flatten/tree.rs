@@ -239,6 +239,10 @@ pub(super) struct Flattener<'t, 'l> {
     pending_array_bindings: Vec<(usize, Vec<usize>, Bound, String, Loc)>,
     /// The classes of the instances being built, from the model down to the current one.
     instantiating: Vec<ClassId>,
+    /// Index of each function class in `model.functions` (`None`: its translation failed).
+    pub function_ids: HashMap<ClassId, Option<u32>>,
+    /// The call signature of each translated function.
+    pub function_sigs: HashMap<u32, super::function::Signature>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -281,6 +285,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
             array_hit: false,
             pending_array_bindings: vec![],
             instantiating: vec![],
+            function_ids: HashMap::default(),
+            function_sigs: HashMap::default(),
         }
     }
 
@@ -727,7 +733,12 @@ impl<'t, 'l> Flattener<'t, 'l> {
         if let Some(x) = literal_element(e, idx) {
             return Some(Bound::Ast(Rc::new(x), *scope));
         }
-        if !matches!(e.kind, ast::ExprKind::Ref(_) | ast::ExprKind::Call { .. }) {
+        if !matches!(
+            e.kind,
+            ast::ExprKind::Ref(_)
+                | ast::ExprKind::Call { .. }
+                | ast::ExprKind::Reduction { func: None, .. }
+        ) {
             return Some(b.clone());
         }
         match self.eval_bound(b) {
@@ -789,8 +800,22 @@ impl<'t, 'l> Flattener<'t, 'l> {
             ClassBody::Parts {
                 elements: elems,
                 equations: eqs,
+                algorithms,
                 ..
             } => {
+                if let Some(a) = algorithms.first() {
+                    self.error(
+                        Diagnostic::error(
+                            codes::UNSUPPORTED,
+                            format!(
+                                "algorithm sections in models are not supported (in `{}`)",
+                                entry.full_name
+                            ),
+                        )
+                        .with_primary(Loc::new(entry.source, a.span), "algorithm section")
+                        .with_hint("move the statements into a `function` and call it from an equation, or write equations"),
+                    );
+                }
                 for el in elems {
                     match &el.kind {
                         ElementKind::Extends(x) => {

@@ -62,6 +62,7 @@ pub(super) fn sort(
             expr: x,
             wvars,
             tables: &flat.tables,
+            functions: &flat.functions.base,
         };
         solved_text(indent, &wvars[w].name, value, from)
     };

@@ -19,6 +19,7 @@ use std::borrow::Cow;
 struct Extractor<'a> {
     variables: &'a [DaeVariable],
     tables: &'a [crate::expr::Table],
+    functions: &'a [crate::function::Function],
     conds: Vec<Condition>,
     /// The conditions by the text of their relation (names are unique, so equal texts mean
     /// equal relations, which is checked anyway), so that finding a repeated relation does
@@ -66,6 +67,7 @@ impl Extractor<'_> {
             expr: e,
             names: &f,
             tables: self.tables,
+            functions: self.functions,
         }
         .to_string()
     }
@@ -253,6 +255,7 @@ pub(crate) fn extract(dae: &mut DaeSystem) {
     let mut x = Extractor {
         variables: &dae.variables,
         tables: &dae.tables,
+        functions: &dae.functions.base,
         conds: vec![],
         by_text: Default::default(),
     };

@@ -19,7 +19,8 @@
 //! 8. [`tables`]: the DAE's variable table and equations ([`DaeSystem`]);
 //! 9. [`initial`]: the initial equations;
 //!
-//! and finally the event conditions are extracted ([`conditions`]).
+//! and finally the event conditions are extracted ([`conditions`]) and the function table
+//! is completed with the derivative functions the runtime needs ([`functions`]).
 
 mod alias;
 mod attributes;
@@ -28,6 +29,7 @@ mod blt;
 mod conditions;
 mod diagnostic;
 mod equations;
+mod functions;
 mod index_reduction;
 mod init_structure;
 mod initial;
@@ -87,6 +89,7 @@ pub fn lower_model(flat: &FlatModel) -> Result<(DaeSystem, StructuralReport), Ve
         &mut report,
     )?;
     conditions::extract(&mut dae);
+    functions::close(flat, &mut dae).map_err(|d| vec![d])?;
     Ok((dae, report))
 }
 

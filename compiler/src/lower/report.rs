@@ -91,6 +91,7 @@ impl StructuralReport {
                 expr: e,
                 names: &f,
                 tables: &dae.tables,
+                functions: &dae.functions.base,
             }
             .to_string()
         };
@@ -162,6 +163,7 @@ impl StructuralReport {
                 expr: e,
                 names: &f,
                 tables: &dae.tables,
+                functions: &dae.functions.base,
             }
             .to_string()
         };

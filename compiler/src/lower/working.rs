@@ -70,6 +70,7 @@ pub(super) fn flat_text(flat: &FlatModel, e: &crate::flat::FlatEquation) -> Stri
         expr: e,
         names: &f,
         tables: &flat.tables,
+        functions: &flat.functions.base,
     };
     let mut text = String::with_capacity(64);
     // writing into a String cannot fail
@@ -90,6 +91,7 @@ pub(super) struct WorkingDisplay<'a> {
     pub expr: &'a Expr,
     pub wvars: &'a [WVar],
     pub tables: &'a [crate::expr::Table],
+    pub functions: &'a [crate::function::Function],
 }
 
 impl std::fmt::Display for WorkingDisplay<'_> {
@@ -104,6 +106,7 @@ impl std::fmt::Display for WorkingDisplay<'_> {
             expr: self.expr,
             names: &names,
             tables: self.tables,
+            functions: self.functions,
         };
         std::fmt::Display::fmt(&shown, f)
     }

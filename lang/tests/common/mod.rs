@@ -93,6 +93,7 @@ fn class(out: &mut String, c: &ClassDef, ind: usize) {
         ClassBody::Parts {
             elements,
             equations,
+            algorithms,
             annotation,
             end_name,
         } => {
@@ -110,6 +111,18 @@ fn class(out: &mut String, c: &ClassDef, ind: usize) {
                 );
                 for q in &s.equations {
                     equation(out, q, ind + 2);
+                }
+            }
+            for s in algorithms {
+                let _ = writeln!(
+                    out,
+                    "{}{}algorithm {}",
+                    pad(ind + 1),
+                    if s.initial { "initial " } else { "" },
+                    sp(s.span)
+                );
+                for q in &s.statements {
+                    statement(out, q, ind + 2);
                 }
             }
             if let Some(a) = annotation {
@@ -274,6 +287,19 @@ fn equation(out: &mut String, q: &Equation, ind: usize) {
         EquationKind::Call { name, args: a } => {
             let _ = writeln!(out, "{}call {}({}){d} {s}", pad(ind), cref(name), args(a));
         }
+        EquationKind::Tuple { targets, rhs } => {
+            let t: Vec<String> = targets
+                .iter()
+                .map(|t| t.as_ref().map(cref).unwrap_or_default())
+                .collect();
+            let _ = writeln!(
+                out,
+                "{}tuple ({}) = {}{d} {s}",
+                pad(ind),
+                t.join(", "),
+                expr(rhs)
+            );
+        }
         EquationKind::If {
             branches,
             else_branch,
@@ -334,6 +360,82 @@ fn equation(out: &mut String, q: &Equation, ind: usize) {
     }
 }
 
+fn statement(out: &mut String, q: &Statement, ind: usize) {
+    let d = desc(&q.description);
+    let s = sp(q.span);
+    let list = |out: &mut String, body: &[Statement]| {
+        for b in body {
+            statement(out, b, ind + 1);
+        }
+    };
+    match &q.kind {
+        StatementKind::Assign { target, value } => {
+            let _ = writeln!(
+                out,
+                "{}{} := {}{d} {s}",
+                pad(ind),
+                cref(target),
+                expr(value)
+            );
+        }
+        StatementKind::TupleAssign { targets, value } => {
+            let t: Vec<String> = targets
+                .iter()
+                .map(|t| t.as_ref().map(cref).unwrap_or_default())
+                .collect();
+            let _ = writeln!(
+                out,
+                "{}({}) := {}{d} {s}",
+                pad(ind),
+                t.join(", "),
+                expr(value)
+            );
+        }
+        StatementKind::Call { name, args: a } => {
+            let _ = writeln!(out, "{}call {}({}){d} {s}", pad(ind), cref(name), args(a));
+        }
+        StatementKind::If {
+            branches,
+            else_branch,
+        } => {
+            for (i, (c, body)) in branches.iter().enumerate() {
+                let kw = if i == 0 { "if" } else { "elseif" };
+                let _ = writeln!(out, "{}{kw} {}", pad(ind), expr(c));
+                list(out, body);
+            }
+            if !else_branch.is_empty() {
+                let _ = writeln!(out, "{}else", pad(ind));
+                list(out, else_branch);
+            }
+        }
+        StatementKind::When { branches } => {
+            for (i, (c, body)) in branches.iter().enumerate() {
+                let kw = if i == 0 { "when" } else { "elsewhen" };
+                let _ = writeln!(out, "{}{kw} {}", pad(ind), expr(c));
+                list(out, body);
+            }
+        }
+        StatementKind::For { iterators, body } => {
+            let its: Vec<String> = iterators
+                .iter()
+                .map(|i| format!("{} in {}", i.name.name, expr(&i.range)))
+                .collect();
+            let _ = writeln!(out, "{}for {}{d} {s}", pad(ind), its.join(", "));
+            list(out, body);
+        }
+        StatementKind::While { condition, body } => {
+            let _ = writeln!(out, "{}while {}{d} {s}", pad(ind), expr(condition));
+            list(out, body);
+        }
+        StatementKind::Return => {
+            let _ = writeln!(out, "{}return{d} {s}", pad(ind));
+        }
+        StatementKind::Break => {
+            let _ = writeln!(out, "{}break{d} {s}", pad(ind));
+        }
+    }
+}
+
 /// Prefix-form dump of an expression: `(+ a (* b c))`, `(call f a b=c)`, `{a b}`, `[a b; c d]`.
 pub fn expr(e: &Expr) -> String {
     match &e.kind {
@@ -387,6 +489,18 @@ pub fn expr(e: &Expr) -> String {
             None => format!("(range {} {})", expr(start), expr(stop)),
         },
         ExprKind::End => "end".to_string(),
+        ExprKind::Reduction {
+            func,
+            body,
+            iterators,
+        } => {
+            let its: Vec<String> = iterators
+                .iter()
+                .map(|i| format!("{} in {}", i.name.name, expr(&i.range)))
+                .collect();
+            let f = func.as_ref().map(cref).unwrap_or_else(|| "{}".into());
+            format!("(reduce {f} {} for {})", expr(body), its.join(", "))
+        }
     }
 }
 
@@ -566,6 +680,12 @@ impl SpanCheck<'_> {
                     self.expr(&a.value, q.span);
                 }
             }
+            EquationKind::Tuple { targets, rhs } => {
+                for t in targets.iter().flatten() {
+                    self.cref(t, q.span);
+                }
+                self.expr(rhs, q.span);
+            }
             EquationKind::If {
                 branches,
                 else_branch,
@@ -649,6 +769,20 @@ impl SpanCheck<'_> {
                     self.expr(st, s);
                 }
                 self.expr(stop, s);
+            }
+            ExprKind::Reduction {
+                func,
+                body,
+                iterators,
+            } => {
+                if let Some(f) = func {
+                    self.cref(f, s);
+                }
+                self.expr(body, s);
+                for i in iterators {
+                    self.ident(&i.name);
+                    self.expr(&i.range, s);
+                }
             }
             ExprKind::Integer(_)
             | ExprKind::Real(_)
