@@ -1122,6 +1122,7 @@ mod tests {
                 }, // dead for out2
             ],
             terms: vec![(2.0, 10), (-1.0, 4)],
+            functions: None,
         };
         let s = p.slice(&[12]);
         assert_eq!(
