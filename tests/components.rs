@@ -867,3 +867,49 @@ fn reductions_with_iterators_match_their_closed_forms() {
         }
     }
 }
+
+#[test]
+fn redeclared_components_and_classes_run_like_the_model_written_directly() {
+    let r = simulate("tests/components/replaceable.hmc", &[], &[]);
+    // every variable of the redeclared drives against the written-out soft drive, and of the
+    // template as it is against its written-out defaults
+    let pairs = [
+        ("derived.", ""),
+        ("modified.", ""),
+        ("body.", ""),
+        ("base.torque.", "stiffTorqueRef."),
+        ("base.motor.", "stiffMotorRef."),
+        ("base.shaft.", "stiffShaftRef."),
+        ("base.load.", "stiffLoadRef."),
+    ];
+    let mut compared = 0;
+    for (prefix, direct) in pairs {
+        for name in r.names.iter().filter(|n| n.starts_with(prefix)) {
+            let rest = &name[prefix.len()..];
+            let other = format!("{direct}{rest}");
+            if !r.names.contains(&other) {
+                continue;
+            }
+            let (a, b) = (r.col(name), r.col(&other));
+            for row in &r.rows {
+                assert!(
+                    (row[a] - row[b]).abs() <= 1e-9 * (1.0 + row[b].abs()),
+                    "{name} = {} but {other} = {} at t = {}",
+                    row[a],
+                    row[b],
+                    row[0]
+                );
+            }
+            compared += 1;
+        }
+    }
+    assert!(compared > 60, "only {compared} columns compared");
+    // and the redeclarations changed something: the soft drive is not the stiff one
+    assert_eq!(r.last("modified.load.J"), 4.0);
+    assert_eq!(r.last("derived.shaft.c"), 100.0);
+    assert_eq!(r.last("base.shaft.c"), 1e4);
+    assert!((r.last("base.load.w") - r.last("load.w")).abs() > 1.0);
+    // the mean acceleration is the torque over the total inertia: 10 / 5 and 10 / 3
+    assert!((r.last("load.w") - 4.0).abs() < 0.1);
+    assert!((r.last("base.load.w") - 20.0 / 3.0).abs() < 0.1);
+}

@@ -203,6 +203,10 @@ pub struct Prefixes {
     pub variability: Option<Variability>,
     /// `input`/`output`.
     pub causality: Option<Causality>,
+    /// `replaceable`: the component may be redeclared.
+    pub replaceable: bool,
+    /// `redeclare`: the component replaces an inherited one of the same name.
+    pub redeclare: bool,
 }
 
 /// A component declaration.
@@ -259,10 +263,21 @@ pub struct ModArg {
     pub name: Name,
     /// Nested modification and/or binding.
     pub modification: Option<Modification>,
+    /// `redeclare ...`: the new declaration of the element called `name`.
+    pub redeclare: Option<Box<Redeclaration>>,
     /// Description string.
     pub description: Option<StringLit>,
     /// Whole argument.
     pub span: Span,
+}
+
+/// The new declaration of a `redeclare` modifier.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Redeclaration {
+    /// `redeclare WetClutch clutch(mu = 0.2)`
+    Component(Component),
+    /// `redeclare model Gear = PlanetaryGear`
+    Class(ClassDef),
 }
 
 /// `annotation(...)`: kept as a modification tree.

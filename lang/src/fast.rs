@@ -5,8 +5,9 @@
 //! Contract: [`parse`] returns `Some(file)` only if the pest path would return `Ok(file)`
 //! with the very same tree (spans included); otherwise it returns `None` and the caller runs
 //! the pest path, which produces the error. Algorithm sections, `(a, b) = f(x)` equations,
-//! reductions and comprehensions (`sum(e for i in r)`, `{e for i in r}`) are not mirrored
-//! here: a file that uses them is read by the pest path. It never panics and its recursion is bounded by
+//! reductions and comprehensions (`sum(e for i in r)`, `{e for i in r}`), `replaceable`,
+//! `redeclare` and `constrainedby` are not mirrored here: a file that uses them is read by
+//! the pest path. It never panics and its recursion is bounded by
 //! [`MAX_NESTING`].
 //!
 //! How it stays identical: it is a scannerless recursive-descent mirror of the grammar. Each
@@ -603,6 +604,7 @@ impl<'t> Fast<'t> {
             flow,
             variability,
             causality,
+            ..Prefixes::default()
         }
     }
 
@@ -764,6 +766,7 @@ impl<'t> Fast<'t> {
             final_,
             name,
             modification,
+            redeclare: None,
             description,
             span: self.span_from(start),
         })

@@ -731,9 +731,6 @@ fn unsupported_message(kind: &Token, tok: &str) -> Option<String> {
         (Token::Keyword, "class") => {
             "the `class` restriction is not supported; use `model`, `block`, `record`, ..."
         }
-        (Token::Keyword, "replaceable" | "redeclare" | "constrainedby") => {
-            "replaceable elements and redeclarations are not supported"
-        }
         (Token::Keyword, "inner" | "outer") => "`inner`/`outer` declarations are not supported",
         (Token::Keyword, "stream") => "`stream` connectors are not supported",
         (Token::Keyword, "expandable") => "expandable connectors are not supported",
@@ -1079,17 +1076,40 @@ impl Builder<'_> {
     ) -> Result<()> {
         let span = span_of(&p);
         let mut final_ = false;
+        let (mut redeclare, mut replaceable) = (false, false);
         for c in p.into_inner() {
             let kind = match c.as_rule() {
                 Rule::K_FINAL => {
                     final_ = true;
                     continue;
                 }
+                Rule::K_REDECLARE => {
+                    redeclare = true;
+                    continue;
+                }
+                Rule::K_REPLACEABLE => {
+                    replaceable = true;
+                    continue;
+                }
                 Rule::import_clause => ElementKind::Import(self.import(c)),
                 Rule::extends_clause => ElementKind::Extends(self.extends(c)?),
+                Rule::class_definition if redeclare => {
+                    return Err(ParseError::new(
+                        "E0105",
+                        "a `redeclare` of a class in a class body is not supported; redeclare it in the `extends` clause: `extends Base(redeclare model Name = Other)`",
+                        span_of(&c),
+                    ))
+                }
                 Rule::class_definition => ElementKind::Class(Box::new(self.class_definition(c)?)),
                 Rule::component_clause => {
+                    let first = out.len();
                     self.component_clause(c, final_, visibility, out)?;
+                    for e in &mut out[first..] {
+                        if let ElementKind::Component(comp) = &mut e.kind {
+                            comp.prefixes.redeclare = redeclare;
+                            comp.prefixes.replaceable = replaceable;
+                        }
+                    }
                     continue;
                 }
                 _ => continue,
@@ -1270,11 +1290,13 @@ impl Builder<'_> {
                     span,
                 },
                 modification: None,
+                redeclare: None,
                 description: None,
                 span,
             };
             for c in a.into_inner() {
                 match c.as_rule() {
+                    Rule::element_redeclaration => self.redeclaration(c, &mut arg)?,
                     Rule::K_EACH => arg.each = true,
                     Rule::K_FINAL => arg.final_ = true,
                     Rule::name => arg.name = self.name(c),
@@ -1286,6 +1308,39 @@ impl Builder<'_> {
             args.push(arg);
         }
         Ok(args)
+    }
+
+    /// `redeclare WetClutch clutch(...)` or `redeclare model Gear = Planetary` into `arg`.
+    fn redeclaration(&mut self, p: Pair<Rule>, arg: &mut ModArg) -> Result<()> {
+        for c in p.into_inner() {
+            match c.as_rule() {
+                Rule::K_EACH => arg.each = true,
+                Rule::K_FINAL => arg.final_ = true,
+                Rule::class_definition => {
+                    let def = self.class_definition(c)?;
+                    arg.name = Name {
+                        parts: vec![def.name.clone()],
+                        span: def.name.span,
+                    };
+                    arg.redeclare = Some(Box::new(Redeclaration::Class(def)));
+                }
+                Rule::component_clause1 => {
+                    let mut out = vec![];
+                    self.component_clause(c, false, Visibility::Public, &mut out)?;
+                    if let Some(ElementKind::Component(comp)) =
+                        out.into_iter().next().map(|e| e.kind)
+                    {
+                        arg.name = Name {
+                            parts: vec![comp.name.clone()],
+                            span: comp.name.span,
+                        };
+                        arg.redeclare = Some(Box::new(Redeclaration::Component(*comp)));
+                    }
+                }
+                _ => {}
+            }
+        }
+        Ok(())
     }
 
     fn comment(&mut self, p: Pair<Rule>) -> Result<(Option<StringLit>, Option<Annotation>)> {

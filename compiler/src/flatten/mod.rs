@@ -11,6 +11,7 @@ mod connect;
 mod eval;
 mod expr;
 mod function;
+mod redeclare;
 mod reduction;
 mod tree;
 

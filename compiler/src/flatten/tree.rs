@@ -56,15 +56,20 @@ pub(super) struct Modifier {
     pub loc: Option<Loc>,
     /// Written with `each`: applies whole to every element of an array of components.
     pub each: bool,
+    /// `redeclare ...`: a new declaration of the element, or a class for a local class.
+    pub redeclare: Option<Rc<super::redeclare::Redeclared>>,
 }
 
 impl Modifier {
     /// `outer` applied on top of `self`.
-    fn merged(mut self, outer: &Modifier) -> Modifier {
+    pub(super) fn merged(mut self, outer: &Modifier) -> Modifier {
         if outer.binding.is_some() {
             self.binding = outer.binding.clone();
         }
         self.each |= outer.each;
+        if outer.redeclare.is_some() {
+            self.redeclare = outer.redeclare.clone();
+        }
         for (k, v) in &outer.subs {
             let inner = self.subs.shift_remove(k).unwrap_or_default();
             self.subs.insert(k.clone(), inner.merged(v));
@@ -119,6 +124,9 @@ pub(super) struct Elem {
     /// Declared in a `protected` section.
     pub protected: bool,
     pub loc: Loc,
+    /// The declared type when it is a single name (`Gear`), which a class redeclaration
+    /// of the enclosing instance may replace.
+    pub type_name: Option<Rc<str>>,
 }
 
 /// An equation to flatten: its place in the definition of the class it was written in.
@@ -469,15 +477,27 @@ impl<'t, 'l> Flattener<'t, 'l> {
             );
             return None;
         }
-        // apply the outer modifier
+        // apply the outer modifier: redeclarations first replace classes and components
+        self.redeclare_classes(&mut elements.list, &m);
         for (name, sub) in &m.subs {
-            match elements.position(name) {
-                Some(k) => {
+            match (elements.position(name), sub.redeclare.as_deref()) {
+                (_, Some(super::redeclare::Redeclared::Class(_))) => {}
+                (Some(k), Some(super::redeclare::Redeclared::Component { decl, scope })) => {
+                    let old = Rc::clone(elements.at(k));
+                    if let Some(e) =
+                        self.declared_elem(decl, *scope, old.loc, old.protected, Some(sub), &m)
+                    {
+                        *elements.at_mut(k) = Rc::new(e);
+                    }
+                }
+                (Some(k), None) => {
                     let e = Rc::make_mut(elements.at_mut(k));
                     let inner = Rc::unwrap_or_clone(std::mem::take(&mut e.modifier));
                     e.modifier = Rc::new(inner.merged(sub));
                 }
-                None if element_key(name).is_some_and(|(b, _)| elements.position(b).is_some()) => {
+                (None, _)
+                    if element_key(name).is_some_and(|(b, _)| elements.position(b).is_some()) =>
+                {
                     // `J[2].J = 3` or `ratios[2] = 1.9` (from `--set`): kept under the key
                     // `[2]` of the array's modifier, for its element 2
                     if let Some((base, key)) = element_key(name) {
@@ -490,7 +510,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         }
                     }
                 }
-                None => {
+                (None, _) => {
                     let loc = sub.loc.unwrap_or_else(|| {
                         self.table
                             .get(class)
@@ -689,6 +709,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             subs,
             loc: m.loc,
             each: false,
+            redeclare: m.redeclare.clone(),
         };
         Some(match m.subs.get(&format!("[{}]", index_text(idx))) {
             Some(at) => out.merged(at),
@@ -843,48 +864,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         }
                         ElementKind::Component(c) => {
                             let loc = entry.loc(el.span);
-                            let decl_mod = c
-                                .modification
-                                .as_ref()
-                                .map(|m| {
-                                    self.modifier_from_ast(
-                                        m,
-                                        Scope {
-                                            node: usize::MAX,
-                                            lexical: class,
-                                        },
-                                    )
-                                })
-                                .unwrap_or_default();
-                            let modifier = match ext_mod.subs.get(&c.name.name) {
-                                Some(o) => decl_mod.merged(o),
-                                None => decl_mod,
-                            };
-                            let Some((kind, var, caus)) = self.element_type(c, class) else {
-                                continue;
-                            };
-                            elements.insert(Rc::new(Elem {
-                                name: c.name.name.as_str().into(),
-                                dims: c
-                                    .type_subscripts
-                                    .iter()
-                                    .chain(&c.subscripts)
-                                    .cloned()
-                                    .collect(),
-                                condition: c.condition.clone().map(Rc::new),
-                                description: c
-                                    .description
-                                    .as_ref()
-                                    .map(|d| d.value.as_str().into()),
+                            let outer = ext_mod.subs.get(&c.name.name);
+                            let protected = el.visibility == ast::Visibility::Protected;
+                            let own = Scope {
+                                node: usize::MAX,
                                 lexical: class,
-                                modifier: Rc::new(modifier),
-                                kind,
-                                variability: c.prefixes.variability.or(var),
-                                causality: c.prefixes.causality.or(caus),
-                                flow: c.prefixes.flow,
-                                protected: el.visibility == ast::Visibility::Protected,
-                                loc,
-                            }));
+                            };
+                            if let Some(e) =
+                                self.declared_elem(c, own, loc, protected, outer, ext_mod)
+                            {
+                                elements.insert(Rc::new(e));
+                            }
                         }
                         ElementKind::Class(_) | ElementKind::Import(_) => {}
                     }
@@ -914,12 +904,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     /// The kind of a declared component and the prefixes its type contributes.
-    fn element_type(
+    /// `subst` is the class that replaces the declared type (a class redeclaration).
+    pub(super) fn element_type(
         &mut self,
         c: &ast::Component,
         lexical: ClassId,
+        subst: Option<ClassId>,
     ) -> Option<(ElemKind, Option<ast::Variability>, Option<ast::Causality>)> {
-        if let Some(b) = builtin_base(&c.type_name) {
+        if let (Some(b), None) = (builtin_base(&c.type_name), subst) {
             return Some((
                 ElemKind::Scalar {
                     base: b,
@@ -929,7 +921,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 None,
             ));
         }
-        let mut class = match self.table.lookup_name(&c.type_name, Some(lexical), false) {
+        let found = match subst {
+            Some(x) => Ok(x),
+            None => self.table.lookup_name(&c.type_name, Some(lexical), false),
+        };
+        let mut class = match found {
             Ok(x) => x,
             Err(d) => {
                 self.error(d);
@@ -1044,6 +1040,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             subs: FxIndexMap::default(),
             loc: Some(Loc::new(source, m.span)),
             each: false,
+            redeclare: None,
         };
         if let Some(b) = &m.binding {
             out.binding = Some(Bound::Ast(Rc::new(b.clone()), scope));
@@ -1056,6 +1053,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 .unwrap_or_default();
             sub.loc = Some(Loc::new(source, a.span));
             sub.each = a.each;
+            if let Some(r) = &a.redeclare {
+                sub.redeclare = self.redeclared(r, scope, Loc::new(source, a.span));
+            }
             // dotted names `w.start = 1` nest
             let parts: Vec<&str> = a.name.parts.iter().map(|p| p.name.as_str()).collect();
             let mut target = &mut out;
@@ -1076,6 +1076,15 @@ impl<'t, 'l> Flattener<'t, 'l> {
         if let Some(Bound::Ast(_, s)) = &mut m.binding {
             if s.node == usize::MAX {
                 s.node = node;
+            }
+        }
+        if let Some(r) = &mut m.redeclare {
+            if let super::redeclare::Redeclared::Component { scope, .. } = &**r {
+                if scope.node == usize::MAX {
+                    if let super::redeclare::Redeclared::Component { scope, .. } = Rc::make_mut(r) {
+                        scope.node = node;
+                    }
+                }
             }
         }
         for v in m.subs.values_mut() {

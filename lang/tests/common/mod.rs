@@ -141,6 +141,12 @@ fn class(out: &mut String, c: &ClassDef, ind: usize) {
 
 fn prefix_str(p: &Prefixes) -> String {
     let mut s = String::new();
+    if p.redeclare {
+        s.push_str("redeclare ");
+    }
+    if p.replaceable {
+        s.push_str("replaceable ");
+    }
     if p.final_ {
         s.push_str("final ");
     }
@@ -224,8 +230,22 @@ fn modif(m: &Modification) -> String {
             .args
             .iter()
             .map(|a| {
+                let redeclared = match a.redeclare.as_deref() {
+                    Some(Redeclaration::Component(c)) => format!(
+                        "redeclare {}{} ",
+                        name(&c.type_name),
+                        c.modification.as_ref().map(modif).unwrap_or_default()
+                    ),
+                    Some(Redeclaration::Class(c)) => match &c.body {
+                        ClassBody::Short { base, .. } => {
+                            format!("redeclare class = {} ", name(base))
+                        }
+                        _ => "redeclare class ".to_string(),
+                    },
+                    None => String::new(),
+                };
                 format!(
-                    "{}{}{}{}{}",
+                    "{redeclared}{}{}{}{}{}",
                     if a.each { "each " } else { "" },
                     if a.final_ { "final " } else { "" },
                     name(&a.name),
