@@ -27,36 +27,6 @@ fn hmc_files(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// Whether a file uses a construct that the fast parser leaves to pest (see `fast.rs`):
-/// algorithm sections, `(a, b) = f(x)` equations, reductions and comprehensions, and the
-/// keywords of replaceable elements.
-fn left_to_pest(f: &hmcc_lang::ast::File, text: &str) -> bool {
-    let words = ["replaceable", "redeclare", "constrainedby"];
-    if text
-        .split(|c: char| !c.is_ascii_alphanumeric() && c != '_')
-        .any(|w| words.contains(&w))
-    {
-        return true;
-    }
-    fn class(c: &hmcc_lang::ast::ClassDef) -> bool {
-        let hmcc_lang::ast::ClassBody::Parts {
-            elements,
-            algorithms,
-            ..
-        } = &c.body
-        else {
-            return false;
-        };
-        !algorithms.is_empty()
-            || elements.iter().any(|e| match &e.kind {
-                hmcc_lang::ast::ElementKind::Class(c) => class(c),
-                _ => false,
-            })
-    }
-    let dump = common::dump_file(f);
-    f.classes.iter().any(class) || dump.contains("(reduce ") || dump.contains("tuple (")
-}
-
 /// Checks one text; returns whether pest accepted it.
 fn check(label: &str, text: &str) -> bool {
     let pest = parse_with_pest(SourceId(0), text);
@@ -74,7 +44,7 @@ fn check(label: &str, text: &str) -> bool {
             );
             true
         }
-        (Ok(reference), None) if left_to_pest(reference, text) => true,
+        (Ok(reference), None) if common::left_to_pest(reference, text) => true,
         (Ok(_), None) => panic!("{label}: the fast parser gives up on a valid file"),
         (Err(_), None) => false,
         (Err(e), Some(_)) => panic!("{label}: the fast parser accepts what pest rejects: {e:?}"),

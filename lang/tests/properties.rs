@@ -48,6 +48,7 @@ fn check_agreement(text: &str) -> Result<(), TestCaseError> {
             prop_assert!(tree == *reference, "trees differ for {:?}", text)
         }
         (Err(_), None) => {}
+        (Ok(reference), None) if common::left_to_pest(reference, text) => {}
         (Ok(_), None) => {
             return Err(TestCaseError::fail(format!(
                 "the fast parser gives up on {text:?}, which pest accepts"

@@ -812,3 +812,34 @@ impl SpanCheck<'_> {
         }
     }
 }
+
+/// Whether a file uses a construct that the fast parser leaves to pest (see `fast.rs`):
+/// algorithm sections, `(a, b) = f(x)` equations, reductions and comprehensions, and the
+/// keywords of replaceable elements.
+pub fn left_to_pest(f: &hmcc_lang::ast::File, text: &str) -> bool {
+    let words = ["replaceable", "redeclare", "constrainedby"];
+    if text
+        .split(|c: char| !c.is_ascii_alphanumeric() && c != '_')
+        .any(|w| words.contains(&w))
+    {
+        return true;
+    }
+    fn class(c: &hmcc_lang::ast::ClassDef) -> bool {
+        let hmcc_lang::ast::ClassBody::Parts {
+            elements,
+            algorithms,
+            ..
+        } = &c.body
+        else {
+            return false;
+        };
+        !algorithms.is_empty()
+            || elements.iter().any(|e| match &e.kind {
+                hmcc_lang::ast::ElementKind::Class(c) => class(c),
+                _ => false,
+            })
+    }
+    let dump = dump_file(f);
+    f.classes.iter().any(class) || dump.contains("(reduce ") || dump.contains("tuple (")
+}
+
