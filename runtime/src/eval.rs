@@ -210,14 +210,29 @@ pub enum Op {
         start: u32,
         len: u32,
     },
-    /// `d = f(x...)` of a user-defined function, the arguments being the registers of
-    /// `terms[start..start + len]` (their coefficients are unused).
+    /// `d = f(x...)` of a user-defined function: `terms[start]` holds the function (see
+    /// [`pack_func`]) and the registers of `terms[start + 1..start + len]` are the arguments
+    /// (their coefficients are unused). Kept out of the instruction so that `Op` stays small.
     Fn {
         d: Reg,
-        f: FuncRef,
         start: u32,
         len: u32,
     },
+}
+
+/// A function reference stored in the coefficient of a term (as the bits of an `f64`).
+fn pack_func(f: FuncRef) -> f64 {
+    f64::from_bits(u64::from(f.id) | (u64::from(f.order) << 32) | (u64::from(f.output) << 40))
+}
+
+/// The function reference stored by [`pack_func`].
+fn unpack_func(x: f64) -> FuncRef {
+    let b = x.to_bits();
+    FuncRef {
+        id: b as u32,
+        order: (b >> 32) as u8,
+        output: (b >> 40) as u16,
+    }
 }
 
 impl Op {
@@ -286,8 +301,13 @@ impl Op {
                 f(start);
                 f(interval);
             }
-            Op::Lin { start, len, .. } | Op::Fn { start, len, .. } => {
+            Op::Lin { start, len, .. } => {
                 for &(_, x) in &terms[start as usize..(start + len) as usize] {
+                    f(x);
+                }
+            }
+            Op::Fn { start, len, .. } => {
+                for &(_, x) in &terms[start as usize + 1..(start + len) as usize] {
                     f(x);
                 }
             }
@@ -604,8 +624,9 @@ impl Program {
                     }
                     regs[d as usize] = a0 + a1;
                 }
-                Op::Fn { d, f, start, len } => {
-                    let (start, len) = (start as usize, len as usize);
+                Op::Fn { d, start, len } => {
+                    let f = unpack_func(self.terms[start as usize].0);
+                    let (start, len) = (start as usize + 1, len as usize - 1);
                     let mut buf = [0.0; 16];
                     let mut long = Vec::new();
                     let args: &mut [f64] = if len <= buf.len() {
@@ -1023,9 +1044,10 @@ impl TapeBuilder {
                             return Ok(r);
                         }
                         let start = prog.terms.len() as u32;
-                        let len = regs.len() as u32;
+                        let len = regs.len() as u32 + 1;
+                        prog.terms.push((pack_func(f), 0));
                         prog.terms.extend(regs.iter().map(|&r| (0.0, r)));
-                        self.emit(prog, key, |d| Op::Fn { d, f, start, len })
+                        self.emit(prog, key, |d| Op::Fn { d, start, len })
                     }
                 }
             }
@@ -1092,6 +1114,17 @@ impl TapeBuilder {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn instructions_stay_small_and_function_references_round_trip() {
+        assert!(std::mem::size_of::<Op>() <= 20);
+        let f = FuncRef {
+            id: 70_000,
+            order: 3,
+            output: 513,
+        };
+        assert_eq!(unpack_func(pack_func(f)), f);
+    }
+
     use super::*;
     use hmcc_compiler::dae::VarRole;
 

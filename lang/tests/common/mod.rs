@@ -842,4 +842,3 @@ pub fn left_to_pest(f: &hmcc_lang::ast::File, text: &str) -> bool {
     let dump = dump_file(f);
     f.classes.iter().any(class) || dump.contains("(reduce ") || dump.contains("tuple (")
 }
-
