@@ -99,7 +99,7 @@ pub fn function_text(f: &Function, functions: &[Function]) -> String {
                         .iter()
                         .map(|t| t.map(name).unwrap_or_default())
                         .collect();
-                    let args: Vec<String> = args.iter().map(|a| show(a)).collect();
+                    let args: Vec<String> = args.iter().map(show).collect();
                     let fname = functions
                         .get(func.id as usize)
                         .map_or("?", |f| f.name.as_str());
@@ -130,7 +130,7 @@ pub fn function_text(f: &Function, functions: &[Function]) -> String {
                     body,
                 } => {
                     let range = match step.as_const() {
-                        Some(h) if h == 1.0 => format!("{}:{}", show(start), show(stop)),
+                        Some(1.0) => format!("{}:{}", show(start), show(stop)),
                         _ => format!("{}:{}:{}", show(start), show(step), show(stop)),
                     };
                     *out += &format!("{pad}for {} in {range} loop\n", name(*var));

@@ -751,6 +751,9 @@ fn unsupported_message(kind: &Token, tok: &str) -> Option<String> {
 // ------------------------------------------------------------------------------------------
 // Tree building
 
+/// The conditions of an `if` or `when` statement with their statements.
+type StatementBranches = Vec<(Expr, Vec<Statement>)>;
+
 /// A call, or a reduction when the single argument was followed by iterators.
 fn call_kind(
     func: ComponentRef,
@@ -1545,10 +1548,7 @@ impl Builder<'_> {
     }
 
     /// Conditions with their statement lists, and the `else` list, of an `if` or `when`.
-    fn statement_branches(
-        &mut self,
-        p: Pair<Rule>,
-    ) -> Result<(Vec<(Expr, Vec<Statement>)>, Vec<Statement>)> {
+    fn statement_branches(&mut self, p: Pair<Rule>) -> Result<(StatementBranches, Vec<Statement>)> {
         let mut branches = Vec::new();
         let mut else_branch = Vec::new();
         let mut cond = None;

@@ -756,8 +756,8 @@ impl Flattener<'_, '_> {
             given[k] = Some(convert(self, &a.value)?);
         }
         let mut out: Vec<Expr> = Vec::with_capacity(n);
-        for k in 0..n {
-            let x = match given[k].take() {
+        for (k, g) in given.iter_mut().enumerate() {
+            let x = match g.take() {
                 Some(x) => x,
                 None => match &sig.defaults[k] {
                     Some(d) => d.clone().map(&mut |x| match x {
