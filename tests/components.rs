@@ -913,3 +913,70 @@ fn redeclared_components_and_classes_run_like_the_model_written_directly() {
     assert!((r.last("load.w") - 4.0).abs() < 0.1);
     assert!((r.last("base.load.w") - 20.0 / 3.0).abs() < 0.1);
 }
+
+#[test]
+fn enumeration_names_are_in_the_mat_description() {
+    let dir = scratch_dir("enumeration_mat");
+    let mat = dir.join("result.mat");
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .arg("simulate")
+        .arg(package_file("tests/components/enumeration_gear.hmc"))
+        .args(["--vars", "*", "-o"])
+        .arg(&mat)
+        .output()
+        .expect("run hmcc");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(&mat).expect("read the MAT file");
+    // `description` is a column-wise character matrix: each column is one string
+    let descriptions = mat_text_columns(&bytes, "description");
+    let names = mat_text_columns(&bytes, "name");
+    let at = |n: &str| names.iter().position(|x| x == n).expect(n);
+    for var in ["gear", "startGear"] {
+        assert!(
+            descriptions[at(var)].contains("Gear: 1 = low, 2 = high, 3 = reverse"),
+            "{var}: {:?}",
+            descriptions[at(var)]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The strings of the MAT v4 text matrix `name` (one per column, blanks trimmed).
+fn mat_text_columns(bytes: &[u8], name: &str) -> Vec<String> {
+    let mut at = 0;
+    while at + 20 <= bytes.len() {
+        let word = |k: usize| {
+            i32::from_le_bytes(
+                bytes[at + 4 * k..at + 4 * k + 4]
+                    .try_into()
+                    .expect("4 bytes"),
+            )
+        };
+        let (ty, rows, cols, namelen) = (word(0), word(1) as usize, word(2) as usize, word(4));
+        let start = at + 20;
+        let matrix_name = String::from_utf8_lossy(&bytes[start..start + namelen as usize - 1]);
+        let data = start + namelen as usize;
+        // the P digit of the type MOPT: 0 double, 1 single, 2 int32, 3 int16, 4 uint16, 5 uint8
+        let width = match ty % 100 / 10 {
+            1 | 2 => 4,
+            3 | 4 => 2,
+            5 => 1,
+            _ => 8,
+        };
+        if matrix_name == name {
+            return (0..cols)
+                .map(|j| {
+                    let col = &bytes[data + j * rows * width..data + (j + 1) * rows * width];
+                    let chars: String = col.chunks(width).map(|c| c[0] as char).collect();
+                    chars.trim_end_matches(['\0', ' ']).to_string()
+                })
+                .collect();
+        }
+        at = data + rows * cols * width;
+    }
+    panic!("no matrix `{name}`");
+}

@@ -93,8 +93,13 @@ pub(super) enum Base {
 /// What an element of an instance is.
 #[derive(Debug, Clone)]
 pub(super) enum ElemKind {
-    /// A scalar (or array of scalars) of a built-in type.
-    Scalar { base: Base, type_mods: Rc<Modifier> },
+    /// A scalar (or array of scalars) of a built-in type; `enumeration` is the enumeration
+    /// type of an Integer that holds enumeration values.
+    Scalar {
+        base: Base,
+        type_mods: Rc<Modifier>,
+        enumeration: Option<ClassId>,
+    },
     /// A component of a class (model, connector, record...).
     Composite { class: ClassId, node: Option<usize> },
     /// An array of components of a class: the instances of its elements in row-major order
@@ -916,6 +921,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 ElemKind::Scalar {
                     base: b,
                     type_mods: Rc::default(),
+                    enumeration: None,
                 },
                 None,
                 None,
@@ -991,6 +997,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             ElemKind::Scalar {
                                 base: b,
                                 type_mods: Rc::new(mods),
+                                enumeration: None,
                             },
                             var,
                             caus,
@@ -1010,6 +1017,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             ElemKind::Scalar {
                                 base: Base::Real,
                                 type_mods: Rc::new(mods),
+                                enumeration: None,
                             },
                             var,
                             caus,
@@ -1023,6 +1031,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         ElemKind::Scalar {
                             base: Base::Integer,
                             type_mods: Rc::new(mods),
+                            enumeration: Some(class),
                         },
                         var,
                         caus,
@@ -1030,6 +1039,30 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
         }
+    }
+
+    /// The description of a variable of `elem`: its description string, and for an
+    /// enumeration the names of the values (`Gear: 1 = low, 2 = high`), which the results
+    /// carry because the values are stored as Integers.
+    fn described(&self, elem: &Elem, enumeration: Option<ClassId>) -> Option<String> {
+        let own = elem.description.as_deref().map(str::to_string);
+        let Some(e) = enumeration else {
+            return own;
+        };
+        let entry = self.table.get(e);
+        let ClassBody::Enumeration { literals, .. } = &entry.def.body else {
+            return own;
+        };
+        let names: Vec<String> = literals
+            .iter()
+            .enumerate()
+            .map(|(k, (l, _))| format!("{} = {}", k + 1, l.name))
+            .collect();
+        let values = format!("{}: {}", entry.def.name.name, names.join(", "));
+        Some(match own {
+            Some(d) if !d.is_empty() => format!("{d} ({values})"),
+            _ => values,
+        })
     }
 
     /// Converts an AST modification into a [`Modifier`] whose expressions are evaluated in `scope`.
@@ -1122,9 +1155,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         self.declare_node(child);
                     }
                 }
-                ElemKind::Scalar { base, type_mods } => {
-                    self.declare_scalar(id, k, &elem, *base, type_mods)
-                }
+                ElemKind::Scalar {
+                    base,
+                    type_mods,
+                    enumeration,
+                } => self.declare_scalar(id, k, &elem, *base, type_mods, *enumeration),
                 _ => {}
             }
         }
@@ -1138,11 +1173,13 @@ impl<'t, 'l> Flattener<'t, 'l> {
         elem: &Elem,
         base: Base,
         type_mods: &Modifier,
+        enumeration: Option<ClassId>,
     ) {
         let scope = Scope {
             node,
             lexical: elem.lexical,
         };
+        let description = self.described(elem, enumeration);
         let path = &self.nodes[node].path;
         let mut full = dotted(path, &elem.name);
         // the type's modifier with the declaration's on top; most declarations change nothing
@@ -1261,7 +1298,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 binding: None,
                 value: None,
                 structural: !dims.is_empty(),
-                description: elem.description.as_deref().map(str::to_string),
+                description: description.clone(),
                 loc: elem.loc,
             };
             let id = self.model.variables.len();
