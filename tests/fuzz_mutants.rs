@@ -13,7 +13,9 @@
 //! - `HMCC_FUZZ_MUTANTS`: number of mutants (default [`DEFAULT_MUTANTS`], chosen so that the
 //!   test takes a few minutes in the debug build CI uses);
 //! - `HMCC_FUZZ_SEED`: the seed (default 11);
-//! - `HMCC_FUZZ_KEEP`: a directory where every failing mutant is kept.
+//! - `HMCC_FUZZ_KEEP`: a directory where every failing mutant is kept;
+//! - `HMCC_FUZZ_BIN`: the `hmcc` binary to run (default: the one cargo built with this test),
+//!   for a long campaign on a copy that later builds do not replace.
 //!
 //! A 10,000-mutant campaign on the release binary:
 //! `HMCC_FUZZ_MUTANTS=10000 cargo test --release --test fuzz_mutants -- --nocapture`.
@@ -235,9 +237,14 @@ fn mutate(text: &str, rng: &mut fastrand::Rng) -> String {
     }
 }
 
+/// The binary under test: `HMCC_FUZZ_BIN`, else the one cargo built.
+fn binary() -> PathBuf {
+    std::env::var_os("HMCC_FUZZ_BIN").map_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_hmcc")), PathBuf::from)
+}
+
 /// What went wrong with one run, if anything.
 fn judge(args: &[&str], dir: &Path, file: &str) -> Result<Option<i32>, String> {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+    let mut child = Command::new(binary())
         .current_dir(dir)
         .args(args)
         .env_remove("HMC_PATH")
