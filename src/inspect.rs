@@ -48,7 +48,13 @@ pub fn check(
 ) -> Result<(), CliError> {
     let c = session.compile(file, model, &[])?;
     c.print_warnings();
-    let states = c.dae.unknowns.iter().filter(|u| u.differential).count();
+    // the placeholder state of a model without states is not one of its states
+    let states = c
+        .dae
+        .unknowns
+        .iter()
+        .filter(|u| u.differential && c.dae.variables[u.var].name != hmcc_compiler::dae::DUMMY_STATE)
+        .count();
     println!(
         "{}: ok — {} variables, {} equations, {} states",
         file.display(),

@@ -183,6 +183,7 @@ impl Table {
             data: self.rows.iter().map(|r| r[1..].to_vec()).collect(),
             event_times: Vec::new(),
             stats: SimStats::default(),
+            bound_violations: Vec::new(),
         }
     }
 }

@@ -320,14 +320,16 @@ fn mutants_of_the_shipped_models_never_crash_or_hang() {
     let next = AtomicUsize::new(0);
     let failures = Mutex::new(Vec::<String>::new());
     let tally = Mutex::new([0usize; 3]);
+    // runs of hmcc: a check per mutant, and a simulate per mutant that passed it
+    let runs = AtomicUsize::new(0);
     let workers = std::thread::available_parallelism()
         .map_or(2, |n| n.get())
         .min(4);
     let started = Instant::now();
     std::thread::scope(|s| {
         for w in 0..workers {
-            let (seeds, base, next, failures, tally, keep) =
-                (&seeds, &base, &next, &failures, &tally, &keep);
+            let (seeds, base, next, failures, tally, keep, runs) =
+                (&seeds, &base, &next, &failures, &tally, &keep, &runs);
             s.spawn(move || {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
@@ -357,7 +359,9 @@ fn mutants_of_the_shipped_models_never_crash_or_hang() {
                         std::fs::write(&path, &mutant).expect("write mutant");
                     }
                     let mut outcome = judge(&["check", name], &dir, name);
+                    runs.fetch_add(1, Ordering::Relaxed);
                     if let Ok(Some(0)) = outcome {
+                        runs.fetch_add(1, Ordering::Relaxed);
                         outcome = judge(
                             &[
                                 "simulate",
@@ -396,7 +400,8 @@ fn mutants_of_the_shipped_models_never_crash_or_hang() {
     let t = tally.into_inner().expect("tally");
     let failures = failures.into_inner().expect("failures");
     eprintln!(
-        "{count} mutants (seed {seed}) in {:.1} s: {} ok, {} model errors, {} usage errors, {} failures",
+        "{count} mutants (seed {seed}), {} runs, in {:.1} s: {} ok, {} model errors, {} usage errors, {} failures",
+        runs.load(Ordering::Relaxed),
         started.elapsed().as_secs_f64(),
         t[0],
         t[1],

@@ -727,3 +727,345 @@ fn a_sample_interval_that_does_not_advance_is_refused() {
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+// ---- item 17: ill-formed arrays and tables ----
+
+#[test]
+fn ragged_matrices_and_disordered_tables_are_located_errors() {
+    let dir = scratch("tables");
+    let cases = [
+        (
+            "ragged.hmc",
+            "model R\n  parameter Real A[2, 2] = [1, 2; 3];\n  Real y;\nequation\n  y = A[1, 1];\nend R;\n",
+            "different lengths",
+        ),
+        (
+            "raggedtable.hmc",
+            "model R\n  Blocks.Tables.CombiTable1Ds t(table = [0, 1; 1]);\nequation\n  t.u = time;\nend R;\n",
+            "different lengths",
+        ),
+        (
+            "decreasing.hmc",
+            "model R\n  Blocks.Tables.CombiTable1Ds t(table = [0, 1; 2, 3; 1, 5]);\nequation\n  t.u = time;\nend R;\n",
+            "2 is followed by 1",
+        ),
+        (
+            "decreasing2d.hmc",
+            "model R\n  Blocks.Tables.CombiTable2Ds t(table = [0, 2, 1; 0, 1, 2; 1, 3, 4]);\nequation\n  t.u1 = time;\n  t.u2 = 1;\nend R;\n",
+            "row 1",
+        ),
+        (
+            "nan.hmc",
+            "model R\n  Blocks.Sources.TimeTable t(table = [0, 1; 0/0, 2]);\nend R;\n",
+            "finite",
+        ),
+        (
+            "size3.hmc",
+            "model R\n  parameter Real t[2, 2] = [1, 2; 3, 4];\n  parameter Integer n = size(t, 3);\n  Real y = n * time;\nend R;\n",
+            "`t` has 2 dimensions",
+        ),
+        (
+            "size0.hmc",
+            "model R\n  parameter Real t[2, 2] = [1, 2; 3, 4];\n  Real y = size(t, 0) * time;\nend R;\n",
+            "`t` has 2 dimensions",
+        ),
+    ];
+    for (file, text, why) in cases {
+        let r = check_text(&dir, file, text, &[]);
+        assert_located(&r, file, file);
+        assert!(r.stderr.contains(why), "{file}: {}", r.stderr);
+        // located in the user's file, where the value was written
+        assert!(r.stderr.starts_with(file), "{file}: {}", r.stderr);
+        // a value evaluated twice is reported once
+        assert_eq!(r.stderr.matches("error[").count(), 1, "{file}: {}", r.stderr);
+    }
+    // a repeated abscissa is a jump, and is accepted
+    let ok = "model R\n  Blocks.Sources.TimeTable t(table = [0, 0; 1, 0; 1, 1; 2, 1]);\nend R;\n";
+    let r = check_text(&dir, "jump.hmc", ok, &[]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 17: reinit of what is not a state ----
+
+#[test]
+fn reinit_of_a_parameter_or_a_discrete_variable_is_refused() {
+    let dir = scratch("reinit");
+    for (k, (decl, what)) in [
+        ("parameter Real p = 1", "is a parameter"),
+        ("discrete Real p(start = 0, fixed = true)", "is a discrete variable"),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let text = format!(
+            "model R\n  {decl};\n  Real x(start = 1, fixed = true);\nequation\n  der(x) = -x;\n  when x < 0.5 then\n    reinit(p, 2);\n  end when;\nend R;\n"
+        );
+        let file = format!("r{k}.hmc");
+        let r = check_text(&dir, &file, &text, &[]);
+        assert_located(&r, &file, decl);
+        assert!(r.stderr.contains(what), "{}", r.stderr);
+        assert!(r.stderr.contains(&format!("{file}:7:5")), "{}", r.stderr);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 17: Integer overflow, Booleans as numbers, edge of a Real ----
+
+#[test]
+fn integer_overflow_is_refused_or_reported() {
+    let dir = scratch("intoverflow");
+    for (k, binding) in ["n + 1", "2 * n", "-n - 2", "n * n"]
+        .iter()
+        .enumerate()
+    {
+        let text = format!(
+            "model R\n  parameter Integer n = 2147483647;\n  parameter Integer m = {binding};\n  Real y = m * time;\nend R;\n"
+        );
+        let file = format!("i{k}.hmc");
+        let r = check_text(&dir, &file, &text, &[]);
+        assert_located(&r, &file, binding);
+        assert!(r.stderr.contains("Integer range"), "{}", r.stderr);
+        assert!(r.stderr.contains(&format!("{file}:3:3")), "{}", r.stderr);
+    }
+    // an Integer variable that overflows during the run is reported once, with time and value
+    let text = "model R\n  parameter Integer n = 2147483647;\n  Integer m = n + integer(time * 10);\n  Real y = m;\nend R;\n";
+    std::fs::write(dir.join("run.hmc"), text).expect("write");
+    let r = hmcc(&dir, &["simulate", "run.hmc", "-o", "run.csv"]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let warnings: Vec<&str> = r.stderr.lines().filter(|l| l.contains("warning")).collect();
+    assert_eq!(warnings.len(), 1, "{}", r.stderr);
+    assert!(
+        warnings[0].starts_with("run.hmc:3:3: warning: `m` = 2147483648 at time 0.1"),
+        "{}",
+        r.stderr
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn booleans_are_not_numbers() {
+    let dir = scratch("booleans");
+    let cases = [
+        ("Real y = b + 1", "`+`", "3:12"),
+        ("Real y = 1 - (time > 1)", "`-`", "3:16"),
+        ("Real y = 2 * true", "`*`", "3:16"),
+        ("Real y = -b", "negated", "3:13"),
+        ("parameter Real p = true + 1", "`+`", "3:22"),
+        ("Boolean e = edge(x)", "`edge` needs a Boolean", "3:20"),
+        ("Boolean e = edge(n)", "`edge` needs a Boolean", "3:20"),
+    ];
+    for (k, (line, why, at)) in cases.iter().enumerate() {
+        let text = format!(
+            "model R\n  Boolean b = time > 0.5;\n  {line};\n  Real x = time;\n  Integer n = integer(time);\nend R;\n"
+        );
+        let file = format!("b{k}.hmc");
+        let r = check_text(&dir, &file, &text, &[]);
+        assert_located(&r, &file, line);
+        assert!(r.stderr.contains(why), "{line}: {}", r.stderr);
+        assert!(r.stderr.contains(&format!("{file}:{at}")), "{line}: {}", r.stderr);
+    }
+    let ok = "model R\n  Boolean b = time > 0.5;\n  Real y = if b then 1 else 0;\n  Boolean e = edge(b);\n  Boolean c = (time > 1) and not b;\nend R;\n";
+    let r = check_text(&dir, "ok.hmc", ok, &[]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 17: duplicate modifiers ----
+
+#[test]
+fn duplicate_modifiers_are_located_and_refused_fast() {
+    let dir = scratch("dupmods");
+    let sub = "model Sub\n  parameter Real k = 1;\n  Real w(start = 0, fixed = true);\nequation\n  der(w) = -k * w;\nend Sub;\n";
+    let cases = [
+        ("Sub s(k = 1, k = 2);", "`k`", "2:16"),
+        ("Sub s(w(start = 1), w(start = 2));", "`w`", "2:25"),
+        ("Sub s(w.start = 1, w(start = 2));", "`w`", "2:24"),
+        ("Sub s(w(start = 1, start = 2));", "`start`", "2:22"),
+    ];
+    for (k, (decl, what, at)) in cases.iter().enumerate() {
+        let text = format!("model R\n  {decl}\nend R;\n{sub}");
+        let file = format!("d{k}.hmc");
+        let r = check_text(&dir, &file, &text, &["--model", "R"]);
+        assert_located(&r, &file, decl);
+        assert!(r.stderr.contains(what) && r.stderr.contains("twice"), "{decl}: {}", r.stderr);
+        assert!(r.stderr.contains(&format!("{file}:{at}")), "{decl}: {}", r.stderr);
+    }
+    // distinct attributes of one element are not duplicates
+    let text = format!("model R\n  Sub s(w(start = 1), w(fixed = true), k = 2);\nend R;\n{sub}");
+    let r = check_text(&dir, "ok.hmc", &text, &["--model", "R"]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    // 100,000 of them: one short message, in bounded time
+    let mods: Vec<String> = (0..100_000).map(|i| format!("k = {i}")).collect();
+    let text = format!("model R\n  Sub s({});\nend R;\n{sub}", mods.join(", "));
+    let started = Instant::now();
+    let r = check_text(&dir, "many.hmc", &text, &["--model", "R"]);
+    assert_located(&r, "many.hmc", "100k duplicates");
+    assert_eq!(r.stderr.matches("error[").count(), 1, "{}", r.stderr.len());
+    assert!(r.stderr.len() < 4_000, "{} bytes", r.stderr.len());
+    assert!(started.elapsed() < LIMIT);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 17: min/max attributes during the run ----
+
+#[test]
+fn min_and_max_violations_warn_once_with_time_and_value() {
+    let dir = scratch("minmax");
+    let text = "model R\n  Real x(start = 1, fixed = true, min = 0.5);\n  Real v(max = 0.2) = 1 - x;\n  Real ok(min = -1, max = 1) = x;\nequation\n  der(x) = -x;\nend R;\n";
+    std::fs::write(dir.join("m.hmc"), text).expect("write");
+    let r = hmcc(&dir, &["simulate", "m.hmc", "-o", "m.csv"]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    assert!(dir.join("m.csv").is_file());
+    let warnings: Vec<&str> = r.stderr.lines().filter(|l| l.contains("warning")).collect();
+    assert_eq!(warnings.len(), 2, "{}", r.stderr);
+    // x = exp(-t) leaves [0.5, ∞) at ln 2 and v = 1 - x leaves (-∞, 0.2] at ln 1.25; the
+    // check runs after each step, so the time reported is the end of the step that crossed
+    let seen = |line: &str, name: &str, side: &str, t_cross: f64| {
+        assert!(line.contains(&format!("`{name}` = ")), "{line}");
+        assert!(line.contains(side), "{line}");
+        let t: f64 = line
+            .split("at time ")
+            .nth(1)
+            .and_then(|s| s.split(' ').next())
+            .and_then(|s| s.parse().ok())
+            .expect("a time");
+        assert!(t >= t_cross && t < t_cross + 0.2, "{line}");
+    };
+    let line = |name: &str| {
+        *warnings
+            .iter()
+            .find(|l| l.contains(&format!("`{name}`")))
+            .expect("warned")
+    };
+    seen(line("x"), "x", "below its min = 0.5", 2f64.ln());
+    seen(line("v"), "v", "above its max = 0.2", 1.25f64.ln());
+    assert!(line("x").starts_with("m.hmc:2:3: warning:"), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 18: clearer messages ----
+
+#[test]
+fn vars_selects_an_array_element() {
+    let dir = scratch("varselem");
+    let text = "model R\n  Real x[3](each start = 1, each fixed = true);\nequation\n  for i in 1:3 loop\n    der(x[i]) = -i * x[i];\n  end for;\nend R;\n";
+    std::fs::write(dir.join("a.hmc"), text).expect("write");
+    let r = hmcc(&dir, &["simulate", "a.hmc", "-o", "a.csv", "--vars", "x[2]"]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let csv = std::fs::read_to_string(dir.join("a.csv")).expect("csv");
+    assert_eq!(csv.lines().next(), Some("\"time\",\"x[2]\""));
+    let r = hmcc(&dir, &["simulate", "a.hmc", "-o", "a.csv", "--vars", "x[*]"]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let csv = std::fs::read_to_string(dir.join("a.csv")).expect("csv");
+    assert_eq!(
+        csv.lines().next(),
+        Some("\"time\",\"x[1]\",\"x[2]\",\"x[3]\"")
+    );
+    // an element that does not exist: the suggestions are names that do
+    let r = hmcc(&dir, &["simulate", "a.hmc", "-o", "a.csv", "--vars", "x[4]"]);
+    assert_usage(&r, "no variable matches `x[4]`", "x[4]");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_table_column_is_named_as_written() {
+    let dir = scratch("column");
+    for (k, col) in ["-1", "0", "1", "3", "2.5"].iter().enumerate() {
+        let text = format!(
+            "model R\n  Blocks.Tables.CombiTable1Ds t(table = [0, 1; 1, 2], icol = {col});\nequation\n  t.u = time;\nend R;\n"
+        );
+        let file = format!("c{k}.hmc");
+        let r = check_text(&dir, &file, &text, &[]);
+        assert_located(&r, &file, col);
+        assert!(
+            r.stderr.contains(&format!("column {col} is outside")),
+            "{col}: {}",
+            r.stderr
+        );
+        assert!(r.stderr.starts_with(&format!("{file}:2:")), "{}", r.stderr);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_string_variable_is_named_as_a_string() {
+    let dir = scratch("string");
+    let text = "model R\n  String s = \"a\";\n  Real y = if s == \"a\" then 1 else 2;\nend R;\n";
+    let r = check_text(&dir, "s.hmc", text, &[]);
+    assert_located(&r, "s.hmc", "String");
+    assert!(
+        r.stderr.contains("`s` is a String") && !r.stderr.contains("unknown variable"),
+        "{}",
+        r.stderr
+    );
+    assert!(r.stderr.contains("s.hmc:2:3"), "{}", r.stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn an_unconnected_input_is_named_with_its_component() {
+    let dir = scratch("input");
+    let text = "model R\n  Rotational.Components.Inertia J1(J = 1, w(start = 1, fixed = true));\n  Rotational.Components.Inertia J2(J = 1, w(start = 0, fixed = true));\n  Rotational.Components.Clutch c(fn_max = 100);\nequation\n  connect(J1.flange_b, c.flange_a);\n  connect(c.flange_b, J2.flange_a);\nend R;\n";
+    let r = check_text(&dir, "in.hmc", text, &[]);
+    assert_located(&r, "in.hmc", "unconnected input");
+    assert!(
+        r.stderr.starts_with("in.hmc:4:3: error[E0302]: the input `c.f_normalized` is not connected"),
+        "{}",
+        r.stderr
+    );
+    assert!(!r.stderr.contains("J2.a"), "{}", r.stderr);
+    // given a value by a modifier, an equation or a connection, it is fine
+    for fix in [
+        text.replace("c(fn_max = 100)", "c(fn_max = 100, f_normalized = 1)"),
+        text.replace("equation\n", "equation\n  c.f_normalized = 1;\n"),
+        text.replace(
+            "equation\n",
+            "  Blocks.Sources.Constant one(k = 1);\nequation\n  connect(one.y, c.f_normalized);\n",
+        ),
+    ] {
+        let r = check_text(&dir, "ok.hmc", &fix, &[]);
+        assert_eq!(r.code, Some(0), "{fix}\n{}", r.stderr);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 12 (a variant): a discrete variable with an equation, read on the right ----
+
+#[test]
+fn a_discrete_variable_read_on_the_right_is_balanced() {
+    let dir = scratch("discreteright");
+    for (k, decl) in [
+        "Integer m = 3",
+        "Integer m = n + 1",
+        "discrete Real m = n",
+        "Integer m = integer(time)",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let text = format!(
+            "model R\n  parameter Integer n = 2;\n  {decl};\n  Real y;\nequation\n  y = m;\nend R;\n"
+        );
+        let file = format!("m{k}.hmc");
+        let r = check_text(&dir, &file, &text, &[]);
+        assert_eq!(r.code, Some(0), "{decl}: {}", r.stderr);
+        assert!(r.stdout.contains("0 states"), "{decl}: {}", r.stdout);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---- item 3 (simulate part): plotting ±1e308 ends ----
+
+#[test]
+fn plotting_huge_values_ends() {
+    let dir = scratch("plothuge");
+    let text = "model R\n  Real y = 1e308 * sin(10 * time);\n  Real z = -1e308;\n  Real w = if time < 0.5 then 1e308 else -1e308;\nend R;\n";
+    std::fs::write(dir.join("p.hmc"), text).expect("write");
+    for plot in ["p.svg", "p.png"] {
+        let r = hmcc(&dir, &["simulate", "p.hmc", "-o", "p.csv", "--plot", plot]);
+        assert_eq!(r.code, Some(0), "{plot}: {}", r.stderr);
+        assert!(dir.join(plot).is_file());
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -143,6 +143,27 @@ pub struct Alias {
     pub declared: usize,
 }
 
+/// Smallest value of an Integer (a 32-bit two's complement integer, as in Modelica tools).
+pub const INTEGER_MIN: f64 = -2_147_483_648.0;
+/// Largest value of an Integer.
+pub const INTEGER_MAX: f64 = 2_147_483_647.0;
+
+/// The `min` and `max` attributes of one variable, which a run checks after each step (a
+/// violation is a warning, once per variable). An Integer without them has the Integer range.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VarBounds {
+    /// The declared variable (an alias too).
+    pub name: String,
+    /// Its value in terms of the system's variables.
+    pub value: Expr,
+    /// Lower bound, if any.
+    pub min: Option<Expr>,
+    /// Upper bound, if any.
+    pub max: Option<Expr>,
+    /// The declaration.
+    pub loc: Loc,
+}
+
 /// The lowered system.
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct DaeSystem {
@@ -170,6 +191,8 @@ pub struct DaeSystem {
     pub initial_equations: Vec<Residual>,
     /// Assertions checked after each step.
     pub assertions: Vec<Assertion>,
+    /// `min`/`max` attributes (and the Integer range) to watch during a run.
+    pub bounds: Vec<VarBounds>,
     /// Eliminated variables, for output.
     pub aliases: Vec<Alias>,
     /// Interpolation tables.

@@ -264,6 +264,10 @@ pub struct FlatModel {
     pub experiment: Experiment,
     /// The `__hmc(...)` vendor annotation of the model class, if any.
     pub vendor_annotation: IndexMap<String, AnnotationValue>,
+    /// The inputs of components below the top level, each with the declaration of the
+    /// top-level component that holds it: an unconnected one is named when the model lacks
+    /// equations.
+    pub component_inputs: Vec<(VarId, Loc)>,
 }
 
 impl FlatModel {

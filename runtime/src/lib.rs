@@ -3,6 +3,7 @@
 //! Only the `ida` module touches FFI. The runtime sees the `DaeSystem` and the expression IR,
 //! nothing of the compiler's stages.
 
+mod bounds;
 pub mod domain;
 pub mod error;
 pub mod eval;

@@ -153,6 +153,9 @@ pub struct CompiledModel {
     pub(crate) whens: Vec<Vec<Branch>>,
     pub(crate) assertions: Program,
     pub(crate) assert_out: Vec<Reg>,
+    /// The bounds of `DaeSystem::bounds`: per variable the registers of value, min, max.
+    pub(crate) bounds: Program,
+    pub(crate) bound_out: Vec<[Reg; 3]>,
     pub(crate) residual_info: Vec<EquationInfo>,
     pub(crate) initial_info: Vec<EquationInfo>,
 }
@@ -280,6 +283,19 @@ impl CompiledModel {
         tb.new_scope();
         let (assertions, assert_out) =
             compile_list(&mut tb, dae.assertions.iter().map(|a| &a.condition))?;
+        tb.new_scope();
+        let (lo, hi) = (Expr::Const(f64::NEG_INFINITY), Expr::Const(f64::INFINITY));
+        let (bounds, flat_out) = compile_list(
+            &mut tb,
+            dae.bounds.iter().flat_map(|b| {
+                [
+                    &b.value,
+                    b.min.as_ref().unwrap_or(&lo),
+                    b.max.as_ref().unwrap_or(&hi),
+                ]
+            }),
+        )?;
+        let bound_out = flat_out.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
 
         tb.new_scope();
         let mut discrete = Program::default();
@@ -404,6 +420,8 @@ impl CompiledModel {
             whens,
             assertions,
             assert_out,
+            bounds,
+            bound_out,
             residual_info: dae
                 .residuals
                 .iter()

@@ -74,6 +74,35 @@ pub struct SimStats {
     pub integration_seconds: f64,
 }
 
+/// A variable found outside its `min`/`max` attribute (or an Integer outside the Integer
+/// range) during a run: a warning, given once per variable at the first time seen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoundViolation {
+    /// The variable.
+    pub name: String,
+    /// When its value was first seen outside.
+    pub time: f64,
+    /// That value.
+    pub value: f64,
+    /// Below `min` (else above `max`).
+    pub below: bool,
+    /// The bound it crossed.
+    pub limit: f64,
+    /// Its declaration.
+    pub loc: hmcc_lang::Loc,
+}
+
+impl std::fmt::Display for BoundViolation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (side, attr) = if self.below { ("below", "min") } else { ("above", "max") };
+        write!(
+            f,
+            "`{}` = {} at time {} is {side} its {attr} = {} (reported once per variable)",
+            self.name, self.value, self.time, self.limit
+        )
+    }
+}
+
 /// Trajectories on the output grid, with two rows (before, after) at each event instant.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct SimResult {
@@ -89,6 +118,8 @@ pub struct SimResult {
     pub event_times: Vec<f64>,
     /// Statistics.
     pub stats: SimStats,
+    /// Variables seen outside their `min`/`max` (warnings).
+    pub bound_violations: Vec<BoundViolation>,
 }
 
 impl SimResult {

@@ -18,6 +18,7 @@ use crate::error::{EquationResidual, SimError, SimErrorKind};
 use crate::eval::{Program, Reg};
 use crate::events::{handle_event, DiscreteState, ZenoWatch};
 use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
+use crate::bounds::BoundWatch;
 use crate::init::initialize;
 pub use crate::model::CompiledModel;
 use crate::model::{CondKind, Evaluator};
@@ -434,6 +435,8 @@ impl CompiledModel {
     fn step_program(&self) -> Program {
         let mut needed = self.assertions.sources();
         needed.extend(self.indicators.sources());
+        needed.extend(self.bounds.sources());
+        needed.extend(self.bound_out.iter().flatten());
         // an output may be a register of `main` itself (an indicator that is one variable)
         needed.extend(&self.assert_out);
         needed.extend(&self.ind_out);
@@ -542,6 +545,8 @@ impl CompiledModel {
         };
         ev.run_main();
         out.push(&ev, t0)?;
+        let mut bounds = BoundWatch::new(&ev);
+        bounds.check(&mut ev, t0);
         let mut stats = SimStats {
             init_seconds,
             ..Default::default()
@@ -717,6 +722,7 @@ impl CompiledModel {
                 // only what the assertions and the root indicators read; an event runs the
                 // whole main program below
                 ev.run(&step_program);
+                bounds.check(ev, t);
                 ev.run(&self.assertions);
                 self.assert_out.iter().position(|&r| ev.reg(r) == 0.0)
             };
@@ -859,6 +865,7 @@ impl CompiledModel {
             data,
             event_times,
             stats,
+            bound_violations: bounds.violations,
         })
     }
 }

@@ -574,6 +574,11 @@ impl Flattener<'_, '_> {
                 })
             }
             ExprKind::Binary { op, lhs, rhs } => {
+                if let Some(d) = boolean_arithmetic(*op, lhs, rhs, |_| false)
+                    .map(|side| boolean_operand_error(*op, self.loc_in(scope, side.span)))
+                {
+                    return Err(EvalError::Error(d));
+                }
                 let a = self.eval(lhs, scope, iters)?;
                 let b = self.eval(rhs, scope, iters)?;
                 match (a, b) {
@@ -602,6 +607,7 @@ impl Flattener<'_, '_> {
             ),
             ExprKind::Matrix(rows) => {
                 let mut out = vec![];
+                let mut width = None;
                 for row in rows {
                     let vals: Vec<Val> = row
                         .iter()
@@ -615,6 +621,20 @@ impl Flattener<'_, '_> {
                             Val::Arr(items) => flat.extend(items),
                         }
                     }
+                    if width.is_some_and(|w| w != flat.len()) {
+                        let d = Diagnostic::error(
+                            codes::INVALID,
+                            format!(
+                                "the rows of this matrix have different lengths ({} and {})",
+                                width.unwrap_or(0),
+                                flat.len()
+                            ),
+                        )
+                        .with_primary(self.loc_in(scope, e.span), "ragged matrix")
+                        .with_hint("give every row of `[...; ...]` the same number of elements");
+                        return Err(EvalError::Error(d));
+                    }
+                    width = Some(flat.len());
                     out.push(Val::Arr(flat));
                 }
                 Val::Arr(out)
@@ -659,8 +679,30 @@ impl Flattener<'_, '_> {
                     };
                     return Ok(match args.get(1) {
                         Some(k) => {
-                            let k = num(self.eval(&k.value, scope, iters)?)? as usize;
-                            Val::Num(shape.get(k.wrapping_sub(1)).copied().unwrap_or(0) as f64)
+                            let at = self.loc_in(scope, k.value.span);
+                            let k = num(self.eval(&k.value, scope, iters)?)?;
+                            let ok = k.fract() == 0.0 && k >= 1.0 && k <= shape.len() as f64;
+                            if !ok {
+                                let d = Diagnostic::error(
+                                    codes::INVALID,
+                                    format!(
+                                        "size(A, {k}): {} has {} dimension{}",
+                                        match &first.value.kind {
+                                            ExprKind::Ref(r) => format!("`{}`", super::expr::ref_text(r)),
+                                            _ => "the array".to_string(),
+                                        },
+                                        shape.len(),
+                                        if shape.len() == 1 { "" } else { "s" }
+                                    ),
+                                )
+                                .with_primary(at, "dimension out of range")
+                                .with_hint(format!(
+                                    "the dimension of `size` is an integer from 1 to {}",
+                                    shape.len()
+                                ));
+                                return Err(EvalError::Error(d));
+                            }
+                            Val::Num(shape[k as usize - 1] as f64)
                         }
                         None => Val::Arr(shape.iter().map(|n| Val::Num(*n as f64)).collect()),
                     });
@@ -790,6 +832,49 @@ impl Flattener<'_, '_> {
 use crate::resolve::ClassId;
 
 /// The IR operator for an AST operator.
+/// Whether `e` is written as a Boolean: a literal, a relation or a logical operation.
+pub(super) fn boolean_syntax(e: &ast::Expr) -> bool {
+    match &e.kind {
+        ExprKind::Bool(_) => true,
+        ExprKind::Unary { op, .. } => *op == UnaryOp::Not,
+        ExprKind::Binary { op, .. } => !matches!(
+            op,
+            BinaryOp::Add | BinaryOp::Sub | BinaryOp::Mul | BinaryOp::Div | BinaryOp::Pow
+        ),
+        _ => false,
+    }
+}
+
+/// The operand of the arithmetic `op` that is a Boolean (by its syntax, or by `typed`, which
+/// knows the operand's type), if any.
+pub(super) fn boolean_arithmetic<'e>(
+    op: BinaryOp,
+    lhs: &'e ast::Expr,
+    rhs: &'e ast::Expr,
+    typed: impl Fn(&ast::Expr) -> bool,
+) -> Option<&'e ast::Expr> {
+    let arithmetic = matches!(
+        op,
+        BinaryOp::Add | BinaryOp::Sub | BinaryOp::Mul | BinaryOp::Div | BinaryOp::Pow
+    );
+    if !arithmetic {
+        return None;
+    }
+    [lhs, rhs]
+        .into_iter()
+        .find(|x| boolean_syntax(x) || typed(x))
+}
+
+/// The error for a Boolean operand of the arithmetic `op`, located at the operand.
+pub(super) fn boolean_operand_error(op: BinaryOp, at: Loc) -> Diagnostic {
+    Diagnostic::error(
+        codes::INVALID,
+        format!("`{}` needs numbers, but this operand is a Boolean", op.text()),
+    )
+    .with_primary(at, "a Boolean")
+    .with_hint("Booleans are not numbers in Modelica: write `if b then 1 else 0`")
+}
+
 pub(super) fn map_op(op: BinaryOp) -> crate::expr::BinOp {
     use crate::expr::BinOp as B;
     match op {

@@ -5,7 +5,9 @@ use super::connect::Connection;
 use super::eval::{EvalError, Resolved, Val};
 use super::tree::{Bound, Flattener, Scope};
 use crate::expr::{BinOp, Builtin, Expr};
-use crate::flat::{Assertion, EquationOrigin, FlatEquation, WhenBranch, WhenClause, WhenStatement};
+use crate::flat::{
+    Assertion, EquationOrigin, FlatEquation, ScalarType, WhenBranch, WhenClause, WhenStatement,
+};
 use crate::resolve::codes;
 use hmcc_lang::ast::{self, EquationKind, ExprKind, UnaryOp};
 use hmcc_lang::{Diagnostic, Loc};
@@ -117,6 +119,22 @@ impl Flattener<'_, '_> {
         match self.model.var_id(&name) {
             Some(id) => Ok(Expr::Var(id)),
             None => {
+                let decl = std::rc::Rc::clone(self.nodes[node].elements.at(elem));
+                if matches!(
+                    decl.kind,
+                    super::tree::ElemKind::Scalar {
+                        base: super::tree::Base::String,
+                        ..
+                    }
+                ) {
+                    return Err(Diagnostic::error(
+                        codes::UNSUPPORTED,
+                        format!("`{name}` is a String variable, and hmcc has no String values in equations"),
+                    )
+                    .with_primary(self.loc_in(scope, r.span), "a String used as a value")
+                    .with_secondary(decl.loc, "declared as a String here")
+                    .with_hint("Strings may only be literals (in `assert`, `terminate` and descriptions); use an Integer or an enumeration to tell cases apart"));
+                }
                 let is_array = self
                     .model
                     .variables
@@ -188,6 +206,11 @@ impl Flattener<'_, '_> {
             },
             ExprKind::Unary { op, operand } => {
                 let x = self.convert(operand, scope, iters)?;
+                if *op == UnaryOp::Neg && (super::eval::boolean_syntax(operand) || self.boolean_var(&x)) {
+                    return Err(Diagnostic::error(codes::INVALID, "a Boolean cannot be negated with `-`")
+                        .with_primary(self.loc_in(scope, operand.span), "a Boolean")
+                        .with_hint("use `not` for a Boolean, or `if b then -1 else 0` for a number"));
+                }
                 match op {
                     UnaryOp::Neg => Expr::neg(x),
                     UnaryOp::Plus => x,
@@ -197,6 +220,11 @@ impl Flattener<'_, '_> {
             ExprKind::Binary { op, lhs, rhs } => {
                 let a = self.convert(lhs, scope, iters)?;
                 let b = self.convert(rhs, scope, iters)?;
+                let (ba, bb) = (self.boolean_var(&a), self.boolean_var(&b));
+                let typed = |x: &ast::Expr| (std::ptr::eq(x, &**lhs) && ba) || (std::ptr::eq(x, &**rhs) && bb);
+                if let Some(side) = super::eval::boolean_arithmetic(*op, lhs, rhs, typed) {
+                    return Err(super::eval::boolean_operand_error(*op, self.loc_in(scope, side.span)));
+                }
                 Expr::Binary(super::eval::map_op(*op), Box::new(a), Box::new(b))
             }
             ExprKind::If {
@@ -248,6 +276,21 @@ impl Flattener<'_, '_> {
             "edge" => {
                 arity(1)?;
                 let v = var_of(self, &args[0].value)?;
+                if self.model.variables[v].ty != ScalarType::Boolean {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        format!(
+                            "`edge` needs a Boolean, but `{}` is {}",
+                            self.model.variables[v].name,
+                            match self.model.variables[v].ty {
+                                ScalarType::Integer => "an Integer",
+                                _ => "a Real",
+                            }
+                        ),
+                    )
+                    .with_primary(self.loc_in(scope, args[0].value.span), "not a Boolean")
+                    .with_hint("edge(b) is true when b becomes true; for a number, write edge(x > threshold)"));
+                }
                 Expr::Binary(
                     BinOp::And,
                     Box::new(Expr::Var(v)),
@@ -324,16 +367,28 @@ impl Flattener<'_, '_> {
             },
             "interpolate1D" | "interpolate2D" => {
                 arity(3)?;
-                let (table_name, rows) = self.table_arg(&args[0].value, scope, iters)?;
+                let two_d = name == "interpolate2D";
+                let (table_name, rows) = self.table_arg(&args[0].value, scope, iters, two_d)?;
                 let t = self.table_for(&table_name, rows.clone());
                 let u = self.convert(&args[1].value, scope, iters)?;
                 if name == "interpolate1D" {
-                    let col = self.eval_num(&args[2].value, scope).unwrap_or(2.0) as usize;
+                    let at = self.loc_in(scope, args[2].value.span);
                     let width = rows.first().map(|r| r.len()).unwrap_or(0);
-                    if col < 2 || col > width {
-                        return Err(Diagnostic::error(codes::INVALID, format!("column {col} is outside the table `{table_name}` (columns 2..{width} hold values)"))
-                            .with_primary(self.loc_in(scope, args[2].value.span), "column index"));
+                    let Some(col) = self.eval_num(&args[2].value, scope) else {
+                        return Err(Diagnostic::error(codes::NOT_CONSTANT, format!("the column of table `{table_name}` must be known at compile time"))
+                            .with_primary(at, "column index")
+                            .with_hint("give the column as an Integer parameter or literal"));
+                    };
+                    if col.fract() != 0.0 || col < 2.0 || col > width as f64 {
+                        let mut d = Diagnostic::error(codes::INVALID, format!("column {col} is outside the table `{table_name}` (columns 2..{width} hold values)"))
+                            .with_hint(format!("column 1 holds the abscissa; pick a column from 2 to {width}"));
+                        d = match self.written_at(&args[2].value, scope, iters) {
+                            Some(w) => d.with_primary(w, "column index given here").with_secondary(at, "used here"),
+                            None => d.with_primary(at, "column index"),
+                        };
+                        return Err(d);
                     }
+                    let col = col as usize;
                     Expr::Interp1 {
                         table: t,
                         column: col - 1,
@@ -421,6 +476,26 @@ impl Flattener<'_, '_> {
         })
     }
 
+    /// Where the value of the parameter that `a` names was written (the modifier of the
+    /// user's component, say), if `a` names one with a binding.
+    fn written_at(&mut self, a: &ast::Expr, scope: Scope, iters: &Iters) -> Option<Loc> {
+        let ExprKind::Ref(r) = &a.kind else {
+            return None;
+        };
+        let Ok(Resolved::Scalar { node, elem }) = self.resolve_ref(r, scope, iters) else {
+            return None;
+        };
+        match &self.nodes[node].elements.at(elem).modifier.binding {
+            Some(Bound::Ast(b, s)) => Some(self.loc_in(*s, b.span)),
+            _ => None,
+        }
+    }
+
+    /// Whether `x` is a Boolean variable or its `pre`.
+    fn boolean_var(&self, x: &Expr) -> bool {
+        matches!(x, Expr::Var(v) | Expr::Pre(v) if self.model.variables[*v].ty == ScalarType::Boolean)
+    }
+
     /// Whether `func` names a `function` class visible from `scope`.
     fn is_user_function(&mut self, func: &ast::ComponentRef, scope: Scope) -> bool {
         let name = ast::Name {
@@ -433,12 +508,17 @@ impl Flattener<'_, '_> {
         }
     }
 
+    /// The table `a` of an interpolation: its name and rows, rectangular, with abscissae
+    /// (column 1, and for `two_d` also row 1) that never decrease.
     fn table_arg(
         &mut self,
         a: &ast::Expr,
         scope: Scope,
         iters: &Iters,
+        two_d: bool,
     ) -> Result<(String, Vec<Vec<f64>>), Diagnostic> {
+        let here = self.loc_in(scope, a.span);
+        let written = self.written_at(a, scope, iters);
         let name = match &a.kind {
             ExprKind::Ref(r) => match self.resolve_ref(r, scope, iters) {
                 Ok(Resolved::Scalar { node, elem }) => self.flat_name(node, elem),
@@ -449,6 +529,28 @@ impl Flattener<'_, '_> {
         match self.eval(a, scope, iters) {
             Ok(v) => match v.rows() {
                 Some(rows) if !rows.is_empty() && rows.iter().all(|r| r.len() == rows[0].len()) => {
+                    let column: Vec<f64> = rows.iter().skip(usize::from(two_d)).map(|r| r[0]).collect();
+                    let header: Vec<f64> = if two_d { rows[0].iter().skip(1).copied().collect() } else { vec![] };
+                    for (what, xs) in [("column 1", &column), ("row 1", &header)] {
+                        let bad = xs.iter().position(|x| !x.is_finite()).or_else(|| xs.windows(2).position(|w| w[1] < w[0]));
+                        if let Some(k) = bad {
+                            let shown = |k: usize| xs.get(k).map_or(String::new(), |x| x.to_string());
+                            let mut d = Diagnostic::error(
+                                codes::INVALID,
+                                format!(
+                                    "the abscissa ({what}) of table `{name}` must not decrease and must be finite: {} is followed by {}",
+                                    shown(k),
+                                    shown(k + 1)
+                                ),
+                            )
+                            .with_primary(written.unwrap_or(here), "table written here")
+                            .with_hint(format!("sort the table by its {what}; a value repeated once makes a jump"));
+                            if written.is_some() {
+                                d = d.with_secondary(here, "interpolated here");
+                            }
+                            return Err(d);
+                        }
+                    }
                     Ok((name, rows))
                 }
                 _ => Err(Diagnostic::error(

@@ -34,7 +34,15 @@ pub fn flatten(
     let mut f = tree::Flattener::new(table);
     let result = f.run(model, overrides);
     let mut diags = std::mem::take(&mut f.table.diagnostics);
-    diags.extend(f.diagnostics);
+    // a binding evaluated twice (for its value and for a size, say) reports its error once
+    let mut seen = rustc_hash::FxHashSet::default();
+    diags.extend(f.diagnostics.into_iter().filter(|d| {
+        seen.insert((
+            d.code,
+            d.message.clone(),
+            d.labels.first().map(|l| l.loc),
+        ))
+    }));
     match result {
         Some(m)
             if diags

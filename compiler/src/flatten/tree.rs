@@ -59,6 +59,17 @@ pub(super) struct Modifier {
 }
 
 impl Modifier {
+    /// Where `a` and `b`, two arguments of one modification, both give a value to the same
+    /// element or attribute: the locations of the two values.
+    fn given_twice(a: &Modifier, b: &Modifier) -> Option<(Option<Loc>, Option<Loc>)> {
+        if a.binding.is_some() && b.binding.is_some() {
+            return Some((a.loc, b.loc));
+        }
+        b.subs
+            .iter()
+            .find_map(|(k, bv)| a.subs.get(k).and_then(|av| Modifier::given_twice(av, bv)))
+    }
+
     /// `outer` applied on top of `self`.
     fn merged(mut self, outer: &Modifier) -> Modifier {
         if outer.binding.is_some() {
@@ -1023,6 +1034,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
         if let Some(b) = &m.binding {
             out.binding = Some(Bound::Ast(Rc::new(b.clone()), scope));
         }
+        // the first value given twice in this modification: (first, second)
+        let mut duplicate: Option<(Option<Loc>, Option<Loc>, String)> = None;
         for a in &m.args {
             let mut sub = a
                 .modification
@@ -1039,7 +1052,29 @@ impl<'t, 'l> Flattener<'t, 'l> {
             }
             let last = parts[parts.len() - 1].to_string();
             let prev = target.subs.shift_remove(&last).unwrap_or_default();
+            if duplicate.is_none() {
+                if let Some((first, second)) = Modifier::given_twice(&prev, &sub) {
+                    duplicate = Some((first, second, name_text(&a.name)));
+                }
+            }
             target.subs.insert(last, prev.merged(&sub));
+        }
+        if let Some((first, second, name)) = duplicate {
+            let at = second.unwrap_or(Loc::new(source, m.span));
+            // a class modified in several instances converts this modification once for each
+            let message = format!("`{name}` is modified twice in the same modification");
+            let seen = self.diagnostics.iter().any(|d| {
+                d.message == message && d.labels.first().is_some_and(|l| l.loc == at)
+            });
+            if !seen {
+                let mut d = Diagnostic::error(codes::INVALID, message)
+                .with_primary(at, "given again here")
+                .with_hint("give each element or attribute one value per modification; remove the repeated one");
+                if let Some(f) = first {
+                    d = d.with_secondary(f, "first given here");
+                }
+                self.diagnostics.push(d);
+            }
         }
         out
     }
@@ -1231,6 +1266,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 loc: elem.loc,
             };
             let id = self.model.variables.len();
+            if node != 0 && elem.causality == Some(ast::Causality::Input) {
+                let top = v.name.split(['.', '[']).next().unwrap_or_default();
+                let decl = self.nodes[0]
+                    .elements
+                    .position(top)
+                    .map_or(elem.loc, |k| self.nodes[0].elements.at(k).loc);
+                self.model.component_inputs.push((id, decl));
+            }
             self.model.variables.insert(v.name.clone(), v);
             if idx.is_empty() {
                 self.nodes[node].scalar_vars[pos] = Some(id);
@@ -1294,11 +1337,16 @@ impl<'t, 'l> Flattener<'t, 'l> {
         if subs.is_empty() {
             return Some(vec![]);
         }
+        let reported = self.diagnostics.len();
         let bval = if subs.iter().any(|s| matches!(s, ast::Subscript::Colon(_))) {
             binding.and_then(|b| self.eval_bound(b))
         } else {
             None
         };
+        if bval.is_none() && self.diagnostics.len() > reported {
+            // the binding's own error says why its size is unknown
+            return None;
+        }
         let shape = bval.as_ref().map(|v| v.shape()).unwrap_or_default();
         let mut dims = vec![];
         for (k, s) in subs.iter().enumerate() {
@@ -1485,6 +1533,29 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     self.model.variables[id].value = Some(x);
                 }
             }
+        }
+        // Integer values are computed in f64: one outside the Integer range has overflowed
+        let (lo, hi) = (crate::dae::INTEGER_MIN, crate::dae::INTEGER_MAX);
+        let overflowed: Vec<(String, f64, Loc)> = self
+            .model
+            .variables
+            .values()
+            .filter(|v| v.ty == ScalarType::Integer)
+            .filter_map(|v| v.value.map(|x| (v, x)))
+            .filter(|(_, x)| !(lo..=hi).contains(x))
+            .map(|(v, x)| (v.name.clone(), x, v.loc))
+            .collect();
+        for (name, x, loc) in overflowed {
+            self.error(
+                Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "the Integer `{name}` evaluates to {x}, outside the Integer range {lo}..{hi} (the arithmetic overflows)"
+                    ),
+                )
+                .with_primary(loc, "Integer out of range")
+                .with_hint("declare it Real if it must hold values this large"),
+            );
         }
     }
 

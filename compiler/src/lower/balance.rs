@@ -4,9 +4,9 @@
 
 use super::codes;
 use super::working::{DenseIndex, WEq, WVar};
-use crate::flat::{FlatModel, VarKind};
+use crate::flat::{EquationOrigin, FlatModel, VarKind};
 use crate::structure::{self, BipartiteGraph};
-use hmcc_lang::Diagnostic;
+use hmcc_lang::{Diagnostic, Loc};
 
 /// Checks that the equations can determine the continuous unknowns (a derivative counting as
 /// its variable) and, where not, names the over- and under-determined parts.
@@ -35,6 +35,11 @@ pub(super) fn check(eqs: &[WEq], wvars: &[WVar], flat: &FlatModel) -> Result<(),
         return Ok(());
     }
     let dm = structure::dulmage_mendelsohn(&g, &m);
+    if !dm.under_vars.is_empty() {
+        if let Some(d) = unconnected_inputs(flat) {
+            return Err(d);
+        }
+    }
     let name = |v: &usize| format!("`{}`", wvars[unknowns[*v]].name);
     let eq_text = |e: &usize| format!("`{}`", eqs[*e].display(flat));
     let join = |items: Vec<String>| match items.len() {
@@ -119,4 +124,69 @@ pub(super) fn check(eqs: &[WEq], wvars: &[WVar], flat: &FlatModel) -> Result<(),
         _ => "some equations determine the same variables while others have none: move one equation's job to the free variable",
     };
     Err(d.with_hint(hint))
+}
+
+/// The error for the inputs of components that nothing outside their component gives a value
+/// (no connection, binding, equation or `when` assignment): in a model that lacks equations
+/// they are the cause, whichever variable the matching happens to leave without one.
+fn unconnected_inputs(flat: &FlatModel) -> Option<Diagnostic> {
+    let mut assigned = rustc_hash::FxHashSet::default();
+    for w in &flat.when_clauses {
+        for b in &w.branches {
+            for st in &b.statements {
+                if let crate::flat::WhenStatement::Assign { var, .. } = st {
+                    assigned.insert(*var);
+                }
+            }
+        }
+    }
+    let owner = |name: &str| name.rsplit_once('.').map_or("", |(o, _)| o).to_string();
+    let missing: Vec<(usize, Loc)> = flat
+        .component_inputs
+        .iter()
+        .copied()
+        .filter(|(v, _)| !assigned.contains(v))
+        .filter(|&(v, _)| {
+            let name = &flat.var(v).name;
+            let own = owner(name);
+            let inside = |p: &str| p == own || p.starts_with(&format!("{own}."));
+            !flat.equations.iter().any(|e| {
+                let of_component = match &e.origin {
+                    EquationOrigin::Component(p) => inside(p),
+                    EquationOrigin::Binding(b) => b != name && inside(&owner(b)),
+                    _ => false,
+                };
+                !of_component && (e.lhs.any_var(|x| x == v) || e.rhs.any_var(|x| x == v))
+            })
+        })
+        .collect();
+    let (first, decl) = *missing.first()?;
+    let names: Vec<String> = missing
+        .iter()
+        .take(6)
+        .map(|(v, _)| format!("`{}`", flat.var(*v).name))
+        .collect();
+    let more = missing.len().saturating_sub(names.len());
+    let (what, verb, them) = if missing.len() == 1 {
+        ("the input", "is", "it")
+    } else {
+        ("the inputs", "are", "them")
+    };
+    let mut message = format!(
+        "{what} {} {verb} not connected and no equation gives {them} a value",
+        names.join(", ")
+    );
+    if more > 0 {
+        message.push_str(&format!(" (and {more} more)"));
+    }
+    let input = &flat.var(first).name;
+    let (component, port) = input.split_once('.').unwrap_or((input, input));
+    let mut d = Diagnostic::error(codes::UNDER_DETERMINED, message)
+        .with_primary(decl, format!("`{component}` has the unconnected input `{port}`"));
+    for (v, _) in missing.iter().take(6) {
+        d = d.with_secondary(flat.var(*v).loc, format!("input `{}` declared here", flat.var(*v).name));
+    }
+    Some(d.with_hint(format!(
+        "connect it to a signal (`connect(source.y, {input})`) or give it a value (`{component}({port} = ...)` or an equation)"
+    )))
 }

@@ -46,6 +46,16 @@ pub(super) fn collect(
         }
     }
     let mut defined: rustc_hash::FxHashMap<VarId, Loc> = Default::default();
+    // discrete variables that an equation has alone on its left side: `y = m` with such an
+    // `m` on the right determines `y`, not `m`
+    let left_defined: rustc_hash::FxHashSet<VarId> = flat
+        .equations
+        .iter()
+        .filter_map(|e| match e.lhs {
+            Expr::Var(v) if flat.var(v).kind == VarKind::Discrete => Some(v),
+            _ => None,
+        })
+        .collect();
     let is_discrete = |e: &Expr| {
         matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete
             && !when_assigned.contains_key(v))
@@ -96,6 +106,15 @@ pub(super) fn collect(
         }
         if is_discrete(&rhs) && !lhs.any_var(|v| flat.var(v).kind == VarKind::Discrete) {
             if let Expr::Var(v) = rhs {
+                if left_defined.contains(&v) {
+                    eqs.push(WEq {
+                        expr: simplify(Expr::sub(lhs, rhs)),
+                        text: String::new(),
+                        loc: e.loc,
+                        flat: Some(i),
+                    });
+                    continue;
+                }
                 take_discrete(v, lhs, e.loc);
                 continue;
             }

@@ -218,6 +218,26 @@ pub(super) fn build(
         ));
         dae.assertions.push(a);
     }
+    // min/max attributes, watched during the run
+    let in_dae = |e: &Expr| simplify(remap(subst(fold(flat, e.clone()), aliases), &new_id, wvars));
+    for (w, v) in flat.variables.values().enumerate() {
+        if !matches!(v.kind, VarKind::Continuous | VarKind::Discrete) {
+            continue;
+        }
+        let integer = v.ty == ScalarType::Integer;
+        let min = v.min.as_ref().map(in_dae).or(integer.then_some(Expr::Const(crate::dae::INTEGER_MIN)));
+        let max = v.max.as_ref().map(in_dae).or(integer.then_some(Expr::Const(crate::dae::INTEGER_MAX)));
+        if min.is_none() && max.is_none() {
+            continue;
+        }
+        dae.bounds.push(crate::dae::VarBounds {
+            name: v.name.clone(),
+            value: in_dae(&Expr::Var(w)),
+            min,
+            max,
+            loc: v.loc,
+        });
+    }
     // parameter bindings
     let mut pb = vec![];
     for w in 0..n_flat {

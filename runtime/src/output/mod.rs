@@ -19,7 +19,9 @@ use std::sync::Mutex;
 /// each index once.
 ///
 /// A pattern supports `*` (any run of characters, dots included), `?` (one character) and
-/// character classes `[abc]`, `[a-z]`, `[!abc]`. A pattern that matches exactly `time` is
+/// character classes `[abc]`, `[a-z]`, `[!abc]`. A bracket of digits and wildcards is also
+/// read as an array subscript: `x[2]` selects the element `x[2]` (and, as a class, `x2`),
+/// `J[*].w` every `J[k].w`. A pattern that matches exactly `time` is
 /// accepted and selects nothing (time is always written). A pattern that matches no column is
 /// an error whose message lists the closest column names.
 pub fn select_columns(columns: &[Column], patterns: &[String]) -> Result<Vec<usize>, String> {
@@ -29,10 +31,12 @@ pub fn select_columns(columns: &[Column], patterns: &[String]) -> Result<Vec<usi
         if pattern.is_empty() {
             return Err("empty variable pattern".to_string());
         }
-        let glob = Glob::parse(pattern)?;
-        let mut hit = glob.matches("time");
+        // `J[1].w` names the array element `J[1].w` and, as a class, `J1.w`
+        let globs = [Glob::parse(pattern, true)?, Glob::parse(pattern, false)?];
+        let matches = |name: &str| name == pattern || globs.iter().any(|g| g.matches(name));
+        let mut hit = matches("time");
         for (i, c) in columns.iter().enumerate() {
-            if glob.matches(&c.name) {
+            if matches(&c.name) {
                 selected[i] = true;
                 hit = true;
             }
@@ -109,14 +113,36 @@ struct Glob {
 }
 
 impl Glob {
-    /// Parses a pattern; an unterminated `[` is an error.
-    fn parse(pattern: &str) -> Result<Glob, String> {
+    /// Parses a pattern; an unterminated `[` is an error. With `subscripts`, a bracket of
+    /// digits and wildcards is an array subscript, else a character class.
+    fn parse(pattern: &str, subscripts: bool) -> Result<Glob, String> {
         let mut tokens = Vec::new();
         let mut chars = pattern.chars().peekable();
         while let Some(c) = chars.next() {
             match c {
                 '*' => tokens.push(Token::Star),
                 '?' => tokens.push(Token::Any),
+                // `[2]`, `[*]`, `[1?]`: with `subscripts`, an array subscript matched as
+                // written (`*` and `?` inside it are wildcards)
+                '[' if subscripts && {
+                    let inner: String = chars.clone().take_while(|&c| c != ']').collect();
+                    !inner.is_empty()
+                        && chars.clone().any(|c| c == ']')
+                        && inner
+                            .chars()
+                            .all(|c| c.is_ascii_digit() || matches!(c, '*' | '?'))
+                } =>
+                {
+                    tokens.push(Token::Char('['));
+                    for c in chars.by_ref().take_while(|&c| c != ']') {
+                        tokens.push(match c {
+                            '*' => Token::Star,
+                            '?' => Token::Any,
+                            c => Token::Char(c),
+                        });
+                    }
+                    tokens.push(Token::Char(']'));
+                }
                 '[' => {
                     let negated = chars.next_if(|&c| c == '!' || c == '^').is_some();
                     let mut ranges = Vec::new();
@@ -393,7 +419,26 @@ mod tests {
     }
 
     fn g(p: &str, n: &str) -> bool {
-        Glob::parse(p).unwrap().matches(n)
+        Glob::parse(p, false).unwrap().matches(n)
+    }
+
+    #[test]
+    fn a_subscript_selects_the_array_element() {
+        let columns: Vec<Column> = ["x[1]", "x[2]", "x2", "J[1].w", "J[10].w", "J1.w"]
+            .iter()
+            .map(|n| Column {
+                name: n.to_string(),
+                ..Column::default()
+            })
+            .collect();
+        let sel = |p: &str| select_columns(&columns, &[p.to_string()]);
+        // the element, and `x2` through the character class of the old reading
+        assert_eq!(sel("x[2]"), Ok(vec![1, 2]));
+        assert_eq!(sel("J[*].w"), Ok(vec![3, 4]));
+        assert_eq!(sel("J[1?].w"), Ok(vec![4]));
+        assert_eq!(sel("J[1].w"), Ok(vec![3, 5]));
+        let e = sel("x[3]").unwrap_err();
+        assert!(e.contains("no variable matches `x[3]`"), "{e}");
     }
 
     #[test]
@@ -413,7 +458,7 @@ mod tests {
         assert!(!g("J[1-3].w", "J4.w"));
         assert!(g("[]]", "]"));
         assert!(g("a[-]b", "a-b"));
-        assert!(Glob::parse("J[1").is_err());
+        assert!(Glob::parse("J[1", true).is_err());
     }
 
     #[test]
