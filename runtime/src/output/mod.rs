@@ -435,7 +435,8 @@ mod tests {
         // the element, and `x2` through the character class of the old reading
         assert_eq!(sel("x[2]"), Ok(vec![1, 2]));
         assert_eq!(sel("J[*].w"), Ok(vec![3, 4]));
-        assert_eq!(sel("J[1?].w"), Ok(vec![4]));
+        // `J[10].w`, and `J1.w` through the class `[1?]`
+        assert_eq!(sel("J[1?].w"), Ok(vec![4, 5]));
         assert_eq!(sel("J[1].w"), Ok(vec![3, 5]));
         let e = sel("x[3]").unwrap_err();
         assert!(e.contains("no variable matches `x[3]`"), "{e}");
