@@ -53,7 +53,9 @@ pub fn check(
         .dae
         .unknowns
         .iter()
-        .filter(|u| u.differential && c.dae.variables[u.var].name != hmcc_compiler::dae::DUMMY_STATE)
+        .filter(|u| {
+            u.differential && c.dae.variables[u.var].name != hmcc_compiler::dae::DUMMY_STATE
+        })
         .count();
     println!(
         "{}: ok — {} variables, {} equations, {} states",

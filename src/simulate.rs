@@ -466,10 +466,7 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
     opts.outputs = Some(recorded_columns(&c.dae, &selected, spec.as_ref()));
     let result = run_compiled(&c, &opts)?;
     for v in &result.bound_violations {
-        eprintln!(
-            "{}: warning: {v}",
-            c.flattened.sources.describe(v.loc)
-        );
+        eprintln!("{}: warning: {v}", c.flattened.sources.describe(v.loc));
     }
     let vars = (!req.vars.is_empty()).then_some(req.vars.as_slice());
     let written = if is_mat(&output)? {

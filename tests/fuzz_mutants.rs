@@ -239,7 +239,8 @@ fn mutate(text: &str, rng: &mut fastrand::Rng) -> String {
 
 /// The binary under test: `HMCC_FUZZ_BIN`, else the one cargo built.
 fn binary() -> PathBuf {
-    std::env::var_os("HMCC_FUZZ_BIN").map_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_hmcc")), PathBuf::from)
+    std::env::var_os("HMCC_FUZZ_BIN")
+        .map_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_hmcc")), PathBuf::from)
 }
 
 /// What went wrong with one run, if anything.

@@ -777,7 +777,12 @@ fn ragged_matrices_and_disordered_tables_are_located_errors() {
         // located in the user's file, where the value was written
         assert!(r.stderr.starts_with(file), "{file}: {}", r.stderr);
         // a value evaluated twice is reported once
-        assert_eq!(r.stderr.matches("error[").count(), 1, "{file}: {}", r.stderr);
+        assert_eq!(
+            r.stderr.matches("error[").count(),
+            1,
+            "{file}: {}",
+            r.stderr
+        );
     }
     // a repeated abscissa is a jump, and is accepted
     let ok = "model R\n  Blocks.Sources.TimeTable t(table = [0, 0; 1, 0; 1, 1; 2, 1]);\nend R;\n";
@@ -793,7 +798,10 @@ fn reinit_of_a_parameter_or_a_discrete_variable_is_refused() {
     let dir = scratch("reinit");
     for (k, (decl, what)) in [
         ("parameter Real p = 1", "is a parameter"),
-        ("discrete Real p(start = 0, fixed = true)", "is a discrete variable"),
+        (
+            "discrete Real p(start = 0, fixed = true)",
+            "is a discrete variable",
+        ),
     ]
     .iter()
     .enumerate()
@@ -815,10 +823,7 @@ fn reinit_of_a_parameter_or_a_discrete_variable_is_refused() {
 #[test]
 fn integer_overflow_is_refused_or_reported() {
     let dir = scratch("intoverflow");
-    for (k, binding) in ["n + 1", "2 * n", "-n - 2", "n * n"]
-        .iter()
-        .enumerate()
-    {
+    for (k, binding) in ["n + 1", "2 * n", "-n - 2", "n * n"].iter().enumerate() {
         let text = format!(
             "model R\n  parameter Integer n = 2147483647;\n  parameter Integer m = {binding};\n  Real y = m * time;\nend R;\n"
         );
@@ -863,7 +868,11 @@ fn booleans_are_not_numbers() {
         let r = check_text(&dir, &file, &text, &[]);
         assert_located(&r, &file, line);
         assert!(r.stderr.contains(why), "{line}: {}", r.stderr);
-        assert!(r.stderr.contains(&format!("{file}:{at}")), "{line}: {}", r.stderr);
+        assert!(
+            r.stderr.contains(&format!("{file}:{at}")),
+            "{line}: {}",
+            r.stderr
+        );
     }
     let ok = "model R\n  Boolean b = time > 0.5;\n  Real y = if b then 1 else 0;\n  Boolean e = edge(b);\n  Boolean c = (time > 1) and not b;\nend R;\n";
     let r = check_text(&dir, "ok.hmc", ok, &[]);
@@ -888,8 +897,16 @@ fn duplicate_modifiers_are_located_and_refused_fast() {
         let file = format!("d{k}.hmc");
         let r = check_text(&dir, &file, &text, &["--model", "R"]);
         assert_located(&r, &file, decl);
-        assert!(r.stderr.contains(what) && r.stderr.contains("twice"), "{decl}: {}", r.stderr);
-        assert!(r.stderr.contains(&format!("{file}:{at}")), "{decl}: {}", r.stderr);
+        assert!(
+            r.stderr.contains(what) && r.stderr.contains("twice"),
+            "{decl}: {}",
+            r.stderr
+        );
+        assert!(
+            r.stderr.contains(&format!("{file}:{at}")),
+            "{decl}: {}",
+            r.stderr
+        );
     }
     // distinct attributes of one element are not duplicates
     let text = format!("model R\n  Sub s(w(start = 1), w(fixed = true), k = 2);\nend R;\n{sub}");
@@ -951,11 +968,17 @@ fn vars_selects_an_array_element() {
     let dir = scratch("varselem");
     let text = "model R\n  Real x[3](each start = 1, each fixed = true);\nequation\n  for i in 1:3 loop\n    der(x[i]) = -i * x[i];\n  end for;\nend R;\n";
     std::fs::write(dir.join("a.hmc"), text).expect("write");
-    let r = hmcc(&dir, &["simulate", "a.hmc", "-o", "a.csv", "--vars", "x[2]"]);
+    let r = hmcc(
+        &dir,
+        &["simulate", "a.hmc", "-o", "a.csv", "--vars", "x[2]"],
+    );
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     let csv = std::fs::read_to_string(dir.join("a.csv")).expect("csv");
     assert_eq!(csv.lines().next(), Some("\"time\",\"x[2]\""));
-    let r = hmcc(&dir, &["simulate", "a.hmc", "-o", "a.csv", "--vars", "x[*]"]);
+    let r = hmcc(
+        &dir,
+        &["simulate", "a.hmc", "-o", "a.csv", "--vars", "x[*]"],
+    );
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     let csv = std::fs::read_to_string(dir.join("a.csv")).expect("csv");
     assert_eq!(
@@ -963,7 +986,10 @@ fn vars_selects_an_array_element() {
         Some("\"time\",\"x[1]\",\"x[2]\",\"x[3]\"")
     );
     // an element that does not exist: the suggestions are names that do
-    let r = hmcc(&dir, &["simulate", "a.hmc", "-o", "a.csv", "--vars", "x[4]"]);
+    let r = hmcc(
+        &dir,
+        &["simulate", "a.hmc", "-o", "a.csv", "--vars", "x[4]"],
+    );
     assert_usage(&r, "no variable matches `x[4]`", "x[4]");
     let _ = std::fs::remove_dir_all(dir);
 }
@@ -1010,7 +1036,8 @@ fn an_unconnected_input_is_named_with_its_component() {
     let r = check_text(&dir, "in.hmc", text, &[]);
     assert_located(&r, "in.hmc", "unconnected input");
     assert!(
-        r.stderr.starts_with("in.hmc:4:3: error[E0302]: the input `c.f_normalized` is not connected"),
+        r.stderr
+            .starts_with("in.hmc:4:3: error[E0302]: the input `c.f_normalized` is not connected"),
         "{}",
         r.stderr
     );

@@ -94,7 +94,11 @@ pub struct BoundViolation {
 
 impl std::fmt::Display for BoundViolation {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let (side, attr) = if self.below { ("below", "min") } else { ("above", "max") };
+        let (side, attr) = if self.below {
+            ("below", "min")
+        } else {
+            ("above", "max")
+        };
         write!(
             f,
             "`{}` = {} at time {} is {side} its {attr} = {} (reported once per variable)",

@@ -14,11 +14,11 @@ use std::time::Instant;
 use hmcc_compiler::dae::{DaeSystem, VarRole};
 use hmcc_compiler::expr::VarId;
 
+use crate::bounds::BoundWatch;
 use crate::error::{EquationResidual, SimError, SimErrorKind};
 use crate::eval::{Program, Reg};
 use crate::events::{handle_event, DiscreteState, ZenoWatch};
 use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
-use crate::bounds::BoundWatch;
 use crate::init::initialize;
 pub use crate::model::CompiledModel;
 use crate::model::{CondKind, Evaluator};

@@ -688,7 +688,8 @@ impl Flattener<'_, '_> {
                                     format!(
                                         "size(A, {k}): {} has {} dimension{}",
                                         match &first.value.kind {
-                                            ExprKind::Ref(r) => format!("`{}`", super::expr::ref_text(r)),
+                                            ExprKind::Ref(r) =>
+                                                format!("`{}`", super::expr::ref_text(r)),
                                             _ => "the array".to_string(),
                                         },
                                         shape.len(),
@@ -869,7 +870,10 @@ pub(super) fn boolean_arithmetic<'e>(
 pub(super) fn boolean_operand_error(op: BinaryOp, at: Loc) -> Diagnostic {
     Diagnostic::error(
         codes::INVALID,
-        format!("`{}` needs numbers, but this operand is a Boolean", op.text()),
+        format!(
+            "`{}` needs numbers, but this operand is a Boolean",
+            op.text()
+        ),
     )
     .with_primary(at, "a Boolean")
     .with_hint("Booleans are not numbers in Modelica: write `if b then 1 else 0`")

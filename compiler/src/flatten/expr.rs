@@ -206,10 +206,15 @@ impl Flattener<'_, '_> {
             },
             ExprKind::Unary { op, operand } => {
                 let x = self.convert(operand, scope, iters)?;
-                if *op == UnaryOp::Neg && (super::eval::boolean_syntax(operand) || self.boolean_var(&x)) {
-                    return Err(Diagnostic::error(codes::INVALID, "a Boolean cannot be negated with `-`")
-                        .with_primary(self.loc_in(scope, operand.span), "a Boolean")
-                        .with_hint("use `not` for a Boolean, or `if b then -1 else 0` for a number"));
+                if *op == UnaryOp::Neg
+                    && (super::eval::boolean_syntax(operand) || self.boolean_var(&x))
+                {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        "a Boolean cannot be negated with `-`",
+                    )
+                    .with_primary(self.loc_in(scope, operand.span), "a Boolean")
+                    .with_hint("use `not` for a Boolean, or `if b then -1 else 0` for a number"));
                 }
                 match op {
                     UnaryOp::Neg => Expr::neg(x),
@@ -221,9 +226,14 @@ impl Flattener<'_, '_> {
                 let a = self.convert(lhs, scope, iters)?;
                 let b = self.convert(rhs, scope, iters)?;
                 let (ba, bb) = (self.boolean_var(&a), self.boolean_var(&b));
-                let typed = |x: &ast::Expr| (std::ptr::eq(x, &**lhs) && ba) || (std::ptr::eq(x, &**rhs) && bb);
+                let typed = |x: &ast::Expr| {
+                    (std::ptr::eq(x, &**lhs) && ba) || (std::ptr::eq(x, &**rhs) && bb)
+                };
                 if let Some(side) = super::eval::boolean_arithmetic(*op, lhs, rhs, typed) {
-                    return Err(super::eval::boolean_operand_error(*op, self.loc_in(scope, side.span)));
+                    return Err(super::eval::boolean_operand_error(
+                        *op,
+                        self.loc_in(scope, side.span),
+                    ));
                 }
                 Expr::Binary(super::eval::map_op(*op), Box::new(a), Box::new(b))
             }
@@ -375,15 +385,22 @@ impl Flattener<'_, '_> {
                     let at = self.loc_in(scope, args[2].value.span);
                     let width = rows.first().map(|r| r.len()).unwrap_or(0);
                     let Some(col) = self.eval_num(&args[2].value, scope) else {
-                        return Err(Diagnostic::error(codes::NOT_CONSTANT, format!("the column of table `{table_name}` must be known at compile time"))
-                            .with_primary(at, "column index")
-                            .with_hint("give the column as an Integer parameter or literal"));
+                        return Err(Diagnostic::error(
+                            codes::NOT_CONSTANT,
+                            format!(
+                                "the column of table `{table_name}` must be known at compile time"
+                            ),
+                        )
+                        .with_primary(at, "column index")
+                        .with_hint("give the column as an Integer parameter or literal"));
                     };
                     if col.fract() != 0.0 || col < 2.0 || col > width as f64 {
                         let mut d = Diagnostic::error(codes::INVALID, format!("column {col} is outside the table `{table_name}` (columns 2..{width} hold values)"))
                             .with_hint(format!("column 1 holds the abscissa; pick a column from 2 to {width}"));
                         d = match self.written_at(&args[2].value, scope, iters) {
-                            Some(w) => d.with_primary(w, "column index given here").with_secondary(at, "used here"),
+                            Some(w) => d
+                                .with_primary(w, "column index given here")
+                                .with_secondary(at, "used here"),
                             None => d.with_primary(at, "column index"),
                         };
                         return Err(d);
@@ -529,12 +546,21 @@ impl Flattener<'_, '_> {
         match self.eval(a, scope, iters) {
             Ok(v) => match v.rows() {
                 Some(rows) if !rows.is_empty() && rows.iter().all(|r| r.len() == rows[0].len()) => {
-                    let column: Vec<f64> = rows.iter().skip(usize::from(two_d)).map(|r| r[0]).collect();
-                    let header: Vec<f64> = if two_d { rows[0].iter().skip(1).copied().collect() } else { vec![] };
+                    let column: Vec<f64> =
+                        rows.iter().skip(usize::from(two_d)).map(|r| r[0]).collect();
+                    let header: Vec<f64> = if two_d {
+                        rows[0].iter().skip(1).copied().collect()
+                    } else {
+                        vec![]
+                    };
                     for (what, xs) in [("column 1", &column), ("row 1", &header)] {
-                        let bad = xs.iter().position(|x| !x.is_finite()).or_else(|| xs.windows(2).position(|w| w[1] < w[0]));
+                        let bad = xs
+                            .iter()
+                            .position(|x| !x.is_finite())
+                            .or_else(|| xs.windows(2).position(|w| w[1] < w[0]));
                         if let Some(k) = bad {
-                            let shown = |k: usize| xs.get(k).map_or(String::new(), |x| x.to_string());
+                            let shown =
+                                |k: usize| xs.get(k).map_or(String::new(), |x| x.to_string());
                             let mut d = Diagnostic::error(
                                 codes::INVALID,
                                 format!(

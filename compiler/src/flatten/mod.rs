@@ -36,13 +36,11 @@ pub fn flatten(
     let mut diags = std::mem::take(&mut f.table.diagnostics);
     // a binding evaluated twice (for its value and for a size, say) reports its error once
     let mut seen = rustc_hash::FxHashSet::default();
-    diags.extend(f.diagnostics.into_iter().filter(|d| {
-        seen.insert((
-            d.code,
-            d.message.clone(),
-            d.labels.first().map(|l| l.loc),
-        ))
-    }));
+    diags.extend(
+        f.diagnostics
+            .into_iter()
+            .filter(|d| seen.insert((d.code, d.message.clone(), d.labels.first().map(|l| l.loc)))),
+    );
     match result {
         Some(m)
             if diags

@@ -1063,9 +1063,10 @@ impl<'t, 'l> Flattener<'t, 'l> {
             let at = second.unwrap_or(Loc::new(source, m.span));
             // a class modified in several instances converts this modification once for each
             let message = format!("`{name}` is modified twice in the same modification");
-            let seen = self.diagnostics.iter().any(|d| {
-                d.message == message && d.labels.first().is_some_and(|l| l.loc == at)
-            });
+            let seen = self
+                .diagnostics
+                .iter()
+                .any(|d| d.message == message && d.labels.first().is_some_and(|l| l.loc == at));
             if !seen {
                 let mut d = Diagnostic::error(codes::INVALID, message)
                 .with_primary(at, "given again here")

@@ -181,10 +181,15 @@ fn unconnected_inputs(flat: &FlatModel) -> Option<Diagnostic> {
     }
     let input = &flat.var(first).name;
     let (component, port) = input.split_once('.').unwrap_or((input, input));
-    let mut d = Diagnostic::error(codes::UNDER_DETERMINED, message)
-        .with_primary(decl, format!("`{component}` has the unconnected input `{port}`"));
+    let mut d = Diagnostic::error(codes::UNDER_DETERMINED, message).with_primary(
+        decl,
+        format!("`{component}` has the unconnected input `{port}`"),
+    );
     for (v, _) in missing.iter().take(6) {
-        d = d.with_secondary(flat.var(*v).loc, format!("input `{}` declared here", flat.var(*v).name));
+        d = d.with_secondary(
+            flat.var(*v).loc,
+            format!("input `{}` declared here", flat.var(*v).name),
+        );
     }
     Some(d.with_hint(format!(
         "connect it to a signal (`connect(source.y, {input})`) or give it a value (`{component}({port} = ...)` or an equation)"

@@ -225,8 +225,16 @@ pub(super) fn build(
             continue;
         }
         let integer = v.ty == ScalarType::Integer;
-        let min = v.min.as_ref().map(in_dae).or(integer.then_some(Expr::Const(crate::dae::INTEGER_MIN)));
-        let max = v.max.as_ref().map(in_dae).or(integer.then_some(Expr::Const(crate::dae::INTEGER_MAX)));
+        let min = v
+            .min
+            .as_ref()
+            .map(in_dae)
+            .or(integer.then_some(Expr::Const(crate::dae::INTEGER_MIN)));
+        let max = v
+            .max
+            .as_ref()
+            .map(in_dae)
+            .or(integer.then_some(Expr::Const(crate::dae::INTEGER_MAX)));
         if min.is_none() && max.is_none() {
             continue;
         }
