@@ -760,6 +760,11 @@ fn ragged_matrices_and_disordered_tables_are_located_errors() {
             "finite",
         ),
         (
+            "raggednested.hmc",
+            "model R\n  parameter Real A[2, 2] = {{1, 2}, {3}};\n  Real y = A[1, 1] * time;\nend R;\n",
+            "different sizes",
+        ),
+        (
             "size3.hmc",
             "model R\n  parameter Real t[2, 2] = [1, 2; 3, 4];\n  parameter Integer n = size(t, 3);\n  Real y = n * time;\nend R;\n",
             "`t` has 2 dimensions",
@@ -929,13 +934,13 @@ fn duplicate_modifiers_are_located_and_refused_fast() {
 #[test]
 fn min_and_max_violations_warn_once_with_time_and_value() {
     let dir = scratch("minmax");
-    let text = "model R\n  Real x(start = 1, fixed = true, min = 0.5);\n  Real v(max = 0.2) = 1 - x;\n  Real ok(min = -1, max = 1) = x;\nequation\n  der(x) = -x;\nend R;\n";
+    let text = "model R\n  Real x(start = 1, fixed = true, min = 0.5);\n  Real v(max = 0.2) = 1 - x;\n  Real ok(min = -1, max = 1) = x;\n  parameter Real m(min = 0) = -2;\nequation\n  der(x) = -x * m * m / 4;\nend R;\n";
     std::fs::write(dir.join("m.hmc"), text).expect("write");
     let r = hmcc(&dir, &["simulate", "m.hmc", "-o", "m.csv"]);
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     assert!(dir.join("m.csv").is_file());
     let warnings: Vec<&str> = r.stderr.lines().filter(|l| l.contains("warning")).collect();
-    assert_eq!(warnings.len(), 2, "{}", r.stderr);
+    assert_eq!(warnings.len(), 3, "{}", r.stderr);
     // x = exp(-t) leaves [0.5, ∞) at ln 2 and v = 1 - x leaves (-∞, 0.2] at ln 1.25; the
     // check runs after each step, so the time reported is the end of the step that crossed
     let seen = |line: &str, name: &str, side: &str, t_cross: f64| {
@@ -958,6 +963,12 @@ fn min_and_max_violations_warn_once_with_time_and_value() {
     seen(line("x"), "x", "below its min = 0.5", 2f64.ln());
     seen(line("v"), "v", "above its max = 0.2", 1.25f64.ln());
     assert!(line("x").starts_with("m.hmc:2:3: warning:"), "{}", r.stderr);
+    // a parameter outside its bounds is reported at the start
+    assert!(
+        line("m").starts_with("m.hmc:5:3: warning: `m` = -2 at time 0 is below its min = 0"),
+        "{}",
+        r.stderr
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -1026,6 +1037,12 @@ fn a_string_variable_is_named_as_a_string() {
         r.stderr
     );
     assert!(r.stderr.contains("s.hmc:2:3"), "{}", r.stderr);
+    // a String parameter is a message of `assert`
+    let text = "model R\n  parameter String s = \"y passed \" + \"0.5\";\n  Real y = time;\nequation\n  assert(y < 0.5, s);\nend R;\n";
+    std::fs::write(dir.join("a.hmc"), text).expect("write");
+    let r = hmcc(&dir, &["simulate", "a.hmc", "-o", "a.csv"]);
+    assert_eq!(r.code, Some(1), "{}", r.stderr);
+    assert!(r.stderr.contains("assertion failed: y passed 0.5"), "{}", r.stderr);
     let _ = std::fs::remove_dir_all(dir);
 }
 

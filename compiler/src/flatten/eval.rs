@@ -599,12 +599,23 @@ impl Flattener<'_, '_> {
                 }
                 self.eval(else_value, scope, iters)?
             }
-            ExprKind::Array(items) => Val::Arr(
-                items
+            ExprKind::Array(items) => {
+                let vals: Vec<Val> = items
                     .iter()
                     .map(|i| self.eval(i, scope, iters))
-                    .collect::<Result<_, _>>()?,
-            ),
+                    .collect::<Result<_, _>>()?;
+                if let Some(k) = vals.iter().position(|v| v.shape() != vals[0].shape()) {
+                    let d = Diagnostic::error(
+                        codes::INVALID,
+                        "the elements of this array have different sizes",
+                    )
+                    .with_primary(self.loc_in(scope, items[k].span), "a different size")
+                    .with_secondary(self.loc_in(scope, items[0].span), "the first element")
+                    .with_hint("give every element of `{...}` the same size");
+                    return Err(EvalError::Error(d));
+                }
+                Val::Arr(vals)
+            }
             ExprKind::Matrix(rows) => {
                 let mut out = vec![];
                 let mut width = None;

@@ -508,6 +508,44 @@ impl Flattener<'_, '_> {
         }
     }
 
+    /// The text of a String expression known at compile time: a literal, a String parameter
+    /// or constant bound to one, or a concatenation of those with `+`.
+    fn string_value(&mut self, a: &ast::Expr, scope: Scope, iters: &Iters) -> Option<String> {
+        self.string_within(a, scope, iters, 32)
+    }
+
+    /// [`Self::string_value`], following at most `depth` parameter bindings (they may cycle).
+    fn string_within(
+        &mut self,
+        a: &ast::Expr,
+        scope: Scope,
+        iters: &Iters,
+        depth: usize,
+    ) -> Option<String> {
+        let depth = depth.checked_sub(1)?;
+        match &a.kind {
+            ExprKind::String(s) => Some(s.clone()),
+            ExprKind::Binary {
+                op: ast::BinaryOp::Add,
+                lhs,
+                rhs,
+            } => Some(
+                self.string_within(lhs, scope, iters, depth)?
+                    + &self.string_within(rhs, scope, iters, depth)?,
+            ),
+            ExprKind::Ref(r) => {
+                let Ok(Resolved::Scalar { node, elem }) = self.resolve_ref(r, scope, iters) else {
+                    return None;
+                };
+                let Some(Bound::Ast(b, s)) = self.nodes[node].elements.at(elem).modifier.binding.clone() else {
+                    return None;
+                };
+                self.string_within(&b, s, &Vec::new(), depth)
+            }
+            _ => None,
+        }
+    }
+
     /// Whether `x` is a Boolean variable or its `pre`.
     fn boolean_var(&self, x: &Expr) -> bool {
         matches!(x, Expr::Var(v) | Expr::Pre(v) if self.model.variables[*v].ty == ScalarType::Boolean)
@@ -900,10 +938,10 @@ impl Flattener<'_, '_> {
                 return None;
             }
         };
-        let message = match args.get(1).map(|a| &a.value.kind) {
-            Some(ExprKind::String(s)) => s.clone(),
-            _ => "assertion failed".to_string(),
-        };
+        let message = args
+            .get(1)
+            .and_then(|a| self.string_value(&a.value, scope, iters))
+            .unwrap_or_else(|| "assertion failed".to_string());
         Some(Assertion {
             condition,
             message,

@@ -218,10 +218,10 @@ pub(super) fn build(
         ));
         dae.assertions.push(a);
     }
-    // min/max attributes, watched during the run
+    // min/max attributes, watched during the run (parameters at its start)
     let in_dae = |e: &Expr| simplify(remap(subst(fold(flat, e.clone()), aliases), &new_id, wvars));
     for (w, v) in flat.variables.values().enumerate() {
-        if !matches!(v.kind, VarKind::Continuous | VarKind::Discrete) {
+        if v.kind == VarKind::Constant {
             continue;
         }
         let integer = v.ty == ScalarType::Integer;
