@@ -6,8 +6,8 @@
 //! The mutations work on tokens of the source: deletion, duplication, swaps of two tokens,
 //! truncation, numbers replaced by 0, −1, 1e308, −1e308, NaN-like and overflowing literals,
 //! Unicode and control characters inserted, deep nesting (parentheses, `if` expressions,
-//! `if` equations), long lines and long names. The generator is seeded, so a failure
-//! reproduces with the same seed and index.
+//! `if` equations), long lines and long names, a modifier given twice, and a Boolean where a
+//! number was. The generator is seeded, so a failure reproduces with the same seed and index.
 //!
 //! Knobs (environment variables):
 //! - `HMCC_FUZZ_MUTANTS`: number of mutants (default [`DEFAULT_MUTANTS`], chosen so that the
@@ -117,7 +117,7 @@ fn tokens(text: &str) -> Vec<Token> {
 }
 
 /// The mutation kinds.
-const KINDS: usize = 12;
+const KINDS: usize = 14;
 
 /// Replacement numbers.
 const NUMBERS: [&str; 9] = [
@@ -228,6 +228,35 @@ fn mutate(text: &str, rng: &mut fastrand::Rng) -> String {
                 "else x = 2; end if;\n".repeat(depth),
                 &text[at..]
             )
+        }
+        12 => {
+            // a modifier given twice: `(k = v` becomes `(k = 0, k = v`
+            let at: Vec<(usize, &str)> = toks
+                .windows(3)
+                .filter(|w| {
+                    &text[w[0].start..w[0].end] == "("
+                        && text[w[1].start..w[1].end]
+                            .starts_with(|c: char| c.is_ascii_alphabetic())
+                        && &text[w[2].start..w[2].end] == "="
+                        && !text[w[2].end..].starts_with('=')
+                })
+                .map(|w| (w[1].start, &text[w[1].start..w[1].end]))
+                .collect();
+            if at.is_empty() {
+                return splice(pick(rng), "");
+            }
+            let (pos, name) = at[rng.usize(..at.len())];
+            insert_at(pos, &format!("{name} = 0, "))
+        }
+        13 => {
+            // a Boolean where a number was
+            let nums: Vec<Token> = toks.iter().copied().filter(|t| t.number).collect();
+            let t = if nums.is_empty() {
+                pick(rng)
+            } else {
+                nums[rng.usize(..nums.len())]
+            };
+            splice(t, ["true", "false", "(time > 0.5)", "not true"][rng.usize(..4)])
         }
         _ => {
             // a token replaced by another token of the file
