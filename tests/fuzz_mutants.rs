@@ -235,8 +235,7 @@ fn mutate(text: &str, rng: &mut fastrand::Rng) -> String {
                 .windows(3)
                 .filter(|w| {
                     &text[w[0].start..w[0].end] == "("
-                        && text[w[1].start..w[1].end]
-                            .starts_with(|c: char| c.is_ascii_alphabetic())
+                        && text[w[1].start..w[1].end].starts_with(|c: char| c.is_ascii_alphabetic())
                         && &text[w[2].start..w[2].end] == "="
                         && !text[w[2].end..].starts_with('=')
                 })
@@ -256,7 +255,10 @@ fn mutate(text: &str, rng: &mut fastrand::Rng) -> String {
             } else {
                 nums[rng.usize(..nums.len())]
             };
-            splice(t, ["true", "false", "(time > 0.5)", "not true"][rng.usize(..4)])
+            splice(
+                t,
+                ["true", "false", "(time > 0.5)", "not true"][rng.usize(..4)],
+            )
         }
         _ => {
             // a token replaced by another token of the file

@@ -1042,7 +1042,11 @@ fn a_string_variable_is_named_as_a_string() {
     std::fs::write(dir.join("a.hmc"), text).expect("write");
     let r = hmcc(&dir, &["simulate", "a.hmc", "-o", "a.csv"]);
     assert_eq!(r.code, Some(1), "{}", r.stderr);
-    assert!(r.stderr.contains("assertion failed: y passed 0.5"), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("assertion failed: y passed 0.5"),
+        "{}",
+        r.stderr
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
 

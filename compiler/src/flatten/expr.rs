@@ -537,7 +537,9 @@ impl Flattener<'_, '_> {
                 let Ok(Resolved::Scalar { node, elem }) = self.resolve_ref(r, scope, iters) else {
                     return None;
                 };
-                let Some(Bound::Ast(b, s)) = self.nodes[node].elements.at(elem).modifier.binding.clone() else {
+                let Some(Bound::Ast(b, s)) =
+                    self.nodes[node].elements.at(elem).modifier.binding.clone()
+                else {
                     return None;
                 };
                 self.string_within(&b, s, &Vec::new(), depth)
