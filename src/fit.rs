@@ -15,6 +15,7 @@
 
 use crate::compile::{read_input, Compiled, Session};
 use crate::error::CliError;
+use crate::fitjob::{SlurmExecutor, SlurmFitOptions};
 use crate::runs::{metric_value, ModelRuns};
 use crate::simulate::{options, recorded_columns, shift_quality_spec, RunSettings};
 use hmcc_compiler::dae::{DaeSystem, VarRole};
@@ -22,7 +23,7 @@ use hmcc_compiler::flat::VarKind;
 use hmcc_compiler::flatten::Override;
 use hmcc_fit::spec::TargetKind;
 use hmcc_fit::{
-    optimize, sensitivity, FitError, FitReport, FitSpec, LocalExecutor, Location, Problem,
+    optimize, sensitivity, Executor, FitError, FitReport, FitSpec, LocalExecutor, Location, Problem,
     Progress, Reference, RunOutput, RunSpec, Simulator,
 };
 use hmcc_runtime::simulate::{result_columns, CompiledModel};
@@ -41,6 +42,8 @@ pub struct FitRequest {
     pub out: Option<PathBuf>,
     /// `-j`: parallel simulations.
     pub jobs: Option<usize>,
+    /// `--executor slurm` and its options; `None`: the local executor.
+    pub slurm: Option<SlurmFitOptions>,
 }
 
 fn usage(e: FitError) -> CliError {
@@ -48,7 +51,7 @@ fn usage(e: FitError) -> CliError {
 }
 
 /// Simulates one run of a fit on the shared compilation.
-struct FitSimulator<'a> {
+pub(crate) struct FitSimulator<'a> {
     runs: &'a ModelRuns<'a>,
 }
 
@@ -278,32 +281,45 @@ impl Reporter {
     }
 }
 
-/// `hmcc fit FIT.toml`.
-pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
-    let clock = Instant::now();
-    let text = read_input(&req.file)?;
-    let dir = match req.file.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let shown = req.file.display().to_string();
-    let spec = FitSpec::parse(&text, &shown, &dir).map_err(usage)?;
+/// A fit file, checked against its compiled model: the problem and the shared compilation
+/// that every candidate runs on.
+pub(crate) struct Prepared<'a> {
+    /// The targets grouped into runs, with their references.
+    pub(crate) problem: Problem,
+    /// The model compiled once, with the `[simulation] parameters` compiled in.
+    pub(crate) runs: ModelRuns<'a>,
+}
+
+impl Prepared<'_> {
+    /// The local executor on the shared compilation (the current rayon pool).
+    pub(crate) fn local(&self) -> LocalExecutor<FitSimulator<'_>> {
+        LocalExecutor {
+            simulator: FitSimulator { runs: &self.runs },
+        }
+    }
+}
+
+/// Parses the fit file `shown` (its text, with paths relative to `dir`), loads its reference
+/// CSVs, compiles the model and checks the fit's names against it. `copy` maps each file the
+/// fit names (the model and the CSVs, as resolved against `dir`) to the file that is read:
+/// the file itself for `hmcc fit`, the job's copy in a cluster task.
+pub(crate) fn prepare<'a>(
+    session: &'a Session,
+    text: &str,
+    shown: &str,
+    dir: &Path,
+    copy: &dyn Fn(&Path) -> PathBuf,
+) -> Result<Prepared<'a>, CliError> {
+    let mut spec = FitSpec::parse(text, shown, dir).map_err(usage)?;
+    spec.model = copy(&spec.model);
     let problem = Problem::new(spec, |path| {
-        let csv = std::fs::read_to_string(path)
+        let path = copy(path);
+        let csv = std::fs::read_to_string(&path)
             .map_err(|e| FitError::new(format!("cannot read {}: {e}", path.display())))?;
         Reference::parse(&csv, &path.display().to_string())
     })
     .map_err(usage)?;
     let spec = &problem.spec;
-    if let Some(n) = req.jobs {
-        if n == 0 {
-            return Err(CliError::Usage("-j must be at least 1".to_string()));
-        }
-        // fails only if the pool was built already, which cannot happen before this point
-        let _ = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global();
-    }
     read_input(&spec.model)?;
     let plain = session.compile(&spec.model, spec.model_name.as_deref(), &[])?;
     check_names(&problem, &plain)?;
@@ -344,14 +360,60 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
     })?;
     let runs = ModelRuns {
         session,
-        file: spec.model.clone(),
-        class: spec.model_name.clone(),
+        file: problem.spec.model.clone(),
+        class: problem.spec.model_name.clone(),
         settings,
         base: Some((compiled, model)),
         base_overrides,
     };
-    let executor = LocalExecutor {
-        simulator: FitSimulator { runs: &runs },
+    Ok(Prepared { problem, runs })
+}
+
+/// `hmcc fit FIT.toml`.
+pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
+    let clock = Instant::now();
+    let text = read_input(&req.file)?;
+    let dir = match req.file.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let shown = req.file.display().to_string();
+    if let Some(n) = req.jobs {
+        if req.slurm.is_some() {
+            return Err(CliError::Usage(
+                "--executor slurm: -j works with the local executor only (a task runs SLURM_CPUS_PER_TASK simulations at once)".to_string(),
+            ));
+        }
+        if n == 0 {
+            return Err(CliError::Usage("-j must be at least 1".to_string()));
+        }
+        // fails only if the pool was built already, which cannot happen before this point
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
+    }
+    let prepared = prepare(session, &text, &shown, &dir, &|p| p.to_path_buf())?;
+    let problem = &prepared.problem;
+    let spec = &problem.spec;
+    let out = req
+        .out
+        .clone()
+        .unwrap_or_else(|| dir.join(format!("{}_fit", spec.name)));
+    let local = prepared.local();
+    let cluster = match &req.slurm {
+        Some(options) => Some(SlurmExecutor::create(
+            session,
+            &req.file,
+            &dir,
+            &prepared,
+            &out,
+            options,
+        )?),
+        None => None,
+    };
+    let executor: &dyn Executor = match &cluster {
+        Some(c) => c,
+        None => &local,
     };
     eprintln!(
         "{}: fitting {} parameter(s) to {} target(s) ({} run(s) per candidate) with {}, at most {} evaluations",
@@ -363,26 +425,23 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
         spec.optimizer.max_evaluations
     );
     let mut reporter = Reporter::new(spec.optimizer.max_evaluations);
-    let outcome = optimize(&problem, &executor, &mut |p| reporter.update(p));
+    let outcome = optimize(problem, executor, &mut |p| reporter.update(p));
     reporter.finish();
+    if let Some(e) = cluster.as_ref().and_then(SlurmExecutor::fatal) {
+        return Err(e);
+    }
     let outcome = outcome.map_err(|e| CliError::Model(format!("{shown}: {e}")))?;
-    let sens = sensitivity(
-        &problem,
-        &executor,
-        &outcome.parameters,
-        &outcome.evaluation,
-    );
+    let sens = sensitivity(problem, executor, &outcome.parameters, &outcome.evaluation);
+    if let Some(e) = cluster.as_ref().and_then(SlurmExecutor::fatal) {
+        return Err(e);
+    }
     let report = FitReport {
-        problem: &problem,
+        problem,
         outcome: &outcome,
         sensitivity: &sens,
         seconds: clock.elapsed().as_secs_f64(),
         fit_file: shown.clone(),
     };
-    let out = req
-        .out
-        .clone()
-        .unwrap_or_else(|| dir.join(format!("{}_fit", spec.name)));
     write_all(&out, &report.files())?;
     eprintln!(
         "{}: {} evaluations ({} failed) in {:.1} s; {}",

@@ -124,7 +124,7 @@ pub fn row_path(out: &Path, run: usize) -> PathBuf {
     out.join("rows").join(format!("{run}.json"))
 }
 
-fn jobs_dir(out: &Path) -> PathBuf {
+pub(crate) fn jobs_dir(out: &Path) -> PathBuf {
     out.join("jobs")
 }
 
@@ -176,21 +176,36 @@ pub struct JobInputs<'a> {
     pub sbatch_args: Vec<String>,
 }
 
-impl Job {
-    /// Creates `DIR/jobs/1` for every run of the study: copies the binary, the study, the
-    /// model and the library files the compilation read.
-    pub fn create(out: &Path, session: &Session, inputs: &JobInputs<'_>) -> Result<Job, CliError> {
-        let dir = jobs_dir(out).join("1");
+/// The sources copied into a job directory's `src/`, at their paths relative to the deepest
+/// folder that holds them all and the library roots they came from.
+pub struct Staged {
+    /// That common folder (canonical).
+    base: PathBuf,
+    /// The library roots files were read from, in search order, relative to the job
+    /// directory.
+    pub libs: Vec<PathBuf>,
+}
+
+impl Staged {
+    /// Copies `inputs` (read from disk) and every file of `sources` that is not the built-in
+    /// standard library into `dir/src/`.
+    pub fn copy(
+        dir: &Path,
+        session: &Session,
+        inputs: &[&Path],
+        sources: &hmcc_lang::SourceMap,
+    ) -> Result<Staged, CliError> {
         let src = dir.join("src");
         std::fs::create_dir_all(&src).map_err(|e| io_err("create", &src, e))?;
-        std::fs::create_dir_all(out.join("rows"))
-            .map_err(|e| io_err("create", &out.join("rows"), e))?;
         // the files to copy: (canonical path, text as compiled)
         let mut files: Vec<(PathBuf, String)> = Vec::new();
-        let study_path = canonical(inputs.study_file)?;
-        files.push((study_path.clone(), read_input(inputs.study_file)?));
-        let model_path = canonical(&inputs.study.model)?;
-        for (_, f) in inputs.sources.iter() {
+        for input in inputs {
+            let p = canonical(input)?;
+            if !files.iter().any(|(q, _)| *q == p) {
+                files.push((p, read_input(input)?));
+            }
+        }
+        for (_, f) in sources.iter() {
             if f.name.starts_with("<stdlib>/") {
                 continue;
             }
@@ -207,24 +222,47 @@ impl Job {
         let mut all: Vec<PathBuf> = files.iter().map(|(p, _)| p.clone()).collect();
         // a root is a folder: its own path (with a dummy file name) keeps it inside
         all.extend(roots.iter().map(|r| r.join("x")));
-        let base = common_folder(&all);
-        let rel =
-            |p: &Path| -> PathBuf { Path::new("src").join(p.strip_prefix(&base).unwrap_or(p)) };
+        let mut staged = Staged {
+            base: common_folder(&all),
+            libs: Vec::new(),
+        };
+        staged.libs = roots.iter().map(|r| staged.rel_canonical(r)).collect();
         for (p, text) in &files {
-            let target = dir.join(rel(p));
+            let target = dir.join(staged.rel_canonical(p));
             if let Some(parent) = target.parent() {
                 std::fs::create_dir_all(parent).map_err(|e| io_err("create", parent, e))?;
             }
             std::fs::write(&target, text).map_err(|e| io_err("write", &target, e))?;
         }
-        copy_binary(&dir)?;
+        copy_binary(dir)?;
+        Ok(staged)
+    }
+
+    fn rel_canonical(&self, p: &Path) -> PathBuf {
+        Path::new("src").join(p.strip_prefix(&self.base).unwrap_or(p))
+    }
+
+    /// Where the copy of `path` (an existing file) is, relative to the job directory.
+    pub fn rel(&self, path: &Path) -> Result<PathBuf, CliError> {
+        Ok(self.rel_canonical(&canonical(path)?))
+    }
+}
+
+impl Job {
+    /// Creates `DIR/jobs/1` for every run of the study: copies the binary, the study, the
+    /// model and the library files the compilation read.
+    pub fn create(out: &Path, session: &Session, inputs: &JobInputs<'_>) -> Result<Job, CliError> {
+        let dir = jobs_dir(out).join("1");
+        std::fs::create_dir_all(out.join("rows"))
+            .map_err(|e| io_err("create", &out.join("rows"), e))?;
+        let staged = Staged::copy(&dir, session, &[inputs.study_file], inputs.sources)?;
         let manifest = JobManifest {
             format: JOB_FORMAT.to_string(),
             study_name: inputs.study.name.clone(),
-            study: rel(&study_path),
-            model: rel(&model_path),
+            study: staged.rel(inputs.study_file)?,
+            model: staged.rel(&inputs.study.model)?,
             model_shown: inputs.study.model.clone(),
-            libs: roots.iter().map(|r| rel(r)).collect(),
+            libs: staged.libs.clone(),
             rows_per_task: inputs.rows_per_task,
             max_parallel: inputs.max_parallel,
             sbatch_args: inputs.sbatch_args.clone(),

@@ -3,7 +3,8 @@
 //! Contract: this file only declares the command line (clap derive) and maps each subcommand
 //! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]), `doe`
 //! ([`doe`]; `--executor slurm` and `doe collect` in [`slurm`], `doe run-rows` in
-//! [`jobdir`]), `fit` ([`fit`]) and `fmu` ([`fmu`]). It is the only crate of the
+//! [`jobdir`]), `fit` ([`fit`]; `--executor slurm` and `fit run-candidates` in [`fitjob`])
+//! and `fmu` ([`fmu`]). It is the only crate of the
 //! workspace that does file IO or prints. Exit codes:
 //! 0 success, 1 model errors (rendered diagnostics on stderr), 2 usage errors (clap's own
 //! code, and missing or unreadable input files), 130 after an interrupt (the temporary file of
@@ -13,6 +14,7 @@ mod compile;
 mod doe;
 mod error;
 mod fit;
+mod fitjob;
 mod fmu;
 mod inspect;
 mod jobdir;
@@ -218,7 +220,7 @@ struct DoeArgs {
     sbatch_args: Vec<String>,
 }
 
-/// Where `hmcc doe` simulates.
+/// Where `hmcc doe` and `hmcc fit` simulate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Executor {
     /// In parallel on this machine.
@@ -228,10 +230,13 @@ enum Executor {
 }
 
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 struct FitArgs {
+    #[command(subcommand)]
+    action: Option<FitAction>,
     /// The fit file (TOML).
-    #[arg(value_name = "FIT.toml")]
-    fit: PathBuf,
+    #[arg(value_name = "FIT.toml", required = true)]
+    fit: Option<PathBuf>,
     /// Directory for fit.json, report.md and fitted.toml (default: <name>_fit next to the fit
     /// file).
     #[arg(long, value_name = "DIR")]
@@ -239,6 +244,41 @@ struct FitArgs {
     /// Parallel simulations (default: the number of cores).
     #[arg(long, short = 'j', value_name = "N")]
     jobs: Option<usize>,
+    /// Where the candidates are simulated: here, or each generation as one Slurm job array.
+    #[arg(long, value_enum, default_value_t = Executor::Local)]
+    executor: Executor,
+    /// With `--executor slurm`: candidates per array task (default 1).
+    #[arg(long, value_name = "K")]
+    rows_per_task: Option<usize>,
+    /// With `--executor slurm`: array tasks running at once (`--array=1-N%M`).
+    #[arg(long, value_name = "M")]
+    max_parallel: Option<usize>,
+    /// With `--executor slurm`: an argument passed on to sbatch, e.g.
+    /// `--sbatch-arg=--partition=long` (repeatable).
+    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
+    sbatch_args: Vec<String>,
+}
+
+#[derive(Debug, Subcommand)]
+enum FitAction {
+    /// Evaluate the candidates of one array task of a cluster fit (what each Slurm task runs).
+    RunCandidates(RunCandidatesArgs),
+}
+
+#[derive(Debug, Args)]
+struct RunCandidatesArgs {
+    /// The fit's output directory (holds `jobs/` and `generations/`).
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// The batch of candidates (DIR/generations/G).
+    #[arg(long, value_name = "G")]
+    generation: usize,
+    /// The submission of that batch (DIR/generations/G/A).
+    #[arg(long, value_name = "A")]
+    attempt: usize,
+    /// 1-based array task index (Slurm's SLURM_ARRAY_TASK_ID).
+    #[arg(long, value_name = "I")]
+    task: usize,
 }
 
 #[derive(Debug, Subcommand)]
@@ -429,14 +469,43 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 )),
             },
         },
-        Command::Fit(a) => fit::run(
-            &session,
-            &fit::FitRequest {
-                file: a.fit,
-                out: a.out,
-                jobs: a.jobs,
-            },
-        ),
+        Command::Fit(a) => match (a.action, a.fit) {
+            (Some(FitAction::RunCandidates(x)), _) => {
+                fitjob::run_candidates(&x.dir, x.generation, x.attempt, x.task)
+            }
+            (None, Some(file)) => {
+                let slurm = match a.executor {
+                    Executor::Slurm => Some(fitjob::SlurmFitOptions {
+                        rows_per_task: a.rows_per_task,
+                        max_parallel: a.max_parallel,
+                        sbatch_args: a.sbatch_args,
+                    }),
+                    Executor::Local
+                        if a.rows_per_task.is_some()
+                            || a.max_parallel.is_some()
+                            || !a.sbatch_args.is_empty() =>
+                    {
+                        return Err(CliError::Usage(
+                            "--rows-per-task, --max-parallel and --sbatch-arg need --executor slurm"
+                                .to_string(),
+                        ))
+                    }
+                    Executor::Local => None,
+                };
+                fit::run(
+                    &session,
+                    &fit::FitRequest {
+                        file,
+                        out: a.out,
+                        jobs: a.jobs,
+                        slurm,
+                    },
+                )
+            }
+            (None, None) => Err(CliError::Usage(
+                "hmcc fit: give a FIT.toml file".to_string(),
+            )),
+        },
     }
 }
 

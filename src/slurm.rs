@@ -43,7 +43,7 @@ pub struct SlurmRequest {
 const DEFAULT_MAX_ARRAY_SIZE: usize = 1001;
 
 /// `MaxArraySize` of the cluster (`scontrol show config`), or Slurm's default.
-fn max_array_size() -> usize {
+pub(crate) fn max_array_size() -> usize {
     Command::new("scontrol")
         .args(["show", "config"])
         .output()
@@ -60,7 +60,7 @@ fn max_array_size() -> usize {
 
 /// The split of `runs` runs into tasks: `--rows-per-task`, or the fewest runs per task (at
 /// least 1) that keep the array's indices `1..=tasks` below `max_array_size`.
-fn choose_split(
+pub(crate) fn choose_split(
     runs: usize,
     rows_per_task: Option<usize>,
     max_array_size: usize,
@@ -86,99 +86,148 @@ fn choose_split(
 }
 
 /// Quotes a path for `sh`.
-fn shell_quote(text: &str) -> String {
+pub(crate) fn shell_quote(text: &str) -> String {
     format!("'{}'", text.replace('\'', r"'\''"))
 }
 
-/// The batch script of `job`: every task runs the job's own binary on its task index.
-fn script(job: &Job, out: &Path) -> String {
-    let bin = shell_quote(&job.dir.join("hmcc").display().to_string());
-    let out = shell_quote(&out.display().to_string());
-    format!(
-        "#!/bin/sh\n\
-         # hmcc study {name}, job {n}: {runs} runs, {k} per array task (written by hmcc doe)\n\
-         #SBATCH --job-name=hmcc-{name}\n\
-         #SBATCH --output={logs}/%A_%a.out\n\
-         #SBATCH --open-mode=append\n\
-         # the job's copies are the model's only sources\n\
-         unset HMC_PATH\n\
-         exec {bin} doe run-rows {out} --job {n} --task \"$SLURM_ARRAY_TASK_ID\"\n",
-        name = job.manifest.study_name,
-        n = job.number,
-        runs = job.runs.len(),
-        k = job.manifest.rows_per_task,
-        logs = job.dir.join("logs").display(),
-    )
+/// One job array to submit: its batch script's folder and what each task runs.
+pub(crate) struct ArrayJob<'a> {
+    /// Folder of the batch script (`job.sbatch`), the task logs (`logs/`) and Slurm's job id
+    /// (`slurm_job_id`).
+    pub dir: &'a Path,
+    /// Slurm's job name.
+    pub name: String,
+    /// What the array does, for the script's comment and the submission message.
+    pub what: String,
+    /// The arguments after the job's binary (`DIR/jobs/1/hmcc`); the task index is appended
+    /// as `--task $SLURM_ARRAY_TASK_ID`.
+    pub args: Vec<String>,
+    /// The binary the tasks run.
+    pub binary: PathBuf,
+    /// Array tasks (`--array=1-N`).
+    pub tasks: usize,
+    /// Tasks at once (`%M`).
+    pub max_parallel: Option<usize>,
+    /// Extra sbatch arguments.
+    pub sbatch_args: &'a [String],
+}
+
+impl ArrayJob<'_> {
+    /// The batch script: every task runs the job's own binary on its task index.
+    fn script(&self) -> String {
+        let mut line = shell_quote(&self.binary.display().to_string());
+        for a in &self.args {
+            line.push(' ');
+            line.push_str(&shell_quote(a));
+        }
+        format!(
+            "#!/bin/sh\n\
+             # {what} (written by hmcc)\n\
+             #SBATCH --job-name={name}\n\
+             #SBATCH --output={logs}/%A_%a.out\n\
+             #SBATCH --open-mode=append\n\
+             # the job's copies are the model's only sources\n\
+             unset HMC_PATH\n\
+             exec {line} --task \"$SLURM_ARRAY_TASK_ID\"\n",
+            what = self.what,
+            name = self.name,
+            logs = self.dir.join("logs").display(),
+        )
+    }
+
+    /// Writes the batch script and submits the array; returns Slurm's job id.
+    pub(crate) fn submit(&self) -> Result<String, CliError> {
+        let logs = self.dir.join("logs");
+        std::fs::create_dir_all(&logs)
+            .map_err(|e| CliError::Model(format!("cannot create {}: {e}", logs.display())))?;
+        let path = self.dir.join("job.sbatch");
+        crate::jobdir::write_atomic(&path, &self.script())?;
+        let mut array = format!("--array=1-{}", self.tasks);
+        if let Some(m) = self.max_parallel {
+            array.push_str(&format!("%{m}"));
+        }
+        let mut cmd = Command::new("sbatch");
+        cmd.arg("--parsable")
+            .arg(&array)
+            .args(self.sbatch_args)
+            .arg(&path);
+        let shown = format!(
+            "sbatch --parsable {array} {}{}",
+            self.sbatch_args
+                .iter()
+                .map(|a| format!("{a} "))
+                .collect::<String>(),
+            path.display()
+        );
+        let o = cmd.output().map_err(|e| {
+            CliError::Model(format!(
+                "cannot run `sbatch` ({e}); is this a Slurm login node with sbatch on PATH?"
+            ))
+        })?;
+        if !o.status.success() {
+            return Err(CliError::Model(format!(
+                "`{shown}` failed: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
+            )));
+        }
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        let id = stdout
+            .trim()
+            .split(';')
+            .next()
+            .filter(|id| !id.is_empty() && id.bytes().all(|b| b.is_ascii_digit()))
+            .ok_or_else(|| {
+                CliError::Model(format!("`{shown}` printed no job id: '{}'", stdout.trim()))
+            })?
+            .to_string();
+        crate::jobdir::write_atomic(&self.dir.join("slurm_job_id"), &format!("{id}\n"))?;
+        eprintln!(
+            "submitted Slurm job {id}: {} in {} tasks ({shown})",
+            self.what, self.tasks
+        );
+        Ok(id)
+    }
+}
+
+/// The job array of `job`: every task runs `doe run-rows` on its share of the runs.
+fn array_of<'a>(job: &'a Job, out: &Path) -> ArrayJob<'a> {
+    ArrayJob {
+        dir: &job.dir,
+        name: format!("hmcc-{}", job.manifest.study_name),
+        what: format!(
+            "{} runs of {} (job {}, {} per task)",
+            job.runs.len(),
+            job.manifest.study_name,
+            job.number,
+            job.manifest.rows_per_task
+        ),
+        args: vec![
+            "doe".to_string(),
+            "run-rows".to_string(),
+            out.display().to_string(),
+            "--job".to_string(),
+            job.number.to_string(),
+        ],
+        binary: job.dir.join("hmcc"),
+        tasks: job.split().tasks(job.runs.len()),
+        max_parallel: job.manifest.max_parallel,
+        sbatch_args: &job.manifest.sbatch_args,
+    }
 }
 
 /// Writes the job's batch script and submits its array; returns Slurm's job id. A job that
 /// could not be submitted is removed again, so that the command can simply be repeated.
 fn submit(job: &Job) -> Result<String, CliError> {
-    submit_array(job).inspect_err(|_| {
+    let submitted = std::fs::canonicalize(&job.out)
+        .map_err(|e| CliError::Model(format!("cannot find {}: {e}", job.out.display())))
+        .and_then(|out| array_of(job, &out).submit());
+    submitted.inspect_err(|_| {
         let _ = std::fs::remove_dir_all(&job.dir);
         // `jobs/` itself only if it is empty now
         if let Some(jobs) = job.dir.parent() {
             let _ = std::fs::remove_dir(jobs);
         }
     })
-}
-
-fn submit_array(job: &Job) -> Result<String, CliError> {
-    let out = std::fs::canonicalize(&job.out)
-        .map_err(|e| CliError::Model(format!("cannot find {}: {e}", job.out.display())))?;
-    let logs = job.dir.join("logs");
-    std::fs::create_dir_all(&logs)
-        .map_err(|e| CliError::Model(format!("cannot create {}: {e}", logs.display())))?;
-    let path = job.dir.join("job.sbatch");
-    crate::jobdir::write_atomic(&path, &script(job, &out))?;
-    let tasks = job.split().tasks(job.runs.len());
-    let mut array = format!("--array=1-{tasks}");
-    if let Some(m) = job.manifest.max_parallel {
-        array.push_str(&format!("%{m}"));
-    }
-    let mut cmd = Command::new("sbatch");
-    cmd.arg("--parsable")
-        .arg(&array)
-        .args(&job.manifest.sbatch_args)
-        .arg(&path);
-    let shown = format!(
-        "sbatch --parsable {array} {}{}",
-        job.manifest
-            .sbatch_args
-            .iter()
-            .map(|a| format!("{a} "))
-            .collect::<String>(),
-        path.display()
-    );
-    let o = cmd.output().map_err(|e| {
-        CliError::Model(format!(
-            "cannot run `sbatch` ({e}); is this a Slurm login node with sbatch on PATH?"
-        ))
-    })?;
-    if !o.status.success() {
-        return Err(CliError::Model(format!(
-            "`{shown}` failed: {}",
-            String::from_utf8_lossy(&o.stderr).trim()
-        )));
-    }
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    let id = stdout
-        .trim()
-        .split(';')
-        .next()
-        .filter(|id| !id.is_empty() && id.bytes().all(|b| b.is_ascii_digit()))
-        .ok_or_else(|| {
-            CliError::Model(format!("`{shown}` printed no job id: '{}'", stdout.trim()))
-        })?
-        .to_string();
-    crate::jobdir::write_atomic(&job.dir.join("slurm_job_id"), &format!("{id}\n"))?;
-    eprintln!(
-        "submitted Slurm job {id}: {} runs of {} in {tasks} tasks ({})",
-        job.runs.len(),
-        job.manifest.study_name,
-        shown
-    );
-    Ok(id)
 }
 
 /// The states Slurm lists for the tasks of array `id`, or `None` once it lists none;
@@ -203,21 +252,22 @@ fn task_states(id: &str) -> Result<Vec<String>, String> {
         .collect())
 }
 
-/// How many runs of `job` have a row file written since `since` (one directory listing).
-fn rows_written(job: &Job, since: SystemTime) -> usize {
-    let wanted: HashSet<usize> = job.runs.iter().copied().collect();
-    std::fs::read_dir(job.out.join("rows"))
+/// How many of `wanted` have a file `<n>.json` in `folder` written since `since` (one
+/// directory listing).
+pub(crate) fn files_written(folder: &Path, wanted: &[usize], since: SystemTime) -> usize {
+    let wanted: HashSet<usize> = wanted.iter().copied().collect();
+    std::fs::read_dir(folder)
         .map(|d| {
             d.filter_map(|e| {
                 let e = e.ok()?;
-                let run = e
+                let n = e
                     .file_name()
                     .to_str()?
                     .strip_suffix(".json")?
                     .parse()
                     .ok()?;
                 let fresh = e.metadata().ok()?.modified().ok()? >= since;
-                (fresh && wanted.contains(&run)).then_some(())
+                (fresh && wanted.contains(&n)).then_some(())
             })
             .count()
         })
@@ -227,15 +277,21 @@ fn rows_written(job: &Job, since: SystemTime) -> usize {
 /// How long Slurm may stay unreachable before the wait gives up.
 const SLURM_SILENCE: Duration = Duration::from_secs(600);
 
-/// Waits until Slurm lists no task of array `id`, printing progress when it changes.
-fn wait(job: &Job, id: &str, since: SystemTime) -> Result<(), CliError> {
-    let total = job.runs.len();
-    // one listing of the rows folder and one squeue call per poll; slower for big arrays
-    let poll = Duration::from_millis(1000 + (total as u64 / 10).min(29_000));
+/// Waits until Slurm lists no task of array `id`. `written` counts the results so far, out
+/// of `total`; a line shows them when they or the task counts change. `poll` is the interval
+/// between looks; `later` says what to run when the wait gives up.
+pub(crate) fn wait_array(
+    id: &str,
+    total: usize,
+    noun: &str,
+    poll: Duration,
+    written: &dyn Fn() -> usize,
+    later: &str,
+) -> Result<(), CliError> {
     let mut last = String::new();
     let mut unreachable_since: Option<Instant> = None;
     loop {
-        let written = rows_written(job, since);
+        let written = written();
         match task_states(id) {
             Ok(states) => {
                 unreachable_since = None;
@@ -245,7 +301,7 @@ fn wait(job: &Job, id: &str, since: SystemTime) -> Result<(), CliError> {
                     .count();
                 let pending = states.iter().filter(|s| s.as_str() == "PENDING").count();
                 let line = format!(
-                    "job {id}: {written}/{total} runs written, {running} tasks running, {pending} pending"
+                    "job {id}: {written}/{total} {noun} written, {running} tasks running, {pending} pending"
                 );
                 if line != last {
                     eprintln!("{line}");
@@ -259,9 +315,8 @@ fn wait(job: &Job, id: &str, since: SystemTime) -> Result<(), CliError> {
                 let since = *unreachable_since.get_or_insert_with(Instant::now);
                 if since.elapsed() > SLURM_SILENCE {
                     return Err(CliError::Model(format!(
-                        "{e} for {} s; job {id} may still be running: run `hmcc doe collect {}` when it is done",
+                        "{e} for {} s; job {id} may still be running: {later}",
                         SLURM_SILENCE.as_secs(),
-                        job.out.display()
                     )));
                 }
                 if last != e {
@@ -272,6 +327,22 @@ fn wait(job: &Job, id: &str, since: SystemTime) -> Result<(), CliError> {
         }
         std::thread::sleep(poll);
     }
+}
+
+/// Waits until Slurm lists no task of `job`'s array `id`, printing progress when it changes.
+fn wait(job: &Job, id: &str, since: SystemTime) -> Result<(), CliError> {
+    let total = job.runs.len();
+    // one listing of the rows folder and one squeue call per poll; slower for big arrays
+    let poll = Duration::from_millis(1000 + (total as u64 / 10).min(29_000));
+    let rows = job.out.join("rows");
+    wait_array(
+        id,
+        total,
+        "runs",
+        poll,
+        &|| files_written(&rows, &job.runs, since),
+        &format!("run `hmcc doe collect {}` when it is done", job.out.display()),
+    )
 }
 
 /// `hmcc doe STUDY.toml --executor slurm`.
