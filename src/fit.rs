@@ -23,8 +23,8 @@ use hmcc_compiler::flat::VarKind;
 use hmcc_compiler::flatten::Override;
 use hmcc_fit::spec::TargetKind;
 use hmcc_fit::{
-    optimize, sensitivity, Executor, FitError, FitReport, FitSpec, LocalExecutor, Location, Problem,
-    Progress, Reference, RunOutput, RunSpec, Simulator,
+    optimize, sensitivity, Executor, FitError, FitReport, FitSpec, LocalExecutor, Location,
+    Problem, Progress, Reference, RunOutput, RunSpec, Simulator,
 };
 use hmcc_runtime::simulate::{result_columns, CompiledModel};
 use hmcc_study::Metric;
@@ -402,12 +402,7 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
     let local = prepared.local();
     let cluster = match &req.slurm {
         Some(options) => Some(SlurmExecutor::create(
-            session,
-            &req.file,
-            &dir,
-            &prepared,
-            &out,
-            options,
+            session, &req.file, &dir, &prepared, &out, options,
         )?),
         None => None,
     };

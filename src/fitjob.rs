@@ -260,8 +260,10 @@ impl FitJob {
 pub struct SlurmExecutor {
     out: PathBuf,
     job: FitJob,
-    /// Batches submitted so far.
+    /// Batches handed over so far.
     generation: Cell<usize>,
+    /// Arrays that Slurm accepted.
+    submitted: Cell<usize>,
     /// The error that stopped the cluster work, if any.
     fatal: RefCell<Option<CliError>>,
 }
@@ -348,13 +350,22 @@ impl SlurmExecutor {
                 manifest,
             },
             generation: Cell::new(0),
+            submitted: Cell::new(0),
             fatal: RefCell::new(None),
         })
     }
 
-    /// The error that stopped the cluster work, if one did.
+    /// The error that stopped the cluster work, if one did. When Slurm accepted no array at
+    /// all, the job directory is removed again, so that the command can simply be repeated.
     pub(crate) fn fatal(&self) -> Option<CliError> {
-        self.fatal.borrow().clone()
+        let e = self.fatal.borrow().clone()?;
+        if self.submitted.get() == 0 {
+            let _ = std::fs::remove_dir_all(jobs_dir(&self.out));
+            let _ = std::fs::remove_dir_all(self.out.join("generations"));
+            // the output directory itself only if it is empty now
+            let _ = std::fs::remove_dir(&self.out);
+        }
+        Some(e)
     }
 
     /// Submits batch `g` of `candidates` until each has a result or [`ATTEMPTS`] arrays ran.
@@ -415,6 +426,7 @@ impl SlurmExecutor {
             };
             let since = SystemTime::now();
             let id = array.submit()?;
+            self.submitted.set(self.submitted.get() + 1);
             wait_array(
                 &id,
                 missing.len(),
@@ -429,10 +441,9 @@ impl SlurmExecutor {
             for &c in &missing {
                 match read_result(&self.out, g, c, &candidates[c - 1], runs) {
                     Ok(r) => results[c - 1] = Some(r),
-                    Err(why) if result_path(&self.out, g, c).exists() => eprintln!(
-                        "warning: {}: {why}",
-                        result_path(&self.out, g, c).display()
-                    ),
+                    Err(why) if result_path(&self.out, g, c).exists() => {
+                        eprintln!("warning: {}: {why}", result_path(&self.out, g, c).display())
+                    }
                     Err(_) => {}
                 }
             }
@@ -503,7 +514,10 @@ pub fn run_candidates(
     let gdir = generation_dir(out, generation);
     let batch_path = gdir.join("candidates.json");
     let batch: Batch = serde_json::from_str(&read_input(&batch_path)?).map_err(|e| {
-        CliError::Usage(format!("{}: not a candidate list: {e}", batch_path.display()))
+        CliError::Usage(format!(
+            "{}: not a candidate list: {e}",
+            batch_path.display()
+        ))
     })?;
     let list_path = gdir.join(attempt.to_string()).join("candidates.txt");
     let list: Vec<usize> = read_input(&list_path)?

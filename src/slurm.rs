@@ -341,7 +341,10 @@ fn wait(job: &Job, id: &str, since: SystemTime) -> Result<(), CliError> {
         "runs",
         poll,
         &|| files_written(&rows, &job.runs, since),
-        &format!("run `hmcc doe collect {}` when it is done", job.out.display()),
+        &format!(
+            "run `hmcc doe collect {}` when it is done",
+            job.out.display()
+        ),
     )
 }
 

@@ -3,12 +3,23 @@
 //! the test ends, also when it fails). The shipped L16 study must give the local run's
 //! responses bit for bit, and survive a cancelled pending task, a task killed mid-run and a
 //! truncated row file: `hmcc doe collect --resubmit` completes it with the same results.
+//! `hmcc fit --executor slurm` must give the local fit's files (all but the wall time) bit for
+//! bit, also when tasks of a generation are cancelled (they are submitted again).
 //! Where the packages are missing (or the test does not run as root) the test prints why and
-//! passes without checking anything; every command it runs has a time limit.
+//! passes without checking anything; every command it runs has a time limit. The tests that
+//! start a cluster take turns (one cluster at a time).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
+
+/// Held while a test's cluster runs: one private cluster at a time.
+static CLUSTER: Mutex<()> = Mutex::new(());
+
+fn one_cluster() -> MutexGuard<'static, ()> {
+    CLUSTER.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -218,6 +229,7 @@ fn run_rows_pid(out: &Path, task: usize) -> Option<u32> {
 
 #[test]
 fn slurm_study_equals_the_local_run_and_survives_cancelled_killed_and_truncated_rows() {
+    let _turn = one_cluster();
     let Some(cluster) = Cluster::start() else {
         return;
     };
@@ -373,6 +385,123 @@ fn slurm_study_equals_the_local_run_and_survives_cancelled_killed_and_truncated_
     let _ = std::fs::remove_dir_all(&work);
 }
 
+/// A fit's result files with the wall time taken out: `fitted.toml`, `fit.json` without its
+/// `seconds` and `report.md` without the one line that gives it.
+fn fit_files(dir: &Path) -> (String, serde_json::Value, String) {
+    let read = |f: &str| std::fs::read_to_string(dir.join(f)).expect(f);
+    let mut json: serde_json::Value = serde_json::from_str(&read("fit.json")).expect("fit.json");
+    let seconds = json
+        .as_object_mut()
+        .expect("an object")
+        .remove("seconds")
+        .expect("fit.json has seconds");
+    let timed = format!(" in {:.1} s;", seconds.as_f64().expect("a number"));
+    let report = read("report.md");
+    assert_eq!(
+        report.lines().filter(|l| l.contains(&timed)).count(),
+        1,
+        "one line of report.md gives the time:\n{report}"
+    );
+    let report: Vec<&str> = report.lines().filter(|l| !l.contains(&timed)).collect();
+    (read("fitted.toml"), json, report.join("\n"))
+}
+
+#[test]
+fn slurm_fit_equals_the_local_fit_and_resubmits_cancelled_candidates() {
+    let _turn = one_cluster();
+    let Some(cluster) = Cluster::start() else {
+        return;
+    };
+    let work = scratch("fit");
+    let fit = root().join("tests/data/fit/two_inertia_slurm.toml");
+    let fit = fit.to_str().expect("utf-8 path");
+    let local = work.join("local");
+    let o = run(
+        cluster.hmcc(&work, &["fit", fit, "--out", local.to_str().expect("path")]),
+        "the local fit",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let expected = fit_files(&local);
+
+    // 1. one candidate per task, two at a time; in generation 2 a running and a pending task
+    //    are cancelled: both candidates are submitted again and the fit is the same
+    let a = work.join("a");
+    let child = cluster
+        .hmcc(
+            &work,
+            &[
+                "fit",
+                fit,
+                "--executor",
+                "slurm",
+                "--out",
+                a.to_str().expect("path"),
+                "--max-parallel",
+                "2",
+                "--sbatch-arg=--time=10",
+            ],
+        )
+        .spawn()
+        .expect("hmcc runs");
+    let id_file = a.join("generations/2/1/slurm_job_id");
+    let id = poll(Duration::from_secs(180), "generation 2", || {
+        std::fs::read_to_string(&id_file)
+            .ok()
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+    });
+    let running = poll(Duration::from_secs(120), "a running task", || {
+        let tasks = cluster.tasks(&id);
+        tasks
+            .iter()
+            .find(|(_, s)| s == "RUNNING")
+            .map(|(t, _)| t.clone())
+    });
+    cluster.scancel(&running);
+    cluster.scancel(&format!("{id}_4"));
+    let o = wait_limited(child, LIMIT, "the Slurm fit");
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("generation 2: 2 candidate(s) have no result"),
+        "{err}"
+    );
+    let again = std::fs::read_to_string(a.join("generations/2/2/candidates.txt"))
+        .expect("a second submission of generation 2");
+    assert!(again.lines().any(|l| l == "4"), "{again}");
+    assert_eq!(again.lines().count(), 2, "{again}");
+    assert_eq!(fit_files(&a), expected, "the cluster fit differs");
+
+    // 2. all four candidates of a generation in one task
+    let b = work.join("b");
+    let o = run(
+        cluster.hmcc(
+            &work,
+            &[
+                "fit",
+                fit,
+                "--executor",
+                "slurm",
+                "--out",
+                b.to_str().expect("path"),
+                "--rows-per-task",
+                "4",
+            ],
+        ),
+        "the Slurm fit",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(
+            "generation 2 of fit two_inertia_slurm: 4 candidates, submission 1 in 1 tasks"
+        ),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(fit_files(&b), expected, "the cluster fit differs");
+    let _ = std::fs::remove_dir_all(&work);
+}
+
 fn hmcc_plain(cwd: &Path, args: &[&str], path: Option<&Path>) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_hmcc"));
     c.current_dir(cwd).args(args);
@@ -394,7 +523,9 @@ fn slurm_flags_and_directories_are_checked_before_anything_runs() {
     let work = scratch("usage");
     let study = root().join("studies/hm1_switch_l16.toml");
     let study = study.to_str().expect("utf-8 path");
-    let cases: [(&[&str], &str); 5] = [
+    let fit = root().join("tests/data/fit/two_inertia_slurm.toml");
+    let fit = fit.to_str().expect("utf-8 path");
+    let cases: [(&[&str], &str); 8] = [
         (
             &["doe", study, "--rows-per-task", "2"],
             "need --executor slurm",
@@ -411,6 +542,28 @@ fn slurm_flags_and_directories_are_checked_before_anything_runs() {
         (
             &["doe", "run-rows", "nothing_here", "--task", "1"],
             "holds no cluster jobs",
+        ),
+        (
+            &["fit", fit, "--max-parallel", "2"],
+            "need --executor slurm",
+        ),
+        (
+            &["fit", fit, "--executor", "slurm", "-j", "2"],
+            "local executor only",
+        ),
+        (
+            &[
+                "fit",
+                "run-candidates",
+                "nothing_here",
+                "--generation",
+                "1",
+                "--attempt",
+                "1",
+                "--task",
+                "1",
+            ],
+            "holds no cluster fit",
         ),
     ];
     for (args, message) in cases {
@@ -435,6 +588,21 @@ fn slurm_flags_and_directories_are_checked_before_anything_runs() {
         assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
         assert!(stderr(&o).contains("cannot run `sbatch`"), "{}", stderr(&o));
         assert!(!out.join("jobs").exists());
+    }
+    let fit_out = work.join("fit_out");
+    let args = [
+        "fit",
+        fit,
+        "--executor",
+        "slurm",
+        "--out",
+        fit_out.to_str().expect("path"),
+    ];
+    for _ in 0..2 {
+        let o = hmcc_plain(&work, &args, Some(&empty));
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(stderr(&o).contains("cannot run `sbatch`"), "{}", stderr(&o));
+        assert!(!fit_out.join("jobs").exists());
     }
     let _ = std::fs::remove_dir_all(&work);
 }
