@@ -279,12 +279,14 @@ fn hm1_metrics(table: &Table) -> [f64; 4] {
     ]
 }
 
-#[test]
-fn hm1_switch_co_simulation_matches_shift_quality_metrics() {
+/// Runs the exported hm1_switch in fmpy (`kind` CS or ME, results every `step` s) and checks
+/// its shift-quality metrics against `hmcc simulate` on the same output grid.
+fn hm1_switch_agrees(kind: &str, step: &str) {
     let Some(py) = fmpy() else { return };
-    let dir = work_dir("hm1_switch");
+    let dir = work_dir(&format!("hm1_switch_{kind}"));
     let fmu = dir.join("HM1Switch.fmu");
-    export_valid(py, "models/hm1_switch.hmc", "cs", &fmu);
+    let exported = if kind == "CS" { "cs" } else { "me" };
+    export_valid(py, "models/hm1_switch.hmc", exported, &fmu);
     let vars = "J_O.w,torqueSensor.tau";
     let reference = dir.join("ref.csv");
     hmcc(&[
@@ -292,19 +294,21 @@ fn hm1_switch_co_simulation_matches_shift_quality_metrics() {
         "models/hm1_switch.hmc",
         "--vars",
         vars,
+        "--interval",
+        step,
         "-o",
         reference.to_str().unwrap(),
     ]);
-    let out = dir.join("CS.csv");
+    let out = dir.join(format!("{kind}.csv"));
     driver(
         py,
         &[
             "simulate",
             fmu.to_str().unwrap(),
-            "CS",
+            kind,
             out.to_str().unwrap(),
             vars,
-            "0.001",
+            step,
         ],
     );
     let (want, got) = (
@@ -316,12 +320,25 @@ fn hm1_switch_co_simulation_matches_shift_quality_metrics() {
         .zip(want.iter().zip(&got))
     {
         let rel = (g - w).abs() / w.abs();
-        eprintln!("HM1Switch CS {name}: simulate {w}, FMU {g}, relative difference {rel:e}");
+        eprintln!("HM1Switch {kind} {name}: simulate {w}, FMU {g}, relative difference {rel:e}");
         assert!(
             rel <= 0.01,
-            "{name}: {g} from the FMU, {w} from hmcc simulate"
+            "{kind} {name}: {g} from the FMU, {w} from hmcc simulate"
         );
     }
+}
+
+#[test]
+fn hm1_switch_co_simulation_matches_shift_quality_metrics() {
+    hm1_switch_agrees("CS", "0.001");
+}
+
+/// fmpy's CVode integrates the ODE form; every right-hand side solves the algebraic part by
+/// Newton inside the FMU, which is slow in a debug build, so the results are sampled every
+/// 10 ms (the reference too).
+#[test]
+fn hm1_switch_model_exchange_matches_shift_quality_metrics() {
+    hm1_switch_agrees("ME", "0.01");
 }
 
 #[test]
