@@ -169,6 +169,7 @@ fn variability_name(v: FmiVariability) -> &'static str {
     match v {
         FmiVariability::Constant => "constant",
         FmiVariability::Fixed => "fixed",
+        FmiVariability::Tunable => "tunable",
         FmiVariability::Discrete => "discrete",
         FmiVariability::Continuous => "continuous",
     }
@@ -331,6 +332,7 @@ pub fn model_description(
         let (causality, variability) = if r.alias {
             let variability = match v.variability {
                 FmiVariability::Fixed => FmiVariability::Fixed,
+                FmiVariability::Tunable => FmiVariability::Tunable,
                 FmiVariability::Constant => FmiVariability::Constant,
                 _ => continuous_or_discrete(v.ty),
             };

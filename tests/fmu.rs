@@ -435,6 +435,42 @@ fn an_unseen_model_matches_its_closed_form_at_half_millisecond_steps() {
 }
 
 #[test]
+fn tunable_parameters_change_mid_run_and_fixed_ones_are_refused() {
+    let Some(py) = fmpy() else { return };
+    let dir = work_dir("tunable");
+    let fmu = dir.join("Tunable.fmu");
+    export_valid(py, "tests/data/fmu/Tunable.hmc", "both", &fmu);
+    let out = driver(py, &["tune", fmu.to_str().unwrap()]);
+    eprintln!("{out}");
+    let get = |key: &str| -> &str {
+        out.lines()
+            .find_map(|l| l.strip_prefix(key)?.strip_prefix(' '))
+            .unwrap_or_else(|| panic!("no `{key}` in:\n{out}"))
+    };
+    let num = |key: &str| -> f64 { get(key).parse().expect("a number") };
+    assert_eq!(get("variability.rate"), "tunable");
+    assert_eq!(get("variability.gain"), "tunable");
+    assert_eq!(get("variability.tStep"), "fixed");
+    // rate 1 for 0.5 s, then 3: x(1) = 0.5 + 1.5, and gain = 2 rate follows the change
+    assert!((num("cs.x_half") - 0.5).abs() < 1e-9);
+    assert_eq!(get("cs.set_rate"), "ok");
+    assert_eq!(num("cs.gain_after_set"), 6.0);
+    assert!((num("cs.x_end") - 2.0).abs() < 1e-9, "{out}");
+    assert!((num("cs.y_end") - 12.0).abs() < 1e-8, "{out}");
+    assert_eq!(num("cs.u_end"), 1.0, "the time event at tStep still fires");
+    // fmi2Error (3) and the reason, through the logger
+    let refused = get("cs.set_tStep");
+    assert!(refused.starts_with("status=3"), "{refused}");
+    assert!(refused.contains("`tStep` is fixed"), "{refused}");
+    let refused = get("me.set_rate_continuous");
+    assert!(refused.starts_with("status=3"), "{refused}");
+    assert!(refused.contains("fmi2EnterEventMode"), "{refused}");
+    assert_eq!(get("me.set_rate_event"), "ok");
+    assert_eq!(num("me.derivative"), 3.0);
+    assert_eq!(num("me.gain"), 6.0);
+}
+
+#[test]
 fn the_shipped_binary_needs_no_sundials_or_suitesparse() {
     let dir = work_dir("ldd");
     let fmu = dir.join("Oscillator.fmu");

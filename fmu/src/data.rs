@@ -56,6 +56,9 @@ pub enum FmiVariability {
     Constant,
     /// `fixed`: changes only before initialization.
     Fixed,
+    /// `tunable`: a parameter that may also change at an event (model exchange) or between
+    /// steps (co-simulation); the parameters computed from it follow.
+    Tunable,
     /// `discrete`: changes only at events.
     Discrete,
     /// `continuous`.
@@ -128,6 +131,36 @@ pub fn identifier(name: &str) -> String {
     s
 }
 
+/// Per variable of `dae`: true if an event time is computed from it when the run starts (a
+/// time or `sample` condition reads it, directly or through the parameters computed from
+/// it). Such a parameter stays `fixed`: changing it later would not move the scheduled event.
+/// Every other parameter is `tunable`.
+pub fn schedules_events(dae: &DaeSystem) -> Vec<bool> {
+    let mut schedule: Vec<bool> = vec![false; dae.variables.len()];
+    for c in &dae.conditions {
+        let exprs: Vec<&hmcc_compiler::expr::Expr> = match &c.kind {
+            ConditionKind::State => continue,
+            ConditionKind::Time(e) => vec![e],
+            ConditionKind::Sample { start, interval } => vec![start, interval],
+        };
+        for e in exprs {
+            for w in e.vars() {
+                schedule[w] = true;
+            }
+        }
+    }
+    // the bindings are in evaluation order: walking them backwards reaches every parameter
+    // an event time is computed from
+    for a in dae.parameter_bindings.iter().rev() {
+        if schedule[a.var] {
+            for w in a.expr.vars() {
+                schedule[w] = true;
+            }
+        }
+    }
+    schedule
+}
+
 fn kind_variability(ty: ScalarType) -> FmiVariability {
     match ty {
         ScalarType::Real => FmiVariability::Continuous,
@@ -153,6 +186,7 @@ impl FmuModel {
             }
             b
         };
+        let schedule = schedules_events(&dae);
         let mut variables: Vec<FmuVariable> = Vec::new();
         let mut vr_of_var: Vec<Option<usize>> = vec![None; dae.variables.len()];
         for (i, v) in dae.variables.iter().enumerate() {
@@ -165,12 +199,20 @@ impl FmuModel {
                 }
                 VarRole::Parameter if bound[i] => (
                     FmiCausality::CalculatedParameter,
-                    FmiVariability::Fixed,
+                    if schedule[i] {
+                        FmiVariability::Fixed
+                    } else {
+                        FmiVariability::Tunable
+                    },
                     None,
                 ),
                 VarRole::Parameter => (
                     FmiCausality::Parameter,
-                    FmiVariability::Fixed,
+                    if schedule[i] {
+                        FmiVariability::Fixed
+                    } else {
+                        FmiVariability::Tunable
+                    },
                     Some(v.start),
                 ),
                 VarRole::Discrete => (
@@ -227,7 +269,11 @@ impl FmuModel {
                     let (variability, start) = match rep_var {
                         None if !output => (FmiVariability::Constant, Some(a.offset)),
                         Some(r) if r.role == VarRole::Parameter && !output => {
-                            (FmiVariability::Fixed, None)
+                            let rep = a.var.and_then(|v| vr_of_var[v]);
+                            match rep.map(|vr| variables[vr].variability) {
+                                Some(FmiVariability::Tunable) => (FmiVariability::Tunable, None),
+                                _ => (FmiVariability::Fixed, None),
+                            }
                         }
                         Some(r) if r.role == VarRole::Discrete => (FmiVariability::Discrete, None),
                         _ => (kind_variability(ty), None),

@@ -58,15 +58,17 @@ impl Component {
         let Some(logger) = self.logger else { return };
         let name = CString::new(self.instance.name.replace('\0', "")).unwrap_or_default();
         let cat = CString::new(category).unwrap_or_default();
-        let msg = CString::new(message.replace('\0', "")).unwrap_or_default();
-        // SAFETY: the master's logger takes a printf format; "%s" with one C string argument.
+        // the message is the printf format itself, with its '%' escaped: a master that
+        // formats it prints the text, and one that cannot read C varargs (fmpy's Python
+        // logger) still shows it rather than a bare "%s"
+        let msg = CString::new(message.replace('\0', "").replace('%', "%%")).unwrap_or_default();
+        // SAFETY: the master's logger takes a printf format; this one has no conversions.
         unsafe {
             logger(
                 self.environment,
                 name.as_ptr(),
                 status,
                 cat.as_ptr(),
-                c"%s".as_ptr(),
                 msg.as_ptr(),
             )
         };
@@ -229,13 +231,14 @@ pub unsafe extern "C" fn fmi2Instantiate(
     };
     if let Some(logger) = logger {
         let n = CString::new(name).unwrap_or_default();
-        let m = CString::new(format!("fmi2Instantiate: {message}")).unwrap_or_default();
+        // the text is the format, '%' escaped (see `Component::log`)
+        let m = CString::new(format!("fmi2Instantiate: {message}").replace('%', "%%"))
+            .unwrap_or_default();
         logger(
             environment,
             n.as_ptr(),
             ERROR,
             c"logError".as_ptr(),
-            c"%s".as_ptr(),
             m.as_ptr(),
         );
     }

@@ -4,8 +4,11 @@
 //! stepper is dropped first). Values set before initialization are kept per value reference
 //! and applied when the run starts (at `fmi2ExitInitializationMode`, or at the first read in
 //! initialization mode). Inputs set later are collected and applied together as one event at
-//! the current time, before the next step or read, and only if a value changed. Parameters
-//! are `fixed`: they are set before initialization only. For model exchange the algebraic
+//! the current time, before the next step or read, and only if a value changed. A `tunable`
+//! parameter is set the same way, in event mode (model exchange) or between steps
+//! (co-simulation); the parameters computed from it are computed again. A `fixed` parameter
+//! (one that an event time is computed from) is set before initialization only; a later
+//! `fmi2Set*` on it, or on a tunable one in continuous-time mode, is refused with the reason. For model exchange the algebraic
 //! unknowns and derivatives are re-solved (Newton on the residuals) whenever time, states or
 //! inputs changed and something is read. Errors are returned as text; the C layer logs them.
 
@@ -14,7 +17,7 @@ use hmcc_runtime::model::CompiledModel;
 use hmcc_runtime::simulate::SimOptions;
 use hmcc_runtime::stepper::{Snapshot, StepEnd, Stepper};
 
-use crate::data::{FmiCausality, FmuModel, Source};
+use crate::data::{FmiCausality, FmiVariability, FmuModel, Source};
 
 /// Which FMI interface the instance was created for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -284,9 +287,28 @@ impl Instance {
                 self.ode_solved = self.kind == Kind::CoSimulation;
                 Ok(())
             }
-            _ => Err(format!(
-                "parameter `{}` is fixed: set it before initialization",
+            (FmiCausality::Parameter, Phase::Step | Phase::Event)
+                if var.variability == FmiVariability::Tunable =>
+            {
+                self.inputs.push((v, x));
+                self.ode_solved = self.kind == Kind::CoSimulation;
+                Ok(())
+            }
+            (FmiCausality::Parameter, Phase::Continuous)
+                if var.variability == FmiVariability::Tunable =>
+            {
+                Err(format!(
+                    "parameter `{}` is tunable at events only: call fmi2EnterEventMode first",
+                    var.name
+                ))
+            }
+            (FmiCausality::Parameter, _) => Err(format!(
+                "parameter `{}` is fixed (an event time is computed from it when the run starts): set it before fmi2ExitInitializationMode",
                 var.name
+            )),
+            _ => Err(format!(
+                "`{}` cannot be set in phase {:?}",
+                var.name, self.phase
             )),
         }
     }

@@ -274,8 +274,9 @@ impl<'m> Stepper<'m> {
         self.ida.reinit(t, &y, &yp).map_err(|e| self.setup_err(e))
     }
 
-    /// Sets parameters or inputs (by variable) at the current time and makes the rest of the
-    /// point consistent with them (an event without crossings).
+    /// Sets parameters or inputs (by variable) at the current time, computes the dependent
+    /// parameters again, and makes the rest of the point consistent with them (an event
+    /// without crossings).
     pub fn set_values(&mut self, values: &[(VarId, f64)]) -> Result<(), SimError> {
         let m = self.m;
         let ev = self.ida.problem_mut();
@@ -287,6 +288,12 @@ impl<'m> Stepper<'m> {
                 ));
             }
             ev.set_var(v, x);
+        }
+        // the parameters computed from them follow (those set here keep their value)
+        for (v, p) in &m.param_bindings {
+            if !values.iter().any(|&(w, _)| w == *v) {
+                ev.run(p);
+            }
         }
         ev.run(&m.event_times);
         self.event(&[])

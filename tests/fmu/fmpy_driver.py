@@ -10,6 +10,12 @@
   rig FMU OUT.csv STEP                           co-simulate ClutchRig, setting the input `cmd`
                                                  before every step: 0 before 0.2 s, then a ramp
                                                  to 1 over 0.1 s; writes time,cmd,J1.w,J2.w,w_out
+  tune FMU                                       Tunable: co-simulate to 0.5 s, set rate = 3, go
+                                                 on to 1 s, try to set tStep; then as model
+                                                 exchange try rate in continuous-time mode and
+                                                 in event mode. Prints one `key value` a line;
+                                                 refused calls print their status and the
+                                                 message the FMU logged
 """
 import csv
 import sys
@@ -99,6 +105,79 @@ def replay(fmu, var):
     print(repr(first), repr(second), repr(third))
 
 
+def tune(fmu):
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    for name in ["rate", "gain", "tStep"]:
+        v = next(v for v in md.modelVariables if v.name == name)
+        print(f"variability.{name}", v.variability)
+    logged = []
+
+    def logger(component, instance, status, category, message):
+        logged.append(message.decode("utf-8"))
+
+    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
+        fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, FMU2Model
+    from fmpy.fmi1 import FMICallException
+    from fmpy import calloc, free
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+
+    def attempt(key, call):
+        logged.clear()
+        try:
+            call()
+            print(key, "ok")
+        except FMICallException as e:
+            print(key, f"status={e.status}", " | ".join(logged))
+
+    unzipped = extract(fmu)
+    cs = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName="cs")
+    cs.instantiate(callbacks=callbacks)
+    cs.setupExperiment(startTime=0.0)
+    cs.enterInitializationMode()
+    cs.exitInitializationMode()
+    h = 0.01
+    for k in range(50):
+        cs.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+    print("cs.x_half", repr(cs.getReal([vr["x"]])[0]))
+    attempt("cs.set_rate", lambda: cs.setReal([vr["rate"]], [3.0]))
+    print("cs.gain_after_set", repr(cs.getReal([vr["gain"]])[0]))
+    for k in range(50, 100):
+        cs.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+    x, y, u = cs.getReal([vr["x"], vr["y"], vr["u"]])
+    print("cs.x_end", repr(x))
+    print("cs.y_end", repr(y))
+    print("cs.u_end", repr(u))
+    attempt("cs.set_tStep", lambda: cs.setReal([vr["tStep"]], [0.5]))
+    cs.terminate()
+    cs.freeInstance()
+
+    me = FMU2Model(guid=md.guid, unzipDirectory=unzipped,
+                   modelIdentifier=md.modelExchange.modelIdentifier, instanceName="me")
+    me.instantiate(callbacks=callbacks)
+    me.setupExperiment(startTime=0.0)
+    me.enterInitializationMode()
+    me.exitInitializationMode()
+    me.newDiscreteStates()
+    me.enterContinuousTimeMode()
+    attempt("me.set_rate_continuous", lambda: me.setReal([vr["rate"]], [3.0]))
+    me.enterEventMode()
+    attempt("me.set_rate_event", lambda: me.setReal([vr["rate"]], [3.0]))
+    me.newDiscreteStates()
+    me.enterContinuousTimeMode()
+    from ctypes import c_double
+    dx = (c_double * 1)()
+    me.getDerivatives(dx, 1)
+    print("me.derivative", repr(dx[0]))
+    print("me.gain", repr(me.getReal([vr["gain"]])[0]))
+    me.terminate()
+    me.freeInstance()
+
+
 def main():
     what = sys.argv[1]
     if what == "validate":
@@ -108,6 +187,8 @@ def main():
         simulate(sys.argv[2], sys.argv[3], sys.argv[4], sys.argv[5].split(","), float(sys.argv[6]))
     elif what == "replay":
         replay(sys.argv[2], sys.argv[3])
+    elif what == "tune":
+        tune(sys.argv[2])
     elif what == "rig":
         rig(sys.argv[2], sys.argv[3], float(sys.argv[4]))
     else:
