@@ -31,7 +31,7 @@
 use crate::compile::{read_input, Session};
 use crate::error::CliError;
 use crate::fit::{prepare, Prepared};
-use crate::jobdir::{jobs_dir, write_atomic, Staged};
+use crate::jobdir::{host, jobs_dir, task_name, task_threads, write_atomic, Staged};
 use crate::slurm::{choose_split, files_written, max_array_size, wait_array, ArrayJob};
 use hmcc_fit::spec::TargetKind;
 use hmcc_fit::{Executor, Problem, RunOutput};
@@ -490,16 +490,6 @@ impl Executor for SlurmExecutor {
     }
 }
 
-/// The name of this machine: Slurm's node name in a task, else the kernel's host name.
-fn host() -> String {
-    std::env::var("SLURMD_NODENAME")
-        .ok()
-        .or_else(|| std::fs::read_to_string("/proc/sys/kernel/hostname").ok())
-        .map(|h| h.trim().to_string())
-        .filter(|h| !h.is_empty())
-        .unwrap_or_else(|| "unknown".to_string())
-}
-
 /// `hmcc fit run-candidates DIR --generation G --attempt A --task I`: evaluates the candidates
 /// of task `I` of submission `A` of batch `G` and writes their result files. A candidate whose
 /// result file is there already (a requeued task) is skipped. Runs `SLURM_CPUS_PER_TASK`
@@ -543,11 +533,7 @@ pub fn run_candidates(
             job.split().tasks(list.len())
         ))
     })?;
-    let threads = std::env::var("SLURM_CPUS_PER_TASK")
-        .ok()
-        .and_then(|n| n.parse::<usize>().ok())
-        .filter(|&n| n > 0)
-        .unwrap_or(1);
+    let threads = task_threads();
     // fails only if the pool was built already, which cannot happen before this point
     let _ = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -565,13 +551,7 @@ pub fn run_candidates(
     )?;
     let problem = &prepared.problem;
     let executor = prepared.local();
-    let task_name = match (
-        std::env::var("SLURM_ARRAY_JOB_ID"),
-        std::env::var("SLURM_ARRAY_TASK_ID"),
-    ) {
-        (Ok(j), Ok(t)) => Some(format!("{j}_{t}")),
-        _ => None,
-    };
+    let task_name = task_name();
     let host = host();
     let outcomes: Vec<Result<(), CliError>> = list[range]
         .par_iter()

@@ -110,13 +110,33 @@ pub fn write_atomic(path: &Path, text: &str) -> Result<(), CliError> {
 }
 
 /// The name of this machine: Slurm's node name in a task, else the kernel's host name.
-fn host() -> String {
+pub(crate) fn host() -> String {
     std::env::var("SLURMD_NODENAME")
         .ok()
         .or_else(|| std::fs::read_to_string("/proc/sys/kernel/hostname").ok())
         .map(|h| h.trim().to_string())
         .filter(|h| !h.is_empty())
         .unwrap_or_else(|| "unknown".to_string())
+}
+
+/// Simulations an array task runs at once: `SLURM_CPUS_PER_TASK`, or 1 outside Slurm.
+pub(crate) fn task_threads() -> usize {
+    std::env::var("SLURM_CPUS_PER_TASK")
+        .ok()
+        .and_then(|n| n.parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or(1)
+}
+
+/// The array task this process runs as (`JOBID_TASK`), outside Slurm `None`.
+pub(crate) fn task_name() -> Option<String> {
+    match (
+        std::env::var("SLURM_ARRAY_JOB_ID"),
+        std::env::var("SLURM_ARRAY_TASK_ID"),
+    ) {
+        (Ok(j), Ok(t)) => Some(format!("{j}_{t}")),
+        _ => None,
+    }
 }
 
 /// The row file of 1-based `run`.
@@ -492,22 +512,12 @@ pub fn run_rows(out: &Path, job: Option<usize>, task: usize) -> Result<(), CliEr
         inner: &runner,
         stats: Mutex::new(HashMap::new()),
     };
-    let threads = std::env::var("SLURM_CPUS_PER_TASK")
-        .ok()
-        .and_then(|n| n.parse::<usize>().ok())
-        .filter(|&n| n > 0)
-        .unwrap_or(1);
+    let threads = task_threads();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| CliError::Model(format!("cannot start {threads} threads: {e}")))?;
-    let task_name = match (
-        std::env::var("SLURM_ARRAY_JOB_ID"),
-        std::env::var("SLURM_ARRAY_TASK_ID"),
-    ) {
-        (Ok(j), Ok(t)) => Some(format!("{j}_{t}")),
-        _ => None,
-    };
+    let task_name = task_name();
     let host = host();
     let outcomes: Vec<Result<(), CliError>> = pool.install(|| {
         mine.par_iter()

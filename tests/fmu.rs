@@ -7,15 +7,29 @@
 //! `simulate_fmu` (co-simulation, and model exchange with fmpy's CVode) and a rig loop that
 //! sets an input before every `fmi2DoStep`.
 
+mod common;
+
+use common::{root, wait_limited};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
+use std::time::Duration;
 
 use hmcc_runtime::metrics::{shift_quality, ShiftQualitySpec, SpeedUnit};
 use hmcc_runtime::result::{Column, ColumnKind, SimResult, SimStats};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+/// Longest an hmcc or fmpy run of these tests may take (the model-exchange run of hm1_switch
+/// takes minutes on a loaded machine with a debug build).
+const LIMIT: Duration = Duration::from_secs(1200);
+
+/// Runs `c` with the time limit, capturing its output.
+fn output(c: &mut Command, what: &str) -> Output {
+    let child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {what}: {e}"));
+    wait_limited(child, LIMIT, what)
 }
 
 fn work_dir(name: &str) -> PathBuf {
@@ -79,11 +93,12 @@ fn fmpy() -> Option<&'static Path> {
 }
 
 fn driver(python: &Path, args: &[&str]) -> String {
-    let out = Command::new(python)
-        .arg(root().join("tests/fmu/fmpy_driver.py"))
-        .args(args)
-        .output()
-        .expect("run the fmpy driver");
+    let out = output(
+        Command::new(python)
+            .arg(root().join("tests/fmu/fmpy_driver.py"))
+            .args(args),
+        "the fmpy driver",
+    );
     assert!(
         out.status.success(),
         "fmpy driver {args:?} failed:\n{}{}",
@@ -94,11 +109,12 @@ fn driver(python: &Path, args: &[&str]) -> String {
 }
 
 fn hmcc(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
-        .current_dir(root())
-        .args(args)
-        .output()
-        .expect("run hmcc");
+    let out = output(
+        Command::new(env!("CARGO_BIN_EXE_hmcc"))
+            .current_dir(root())
+            .args(args),
+        "hmcc",
+    );
     assert!(
         out.status.success(),
         "hmcc {args:?} failed:\n{}",

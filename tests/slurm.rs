@@ -9,8 +9,11 @@
 //! passes without checking anything; every command it runs has a time limit. The tests that
 //! start a cluster take turns (one cluster at a time).
 
+mod common;
+
+use common::{root, wait_limited};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -21,35 +24,11 @@ fn one_cluster() -> MutexGuard<'static, ()> {
     CLUSTER.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn scratch(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("hmcc-slurm-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("temp dir");
     d
-}
-
-/// Waits for `child` at most `limit`; kills it (and fails the test) after that.
-fn wait_limited(mut child: Child, limit: Duration, what: &str) -> Output {
-    let start = Instant::now();
-    loop {
-        match child.try_wait().expect("try_wait") {
-            Some(_) => return child.wait_with_output().expect("output"),
-            None if start.elapsed() > limit => {
-                let _ = child.kill();
-                let o = child.wait_with_output().expect("output");
-                panic!(
-                    "{what} did not finish within {} s\nstderr:\n{}",
-                    limit.as_secs(),
-                    String::from_utf8_lossy(&o.stderr)
-                );
-            }
-            None => std::thread::sleep(Duration::from_millis(100)),
-        }
-    }
 }
 
 /// The private cluster; stopped when dropped.
@@ -205,9 +184,13 @@ fn poll<T>(limit: Duration, what: &str, mut cond: impl FnMut() -> Option<T>) -> 
 }
 
 fn job_id(out: &Path, job: usize) -> String {
-    let f = out.join(format!("jobs/{job}/slurm_job_id"));
-    poll(Duration::from_secs(120), "the submission", || {
-        std::fs::read_to_string(&f)
+    slurm_job_id(&out.join(format!("jobs/{job}/slurm_job_id")))
+}
+
+/// Slurm's job id, once hmcc has written it to `f`.
+fn slurm_job_id(f: &Path) -> String {
+    poll(Duration::from_secs(180), "the submission", || {
+        std::fs::read_to_string(f)
             .ok()
             .map(|s| s.trim().to_string())
             .filter(|s| !s.is_empty())
@@ -443,13 +426,7 @@ fn slurm_fit_equals_the_local_fit_and_resubmits_cancelled_candidates() {
         )
         .spawn()
         .expect("hmcc runs");
-    let id_file = a.join("generations/2/1/slurm_job_id");
-    let id = poll(Duration::from_secs(180), "generation 2", || {
-        std::fs::read_to_string(&id_file)
-            .ok()
-            .map(|s| s.trim().to_string())
-            .filter(|s| !s.is_empty())
-    });
+    let id = slurm_job_id(&a.join("generations/2/1/slurm_job_id"));
     let running = poll(Duration::from_secs(120), "a running task", || {
         let tasks = cluster.tasks(&id);
         tasks
@@ -574,35 +551,22 @@ fn slurm_flags_and_directories_are_checked_before_anything_runs() {
     // without sbatch the submission fails and leaves no job behind: the command can be repeated
     let empty = work.join("no-slurm-here");
     std::fs::create_dir_all(&empty).expect("dir");
-    let out = work.join("out");
-    let args = [
-        "doe",
-        study,
-        "--executor",
-        "slurm",
-        "--out",
-        out.to_str().expect("path"),
-    ];
-    for _ in 0..2 {
-        let o = hmcc_plain(&work, &args, Some(&empty));
-        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-        assert!(stderr(&o).contains("cannot run `sbatch`"), "{}", stderr(&o));
-        assert!(!out.join("jobs").exists());
-    }
-    let fit_out = work.join("fit_out");
-    let args = [
-        "fit",
-        fit,
-        "--executor",
-        "slurm",
-        "--out",
-        fit_out.to_str().expect("path"),
-    ];
-    for _ in 0..2 {
-        let o = hmcc_plain(&work, &args, Some(&empty));
-        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-        assert!(stderr(&o).contains("cannot run `sbatch`"), "{}", stderr(&o));
-        assert!(!fit_out.join("jobs").exists());
+    for (command, file) in [("doe", study), ("fit", fit)] {
+        let out = work.join(format!("{command}_out"));
+        let args = [
+            command,
+            file,
+            "--executor",
+            "slurm",
+            "--out",
+            out.to_str().expect("path"),
+        ];
+        for _ in 0..2 {
+            let o = hmcc_plain(&work, &args, Some(&empty));
+            assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+            assert!(stderr(&o).contains("cannot run `sbatch`"), "{}", stderr(&o));
+            assert!(!out.join("jobs").exists(), "{args:?} left a job behind");
+        }
     }
     let _ = std::fs::remove_dir_all(&work);
 }
