@@ -439,14 +439,24 @@ fn slurm_fit_equals_the_local_fit_and_resubmits_cancelled_candidates() {
     let o = wait_limited(child, LIMIT, "the Slurm fit");
     let err = stderr(&o);
     assert!(o.status.success(), "{err}");
-    assert!(
-        err.contains("generation 2: 2 candidate(s) have no result"),
-        "{err}"
-    );
+    // a cancelled task may already have written its candidate (the tasks take well under a
+    // second), so the test counts the candidates the fit reports lost: one or both of those
+    // two, each submitted again, and nothing else
+    let lost: usize = err
+        .split("generation 2: ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("the fit says how many candidates were lost:\n{err}"));
+    assert!((1..=2).contains(&lost), "{err}");
     let again = std::fs::read_to_string(a.join("generations/2/2/candidates.txt"))
         .expect("a second submission of generation 2");
-    assert!(again.lines().any(|l| l == "4"), "{again}");
-    assert_eq!(again.lines().count(), 2, "{again}");
+    let cancelled = ["4", running.rsplit('_').next().expect("a task id")];
+    assert!(
+        again.lines().all(|l| cancelled.contains(&l)),
+        "only cancelled candidates are submitted again:\n{again}"
+    );
+    assert_eq!(again.lines().count(), lost, "{again}");
     assert_eq!(fit_files(&a), expected, "the cluster fit differs");
 
     // 2. all four candidates of a generation in one task
