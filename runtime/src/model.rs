@@ -119,8 +119,10 @@ pub struct CompiledModel {
     pub(crate) main: Program,
     /// The part of `main` the residuals depend on (IDA's residual callback).
     pub(crate) main_for_residuals: Program,
-    /// The part of `main` the indicators depend on (IDA's root callback).
-    pub(crate) main_for_roots: Program,
+    /// IDA's root function: the indicators from `y` where residuals state `der(x)` explicitly
+    /// (see [`explicit_derivatives`]); `roots_out[k]` is condition `k`'s indicator.
+    pub(crate) roots_program: Program,
+    pub(crate) roots_out: Vec<Reg>,
     pub(crate) res_out: Vec<Reg>,
     pub(crate) main_jac: Program,
     pub(crate) pattern: CscPattern,
@@ -162,6 +164,50 @@ fn compile_value(tb: &mut TapeBuilder, e: &Expr) -> Result<(Program, Reg), Compi
     let mut p = Program::default();
     let r = tb.compile(e, &mut p)?;
     Ok((p, r))
+}
+
+/// The derivatives that residuals of `dae` state explicitly: `der(x) - e` or `e - der(x)` with
+/// `e` free of derivatives, for a differential unknown `x`. At every consistent point `der(x)`
+/// equals `e`, which depends on `y` alone; IDA's `y'` of `x` does not, between its steps and
+/// in the first steps after a restart, by more than its error test controls.
+fn explicit_derivatives(dae: &DaeSystem) -> Vec<Option<Expr>> {
+    let mut out = vec![None; dae.variables.len()];
+    let differential: Vec<bool> = {
+        let mut d = vec![false; dae.variables.len()];
+        for u in dae.unknowns.iter().filter(|u| u.differential) {
+            d[u.var] = true;
+        }
+        d
+    };
+    for r in &dae.residuals {
+        let Expr::Binary(BinOp::Sub, a, b) = &r.expr else {
+            continue;
+        };
+        let found = match (&**a, &**b) {
+            (Expr::Der(x), e) | (e, Expr::Der(x)) if !e.has_der() => match **x {
+                Expr::Var(v) if differential[v] => Some((v, e.clone())),
+                _ => None,
+            },
+            _ => None,
+        };
+        if let Some((v, e)) = found {
+            if out[v].is_none() {
+                out[v] = Some(e);
+            }
+        }
+    }
+    out
+}
+
+/// `e` with every `der(x)` that a residual states explicitly replaced by its expression.
+fn with_explicit_derivatives(e: &Expr, explicit: &[Option<Expr>]) -> Expr {
+    e.clone().map(&mut |node| match &node {
+        Expr::Der(x) => match **x {
+            Expr::Var(v) => explicit.get(v).cloned().flatten().unwrap_or(node),
+            _ => node,
+        },
+        _ => node,
+    })
 }
 
 fn compile_list<'a>(
@@ -261,6 +307,29 @@ impl CompiledModel {
         tb.new_scope();
         let (indicators, ind_out) =
             compile_list(&mut tb, dae.conditions.iter().map(|c| &c.indicator))?;
+        // IDA's root function: the assignments and indicators again, with the derivatives the
+        // residuals state explicitly computed from `y` (for a brake, `der(phi)` of its angle
+        // state read as its speed state), so that the indicators IDA watches are the values
+        // the event iteration sees at the consistent point after the event.
+        tb.new_scope();
+        let explicit = explicit_derivatives(dae);
+        let mut roots_main = Program::default();
+        for a in &dae.assignments {
+            let target = lay.var_reg[a.var];
+            tb.compile_into(
+                &with_explicit_derivatives(&a.expr, &explicit),
+                target,
+                &mut roots_main,
+            )?;
+        }
+        let mut roots_out = Vec::with_capacity(dae.conditions.len());
+        for c in &dae.conditions {
+            roots_out.push(tb.compile(
+                &with_explicit_derivatives(&c.indicator, &explicit),
+                &mut roots_main,
+            )?);
+        }
+        let roots_program = roots_main.slice(&roots_out);
         tb.new_scope();
         let (relations, rel_out) =
             compile_list(&mut tb, dae.conditions.iter().map(|c| &c.relation))?;
@@ -366,8 +435,8 @@ impl CompiledModel {
             param_bindings,
             event_times,
             main_for_residuals: main.slice(&res_out),
-            // an indicator may be a register of `main` itself (a shared subexpression)
-            main_for_roots: main.slice(&[indicators.sources(), ind_out.clone()].concat()),
+            roots_program,
+            roots_out,
             main,
             res_out,
             main_jac,
@@ -701,8 +770,7 @@ impl Problem for Evaluator<'_> {
 
     fn roots(&mut self, t: f64, y: &[f64], yp: &[f64], g: &mut [f64]) -> CallbackResult {
         self.load(t, y, yp);
-        self.m.main_for_roots.run(&mut self.regs, &self.m.tables);
-        self.run_indicators();
+        self.m.roots_program.run(&mut self.regs, &self.m.tables);
         for (i, (dst, &k)) in g.iter_mut().zip(&self.m.roots).enumerate() {
             // the held condition's side decides where the band puts the crossing
             let held = self.regs[self.m.cond_reg[k] as usize];
@@ -715,7 +783,7 @@ impl Problem for Evaluator<'_> {
                 -1.0
             };
             let band = self.m.root_polarity[i] * self.root_band[i] * side;
-            *dst = self.regs[self.m.ind_out[k] as usize] - self.root_offset[i] + band;
+            *dst = self.regs[self.m.roots_out[k] as usize] - self.root_offset[i] + band;
         }
         CallbackResult::Ok
     }

@@ -33,6 +33,34 @@ pub const MIN_STEP: f64 = 1e-13;
 /// an event may legitimately begin with a few tiny steps).
 pub const TINY_STEP_LIMIT: usize = 100;
 
+/// Watches for a stalled integration: more than [`TINY_STEP_LIMIT`] tiny steps in a row
+/// (below [`MIN_STEP`] relative to the time) that do not grow. A run of tiny steps that keeps
+/// growing past one and a half times the largest before it is no stall: IDA's first steps from
+/// a state whose rate is huge against its tolerance start tiny and double until they are not.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct StallWatch {
+    /// Tiny steps in the current run that did not grow.
+    pub stalled: usize,
+    largest: f64,
+}
+
+impl StallWatch {
+    /// Records an internal step of size `h` ending at `t` (`plain`: not at a root or stop
+    /// time); true once the integration has stalled.
+    pub fn step(&mut self, plain: bool, h: f64, t: f64) -> bool {
+        if !plain || h.abs() >= MIN_STEP * (1.0 + t.abs()) {
+            *self = StallWatch::default();
+            return false;
+        }
+        if h.abs() > 1.5 * self.largest {
+            self.largest = h.abs();
+        } else {
+            self.stalled += 1;
+        }
+        self.stalled > TINY_STEP_LIMIT
+    }
+}
+
 /// Consecutive events closer than 1e-10·(1+|t|) that count as chattering.
 pub const CHATTER_LIMIT: usize = 50;
 
@@ -587,7 +615,7 @@ impl CompiledModel {
         let mut buf_yp = vec![0.0; n];
         let mut poly = StepPolynomial::new(n);
         let mut chatter = 0usize;
-        let mut tiny_steps = 0usize;
+        let mut stall = StallWatch::default();
         let mut last_event_t = f64::NEG_INFINITY;
         let mut zeno = ZenoWatch::default();
         let mut t = t0;
@@ -636,12 +664,7 @@ impl CompiledModel {
             };
             let t_new = ida.t();
             let h_last = ida.last_step();
-            if reason == StopReason::Tout && h_last.abs() < MIN_STEP * (1.0 + t_new.abs()) {
-                tiny_steps += 1;
-            } else {
-                tiny_steps = 0;
-            }
-            if tiny_steps > TINY_STEP_LIMIT {
+            if stall.step(reason == StopReason::Tout, h_last, t_new) {
                 let ev = ida.problem_mut();
                 let (kind, message) = match ev.bad_residual {
                     Some((i, _)) => (
@@ -670,7 +693,7 @@ impl CompiledModel {
                 }
                 return Err(err);
             }
-            if tiny_steps == 0 {
+            if stall.stalled == 0 {
                 let ev = ida.problem_mut();
                 ev.bad_residual = None;
                 ev.bad_point = None;

@@ -22,7 +22,7 @@ use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, Problem, StopReason
 use crate::init::{initialize, named};
 use crate::model::{CompiledModel, Evaluator};
 use crate::newton::newton;
-use crate::simulate::{SimOptions, CHATTER_LIMIT, MIN_STEP, SPARSE_FROM, TINY_STEP_LIMIT};
+use crate::simulate::{SimOptions, StallWatch, CHATTER_LIMIT, SPARSE_FROM};
 
 /// How a call to [`Stepper::advance`] ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -161,7 +161,7 @@ impl<'m> Stepper<'m> {
     pub fn advance(&mut self, t_end: f64) -> Result<StepEnd, SimError> {
         let m = self.m;
         let end_eps = 1e-12 * (1.0 + t_end.abs());
-        let mut tiny_steps = 0usize;
+        let mut stall = StallWatch::default();
         while self.t < t_end - end_eps {
             if let Some(msg) = &self.ds.terminate {
                 return Ok(StepEnd::Terminated(msg.clone()));
@@ -181,19 +181,14 @@ impl<'m> Stepper<'m> {
             })?;
             let t = self.ida.t();
             let h = self.ida.last_step();
-            if reason == StopReason::Tout && h.abs() < MIN_STEP * (1.0 + t.abs()) {
-                tiny_steps += 1;
-                if tiny_steps > TINY_STEP_LIMIT {
-                    let mut err = SimError::new(
-                        SimErrorKind::Integration,
-                        format!("the step size collapsed to {h:e}"),
-                    )
-                    .at(t);
-                    err.last_step = Some(h);
-                    return Err(err);
-                }
-            } else {
-                tiny_steps = 0;
+            if stall.step(reason == StopReason::Tout, h, t) {
+                let mut err = SimError::new(
+                    SimErrorKind::Integration,
+                    format!("the step size collapsed to {h:e}"),
+                )
+                .at(t);
+                err.last_step = Some(h);
+                return Err(err);
             }
             self.t = t;
             let (y, yp) = (self.ida.y().to_vec(), self.ida.yp().to_vec());

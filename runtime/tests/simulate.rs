@@ -442,3 +442,34 @@ fn one_compiled_model_runs_on_several_threads() {
         assert!(close(*got, (-kv).exp(), 1e-5), "k = {kv}: {got}");
     }
 }
+
+/// A state that starts at 0 and grows at 1e160 per second (its error weight at the start is
+/// 1/atol = 1e6, so IDA's weighted norm of y' overflows): IDA's own first step would be 0 and
+/// it refused to start with flag −22, "tstop = 1 is behind current t = 0". x(t) = 1e160·t and
+/// a second, ordinary state y' = −y alongside, y = e^{−t}.
+#[test]
+fn a_huge_rate_from_zero_starts_and_integrates() {
+    let mut b = Builder::new("HugeRate");
+    let x = b.var("x", VarRole::State, 0.0);
+    let y = b.var("y", VarRole::State, 1.0);
+    b.residual("der(x) = 1e160", Expr::sub(der(x), c(1e160)));
+    b.residual("der(y) = -y", Expr::add(der(y), v(y)));
+    b.fix(x, 0.0);
+    b.fix(y, 1.0);
+    let m = CompiledModel::new(&b.dae).unwrap();
+    let r = m
+        .simulate(&opts(1.0, 1e-6, 0.25))
+        .unwrap_or_else(|e| panic!("{e}"));
+    for t in [0.25, 0.5, 1.0] {
+        assert!(
+            close(at(&r, "x", t), 1e160 * t, 1e-6),
+            "x({t}) = {}",
+            at(&r, "x", t)
+        );
+        assert!(
+            close(at(&r, "y", t), (-t).exp(), 1e-4),
+            "y({t}) = {}",
+            at(&r, "y", t)
+        );
+    }
+}

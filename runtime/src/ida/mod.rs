@@ -285,6 +285,10 @@ pub struct Ida<P: Problem> {
     ctx: sys::SUNContext,
     cb: Box<Callbacks<P>>,
     t: f64,
+    rtol: f64,
+    suppress_algebraic: bool,
+    /// True from a start or restart until the first step: IDA then picks its first step size.
+    fresh: bool,
 }
 
 fn check(call: &'static str, flag: c_int) -> Result<(), IdaError> {
@@ -468,6 +472,9 @@ impl<P: Problem> Ida<P> {
             ctx: ptr::null_mut(),
             cb,
             t: t0,
+            rtol: cfg.rtol,
+            suppress_algebraic: cfg.suppress_algebraic,
+            fresh: true,
         };
         // SAFETY: every pointer is checked before use; `ida` frees whatever was created if
         // a later step fails (Drop skips null pointers).
@@ -629,7 +636,46 @@ impl<P: Problem> Ida<P> {
             check("IDAReInit", sys::IDAReInit(self.mem, t0, self.y, self.yp))?;
         }
         self.t = t0;
+        self.fresh = true;
         Ok(())
+    }
+
+    /// Before the first step after a start or restart towards `tout`: IDA's first step is
+    /// `min(0.001·|tout − t|, 0.5/‖y'‖)` in its weighted RMS norm, which squares each weighted
+    /// component. A weighted derivative beyond about 1e154 (a state that starts near zero with
+    /// a huge rate, whose error weight is 1/atol) overflows that norm to ∞; the step becomes
+    /// 0 and IDA refuses to start with "tstop = … is behind current t = …" (flag −22). Then
+    /// the same step is computed here with the norm scaled by its largest component and given
+    /// to IDA (`IDASetInitStep`); otherwise IDA's own choice stands.
+    fn guard_first_step(&mut self, tout: f64) -> Result<(), IdaError> {
+        let n = self.cb.n;
+        // SAFETY: the vectors are live and of length n; IDA is not running.
+        let (y, yp, atol, id) = unsafe {
+            (
+                slice(self.y, n),
+                slice(self.yp, n),
+                slice(self.atol, n),
+                slice(self.id, n),
+            )
+        };
+        let weighted = |i: usize| {
+            if self.suppress_algebraic && id[i] == 0.0 {
+                0.0
+            } else {
+                yp[i].abs() / (self.rtol * y[i].abs() + atol[i])
+            }
+        };
+        let largest = (0..n).map(weighted).fold(0.0, f64::max);
+        let h = if largest.is_finite() && largest > 1e150 {
+            let sum: f64 = (0..n).map(|i| (weighted(i) / largest).powi(2)).sum();
+            let norm = largest * (sum / n as f64).sqrt();
+            let dist = (tout - self.t).abs();
+            (0.001 * dist).min(0.5 / norm).copysign(tout - self.t)
+        } else {
+            0.0 // IDA's own estimate
+        };
+        // SAFETY: `mem` is live.
+        unsafe { check("IDASetInitStep", sys::IDASetInitStep(self.mem, h)) }
     }
 
     /// Sets the time IDA must not step past.
@@ -649,6 +695,10 @@ impl<P: Problem> Ida<P> {
     }
 
     fn solve(&mut self, tout: f64, mode: c_int) -> Result<StopReason, IdaError> {
+        if self.fresh {
+            self.guard_first_step(tout)?;
+            self.fresh = false;
+        }
         let mut tret = self.t;
         // SAFETY: `mem` and vectors are live; callbacks only borrow `cb` during the call.
         let flag = unsafe { sys::IDASolve(self.mem, tout, &mut tret, self.y, self.yp, mode) };
