@@ -123,6 +123,9 @@ pub struct CompiledModel {
     /// (see [`explicit_derivatives`]); `roots_out[k]` is condition `k`'s indicator.
     pub(crate) roots_program: Program,
     pub(crate) roots_out: Vec<Reg>,
+    /// Whether `indicators` runs after `roots_program` (when no derivative is read through its
+    /// equation, `roots_program` is the slice of `main` the indicators need).
+    pub(crate) roots_then_indicators: bool,
     pub(crate) res_out: Vec<Reg>,
     pub(crate) main_jac: Program,
     pub(crate) pattern: CscPattern,
@@ -314,25 +317,36 @@ impl CompiledModel {
         // residuals state explicitly computed from `y` (for a brake, `der(phi)` of its angle
         // state read as its speed state), so that the indicators IDA watches are the values
         // the event iteration sees at the consistent point after the event.
-        tb.new_scope();
         let explicit = explicit_derivatives(dae);
-        let mut roots_main = Program::default();
-        for a in &dae.assignments {
-            let target = lay.var_reg[a.var];
-            tb.compile_into(
-                &with_explicit_derivatives(&a.expr, &explicit),
-                target,
-                &mut roots_main,
-            )?;
-        }
-        let mut roots_out = Vec::with_capacity(dae.conditions.len());
-        for c in &dae.conditions {
-            roots_out.push(tb.compile(
-                &with_explicit_derivatives(&c.indicator, &explicit),
-                &mut roots_main,
-            )?);
-        }
-        let roots_program = roots_main.slice(&roots_out);
+        let reads_explicit = |e: &Expr| e.der_vars().iter().any(|&v| explicit[v].is_some());
+        let (roots_program, roots_out, roots_then_indicators) = if dae.conditions.is_empty()
+            || !(dae.assignments.iter().any(|a| reads_explicit(&a.expr))
+                || dae.conditions.iter().any(|c| reads_explicit(&c.indicator)))
+        {
+            // nothing to read differently: the slice of `main` and the indicators (an
+            // indicator may be a register of `main` itself, a shared subexpression)
+            let p = main.slice(&[indicators.sources(), ind_out.clone()].concat());
+            (p, ind_out.clone(), true)
+        } else {
+            tb.new_scope();
+            let mut roots_main = Program::default();
+            for a in &dae.assignments {
+                let target = lay.var_reg[a.var];
+                tb.compile_into(
+                    &with_explicit_derivatives(&a.expr, &explicit),
+                    target,
+                    &mut roots_main,
+                )?;
+            }
+            let mut roots_out = Vec::with_capacity(dae.conditions.len());
+            for c in &dae.conditions {
+                roots_out.push(tb.compile(
+                    &with_explicit_derivatives(&c.indicator, &explicit),
+                    &mut roots_main,
+                )?);
+            }
+            (roots_main.slice(&roots_out), roots_out, false)
+        };
         tb.new_scope();
         let (relations, rel_out) =
             compile_list(&mut tb, dae.conditions.iter().map(|c| &c.relation))?;
@@ -453,6 +467,7 @@ impl CompiledModel {
             main_for_residuals: main.slice(&res_out),
             roots_program,
             roots_out,
+            roots_then_indicators,
             main,
             res_out,
             main_jac,
@@ -789,6 +804,9 @@ impl Problem for Evaluator<'_> {
     fn roots(&mut self, t: f64, y: &[f64], yp: &[f64], g: &mut [f64]) -> CallbackResult {
         self.load(t, y, yp);
         self.m.roots_program.run(&mut self.regs, &self.m.tables);
+        if self.m.roots_then_indicators {
+            self.run_indicators();
+        }
         for (i, (dst, &k)) in g.iter_mut().zip(&self.m.roots).enumerate() {
             // the held condition's side decides where the band puts the crossing
             let held = self.regs[self.m.cond_reg[k] as usize];
