@@ -806,3 +806,177 @@ fn enumeration_parameter_and_discrete_variable() {
     assert_eq!(high.last("startsHigh"), 1.0);
     assert!((high.last("w") - 3.0).abs() < 1e-6);
 }
+
+#[test]
+fn functions_with_algorithms_match_their_closed_forms() {
+    let r = simulate("tests/components/functions.hmc", &[], &[]);
+    let k = 0.5 * 1.2 * 0.7;
+    assert!((r.last("rootOf2") - 2f64.sqrt()).abs() < 1e-14);
+    for t in [0.0f64, 0.25, 0.5, 1.0, 1.5, 2.0] {
+        // quadratic drag: the function and the written-out law give the same run, and both
+        // follow v0 / (1 + k v0 t / m)
+        let v = 30.0 / (1.0 + k * 30.0 * t / 1200.0);
+        assert!((r.at("v", t) - v).abs() < 1e-5 * v, "v({t})");
+        assert!(
+            (r.at("v", t) - r.at("vDirect", t)).abs() < 1e-9,
+            "v({t}) against the written-out drag"
+        );
+        // while loop (Newton) and for loop (Horner), default and named inputs
+        assert!(
+            (r.at("root", t) - (1.0 + t).sqrt()).abs() < 1e-13,
+            "root({t})"
+        );
+        assert!((r.at("e", t) - (t / 2.0).exp()).abs() < 1e-13, "e({t})");
+        let h = t / 2.0;
+        let e3 = 1.0 + h + h * h / 2.0 + h * h * h / 6.0;
+        assert!((r.at("e3", t) - e3).abs() < 1e-13, "e3({t})");
+        // two outputs of one call
+        assert!((r.at("r", t) - 2.0).abs() < 1e-13, "r({t})");
+        assert!((r.at("phi", t) - t).abs() < 1e-13, "phi({t})");
+        // index reduction differentiated x = cube(time) (annotated derivative) and
+        // x2 = poly3(time) (derivative of the loop)
+        assert!((r.at("vx", t) - 3.0 * t * t).abs() < 1e-9, "vx({t})");
+        assert!((r.at("vx2", t) - 3.0 * t * t).abs() < 1e-9, "vx2({t})");
+        // an algebraic equation through a function, solved with its derivative
+        assert!((r.at("z", t) - (2.0 + t).powi(2)).abs() < 1e-8, "z({t})");
+    }
+}
+
+#[test]
+fn reductions_with_iterators_match_their_closed_forms() {
+    let r = simulate("tests/components/reductions.hmc", &[], &[]);
+    assert_eq!(r.last("tri"), 25.0);
+    for t in [0.0f64, 0.5, 1.0] {
+        let e = (-t).exp();
+        let close = |name: &str, want: f64| {
+            let got = r.at(name, t);
+            assert!(
+                (got - want).abs() < 1e-4 * want.abs().max(1.0),
+                "{name}({t}) = {got}, expected {want}"
+            );
+        };
+        close("s", 6.0 * e);
+        close("q", 14.0 * e);
+        close("p", 6.0 * e.powi(3));
+        close("hi", 3.0 * e);
+        close("lo", 3.0 * e - 3.0);
+        for (i, w) in [1.0, 3.0, 6.0].iter().enumerate() {
+            let k = (i + 1) as f64;
+            close(&format!("sq[{}]", i + 1), k * k * e * e);
+            close(&format!("w[{}]", i + 1), w * e);
+        }
+    }
+}
+
+#[test]
+fn redeclared_components_and_classes_run_like_the_model_written_directly() {
+    let r = simulate("tests/components/replaceable.hmc", &[], &[]);
+    // every variable of the redeclared drives against the written-out soft drive, and of the
+    // template as it is against its written-out defaults
+    let pairs = [
+        ("derived.", ""),
+        ("modified.", ""),
+        ("body.", ""),
+        ("base.torque.", "stiffTorqueRef."),
+        ("base.motor.", "stiffMotorRef."),
+        ("base.shaft.", "stiffShaftRef."),
+        ("base.load.", "stiffLoadRef."),
+    ];
+    let mut compared = 0;
+    for (prefix, direct) in pairs {
+        for name in r.names.iter().filter(|n| n.starts_with(prefix)) {
+            let rest = &name[prefix.len()..];
+            let other = format!("{direct}{rest}");
+            if !r.names.contains(&other) {
+                continue;
+            }
+            let (a, b) = (r.col(name), r.col(&other));
+            for row in &r.rows {
+                assert!(
+                    (row[a] - row[b]).abs() <= 1e-9 * (1.0 + row[b].abs()),
+                    "{name} = {} but {other} = {} at t = {}",
+                    row[a],
+                    row[b],
+                    row[0]
+                );
+            }
+            compared += 1;
+        }
+    }
+    assert!(compared > 60, "only {compared} columns compared");
+    // and the redeclarations changed something: the soft drive is not the stiff one
+    assert_eq!(r.last("modified.load.J"), 4.0);
+    assert_eq!(r.last("derived.shaft.c"), 100.0);
+    assert_eq!(r.last("base.shaft.c"), 1e4);
+    assert!((r.last("base.load.w") - r.last("load.w")).abs() > 1.0);
+    // the mean acceleration is the torque over the total inertia: 10 / 5 and 10 / 3
+    assert!((r.last("load.w") - 4.0).abs() < 0.1);
+    assert!((r.last("base.load.w") - 20.0 / 3.0).abs() < 0.1);
+}
+
+#[test]
+fn enumeration_names_are_in_the_mat_description() {
+    let dir = scratch_dir("enumeration_mat");
+    let mat = dir.join("result.mat");
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .arg("simulate")
+        .arg(package_file("tests/components/enumeration_gear.hmc"))
+        .args(["--vars", "*", "-o"])
+        .arg(&mat)
+        .output()
+        .expect("run hmcc");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(&mat).expect("read the MAT file");
+    // `description` is a column-wise character matrix: each column is one string
+    let descriptions = mat_text_columns(&bytes, "description");
+    let names = mat_text_columns(&bytes, "name");
+    let at = |n: &str| names.iter().position(|x| x == n).expect(n);
+    for var in ["gear", "startGear"] {
+        assert!(
+            descriptions[at(var)].contains("Gear: 1 = low, 2 = high, 3 = reverse"),
+            "{var}: {:?}",
+            descriptions[at(var)]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The strings of the MAT v4 text matrix `name` (one per column, blanks trimmed).
+fn mat_text_columns(bytes: &[u8], name: &str) -> Vec<String> {
+    let mut at = 0;
+    while at + 20 <= bytes.len() {
+        let word = |k: usize| {
+            i32::from_le_bytes(
+                bytes[at + 4 * k..at + 4 * k + 4]
+                    .try_into()
+                    .expect("4 bytes"),
+            )
+        };
+        let (ty, rows, cols, namelen) = (word(0), word(1) as usize, word(2) as usize, word(4));
+        let start = at + 20;
+        let matrix_name = String::from_utf8_lossy(&bytes[start..start + namelen as usize - 1]);
+        let data = start + namelen as usize;
+        // the P digit of the type MOPT: 0 double, 1 single, 2 int32, 3 int16, 4 uint16, 5 uint8
+        let width = match ty % 100 / 10 {
+            1 | 2 => 4,
+            3 | 4 => 2,
+            5 => 1,
+            _ => 8,
+        };
+        if matrix_name == name {
+            return (0..cols)
+                .map(|j| {
+                    let col = &bytes[data + j * rows * width..data + (j + 1) * rows * width];
+                    let chars: String = col.chunks(width).map(|c| c[0] as char).collect();
+                    chars.trim_end_matches(['\0', ' ']).to_string()
+                })
+                .collect();
+        }
+        at = data + rows * cols * width;
+    }
+    panic!("no matrix `{name}`");
+}

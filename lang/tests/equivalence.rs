@@ -5,6 +5,8 @@
 //! fast parser must reject too; and `parse` must return exactly what pest returns, errors
 //! included.
 
+mod common;
+
 use hmcc_lang::parser::{parse_fast, parse_with_pest};
 use hmcc_lang::{parse, SourceId};
 use std::path::{Path, PathBuf};
@@ -42,6 +44,7 @@ fn check(label: &str, text: &str) -> bool {
             );
             true
         }
+        (Ok(reference), None) if common::left_to_pest(reference, text) => true,
         (Ok(_), None) => panic!("{label}: the fast parser gives up on a valid file"),
         (Err(_), None) => false,
         (Err(e), Some(_)) => panic!("{label}: the fast parser accepts what pest rejects: {e:?}"),
