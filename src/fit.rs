@@ -15,9 +15,10 @@
 
 use crate::compile::{read_input, Compiled, Session};
 use crate::error::CliError;
-use crate::fitjob::{SlurmExecutor, SlurmFitOptions};
+use crate::fitjob::SlurmExecutor;
 use crate::runs::{metric_value, ModelRuns};
 use crate::simulate::{options, recorded_columns, shift_quality_spec, RunSettings};
+use crate::slurm::SlurmArgs;
 use hmcc_compiler::dae::{DaeSystem, VarRole};
 use hmcc_compiler::flat::VarKind;
 use hmcc_compiler::flatten::Override;
@@ -43,7 +44,7 @@ pub struct FitRequest {
     /// `-j`: parallel simulations.
     pub jobs: Option<usize>,
     /// `--executor slurm` and its options; `None`: the local executor.
-    pub slurm: Option<SlurmFitOptions>,
+    pub slurm: Option<SlurmArgs>,
 }
 
 fn usage(e: FitError) -> CliError {

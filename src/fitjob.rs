@@ -32,7 +32,7 @@ use crate::compile::{read_input, Session};
 use crate::error::CliError;
 use crate::fit::{prepare, Prepared};
 use crate::jobdir::{host, jobs_dir, task_name, task_threads, write_atomic, Staged};
-use crate::slurm::{choose_split, files_written, max_array_size, wait_array, ArrayJob};
+use crate::slurm::{choose_split, files_written, max_array_size, wait_array, ArrayJob, SlurmArgs};
 use hmcc_fit::spec::TargetKind;
 use hmcc_fit::{Executor, Problem, RunOutput};
 use hmcc_study::TaskSplit;
@@ -52,17 +52,6 @@ const RESULT_FORMAT: &str = "hmcc-fit-result/1";
 const ATTEMPTS: usize = 2;
 /// Interval between looks at the array while it runs.
 const POLL: Duration = Duration::from_millis(500);
-
-/// `--executor slurm` options of `hmcc fit`.
-#[derive(Debug, Clone, Default)]
-pub struct SlurmFitOptions {
-    /// `--rows-per-task`: candidates per array task (default 1).
-    pub rows_per_task: Option<usize>,
-    /// `--max-parallel`: tasks running at once.
-    pub max_parallel: Option<usize>,
-    /// `--sbatch-arg`, in order.
-    pub sbatch_args: Vec<String>,
-}
 
 /// What a task needs to know about the fit (`DIR/jobs/1/job.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -278,7 +267,7 @@ impl SlurmExecutor {
         dir: &Path,
         prepared: &Prepared<'_>,
         out: &Path,
-        options: &SlurmFitOptions,
+        options: &SlurmArgs,
     ) -> Result<SlurmExecutor, CliError> {
         if options.max_parallel == Some(0) {
             return Err(CliError::Usage(

@@ -207,17 +207,8 @@ struct DoeArgs {
     /// Where the runs are simulated: here, or as one Slurm job array.
     #[arg(long, value_enum, default_value_t = Executor::Local)]
     executor: Executor,
-    /// With `--executor slurm`: runs per array task (default: 1, or the fewest that keep the
-    /// array within the cluster's MaxArraySize).
-    #[arg(long, value_name = "K")]
-    rows_per_task: Option<usize>,
-    /// With `--executor slurm`: array tasks running at once (`--array=1-N%M`).
-    #[arg(long, value_name = "M")]
-    max_parallel: Option<usize>,
-    /// With `--executor slurm`: an argument passed on to sbatch, e.g.
-    /// `--sbatch-arg=--partition=long` (repeatable).
-    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
-    sbatch_args: Vec<String>,
+    #[command(flatten)]
+    slurm: slurm::SlurmArgs,
 }
 
 /// Where `hmcc doe` and `hmcc fit` simulate.
@@ -247,16 +238,8 @@ struct FitArgs {
     /// Where the candidates are simulated: here, or each generation as one Slurm job array.
     #[arg(long, value_enum, default_value_t = Executor::Local)]
     executor: Executor,
-    /// With `--executor slurm`: candidates per array task (default 1).
-    #[arg(long, value_name = "K")]
-    rows_per_task: Option<usize>,
-    /// With `--executor slurm`: array tasks running at once (`--array=1-N%M`).
-    #[arg(long, value_name = "M")]
-    max_parallel: Option<usize>,
-    /// With `--executor slurm`: an argument passed on to sbatch, e.g.
-    /// `--sbatch-arg=--partition=long` (repeatable).
-    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
-    sbatch_args: Vec<String>,
+    #[command(flatten)]
+    slurm: slurm::SlurmArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -437,22 +420,14 @@ fn run(cli: Cli) -> Result<(), CliError> {
                         &slurm::SlurmRequest {
                             study,
                             out: a.out,
-                            rows_per_task: a.rows_per_task,
-                            max_parallel: a.max_parallel,
-                            sbatch_args: a.sbatch_args,
+                            slurm: a.slurm,
                         },
                     )
                 }
-                Some(_)
-                    if a.rows_per_task.is_some()
-                        || a.max_parallel.is_some()
-                        || !a.sbatch_args.is_empty() =>
-                {
-                    Err(CliError::Usage(
-                        "--rows-per-task, --max-parallel and --sbatch-arg need --executor slurm"
-                            .to_string(),
-                    ))
-                }
+                Some(_) if a.slurm.any() => Err(CliError::Usage(
+                    "--rows-per-task, --max-parallel and --sbatch-arg need --executor slurm"
+                        .to_string(),
+                )),
                 Some(study) => doe::run(
                     &session,
                     &doe::DoeRequest {
@@ -475,21 +450,11 @@ fn run(cli: Cli) -> Result<(), CliError> {
             }
             (None, Some(file)) => {
                 let slurm = match a.executor {
-                    Executor::Slurm => Some(fitjob::SlurmFitOptions {
-                        rows_per_task: a.rows_per_task,
-                        max_parallel: a.max_parallel,
-                        sbatch_args: a.sbatch_args,
-                    }),
-                    Executor::Local
-                        if a.rows_per_task.is_some()
-                            || a.max_parallel.is_some()
-                            || !a.sbatch_args.is_empty() =>
-                    {
-                        return Err(CliError::Usage(
-                            "--rows-per-task, --max-parallel and --sbatch-arg need --executor slurm"
-                                .to_string(),
-                        ))
-                    }
+                    Executor::Slurm => Some(a.slurm),
+                    Executor::Local if a.slurm.any() => return Err(CliError::Usage(
+                        "--rows-per-task, --max-parallel and --sbatch-arg need --executor slurm"
+                            .to_string(),
+                    )),
                     Executor::Local => None,
                 };
                 fit::run(

@@ -24,6 +24,29 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant, SystemTime};
 
+/// The `--executor slurm` flags that `hmcc doe` and `hmcc fit` share.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SlurmArgs {
+    /// With `--executor slurm`: runs (doe) or candidates (fit) per array task (default: 1, or
+    /// the fewest that keep the array within the cluster's MaxArraySize).
+    #[arg(long, value_name = "K")]
+    pub rows_per_task: Option<usize>,
+    /// With `--executor slurm`: array tasks running at once (`--array=1-N%M`).
+    #[arg(long, value_name = "M")]
+    pub max_parallel: Option<usize>,
+    /// With `--executor slurm`: an argument passed on to sbatch, e.g.
+    /// `--sbatch-arg=--partition=long` (repeatable).
+    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
+    pub sbatch_args: Vec<String>,
+}
+
+impl SlurmArgs {
+    /// Whether any of the flags was given (they need `--executor slurm`).
+    pub fn any(&self) -> bool {
+        self.rows_per_task.is_some() || self.max_parallel.is_some() || !self.sbatch_args.is_empty()
+    }
+}
+
 /// `hmcc doe STUDY.toml --executor slurm`.
 #[derive(Debug, Clone)]
 pub struct SlurmRequest {
@@ -31,12 +54,8 @@ pub struct SlurmRequest {
     pub study: PathBuf,
     /// `--out`.
     pub out: Option<PathBuf>,
-    /// `--rows-per-task`.
-    pub rows_per_task: Option<usize>,
-    /// `--max-parallel`.
-    pub max_parallel: Option<usize>,
-    /// `--sbatch-arg`, in order.
-    pub sbatch_args: Vec<String>,
+    /// The array's flags.
+    pub slurm: SlurmArgs,
 }
 
 /// Slurm's default `MaxArraySize`: task indices 0 to 1000.
@@ -352,7 +371,7 @@ fn wait(job: &Job, id: &str, since: SystemTime) -> Result<(), CliError> {
 pub fn run(session: &Session, req: &SlurmRequest) -> Result<(), CliError> {
     let study = load_study(&req.study)?;
     read_input(&study.model)?;
-    if req.max_parallel == Some(0) {
+    if req.slurm.max_parallel == Some(0) {
         return Err(CliError::Usage(
             "--max-parallel must be at least 1".to_string(),
         ));
@@ -366,7 +385,7 @@ pub fn run(session: &Session, req: &SlurmRequest) -> Result<(), CliError> {
         )));
     }
     let runs = study.runs().len();
-    let split = choose_split(runs, req.rows_per_task, max_array_size())?;
+    let split = choose_split(runs, req.slurm.rows_per_task, max_array_size())?;
     let runner = ModelRunner::new(session, &study);
     let Some(sources) = runner.sources() else {
         // the same compilation again, for its diagnostics
@@ -384,8 +403,8 @@ pub fn run(session: &Session, req: &SlurmRequest) -> Result<(), CliError> {
             study: &study,
             sources,
             rows_per_task: split.per_task,
-            max_parallel: req.max_parallel,
-            sbatch_args: req.sbatch_args.clone(),
+            max_parallel: req.slurm.max_parallel,
+            sbatch_args: req.slurm.sbatch_args.clone(),
         },
     )?;
     let since = SystemTime::now();

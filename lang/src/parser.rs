@@ -1394,17 +1394,28 @@ impl Builder<'_> {
 
     // -------------------------------------------------------------------------- equations
 
-    fn equation_section(&mut self, p: Pair<Rule>) -> Result<EquationSection> {
-        let span = span_of(&p);
+    /// The `initial` keyword and the items (of rule `item`) of an equation or algorithm section.
+    fn section_items<T>(
+        &mut self,
+        p: Pair<Rule>,
+        item: Rule,
+        parse: fn(&mut Self, Pair<Rule>) -> Result<T>,
+    ) -> Result<(bool, Vec<T>)> {
         let mut initial = false;
-        let mut equations = Vec::new();
+        let mut items = Vec::new();
         for c in p.into_inner() {
-            match c.as_rule() {
-                Rule::K_INITIAL => initial = true,
-                Rule::equation => equations.push(self.equation(c)?),
-                _ => {}
+            if c.as_rule() == Rule::K_INITIAL {
+                initial = true;
+            } else if c.as_rule() == item {
+                items.push(parse(self, c)?);
             }
         }
+        Ok((initial, items))
+    }
+
+    fn equation_section(&mut self, p: Pair<Rule>) -> Result<EquationSection> {
+        let span = span_of(&p);
+        let (initial, equations) = self.section_items(p, Rule::equation, Self::equation)?;
         Ok(EquationSection {
             initial,
             equations,
@@ -1527,15 +1538,7 @@ impl Builder<'_> {
 
     fn algorithm_section(&mut self, p: Pair<Rule>) -> Result<AlgorithmSection> {
         let span = span_of(&p);
-        let mut initial = false;
-        let mut statements = Vec::new();
-        for c in p.into_inner() {
-            match c.as_rule() {
-                Rule::K_INITIAL => initial = true,
-                Rule::statement => statements.push(self.statement(c)?),
-                _ => {}
-            }
-        }
+        let (initial, statements) = self.section_items(p, Rule::statement, Self::statement)?;
         Ok(AlgorithmSection {
             initial,
             statements,
