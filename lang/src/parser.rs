@@ -1494,16 +1494,7 @@ impl Builder<'_> {
                     let mut body = Vec::new();
                     for x in c.into_inner() {
                         match x.as_rule() {
-                            Rule::for_index => {
-                                let mut parts =
-                                    x.into_inner().filter(|y| y.as_rule() != Rule::K_IN);
-                                if let (Some(n), Some(r)) = (parts.next(), parts.next()) {
-                                    iterators.push(ForIterator {
-                                        name: ident(&n),
-                                        range: self.expr(r)?.0,
-                                    });
-                                }
-                            }
+                            Rule::for_index => iterators.push(self.for_index(x)?),
                             Rule::equation_list => body = self.equation_list(x)?,
                             _ => {}
                         }
