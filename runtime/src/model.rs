@@ -6,8 +6,9 @@
 //! (assignments, then residuals) → `main_jac` → `init` (initial residuals and their rows);
 //! indicators, relations and assertions run after `main` in scopes of their own; discrete
 //! equations, `when` conditions and statement values each run in their own scope. IDA's
-//! residual and root callbacks run only the slices of `main` that the residuals and the
-//! indicators depend on, so observed variables outside those slices are stale after them;
+//! residual, Jacobian and root callbacks run only the slices of `main` that the residuals,
+//! the derivative programs and the indicators depend on, so observed variables outside those
+//! slices are stale after them;
 //! everything else runs the whole of `main` first.
 
 use hmcc_compiler::dae::{ConditionKind, DaeSystem};
@@ -128,6 +129,9 @@ pub struct CompiledModel {
     pub(crate) roots_then_indicators: bool,
     pub(crate) res_out: Vec<Reg>,
     pub(crate) main_jac: Program,
+    /// The part of `main` that IDA's Jacobian callback needs before `main_jac`: what the
+    /// residuals and the derivative programs read.
+    pub(crate) main_for_jacobian: Program,
     pub(crate) pattern: CscPattern,
     pub(crate) jac_out: Vec<Reg>,
     pub(crate) res_rows: Vec<Row>,
@@ -465,6 +469,7 @@ impl CompiledModel {
             param_bindings,
             event_times,
             main_for_residuals: main.slice(&res_out),
+            main_for_jacobian: main.slice(&[res_out.clone(), main_jac.sources()].concat()),
             roots_program,
             roots_out,
             roots_then_indicators,
@@ -790,7 +795,12 @@ impl Problem for Evaluator<'_> {
         values: &mut [f64],
     ) -> CallbackResult {
         self.load(t, y, yp);
-        self.run_jacobian(cj);
+        self.regs[CJ as usize] = cj;
+        self.jacobian_evals += 1;
+        self.residual_evals += 1;
+        let m = self.m;
+        m.main_for_jacobian.run(&mut self.regs, &m.tables);
+        m.main_jac.run(&mut self.regs, &m.tables);
         for (dst, &reg) in values.iter_mut().zip(&self.m.jac_out) {
             *dst = self.regs[reg as usize];
         }

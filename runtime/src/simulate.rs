@@ -142,30 +142,28 @@ impl StepPolynomial {
         Ok(())
     }
 
-    /// y(t) into `y` and, if given, y'(t) into `yp` (Horner's scheme).
-    fn eval(&self, t: f64, y: &mut [f64], yp: Option<&mut [f64]>) {
+    /// y(t) into `y` at the unknowns `y_at` and, if given, y'(t) into `yp` at the unknowns
+    /// `yp_at` (Horner's scheme); the other entries are left as they are.
+    fn eval(&self, t: f64, y: &mut [f64], y_at: &[usize], yp: Option<(&mut [f64], &[usize])>) {
         let (n, s, last) = (self.n, t - self.tn, self.terms - 1);
-        let a = |j: usize| &self.coef[j * n..(j + 1) * n];
-        y.copy_from_slice(a(last));
-        for j in (0..last).rev() {
-            for (yi, aj) in y.iter_mut().zip(a(j)) {
-                *yi = *yi * s + aj;
+        let a = |j: usize, i: usize| self.coef[j * n + i];
+        for &i in y_at {
+            let mut v = a(last, i);
+            for j in (0..last).rev() {
+                v = v * s + a(j, i);
             }
+            y[i] = v;
         }
-        if let Some(yp) = yp {
-            if last == 0 {
-                yp.fill(0.0);
-                return;
-            }
-            let lf = last as f64;
-            for (d, aj) in yp.iter_mut().zip(a(last)) {
-                *d = lf * aj;
-            }
-            for j in (1..last).rev() {
-                let jf = j as f64;
-                for (d, aj) in yp.iter_mut().zip(a(j)) {
-                    *d = *d * s + jf * aj;
+        if let Some((yp, yp_at)) = yp {
+            for &i in yp_at {
+                let mut d = 0.0;
+                if last > 0 {
+                    d = last as f64 * a(last, i);
+                    for j in (1..last).rev() {
+                        d = d * s + j as f64 * a(j, i);
+                    }
                 }
+                yp[i] = d;
             }
         }
     }
@@ -268,6 +266,10 @@ struct OutputPlan {
     observe: Program,
     /// Whether the recorded columns depend on `y'` (else it is not interpolated).
     needs_yp: bool,
+    /// The unknowns whose `y` the recorded columns read (the only ones interpolated).
+    y_at: Vec<usize>,
+    /// The unknowns whose `y'` they read.
+    yp_at: Vec<usize>,
 }
 
 /// The rows recorded so far.
@@ -450,11 +452,27 @@ impl CompiledModel {
         let observe = self.main.slice(&needed);
         let yp = (self.yp0 as Reg)..(self.yp0 + self.n) as Reg;
         let needs_yp = observe.reads_any(yp.clone()) || needed.iter().any(|r| yp.contains(r));
+        let mut read = observe.sources();
+        read.extend(&needed);
+        let unknowns_in = |first: usize| {
+            let mut at: Vec<usize> = read
+                .iter()
+                .map(|&r| r as usize)
+                .filter(|r| (first..first + self.n).contains(r))
+                .map(|r| r - first)
+                .collect();
+            at.sort_unstable();
+            at.dedup();
+            at
+        };
+        let (y_at, yp_at) = (unknowns_in(self.y0), unknowns_in(self.yp0));
         Ok(OutputPlan {
             columns,
             sources,
             observe,
             needs_yp,
+            y_at,
+            yp_at,
         })
     }
 
@@ -719,8 +737,10 @@ impl CompiledModel {
                             poly.read(&mut ida, t_new).map_err(setup_err)?;
                             poly_read = true;
                         }
-                        let yp = plan.needs_yp.then_some(buf_yp.as_mut_slice());
-                        poly.eval(tg, &mut buf_y, yp);
+                        let yp = plan
+                            .needs_yp
+                            .then_some((buf_yp.as_mut_slice(), plan.yp_at.as_slice()));
+                        poly.eval(tg, &mut buf_y, &plan.y_at, yp);
                     }
                     Interpolation::PerPoint => {
                         ida.dky(tg, 0, &mut buf_y).map_err(setup_err)?;
