@@ -69,3 +69,43 @@ fn step_polynomial_matches_per_point_interpolation() {
         worst.1
     );
 }
+
+/// A run that records a few columns interpolates only the unknowns those columns read: its
+/// values are those of the same columns in a run that records every column, bit for bit, on
+/// the same rows (an unknown left out of the interpolation would leave a stale value).
+#[test]
+fn recording_a_subset_gives_the_same_values_as_recording_everything() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let path = root.join("models/coupled_clutches.hmc");
+    let text = std::fs::read_to_string(&path).expect("model file");
+    let input = CompileInput {
+        file_name: path.display().to_string(),
+        text,
+        model: None,
+        overrides: vec![],
+    };
+    let flat = flatten_file(&mut DirLoader(root.join("stdlib")), &input)
+        .unwrap_or_else(|f| panic!("{}", hmcc_lang::render(&f.sources, &f.diagnostics)));
+    let (dae, _) =
+        lower(&flat.flat).unwrap_or_else(|d| panic!("{}", hmcc_lang::render(&flat.sources, &d)));
+    let model = CompiledModel::new(&dae).unwrap();
+    let mut o = SimOptions::from_experiment(&dae);
+    o.stop_time = 1.5;
+    o.interval = 1e-3;
+    let all = model.simulate(&o).unwrap();
+    // a state, an acceleration (read from y') and a torque of a torn loop
+    let picked = ["J2.w", "J3.a", "J4.flange_a.tau"];
+    o.outputs = Some(picked.iter().map(|s| s.to_string()).collect());
+    let some = model.simulate(&o).unwrap();
+    assert_eq!(some.time, all.time, "the rows differ");
+    let names: Vec<&str> = some.columns.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, picked);
+    for (k, name) in picked.iter().enumerate() {
+        let c = all.column(name).unwrap();
+        let varies = all.data.iter().any(|r| r[c] != all.data[0][c]);
+        assert!(varies, "{name} is constant: it tests nothing");
+        for (row, (a, b)) in some.data.iter().zip(&all.data).enumerate() {
+            assert_eq!(a[k].to_bits(), b[c].to_bits(), "{name} at row {row}");
+        }
+    }
+}
