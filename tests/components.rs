@@ -915,6 +915,105 @@ fn redeclared_components_and_classes_run_like_the_model_written_directly() {
 }
 
 #[test]
+fn outer_components_use_the_nearest_inner_one() {
+    let r = simulate("tests/components/inner_outer.hmc", &[], &[]);
+    // only the inner components are variables of the model
+    for absent in ["b1.env.T_amb", "b1.T0", "o1.housing.flange.phi", "f.env.g"] {
+        assert!(
+            !r.names.iter().any(|n| n == absent),
+            "{absent} is in the result"
+        );
+    }
+    for t in [0.0f64, 0.3, 1.0, 1.7, 2.0] {
+        let close = |name: &str, want: f64, tol: f64| {
+            let got = r.at(name, t);
+            assert!(
+                (got - want).abs() < tol,
+                "{name}({t}) = {got}, expected {want}"
+            );
+        };
+        // cooling towards the nearest enclosing environment: T_amb + (T0 - T_amb) e^(-G t / C)
+        close("b1.T", 300.0 + 100.0 * (-0.25 * t).exp(), 1e-4);
+        close("b2.T", 300.0 + 100.0 * (-0.125 * t).exp(), 1e-4);
+        close("bodies[1].T", 300.0 + 100.0 * (-0.125 * t).exp(), 1e-4);
+        close("bodies[2].T", 300.0 + 100.0 * (-0.5 * t).exp(), 1e-4);
+        close("room.b.T", 280.0 + 120.0 * (-0.25 * t).exp(), 1e-4);
+        // the common gravity g = 3
+        close("f.h", 10.0 - 1.5 * t * t, 1e-6);
+        // oscillators on the shared housing, which takes both spring torques
+        close("o1.J.phi", (2.0 * t).cos(), 1e-4);
+        close("o2.J.phi", 0.5 * (3.0 * t).cos(), 1e-4);
+        close(
+            "housing.flange.tau",
+            4.0 * (2.0 * t).cos() + 4.5 * (3.0 * t).cos(),
+            1e-3,
+        );
+    }
+    // setting the inner component reaches every outer one; an outer one cannot be set
+    let warm = simulate(
+        "tests/components/inner_outer.hmc",
+        &[("env.T_amb", 310.0)],
+        &[],
+    );
+    let want = 310.0 + 90.0 * (-0.25f64).exp();
+    assert!((warm.at("b1.T", 1.0) - want).abs() < 1e-4);
+    assert!((warm.at("room.b.T", 1.0) - r.at("room.b.T", 1.0)).abs() < 1e-9);
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .arg("simulate")
+        .arg(package_file("tests/components/inner_outer.hmc"))
+        .args(["--set", "b1.env.T_amb=310"])
+        .output()
+        .expect("run hmcc");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("`b1.env` is an `outer` component"), "{err}");
+}
+
+#[test]
+fn algorithm_sections_in_models_match_their_closed_forms() {
+    let r = simulate("tests/components/algorithm_section.hmc", &[], &[]);
+    for t in [0.0f64, 0.1, 0.5, 0.9, 1.3, 2.0] {
+        let x = (-t).exp();
+        let close = |name: &str, want: f64, tol: f64| {
+            let got = r.at(name, t);
+            assert!(
+                (got - want).abs() < tol,
+                "{name}({t}) = {got}, expected {want}"
+            );
+        };
+        close("x", x, 1e-6);
+        close("y", 2.0 * x + 1.0, 1e-6);
+        close("s", 10.0 * x, 1e-5);
+        for i in 1..=4 {
+            close(&format!("p[{i}]"), x.powi(i), 1e-6);
+        }
+        close("clipped", x.min(0.5), 1e-6);
+        close("u", 5.0, 1e-12);
+        close("w", 3.0, 1e-12);
+        close("a", 2.0, 1e-9);
+        close("b", 1.0, 1e-9);
+        close("q", 3.0 * x, 1e-5);
+    }
+    // when statements: the times at which they fired, and the values they assigned
+    let fired = |name: &str, want: f64| {
+        let at = r.first_time(name, |v| v != r.at(name, 0.0)).expect(name);
+        assert!(
+            (at - want).abs() < 1e-4,
+            "{name} changed at {at}, expected {want}"
+        );
+    };
+    fired("count", 2f64.ln());
+    fired("stage", 1.25f64.ln());
+    assert_eq!(r.last("count"), 1.0);
+    assert!((r.last("tLast") - 2f64.ln()).abs() < 1e-4);
+    assert_eq!(r.last("level"), 10.0);
+    assert_eq!(r.at("stage", 1.0), 1.0);
+    assert_eq!(r.last("stage"), 2.0);
+    let two = r.first_time("stage", |v| v == 2.0).expect("stage 2");
+    assert!((two - (1.0f64 / 0.3).ln()).abs() < 1e-4, "stage 2 at {two}");
+}
+
+#[test]
 fn enumeration_names_are_in_the_mat_description() {
     let dir = scratch_dir("enumeration_mat");
     let mat = dir.join("result.mat");

@@ -122,6 +122,8 @@ pub enum EquationOrigin {
     Component(String),
     /// The binding of a non-parameter variable (`Real y = 2*x;`).
     Binding(String),
+    /// Defines a variable assigned in an algorithm section of the component at this path.
+    Algorithm(String),
     /// Equality of potentials between two connectors.
     Connection(String, String),
     /// Sum of flows of one connection set is zero (lists the flow variables).
@@ -136,6 +138,8 @@ impl std::fmt::Display for EquationOrigin {
             EquationOrigin::Component(p) if p.is_empty() => write!(f, "equation"),
             EquationOrigin::Component(p) => write!(f, "equation of {p}"),
             EquationOrigin::Binding(v) => write!(f, "binding of {v}"),
+            EquationOrigin::Algorithm(p) if p.is_empty() => write!(f, "algorithm"),
+            EquationOrigin::Algorithm(p) => write!(f, "algorithm of {p}"),
             EquationOrigin::Connection(a, b) => write!(f, "connect({a}, {b})"),
             EquationOrigin::FlowSum(vs) => write!(f, "flow sum of {}", vs.join(", ")),
             EquationOrigin::UnconnectedFlow(v) => write!(f, "unconnected flow {v}"),

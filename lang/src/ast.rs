@@ -197,7 +197,7 @@ pub enum Causality {
 pub struct Prefixes {
     /// `final` (accepted, otherwise ignored).
     pub final_: bool,
-    /// `inner`/`outer`/`replaceable` are not supported; `flow` is.
+    /// `flow`.
     pub flow: bool,
     /// `stream` is not supported; parsed as an error.
     pub variability: Option<Variability>,
@@ -207,6 +207,10 @@ pub struct Prefixes {
     pub replaceable: bool,
     /// `redeclare`: the component replaces an inherited one of the same name.
     pub redeclare: bool,
+    /// `inner`: the component is the one that `outer` components below it refer to.
+    pub inner: bool,
+    /// `outer`: the component is the `inner` one of an enclosing instance.
+    pub outer: bool,
 }
 
 /// A component declaration.

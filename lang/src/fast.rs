@@ -6,7 +6,7 @@
 //! with the very same tree (spans included); otherwise it returns `None` and the caller runs
 //! the pest path, which produces the error. Algorithm sections, `(a, b) = f(x)` equations,
 //! reductions and comprehensions (`sum(e for i in r)`, `{e for i in r}`), `replaceable`,
-//! `redeclare` and `constrainedby` are not mirrored here: a file that uses them is read by
+//! `redeclare`, `constrainedby`, `inner` and `outer` are not mirrored here: a file that uses them is read by
 //! the pest path. It never panics and its recursion is bounded by
 //! [`MAX_NESTING`].
 //!

@@ -726,12 +726,11 @@ fn end_of_previous_line(text: &str, pos: usize) -> Option<usize> {
 fn unsupported_message(kind: &Token, tok: &str) -> Option<String> {
     let what = match (kind, tok) {
         (Token::Keyword, "algorithm") => {
-            "algorithm sections are not supported; write equations instead"
+            "an `algorithm` section cannot start here: it follows the elements or another section of a class"
         }
         (Token::Keyword, "class") => {
             "the `class` restriction is not supported; use `model`, `block`, `record`, ..."
         }
-        (Token::Keyword, "inner" | "outer") => "`inner`/`outer` declarations are not supported",
         (Token::Keyword, "stream") => "`stream` connectors are not supported",
         (Token::Keyword, "expandable") => "expandable connectors are not supported",
         (Token::Keyword, "external") => "external functions are not supported",
@@ -739,9 +738,11 @@ fn unsupported_message(kind: &Token, tok: &str) -> Option<String> {
         (Token::Keyword, "pure" | "impure") => {
             "`pure`/`impure` function prefixes are not supported"
         }
-        (Token::Keyword, "while" | "break" | "return") => "algorithm statements are not supported",
+        (Token::Keyword, "while" | "break" | "return") => {
+            "`while`, `break` and `return` are statements: write them in an `algorithm` section"
+        }
         (Token::Symbol, ":=") => {
-            "`:=` assignments belong to algorithm sections, which are not supported; use `=`"
+            "`:=` assignments belong to algorithm sections; in an equation section write `=`"
         }
         _ => return None,
     };
@@ -1080,8 +1081,17 @@ impl Builder<'_> {
         let span = span_of(&p);
         let mut final_ = false;
         let (mut redeclare, mut replaceable) = (false, false);
+        let (mut inner, mut outer) = (false, false);
         for c in p.into_inner() {
             let kind = match c.as_rule() {
+                Rule::K_INNER => {
+                    inner = true;
+                    continue;
+                }
+                Rule::K_OUTER => {
+                    outer = true;
+                    continue;
+                }
                 Rule::K_FINAL => {
                     final_ = true;
                     continue;
@@ -1103,6 +1113,13 @@ impl Builder<'_> {
                         span_of(&c),
                     ))
                 }
+                Rule::class_definition if inner || outer => {
+                    return Err(ParseError::new(
+                        "E0105",
+                        "`inner`/`outer` classes are not supported; declare an `inner` component and `outer` components of its class",
+                        span_of(&c),
+                    ))
+                }
                 Rule::class_definition => ElementKind::Class(Box::new(self.class_definition(c)?)),
                 Rule::component_clause => {
                     let first = out.len();
@@ -1111,6 +1128,8 @@ impl Builder<'_> {
                         if let ElementKind::Component(comp) = &mut e.kind {
                             comp.prefixes.redeclare = redeclare;
                             comp.prefixes.replaceable = replaceable;
+                            comp.prefixes.inner = inner;
+                            comp.prefixes.outer = outer;
                         }
                     }
                     continue;

@@ -153,8 +153,20 @@ impl Flattener<'_, '_> {
                     return Err(EvalError::Error(d));
                 };
                 let last = i + 1 == r.parts.len();
+                // an `outer` element stands for the enclosing `inner` one
+                let k = match &self.nodes[node].elements.at(k).kind {
+                    ElemKind::Outer { .. } => match self.find_inner(node, &part.ident.name) {
+                        Some((n, at)) => {
+                            node = n;
+                            at
+                        }
+                        // reported by `check_outers`
+                        None => return Err(EvalError::NotConstant(part.ident.name.clone())),
+                    },
+                    _ => k,
+                };
                 match &self.nodes[node].elements.at(k).kind {
-                    ElemKind::Removed => return Ok(Resolved::Removed),
+                    ElemKind::Removed | ElemKind::Outer { .. } => return Ok(Resolved::Removed),
                     ElemKind::Scalar { .. } => {
                         if !last {
                             let d = Diagnostic::error(

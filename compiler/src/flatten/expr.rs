@@ -943,7 +943,7 @@ impl Flattener<'_, '_> {
         }
     }
 
-    fn assertion(
+    pub(super) fn assertion(
         &mut self,
         args: &[ast::FunctionArg],
         scope: Scope,

@@ -6,13 +6,16 @@
 //! equations and bindings to [`Expr`], expand connections, evaluate parameters.
 //! Errors are collected; the result is returned only when there are none.
 
+mod algorithm;
 mod array;
 mod connect;
 mod eval;
 mod expr;
 mod function;
+mod outer;
 mod redeclare;
 mod reduction;
+mod subtype;
 mod tree;
 
 use crate::flat::FlatModel;

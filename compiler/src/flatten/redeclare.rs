@@ -13,7 +13,7 @@
 
 use std::rc::Rc;
 
-use super::tree::{Elem, Flattener, Modifier, Scope};
+use super::tree::{Elem, ElemKind, Flattener, Modifier, Scope};
 use crate::resolve::{codes, ClassId};
 use hmcc_lang::ast::{self, ClassBody};
 use hmcc_lang::{Diagnostic, Loc};
@@ -115,6 +115,24 @@ impl Flattener<'_, '_> {
         };
         let subst = single.and_then(|n| class_redeclaration(context, n));
         let (kind, var, caus) = self.element_type(decl, scope.lexical, subst)?;
+        let kind = if decl.prefixes.outer {
+            if decl.prefixes.inner {
+                self.error(
+                    Diagnostic::error(
+                        codes::UNSUPPORTED,
+                        format!("`inner outer` components are not supported (`{}`)", decl.name.name),
+                    )
+                    .with_primary(loc, "declared `inner outer`")
+                    .with_hint("declare it `inner` here and pass what the enclosing model needs through a connector or parameters"),
+                );
+                return None;
+            }
+            ElemKind::Outer {
+                declared: Box::new(kind),
+            }
+        } else {
+            kind
+        };
         Some(Elem {
             name: decl.name.name.as_str().into(),
             dims: decl
@@ -132,6 +150,7 @@ impl Flattener<'_, '_> {
             causality: decl.prefixes.causality.or(caus),
             flow: decl.prefixes.flow,
             protected,
+            inner: decl.prefixes.inner,
             loc,
             type_name: single.map(Rc::from),
         })
@@ -175,7 +194,10 @@ impl Flattener<'_, '_> {
                 annotation: None,
             };
             if let Some((kind, _, _)) = self.element_type(&decl, e.lexical, Some(class)) {
-                Rc::make_mut(e).kind = kind;
+                match &mut Rc::make_mut(e).kind {
+                    ElemKind::Outer { declared } => **declared = kind,
+                    k => *k = kind,
+                }
             }
         }
     }

@@ -118,6 +118,10 @@ pub(super) enum ElemKind {
     CompositeArray { dims: Vec<usize>, nodes: Vec<usize> },
     /// A conditional component whose condition is false.
     Removed,
+    /// An `outer` component: it stands for the `inner` component of the same name in the
+    /// nearest enclosing instance that declares one (see `outer.rs`); `declared` is the kind
+    /// its own declaration gives, which the inner one must match.
+    Outer { declared: Box<ElemKind> },
 }
 
 /// One element (component) of an instance.
@@ -139,6 +143,8 @@ pub(super) struct Elem {
     pub flow: bool,
     /// Declared in a `protected` section.
     pub protected: bool,
+    /// Declared `inner`: `outer` components below its instance refer to it.
+    pub inner: bool,
     pub loc: Loc,
     /// The declared type when it is a single name (`Gear`), which a class redeclaration
     /// of the enclosing instance may replace.
@@ -153,16 +159,29 @@ pub(super) struct PendingEq {
     pub index: usize,
     pub lexical: ClassId,
     pub initial: bool,
+    /// `section` is an algorithm section (then `index` is not used).
+    pub algorithm: bool,
 }
 
 impl PendingEq {
     /// The equation's AST.
     fn equation(&self) -> Option<&ast::Equation> {
+        if self.algorithm {
+            return None;
+        }
         match &self.def.body {
             ClassBody::Parts { equations, .. } => {
                 equations.get(self.section)?.equations.get(self.index)
             }
             ClassBody::Short { .. } | ClassBody::Enumeration { .. } => None,
+        }
+    }
+
+    /// The algorithm section, if this is one.
+    fn algorithm(&self) -> Option<&ast::AlgorithmSection> {
+        match &self.def.body {
+            ClassBody::Parts { algorithms, .. } if self.algorithm => algorithms.get(self.section),
+            _ => None,
         }
     }
 }
@@ -228,6 +247,8 @@ pub(super) type FxIndexMap<K, V> = IndexMap<K, V, BuildHasherDefault<FxHasher>>;
 #[derive(Debug, Clone)]
 pub(super) struct Node {
     pub path: String,
+    /// The instance that contains this one (`None` for the model).
+    pub parent: Option<usize>,
     pub elements: Elements,
     pub equations: Rc<Vec<PendingEq>>,
     pub is_connector: bool,
@@ -334,7 +355,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
             }
             m.binding = Some(Bound::Value(o.value));
         }
-        let root = self.instantiate(model, String::new(), top_mod, 0, &mut vec![])?;
+        let root = self.instantiate(model, String::new(), None, top_mod, 0, &mut vec![])?;
+        self.check_outers();
         if !self.diagnostics.is_empty() {
             return None;
         }
@@ -391,6 +413,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     return Err(format!("`{shown}` is a component, not a parameter; set one of its parameters (`{shown}.NAME=VALUE`)"));
                 }
                 (ElemKind::Removed, _) | (ElemKind::CompositeArray { .. }, false) => return Ok(()),
+                (ElemKind::Outer { .. }, _) => {
+                    return Err(format!(
+                        "`{shown}` is an `outer` component; set the `inner` component it refers to"
+                    ));
+                }
                 (ElemKind::CompositeArray { .. }, true) => {
                     return Err(format!("`{shown}` is an array of components, not a parameter; set a parameter of one element (`{shown}[1].NAME=VALUE`)"));
                 }
@@ -441,6 +468,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
         &mut self,
         class: ClassId,
         path: String,
+        parent: Option<usize>,
         m: Modifier,
         depth: usize,
         stack: &mut Vec<ClassId>,
@@ -458,24 +486,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             );
             return None;
         }
-        let (mut elements, equations) = match self.collected.get(&class) {
-            Some(c) => c.clone(),
-            None => {
-                let mut elements = Elements::default();
-                let mut equations = vec![];
-                self.collect(
-                    class,
-                    &Modifier::default(),
-                    &mut elements,
-                    &mut equations,
-                    stack,
-                );
-                let equations = Rc::new(equations);
-                self.collected
-                    .insert(class, (elements.clone(), equations.clone()));
-                (elements, equations)
-            }
-        };
+        let (mut elements, equations) = self.collected_of(class, stack);
         let is_connector = matches!(self.table.get(class).def.kind, ClassKind::Connector);
         let id = self.nodes.len();
         if id >= MAX_INSTANCES {
@@ -547,6 +558,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
         }
         self.nodes.push(Node {
             path,
+            parent,
             scalar_vars: vec![None; elements.len()],
             elements,
             equations,
@@ -559,6 +571,30 @@ impl<'t, 'l> Flattener<'t, 'l> {
         }
         self.instantiating.pop();
         Some(id)
+    }
+
+    /// The elements and equations of `class` with its bases, collected on the first call.
+    pub(super) fn collected_of(
+        &mut self,
+        class: ClassId,
+        stack: &mut Vec<ClassId>,
+    ) -> (Elements, Rc<Vec<PendingEq>>) {
+        if let Some(c) = self.collected.get(&class) {
+            return c.clone();
+        }
+        let mut elements = Elements::default();
+        let mut equations = vec![];
+        self.collect(
+            class,
+            &Modifier::default(),
+            &mut elements,
+            &mut equations,
+            stack,
+        );
+        let equations = Rc::new(equations);
+        self.collected
+            .insert(class, (elements.clone(), equations.clone()));
+        (elements, equations)
     }
 
     /// Resolves the type of the `k`-th element of node `id` and instantiates composites.
@@ -604,7 +640,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     self.expand_array(id, k, class, &child_path, &outer, depth, stack);
                     return;
                 }
-                if let Some(child) = self.instantiate(class, child_path, outer, depth + 1, stack) {
+                if let Some(child) =
+                    self.instantiate(class, child_path, Some(id), outer, depth + 1, stack)
+                {
                     Rc::make_mut(self.nodes[id].elements.at_mut(k)).kind = ElemKind::Composite {
                         class,
                         node: Some(child),
@@ -614,7 +652,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             ElemKind::Scalar { .. } => {
                 // attribute modifiers are checked when declaring
             }
-            ElemKind::CompositeArray { .. } | ElemKind::Removed => {}
+            ElemKind::CompositeArray { .. } | ElemKind::Removed | ElemKind::Outer { .. } => {}
         }
     }
 
@@ -649,7 +687,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 return;
             };
             let child_path = format!("{path}[{}]", index_text(idx));
-            match self.instantiate(class, child_path, m, depth + 1, stack) {
+            match self.instantiate(class, child_path, Some(id), m, depth + 1, stack) {
                 Some(child) => nodes.push(child),
                 None => return,
             }
@@ -840,19 +878,6 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 algorithms,
                 ..
             } => {
-                if let Some(a) = algorithms.first() {
-                    self.error(
-                        Diagnostic::error(
-                            codes::UNSUPPORTED,
-                            format!(
-                                "algorithm sections in models are not supported (in `{}`)",
-                                entry.full_name
-                            ),
-                        )
-                        .with_primary(Loc::new(entry.source, a.span), "algorithm section")
-                        .with_hint("move the statements into a `function` and call it from an equation, or write equations"),
-                    );
-                }
                 for el in elems {
                     match &el.kind {
                         ElementKind::Extends(x) => {
@@ -903,8 +928,19 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             index,
                             lexical: class,
                             initial: sec.initial,
+                            algorithm: false,
                         });
                     }
+                }
+                for (section, sec) in algorithms.iter().enumerate() {
+                    equations.push(PendingEq {
+                        def: Rc::clone(&def),
+                        section,
+                        index: 0,
+                        lexical: class,
+                        initial: sec.initial,
+                        algorithm: true,
+                    });
                 }
             }
             ClassBody::Short { base, .. } if builtin_base(base).is_some() => {}
@@ -1667,6 +1703,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
             };
             if let Some(eq) = pe.equation() {
                 self.flatten_equation(eq, scope, pe.initial, &path, &mut vec![]);
+            } else if let Some(sec) = pe.algorithm() {
+                self.flatten_algorithm(sec, scope, &path);
             }
         }
         for k in 0..self.nodes[id].elements.len() {

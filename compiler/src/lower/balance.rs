@@ -152,7 +152,7 @@ fn unconnected_inputs(flat: &FlatModel) -> Option<Diagnostic> {
             let inside = |p: &str| p == own || p.starts_with(&format!("{own}."));
             !flat.equations.iter().any(|e| {
                 let of_component = match &e.origin {
-                    EquationOrigin::Component(p) => inside(p),
+                    EquationOrigin::Component(p) | EquationOrigin::Algorithm(p) => inside(p),
                     EquationOrigin::Binding(b) => b != name && inside(&owner(b)),
                     _ => false,
                 };

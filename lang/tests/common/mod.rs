@@ -817,7 +817,13 @@ impl SpanCheck<'_> {
 /// algorithm sections, `(a, b) = f(x)` equations, reductions and comprehensions, and the
 /// keywords of replaceable elements.
 pub fn left_to_pest(f: &hmcc_lang::ast::File, text: &str) -> bool {
-    let words = ["replaceable", "redeclare", "constrainedby"];
+    let words = [
+        "replaceable",
+        "redeclare",
+        "constrainedby",
+        "inner",
+        "outer",
+    ];
     if text
         .split(|c: char| !c.is_ascii_alphanumeric() && c != '_')
         .any(|w| words.contains(&w))
