@@ -1014,6 +1014,39 @@ fn algorithm_sections_in_models_match_their_closed_forms() {
 }
 
 #[test]
+fn an_assert_in_a_function_passes_or_stops_the_run_at_its_place() {
+    let r = simulate("tests/components/function_assert.hmc", &[], &[]);
+    for t in [0.0f64, 0.2, 0.4, 0.5] {
+        let want = 2.0 / 3.0 * (1.0 - (1.0 - t).powf(1.5));
+        assert!((r.at("z", t) - want).abs() < 1e-6, "z({t})");
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .current_dir(package_file("tests/components"))
+        .args(["simulate", "function_assert.hmc", "--set", "c=0.25", "-o"])
+        .arg(scratch_dir("function_assert_fails").join("r.csv"))
+        .output()
+        .expect("run hmcc");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("safeSqrt needs a non-negative argument"),
+        "{err}"
+    );
+    assert!(
+        err.contains("function_assert.hmc:10:5"),
+        "the assert's place:\n{err}"
+    );
+    assert!(err.contains("this assertion failed"), "{err}");
+    let t: f64 = err
+        .split("(at time ")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .and_then(|s| s.parse().ok())
+        .expect("the time of the failure");
+    assert!((t - 0.25).abs() < 1e-6, "failed at {t}");
+}
+
+#[test]
 fn enumeration_names_are_in_the_mat_description() {
     let dir = scratch_dir("enumeration_mat");
     let mat = dir.join("result.mat");

@@ -144,6 +144,9 @@ pub fn function_text(f: &Function, functions: &[Function]) -> String {
                 }
                 Stmt::Break => *out += &format!("{pad}break;\n"),
                 Stmt::Return => *out += &format!("{pad}return;\n"),
+                Stmt::Assert {
+                    condition, message, ..
+                } => *out += &format!("{pad}assert({}, {message:?});\n", show(condition)),
             }
         }
     }

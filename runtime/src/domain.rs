@@ -25,6 +25,8 @@ struct Diagnosis<'e, 'm> {
     found: Option<String>,
     /// Assignments already followed (no cycles, each once).
     followed: Vec<bool>,
+    /// The `assert` of a function that failed, when that is the reason.
+    assertion: Option<hmcc_lang::Loc>,
 }
 
 impl<'m> Diagnosis<'_, 'm> {
@@ -126,7 +128,17 @@ impl<'m> Diagnosis<'_, 'm> {
             Expr::Fn(f, args) => {
                 let xs: Vec<f64> = args.iter().map(|a| self.eval(a)).collect();
                 let r = m.dae().functions.call(*f, &xs);
-                if !r.is_finite() && xs.iter().all(|x| x.is_finite()) {
+                let failed = (!r.is_finite() && xs.iter().all(|x| x.is_finite()))
+                    .then(|| m.dae().functions.failed_assertion(*f, &xs))
+                    .flatten();
+                if let (Some((message, at)), None) = (failed, &self.found) {
+                    self.assertion = Some(at);
+                    self.note(format!(
+                        "`{}` failed an assertion of the function: {message} (inputs {})",
+                        self.text(e),
+                        xs.iter().map(|x| num(*x)).collect::<Vec<_>>().join(", ")
+                    ));
+                } else if !r.is_finite() && xs.iter().all(|x| x.is_finite()) {
                     let what = format!(
                         "`{}` has no finite value (inputs {}; a failed call, a `while` loop over {} iterations or a domain error inside the function)",
                         self.text(e),
@@ -189,8 +201,8 @@ impl<'m> Diagnosis<'_, 'm> {
 }
 
 /// The operation that makes `e` not finite at the loaded point (after `main` ran), if one
-/// can be named.
-pub fn explain(ev: &Evaluator, e: &Expr) -> Option<String> {
+/// can be named, and the failed `assert` of a function when that is the reason.
+pub fn explain(ev: &Evaluator, e: &Expr) -> Option<(String, Option<hmcc_lang::Loc>)> {
     let dae = ev.m.dae();
     let mut assigned = vec![None; dae.variables.len()];
     for a in &dae.assignments {
@@ -201,10 +213,11 @@ pub fn explain(ev: &Evaluator, e: &Expr) -> Option<String> {
         assigned,
         found: None,
         followed: vec![false; dae.variables.len()],
+        assertion: None,
     };
     let v = d.eval(e);
     if v.is_finite() {
         return None;
     }
-    d.found
+    Some((d.found?, d.assertion))
 }

@@ -54,6 +54,8 @@ pub struct SimError {
     pub last_step: Option<f64>,
     /// Equations with the largest residuals, largest first.
     pub equations: Vec<EquationResidual>,
+    /// The `assert` statement of a function that failed, when that made a value non-finite.
+    pub assertion: Option<Loc>,
 }
 
 impl SimError {
@@ -65,6 +67,7 @@ impl SimError {
             time: None,
             last_step: None,
             equations: Vec::new(),
+            assertion: None,
         }
     }
 
@@ -103,6 +106,9 @@ impl SimError {
             } else {
                 d.with_secondary(e.loc, label)
             };
+        }
+        if let Some(at) = self.assertion {
+            d = d.with_secondary(at, "this assertion failed");
         }
         if let Some(h) = self.last_step {
             d = d.with_hint(format!("last step size {h:e}"));

@@ -312,7 +312,8 @@ pub fn handle_event(
             )
             .at(t);
             if let Some(&(row, x)) = fail.worst.first().filter(|w| !w.1.is_finite()) {
-                if let Some(why) = ev.explain_row(row) {
+                if let Some((why, at)) = ev.explain_row(row) {
+                    e.assertion = at;
                     e.message.push_str(&format!(
                         " ({} is {x}: {why})",
                         named(ev, &[(row, x)])[0].text

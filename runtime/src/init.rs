@@ -83,7 +83,8 @@ pub fn initialize(ev: &mut Evaluator, ds: &mut DiscreteState, t0: f64) -> Result
             )
             .at(t0);
             if let Some(&(row, x)) = fail.worst.first().filter(|w| !w.1.is_finite()) {
-                if let Some(why) = ev.explain_row(row) {
+                if let Some((why, at)) = ev.explain_row(row) {
+                    e.assertion = at;
                     e.message.push_str(&format!(
                         " ({} is {x}: {why})",
                         named(ev, &[(row, x)])[0].text

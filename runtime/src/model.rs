@@ -692,7 +692,7 @@ impl Evaluator<'_> {
     /// The operation that makes row `i` (a residual, or initial equation `i - n`) not finite:
     /// at the point recorded with [`Evaluator::bad_residual`] if there is one, else at the
     /// loaded point. See [`crate::domain::explain`].
-    pub fn explain_row(&mut self, i: usize) -> Option<String> {
+    pub fn explain_row(&mut self, i: usize) -> Option<(String, Option<hmcc_lang::Loc>)> {
         if let Some((t, y, yp)) = self.bad_point.clone() {
             self.load(t, &y, &yp);
         }

@@ -650,8 +650,9 @@ impl CompiledModel {
                     ev.load(ida_t_or(err.time, t), &ty, &typ);
                     err.equations = worst_equations(ev, 3);
                     if let (Some((i, _)), SimErrorKind::DomainError) = (ev.bad_residual, err.kind) {
-                        if let Some(why) = ev.explain_row(i) {
+                        if let Some((why, at)) = ev.explain_row(i) {
                             err.message.push_str(&format!(": {why}"));
+                            err.assertion = at;
                         }
                         let info = &self.residual_info[i];
                         err.equations.retain(|q| q.text != info.text);
@@ -682,8 +683,9 @@ impl CompiledModel {
                 err.last_step = Some(h_last);
                 err.equations = worst_equations(ev, 3);
                 if let Some((i, _)) = ev.bad_residual {
-                    if let Some(why) = ev.explain_row(i) {
+                    if let Some((why, at)) = ev.explain_row(i) {
                         err.message.push_str(&format!(": {why}"));
+                        err.assertion = at;
                     }
                     let info = &self.residual_info[i];
                     err.equations.retain(|q| q.text != info.text);

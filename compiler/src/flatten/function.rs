@@ -404,11 +404,33 @@ impl Flattener<'_, '_> {
                     args,
                 }
             }
+            StatementKind::Call { name, args }
+                if super::expr::ref_text(name) == "assert"
+                    && self.user_function(name, b.class).is_none() =>
+            {
+                let (Some(c), Some(ExprKind::String(message)), None) = (
+                    args.first().filter(|a| a.name.is_none()),
+                    args.get(1).map(|a| &a.value.kind),
+                    args.get(2),
+                ) else {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        "`assert` in a function takes a condition and a message string",
+                    )
+                    .with_primary(b.loc(s.span), "here")
+                    .with_hint("write `assert(condition, \"message\")`"));
+                };
+                Stmt::Assert {
+                    condition: self.function_expr(&c.value, b)?,
+                    message: message.clone(),
+                    loc: b.loc(s.span),
+                }
+            }
             StatementKind::Call { name, args } => {
                 let Some(class) = self.user_function(name, b.class) else {
                     return Err(b.unsupported(
                         name.span,
-                        "call statements other than user functions (`assert`, `terminate`, ...)",
+                        "call statements other than user functions and `assert` (`terminate`, ...)",
                     ));
                 };
                 let Some(id) = self.function_id(class) else {

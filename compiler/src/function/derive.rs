@@ -147,6 +147,15 @@ impl Derive<'_> {
                 Stmt::While(c, body) => out.push(Stmt::While(self.moved(c), self.stmts(body)?)),
                 Stmt::Break => out.push(Stmt::Break),
                 Stmt::Return => out.push(Stmt::Return),
+                Stmt::Assert {
+                    condition,
+                    message,
+                    loc,
+                } => out.push(Stmt::Assert {
+                    condition: self.moved(condition),
+                    message: message.clone(),
+                    loc: *loc,
+                }),
             }
         }
         Ok(out)

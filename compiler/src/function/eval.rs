@@ -3,14 +3,19 @@
 //! Contract: [`Functions::call`] runs a function on its input values and returns all its
 //! outputs. A frame of slots is allocated per call; slots that are neither inputs nor bound
 //! start at 0. A `while` loop that runs more than [`MAX_LOOP_ITERATIONS`] times in one call,
-//! calls nested deeper than [`MAX_CALL_DEPTH`], a missing function or a wrong number of
-//! arguments make every output NaN, which the runtime reports like any other non-finite
+//! calls nested deeper than [`MAX_CALL_DEPTH`], a failed `assert`, a missing function or a
+//! wrong number of arguments make every output NaN ([`Functions::failed_assertion`] tells
+//! which `assert` failed), which the runtime reports like any other non-finite
 //! value. Relations are evaluated directly (functions generate no events). Expressions that
 //! have no value inside a function (`time`, `der`, `pre`, tables, held conditions) are NaN;
 //! the flattener does not let them in.
 
 use super::{FuncRef, Functions, Stmt};
 use crate::expr::{eval_binary, eval_builtin, Expr};
+use hmcc_lang::Loc;
+
+/// The first `assert` that failed in a call: its message and place.
+type Failure = Option<(String, Loc)>;
 
 /// Most iterations of one `while` loop in one call.
 pub const MAX_LOOP_ITERATIONS: u64 = 10_000_000;
@@ -29,7 +34,7 @@ enum Flow {
 impl Functions {
     /// The value of output `r.output` of function `r` at `args`.
     pub fn call(&self, r: FuncRef, args: &[f64]) -> f64 {
-        self.call_at(r, args, 0)
+        self.call_at(r, args, 0, &mut None)
             .get(r.output as usize)
             .copied()
             .unwrap_or(f64::NAN)
@@ -37,10 +42,18 @@ impl Functions {
 
     /// All outputs of function `r` at `args` (NaN where the call failed).
     pub fn call_all(&self, r: FuncRef, args: &[f64]) -> Vec<f64> {
-        self.call_at(r, args, 0)
+        self.call_at(r, args, 0, &mut None)
     }
 
-    fn call_at(&self, r: FuncRef, args: &[f64], depth: u32) -> Vec<f64> {
+    /// The message and place of the first `assert` that fails when function `r` (or a
+    /// function it calls) runs on `args`; for the diagnosis of a call without a value.
+    pub fn failed_assertion(&self, r: FuncRef, args: &[f64]) -> Option<(String, Loc)> {
+        let mut fail = None;
+        self.call_at(r, args, 0, &mut fail);
+        fail
+    }
+
+    fn call_at(&self, r: FuncRef, args: &[f64], depth: u32, fail: &mut Failure) -> Vec<f64> {
         let Some(f) = self.get(r) else {
             return vec![f64::NAN];
         };
@@ -49,17 +62,17 @@ impl Functions {
         }
         let mut frame = vec![0.0; f.slots.len()];
         frame[..args.len()].copy_from_slice(args);
-        match self.run(&f.body, &mut frame, depth) {
+        match self.run(&f.body, &mut frame, depth, fail) {
             Flow::Failed => vec![f64::NAN; f.outputs.len()],
             _ => f.outputs.iter().map(|&k| frame[k]).collect(),
         }
     }
 
-    fn run(&self, body: &[Stmt], frame: &mut [f64], depth: u32) -> Flow {
+    fn run(&self, body: &[Stmt], frame: &mut [f64], depth: u32, fail: &mut Failure) -> Flow {
         for s in body {
             let flow = match s {
                 Stmt::Assign(k, e) => {
-                    frame[*k] = eval_expr(e, frame, self, depth);
+                    frame[*k] = eval_at(e, frame, self, depth, fail);
                     Flow::Normal
                 }
                 Stmt::Call {
@@ -69,9 +82,9 @@ impl Functions {
                 } => {
                     let xs: Vec<f64> = args
                         .iter()
-                        .map(|a| eval_expr(a, frame, self, depth))
+                        .map(|a| eval_at(a, frame, self, depth, fail))
                         .collect();
-                    let ys = self.call_at(*func, &xs, depth + 1);
+                    let ys = self.call_at(*func, &xs, depth + 1, fail);
                     for (t, y) in targets.iter().zip(ys) {
                         if let Some(k) = t {
                             frame[*k] = y;
@@ -82,10 +95,10 @@ impl Functions {
                 Stmt::If(branches, other) => {
                     let taken = branches
                         .iter()
-                        .find(|(c, _)| truth(eval_expr(c, frame, self, depth)));
+                        .find(|(c, _)| truth(eval_at(c, frame, self, depth, fail)));
                     match taken {
-                        Some((_, b)) => self.run(b, frame, depth),
-                        None => self.run(other, frame, depth),
+                        Some((_, b)) => self.run(b, frame, depth, fail),
+                        None => self.run(other, frame, depth, fail),
                     }
                 }
                 Stmt::For {
@@ -95,9 +108,9 @@ impl Functions {
                     stop,
                     body,
                 } => {
-                    let a = eval_expr(start, frame, self, depth);
-                    let h = eval_expr(step, frame, self, depth);
-                    let b = eval_expr(stop, frame, self, depth);
+                    let a = eval_at(start, frame, self, depth, fail);
+                    let h = eval_at(step, frame, self, depth, fail);
+                    let b = eval_at(stop, frame, self, depth, fail);
                     let n = ((b - a) / h + 1e-9).floor();
                     if !n.is_finite() || h == 0.0 || n > MAX_LOOP_ITERATIONS as f64 {
                         return Flow::Failed;
@@ -105,7 +118,7 @@ impl Functions {
                     let mut flow = Flow::Normal;
                     for i in 0..=(n as i64) {
                         frame[*var] = a + i as f64 * h;
-                        match self.run(body, frame, depth) {
+                        match self.run(body, frame, depth, fail) {
                             Flow::Normal => {}
                             Flow::Break => break,
                             f => {
@@ -119,12 +132,12 @@ impl Functions {
                 Stmt::While(c, body) => {
                     let mut count = 0u64;
                     let mut flow = Flow::Normal;
-                    while truth(eval_expr(c, frame, self, depth)) {
+                    while truth(eval_at(c, frame, self, depth, fail)) {
                         count += 1;
                         if count > MAX_LOOP_ITERATIONS {
                             return Flow::Failed;
                         }
-                        match self.run(body, frame, depth) {
+                        match self.run(body, frame, depth, fail) {
                             Flow::Normal => {}
                             Flow::Break => break,
                             f => {
@@ -137,6 +150,18 @@ impl Functions {
                 }
                 Stmt::Break => Flow::Break,
                 Stmt::Return => Flow::Return,
+                Stmt::Assert {
+                    condition,
+                    message,
+                    loc,
+                } => {
+                    if truth(eval_at(condition, frame, self, depth, fail)) {
+                        Flow::Normal
+                    } else {
+                        fail.get_or_insert_with(|| (message.clone(), *loc));
+                        Flow::Failed
+                    }
+                }
             };
             if !matches!(flow, Flow::Normal) {
                 return flow;
@@ -152,7 +177,12 @@ fn truth(x: f64) -> bool {
 
 /// The value of `e` where `Var(k)` is `frame[k]`; calls go to `table`, `depth` calls deep.
 pub fn eval_expr(e: &Expr, frame: &[f64], table: &Functions, depth: u32) -> f64 {
-    let ev = |x: &Expr| eval_expr(x, frame, table, depth);
+    eval_at(e, frame, table, depth, &mut None)
+}
+
+/// [`eval_expr`], recording the first failed `assert` of the calls in `fail`.
+fn eval_at(e: &Expr, frame: &[f64], table: &Functions, depth: u32, fail: &mut Failure) -> f64 {
+    let mut ev = |x: &Expr| eval_at(x, frame, table, depth, fail);
     match e {
         Expr::Const(c) => *c,
         Expr::Var(k) => frame.get(*k).copied().unwrap_or(f64::NAN),
@@ -180,7 +210,7 @@ pub fn eval_expr(e: &Expr, frame: &[f64], table: &Functions, depth: u32) -> f64 
         Expr::Fn(r, args) => {
             let xs: Vec<f64> = args.iter().map(ev).collect();
             table
-                .call_at(*r, &xs, depth + 1)
+                .call_at(*r, &xs, depth + 1, fail)
                 .get(r.output as usize)
                 .copied()
                 .unwrap_or(f64::NAN)

@@ -92,6 +92,16 @@ pub enum Stmt {
     Break,
     /// `return`: leaves the function.
     Return,
+    /// `assert(condition, "message")`: when the condition is false the call fails (every
+    /// output NaN) and [`Functions::failed_assertion`] reports the message.
+    Assert {
+        /// Must hold.
+        condition: Expr,
+        /// Why it failed.
+        message: String,
+        /// The statement.
+        loc: Loc,
+    },
 }
 
 /// A function definition.
@@ -221,6 +231,7 @@ impl Function {
                         expr(step, f);
                         expr(stop, f);
                     }
+                    Stmt::Assert { condition, .. } => expr(condition, f),
                     Stmt::Break | Stmt::Return => {}
                 }
                 match s {
