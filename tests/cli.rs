@@ -179,6 +179,51 @@ fn model_errors_exit_with_1_and_ok_with_0() {
 }
 
 #[test]
+fn flatten_json_lists_the_functions_the_model_calls() {
+    let file = "tests/components/functions.hmc";
+    let out = hmcc(root(), &["flatten", file, "--format", "json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let j: Value = serde_json::from_str(&stdout(&out)).expect("JSON");
+    let text = stdout(&hmcc(root(), &["flatten", file]));
+    let functions = j["functions"].as_array().expect("functions");
+    let find = |name: &str| {
+        functions
+            .iter()
+            .find(|f| f["name"] == name)
+            .unwrap_or_else(|| panic!("no function {name} in {functions:?}"))
+    };
+    let names = |v: &Value| -> Vec<String> {
+        v.as_array()
+            .expect("array")
+            .iter()
+            .map(|s| {
+                format!(
+                    "{} {}",
+                    s["type"].as_str().unwrap_or("?"),
+                    s["name"].as_str().unwrap_or("?")
+                )
+            })
+            .collect()
+    };
+    let drag = find("Functions.dragForce");
+    assert_eq!(names(&drag["inputs"]), ["Real v", "Real cdA", "Real rho"]);
+    assert_eq!(names(&drag["outputs"]), ["Real F"]);
+    assert_eq!(names(&drag["protected"]), ["Real q"]);
+    assert!(drag["location"]
+        .as_str()
+        .is_some_and(|l| l.starts_with("tests/components/functions.hmc:")));
+    assert_eq!(find("Functions.cube")["derivative"], "Functions.cubeDer");
+    let polar = find("Functions.polar");
+    assert_eq!(names(&polar["outputs"]), ["Real r", "Real phi"]);
+    // each function's text is the one `hmcc flatten` prints, and every function is listed
+    for f in functions {
+        let t = f["text"].as_str().expect("text");
+        assert!(text.contains(t), "not in the flat text:\n{t}");
+    }
+    assert_eq!(functions.len(), text.matches("\nend Functions.").count());
+}
+
+#[test]
 fn flatten_json_has_names_equations_and_origins() {
     let j = flat_json("Drive.TwoInertias");
     assert_eq!(j["model"], "Drive.TwoInertias");

@@ -338,11 +338,41 @@ pub fn flat_json(model: &FlatModel, sources: &hmcc_lang::SourceMap) -> Value {
             "location": sources.describe(e.loc),
         })
     };
+    let functions: Vec<Value> = model
+        .functions
+        .base
+        .iter()
+        .map(|f| function_json(f, &model.functions.base, sources))
+        .collect();
     json!({
         "model": model.name,
+        "functions": functions,
         "variables": vars,
         "equations": model.equations.iter().map(eq).collect::<Vec<_>>(),
         "initial_equations": model.initial_equations.iter().map(eq).collect::<Vec<_>>(),
         "when_clauses": model.when_clauses.len(),
+    })
+}
+
+/// A function as JSON: its name, inputs, outputs and protected locals (name and type), the
+/// function named by its `derivative` annotation, its place, and its text as `hmcc flatten`
+/// prints it.
+fn function_json(f: &Function, functions: &[Function], sources: &hmcc_lang::SourceMap) -> Value {
+    let loop_vars = loop_variables(&f.body);
+    let slot = |k: usize| json!({"name": f.slots[k].name, "type": type_text(f.slots[k].ty)});
+    let inputs: Vec<Value> = (0..f.n_inputs).map(slot).collect();
+    let outputs: Vec<Value> = f.outputs.iter().map(|&k| slot(k)).collect();
+    let protected: Vec<Value> = (f.n_inputs..f.slots.len())
+        .filter(|k| !f.outputs.contains(k) && !loop_vars.contains(k))
+        .map(slot)
+        .collect();
+    json!({
+        "name": f.name,
+        "inputs": inputs,
+        "outputs": outputs,
+        "protected": protected,
+        "derivative": f.derivative.and_then(|d| functions.get(d as usize)).map(|d| d.name.clone()),
+        "location": sources.describe(f.loc),
+        "text": function_text(f, functions),
     })
 }
