@@ -74,6 +74,8 @@ pub struct ClassDef {
     pub description: Option<StringLit>,
     /// Contents.
     pub body: ClassBody,
+    /// `constrainedby Name` after a replaceable class definition.
+    pub constraint: Option<Name>,
     /// The whole definition.
     pub span: Span,
 }
@@ -234,6 +236,8 @@ pub struct Component {
     pub description: Option<StringLit>,
     /// Annotation.
     pub annotation: Option<Annotation>,
+    /// `constrainedby Name` after a replaceable declaration (its modifiers are not kept).
+    pub constraint: Option<Name>,
 }
 
 /// An array subscript or dimension.

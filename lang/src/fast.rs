@@ -316,6 +316,7 @@ impl<'t> Fast<'t> {
                 name,
                 description,
                 body,
+                constraint: None,
                 span: p.span_from(start),
             })
         })
@@ -683,6 +684,7 @@ impl<'t> Fast<'t> {
             condition,
             description,
             annotation,
+            constraint: None,
         };
         Some((Box::new(component), self.pos))
     }

@@ -919,6 +919,7 @@ impl Builder<'_> {
             name,
             description,
             body,
+            constraint: None,
             span,
         })
     }
@@ -1082,8 +1083,23 @@ impl Builder<'_> {
         let mut final_ = false;
         let (mut redeclare, mut replaceable) = (false, false);
         let (mut inner, mut outer) = (false, false);
+        let first = out.len();
         for c in p.into_inner() {
             let kind = match c.as_rule() {
+                Rule::constraining_clause => {
+                    let Some(n) = c.into_inner().find(|x| x.as_rule() == Rule::name) else {
+                        continue;
+                    };
+                    let n = self.name(n);
+                    for e in &mut out[first..] {
+                        match &mut e.kind {
+                            ElementKind::Class(d) => d.constraint = Some(n.clone()),
+                            ElementKind::Component(comp) => comp.constraint = Some(n.clone()),
+                            _ => {}
+                        }
+                    }
+                    continue;
+                }
                 Rule::K_INNER => {
                     inner = true;
                     continue;
@@ -1242,6 +1258,7 @@ impl Builder<'_> {
                         condition: None,
                         description: None,
                         annotation: None,
+                        constraint: None,
                     };
                     for d in c.into_inner() {
                         match d.as_rule() {

@@ -7,9 +7,10 @@
 //! apply on top. For a local class (`redeclare model Gear = Planetary`), every element of the
 //! instance declared with that class name as its type gets the new class. A `redeclare`
 //! element in the body of an extending class replaces the inherited element of the same name
-//! (the element table keeps one element per name). `replaceable` is accepted on any element
-//! and `constrainedby` is parsed, but the constraint is not checked: any class may replace
-//! any other, and a mismatch shows as an unknown modifier or a connection error.
+//! (the element table keeps one element per name). A redeclaration must fit the constraint
+//! of what it replaces (`subtype.rs`): the `constrainedby` class, or else the declared type
+//! of a replaceable component or the class a replaceable local class is defined as; a
+//! mismatch is E0210 at the redeclaration.
 
 use std::rc::Rc;
 
@@ -91,6 +92,12 @@ impl Flattener<'_, '_> {
         context: &Modifier,
     ) -> Option<Elem> {
         let redeclared = outer.and_then(|o| o.redeclare.clone());
+        // the constraint of the declaration as written, which a redeclaration must fit
+        let written = if c.prefixes.replaceable {
+            self.constraint_of(c, scope.lexical)
+        } else {
+            None
+        };
         let (decl, scope) = match redeclared.as_deref() {
             Some(Redeclared::Component { decl, scope }) => (&**decl, *scope),
             _ => (c, scope),
@@ -115,6 +122,10 @@ impl Flattener<'_, '_> {
         };
         let subst = single.and_then(|n| class_redeclaration(context, n));
         let (kind, var, caus) = self.element_type(decl, scope.lexical, subst)?;
+        let constraint = match (&redeclared, decl.prefixes.replaceable) {
+            (Some(_), true) => self.constraint_of(decl, scope.lexical),
+            _ => written.clone(),
+        };
         let kind = if decl.prefixes.outer {
             if decl.prefixes.inner {
                 self.error(
@@ -151,9 +162,104 @@ impl Flattener<'_, '_> {
             flow: decl.prefixes.flow,
             protected,
             inner: decl.prefixes.inner,
+            constraint: constraint.map(Rc::new),
             loc,
             type_name: single.map(Rc::from),
         })
+    }
+
+    /// The kind that the constraint of the replaceable declaration `c` gives: its
+    /// `constrainedby` class, or else its own type; with the place it is written.
+    fn constraint_of(&mut self, c: &ast::Component, lexical: ClassId) -> Option<(ElemKind, Loc)> {
+        let name = c.constraint.as_ref().unwrap_or(&c.type_name);
+        let mut probe = c.clone();
+        probe.type_name = name.clone();
+        probe.modification = None;
+        let (kind, _, _) = self.element_type(&probe, lexical, None)?;
+        let loc = self.table.get(lexical).loc(name.span);
+        Some((kind, loc))
+    }
+
+    /// Reports a redeclared element `e` that does not fit the constraint of the element it
+    /// replaces; `at` is the redeclaration.
+    pub(super) fn check_constraint(
+        &mut self,
+        e: &Elem,
+        constraint: Option<&(ElemKind, Loc)>,
+        at: Loc,
+    ) {
+        let Some((required, written)) = constraint else {
+            return;
+        };
+        if let Some(why) = self.kind_mismatch(&e.kind, required) {
+            self.error(
+                Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "the redeclaration of `{}` does not fit its constraint: {why}",
+                        e.name
+                    ),
+                )
+                .with_primary(at, "redeclared here")
+                .with_secondary(*written, "the constraining type")
+                .with_hint("redeclare it with the constraining class or a class that extends it"),
+            );
+        }
+    }
+
+    /// Reports the class redeclarations of the modifier `m` of an instance of `class` whose
+    /// new class does not fit the replaced local class: its `constrainedby` class, or else
+    /// the class it is defined as.
+    pub(super) fn check_class_constraints(&mut self, class: ClassId, m: &Modifier) {
+        for (name, sub) in &m.subs {
+            let Some(Redeclared::Class(new)) = sub.redeclare.as_deref() else {
+                continue;
+            };
+            let local = ast::Name {
+                parts: vec![ast::Ident {
+                    name: name.clone(),
+                    span: hmcc_lang::Span::new(0, 0),
+                }],
+                span: hmcc_lang::Span::new(0, 0),
+            };
+            let Ok(old) = self.table.lookup_name(&local, Some(class), false) else {
+                continue;
+            };
+            let entry = self.table.get(old).clone();
+            let required = match (&entry.def.constraint, &entry.def.body) {
+                (Some(c), _) => c.clone(),
+                (None, ClassBody::Short { base, .. }) => base.clone(),
+                _ => continue,
+            };
+            let from = entry.parent.unwrap_or(old);
+            let Ok(req) = self.table.lookup_name(&required, Some(from), false) else {
+                continue;
+            };
+            let given = ElemKind::Composite {
+                class: *new,
+                node: None,
+            };
+            let want = ElemKind::Composite {
+                class: req,
+                node: None,
+            };
+            if let Some(why) = self.kind_mismatch(&given, &want) {
+                let at = sub.loc.unwrap_or_else(|| entry.loc(entry.def.name.span));
+                self.error(
+                    Diagnostic::error(
+                        codes::INVALID,
+                        format!(
+                            "the redeclaration of class `{name}` as `{}` does not fit its constraint `{}`: {why}",
+                            self.table.get(*new).full_name,
+                            self.table.get(req).full_name
+                        ),
+                    )
+                    .with_primary(at, "redeclared here")
+                    .with_secondary(entry.loc(required.span), "the constraining class")
+                    .with_hint("redeclare it with the constraining class or a class that extends it"),
+                );
+            }
+        }
     }
 
     /// Applies the class redeclarations of the outer modifier `m` to the elements declared
@@ -192,6 +298,7 @@ impl Flattener<'_, '_> {
                 condition: None,
                 description: None,
                 annotation: None,
+                constraint: None,
             };
             if let Some((kind, _, _)) = self.element_type(&decl, e.lexical, Some(class)) {
                 match &mut Rc::make_mut(e).kind {

@@ -145,6 +145,9 @@ pub(super) struct Elem {
     pub protected: bool,
     /// Declared `inner`: `outer` components below its instance refer to it.
     pub inner: bool,
+    /// For a replaceable element: the kind its `constrainedby` class (or else its declared
+    /// type) gives, which a redeclaration must fit, and where the constraint is written.
+    pub constraint: Option<Rc<(ElemKind, Loc)>>,
     pub loc: Loc,
     /// The declared type when it is a single name (`Gear`), which a class redeclaration
     /// of the enclosing instance may replace.
@@ -505,15 +508,21 @@ impl<'t, 'l> Flattener<'t, 'l> {
             return None;
         }
         // apply the outer modifier: redeclarations first replace classes and components
+        self.check_class_constraints(class, &m);
         self.redeclare_classes(&mut elements.list, &m);
         for (name, sub) in &m.subs {
             match (elements.position(name), sub.redeclare.as_deref()) {
                 (_, Some(super::redeclare::Redeclared::Class(_))) => {}
                 (Some(k), Some(super::redeclare::Redeclared::Component { decl, scope })) => {
                     let old = Rc::clone(elements.at(k));
-                    if let Some(e) =
+                    if let Some(mut e) =
                         self.declared_elem(decl, *scope, old.loc, old.protected, Some(sub), &m)
                     {
+                        let at = sub.loc.unwrap_or(old.loc);
+                        self.check_constraint(&e, old.constraint.as_deref(), at);
+                        if e.constraint.is_none() {
+                            e.constraint = old.constraint.clone();
+                        }
                         *elements.at_mut(k) = Rc::new(e);
                     }
                 }
@@ -911,9 +920,22 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                 node: usize::MAX,
                                 lexical: class,
                             };
-                            if let Some(e) =
+                            if let Some(mut e) =
                                 self.declared_elem(c, own, loc, protected, outer, ext_mod)
                             {
+                                // an element of the body that redeclares an inherited one
+                                let old = c
+                                    .prefixes
+                                    .redeclare
+                                    .then(|| elements.position(&c.name.name))
+                                    .flatten()
+                                    .map(|k| Rc::clone(elements.at(k)));
+                                if let Some(old) = old {
+                                    self.check_constraint(&e, old.constraint.as_deref(), loc);
+                                    if e.constraint.is_none() {
+                                        e.constraint = old.constraint.clone();
+                                    }
+                                }
                                 elements.insert(Rc::new(e));
                             }
                         }
