@@ -122,6 +122,12 @@ impl Flattener<'_, '_> {
         };
         let subst = single.and_then(|n| class_redeclaration(context, n));
         let (kind, var, caus) = self.element_type(decl, scope.lexical, subst)?;
+        if let (Some(_), Some((required, written_at))) = (&redeclared, &written) {
+            if let Some(why) = self.kind_mismatch(&kind, required) {
+                let at = outer.and_then(|o| o.loc).unwrap_or(loc);
+                self.error(constraint_error(&decl.name.name, &why, at, *written_at));
+            }
+        }
         let constraint = match (&redeclared, decl.prefixes.replaceable) {
             (Some(_), true) => self.constraint_of(decl, scope.lexical),
             _ => written.clone(),
@@ -192,18 +198,7 @@ impl Flattener<'_, '_> {
             return;
         };
         if let Some(why) = self.kind_mismatch(&e.kind, required) {
-            self.error(
-                Diagnostic::error(
-                    codes::INVALID,
-                    format!(
-                        "the redeclaration of `{}` does not fit its constraint: {why}",
-                        e.name
-                    ),
-                )
-                .with_primary(at, "redeclared here")
-                .with_secondary(*written, "the constraining type")
-                .with_hint("redeclare it with the constraining class or a class that extends it"),
-            );
+            self.error(constraint_error(&e.name, &why, at, *written));
         }
     }
 
@@ -316,4 +311,15 @@ fn class_redeclaration(m: &Modifier, name: &str) -> Option<ClassId> {
         Redeclared::Class(c) => Some(*c),
         Redeclared::Component { .. } => None,
     }
+}
+
+/// The error for a redeclared component `name` that does not fit its constraint.
+fn constraint_error(name: &str, why: &str, at: Loc, constraint: Loc) -> Diagnostic {
+    Diagnostic::error(
+        codes::INVALID,
+        format!("the redeclaration of `{name}` does not fit its constraint: {why}"),
+    )
+    .with_primary(at, "redeclared here")
+    .with_secondary(constraint, "the constraining type")
+    .with_hint("redeclare it with the constraining class or a class that extends it")
 }
