@@ -10,6 +10,7 @@ pub mod eval;
 pub mod events;
 pub mod ida;
 pub mod init;
+mod integration;
 pub mod jacobian;
 pub mod metrics;
 pub mod model;

@@ -15,11 +15,10 @@ use hmcc_compiler::dae::{DaeSystem, VarRole};
 use hmcc_compiler::expr::VarId;
 
 use crate::bounds::BoundWatch;
-use crate::error::{EquationResidual, SimError, SimErrorKind};
+use crate::error::{SimError, SimErrorKind};
 use crate::eval::{Program, Reg};
-use crate::events::{handle_event, DiscreteState, ZenoWatch};
-use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
-use crate::init::initialize;
+use crate::ida::{Ida, IdaError, StopReason};
+use crate::integration::{setup_error, Integration};
 pub use crate::model::CompiledModel;
 use crate::model::{CondKind, Evaluator};
 use crate::result::{Column, ColumnKind, Repeat, SimResult, SimStats};
@@ -188,67 +187,6 @@ impl SimOptions {
             interpolation: Interpolation::default(),
         }
     }
-}
-
-fn err_from_ida(ev: &Evaluator, e: &IdaError, message: &str, last_step: f64) -> SimError {
-    let t = e.time().unwrap_or(f64::NAN);
-    let (kind, msg) = match ev.bad_residual {
-        Some((i, tb))
-            if matches!(
-                e,
-                IdaError::ResidualFailure { .. }
-                    | IdaError::ConvFailure { .. }
-                    | IdaError::ErrFailure { .. }
-            ) =>
-        {
-            (
-                SimErrorKind::DomainError,
-                format!(
-                    "the residual of `{}` is not finite (first at time {tb}): {e}",
-                    ev.m.residual_info[i].text
-                ),
-            )
-        }
-        _ => (
-            SimErrorKind::Integration,
-            format!(
-                "integration failed: {e}{}",
-                if message.is_empty() {
-                    String::new()
-                } else {
-                    format!(" — {message}")
-                }
-            ),
-        ),
-    };
-    let mut err = SimError::new(kind, msg).at(t);
-    err.last_step = Some(last_step);
-    err
-}
-
-/// The equations with the largest residuals at the loaded point (non-finite first).
-fn worst_equations(ev: &mut Evaluator, k: usize) -> Vec<EquationResidual> {
-    ev.run_main();
-    let mut v: Vec<(usize, f64)> = (0..ev.m.n).map(|i| (i, ev.residual_value(i))).collect();
-    let key = |x: f64| {
-        if x.is_finite() {
-            x.abs()
-        } else {
-            f64::INFINITY
-        }
-    };
-    v.sort_by(|a, b| key(b.1).total_cmp(&key(a.1)));
-    v.truncate(k);
-    v.into_iter()
-        .map(|(i, value)| {
-            let info = &ev.m.residual_info[i];
-            EquationResidual {
-                text: info.text.clone(),
-                loc: info.loc,
-                value,
-            }
-        })
-        .collect()
 }
 
 /// Where one result column's value comes from: `scale · register + offset` (no register:
@@ -460,7 +398,7 @@ impl CompiledModel {
 
     /// The part of the main program that the assertions and the root indicators read: what
     /// must run after every step.
-    fn step_program(&self) -> Program {
+    pub(crate) fn step_program(&self) -> Program {
         let mut needed = self.assertions.sources();
         needed.extend(self.indicators.sources());
         needed.extend(self.bounds.sources());
@@ -558,12 +496,8 @@ impl CompiledModel {
         }
         let t0 = opts.start_time;
         let plan = self.output_plan(opts.outputs.as_deref())?;
-        let mut ev = self.evaluator();
-        ev.tolerances = self.tolerances(opts.tolerance);
-        self.apply_parameters(&mut ev, opts)?;
-        let mut ds = DiscreteState::default();
         let init_start = Instant::now();
-        initialize(&mut ev, &mut ds, t0)?;
+        let mut run = Integration::start(self, opts)?;
         let init_seconds = init_start.elapsed().as_secs_f64();
 
         let mut out = Output {
@@ -571,10 +505,11 @@ impl CompiledModel {
             time: Vec::new(),
             data: Vec::new(),
         };
-        ev.run_main();
-        out.push(&ev, t0)?;
-        let mut bounds = BoundWatch::new(&ev);
-        bounds.check(&mut ev, t0);
+        // the initialized point is loaded with the main program run
+        let ev = run.ida.problem_mut();
+        out.push(ev, t0)?;
+        let mut bounds = BoundWatch::new(ev);
+        bounds.check(ev, t0);
         let mut stats = SimStats {
             init_seconds,
             ..Default::default()
@@ -583,132 +518,24 @@ impl CompiledModel {
 
         let int_start = Instant::now();
         let n = self.n;
-        let y0 = ev.y().to_vec();
-        let yp0 = ev.yp().to_vec();
-        let atol = ev.tolerances.atol.clone();
-        let cfg = IdaConfig {
-            rtol: opts.tolerance,
-            atol,
-            id: self
-                .differential
-                .iter()
-                .map(|&d| if d { 1.0 } else { 0.0 })
-                .collect(),
-            n_roots: self.roots.len(),
-            pattern: self.pattern.clone(),
-            linear_solver: if n < SPARSE_FROM {
-                LinearSolverKind::Dense
-            } else {
-                LinearSolverKind::Klu
-            },
-            max_steps: 100_000,
-            max_step: 0.0,
-            // Algebraic unknowns (accelerations, torques, constraint angles) follow from the
-            // states; testing their local error only makes IDA chase round-off in poorly
-            // scaled constraints.
-            suppress_algebraic: true,
-        };
-        let setup_err = |e: IdaError| {
-            SimError::new(SimErrorKind::Integration, format!("cannot set up IDA: {e}")).at(t0)
-        };
-        let step_program = self.step_program();
-        let mut ida = Ida::new(ev, t0, &y0, &yp0, &cfg).map_err(setup_err)?;
         let mut k_grid: u64 = 1;
         let grid = |k: u64| t0 + k as f64 * opts.interval;
         let end_eps = 1e-12 * (1.0 + opts.stop_time.abs());
         let mut buf_y = vec![0.0; n];
         let mut buf_yp = vec![0.0; n];
         let mut poly = StepPolynomial::new(n);
-        let mut chatter = 0usize;
-        let mut stall = StallWatch::default();
-        let mut last_event_t = f64::NEG_INFINITY;
-        let mut zeno = ZenoWatch::default();
-        let mut t = t0;
-        {
-            let ev = ida.problem_mut();
-            ev.run_main();
-            ev.run_indicators();
-            ev.set_root_bands();
-            ds.record_indicators(ev);
-        }
 
-        while t < opts.stop_time - end_eps && ds.terminate.is_none() {
-            let next_te = self.next_time_event(ida.problem(), t);
-            let tstop = match &next_te {
-                Some((te, _)) if *te < opts.stop_time => *te,
-                _ => opts.stop_time,
-            };
-            ida.set_stop_time(tstop).map_err(setup_err)?;
-            let reason = match ida.step(tstop) {
-                Ok(r) => r,
-                Err(e) => {
-                    let h = ida.last_step();
-                    let msg = ida.last_message().to_string();
-                    let mut err = err_from_ida(ida.problem(), &e, &msg, h);
-                    let (ty, typ) = (ida.y().to_vec(), ida.yp().to_vec());
-                    let ev = ida.problem_mut();
-                    ev.load(ida_t_or(err.time, t), &ty, &typ);
-                    err.equations = worst_equations(ev, 3);
-                    if let (Some((i, _)), SimErrorKind::DomainError) = (ev.bad_residual, err.kind) {
-                        if let Some(why) = ev.explain_row(i) {
-                            err.message.push_str(&format!(": {why}"));
-                        }
-                        let info = &self.residual_info[i];
-                        err.equations.retain(|q| q.text != info.text);
-                        err.equations.insert(
-                            0,
-                            EquationResidual {
-                                text: info.text.clone(),
-                                loc: info.loc,
-                                value: f64::NAN,
-                            },
-                        );
-                    }
-                    return Err(err);
-                }
-            };
-            let t_new = ida.t();
-            let h_last = ida.last_step();
-            if stall.step(reason == StopReason::Tout, h_last, t_new) {
-                let ev = ida.problem_mut();
-                let (kind, message) = match ev.bad_residual {
-                    Some((i, _)) => (
-                        SimErrorKind::DomainError,
-                        format!("the residual of `{}` is not finite and the step size collapsed", self.residual_info[i].text),
-                    ),
-                    None => (SimErrorKind::Integration, format!("the step size collapsed to {h_last:e} (singularity or finite-time blow-up?)")),
-                };
-                let mut err = SimError::new(kind, message).at(t_new);
-                err.last_step = Some(h_last);
-                err.equations = worst_equations(ev, 3);
-                if let Some((i, _)) = ev.bad_residual {
-                    if let Some(why) = ev.explain_row(i) {
-                        err.message.push_str(&format!(": {why}"));
-                    }
-                    let info = &self.residual_info[i];
-                    err.equations.retain(|q| q.text != info.text);
-                    err.equations.insert(
-                        0,
-                        EquationResidual {
-                            text: info.text.clone(),
-                            loc: info.loc,
-                            value: f64::NAN,
-                        },
-                    );
-                }
-                return Err(err);
-            }
-            if stall.stalled == 0 {
-                let ev = ida.problem_mut();
-                ev.bad_residual = None;
-                ev.bad_point = None;
-            }
+        while run.t < opts.stop_time - end_eps && run.ds.terminate.is_none() {
+            let step = run.step(opts.stop_time)?;
+            let t_new = step.t;
             // Output grid points passed by this step (an event instant gets its own rows),
             // from the step's interpolating polynomial, read once when a point needs it.
             let mut poly_read = false;
+            let setup_err = |e| setup_error(e, t_new);
             while grid(k_grid) <= t_new + end_eps && grid(k_grid) <= opts.stop_time + end_eps {
                 let tg = grid(k_grid).min(t_new);
-                let at_event = !matches!(reason, StopReason::Tout) && (tg - t_new).abs() <= end_eps;
+                let at_event =
+                    !matches!(step.reason, StopReason::Tout) && (tg - t_new).abs() <= end_eps;
                 if at_event && t_new < opts.stop_time - end_eps {
                     k_grid += 1;
                     continue;
@@ -716,169 +543,57 @@ impl CompiledModel {
                 match opts.interpolation {
                     Interpolation::StepPolynomial => {
                         if !poly_read {
-                            poly.read(&mut ida, t_new).map_err(setup_err)?;
+                            poly.read(&mut run.ida, t_new).map_err(setup_err)?;
                             poly_read = true;
                         }
                         let yp = plan.needs_yp.then_some(buf_yp.as_mut_slice());
                         poly.eval(tg, &mut buf_y, yp);
                     }
                     Interpolation::PerPoint => {
-                        ida.dky(tg, 0, &mut buf_y).map_err(setup_err)?;
+                        run.ida.dky(tg, 0, &mut buf_y).map_err(setup_err)?;
                         if plan.needs_yp {
-                            ida.dky(tg, 1, &mut buf_yp).map_err(setup_err)?;
+                            run.ida.dky(tg, 1, &mut buf_yp).map_err(setup_err)?;
                         }
                     }
                 }
-                let ev = ida.problem_mut();
+                let ev = run.ida.problem_mut();
                 ev.load(tg, &buf_y, &buf_yp);
                 ev.run(&plan.observe);
                 out.push(ev, tg)?;
                 k_grid += 1;
             }
-            let t_prev = t;
-            t = t_new;
-            let (yv, ypv) = (ida.y().to_vec(), ida.yp().to_vec());
-            let h = ida.last_step();
-            let failed = {
-                let ev = ida.problem_mut();
-                ev.load(t, &yv, &ypv);
-                // only what the assertions and the root indicators read; an event runs the
-                // whole main program below
-                ev.run(&step_program);
-                bounds.check(ev, t);
-                ev.run(&self.assertions);
-                self.assert_out.iter().position(|&r| ev.reg(r) == 0.0)
+            run.check_step(&step)?;
+            bounds.check(run.ida.problem_mut(), t_new);
+            let Some(crossed) = run.crossings(&step) else {
+                continue;
             };
-            if let Some(i) = failed {
-                // The step shows only that the assertion fails at its end: bisect IDA's
-                // interpolant over the step for the instant it starts to fail.
-                let (mut lo, mut hi) = (t_prev, t);
-                for _ in 0..60 {
-                    let mid = 0.5 * (lo + hi);
-                    if mid <= lo || mid >= hi {
-                        break;
-                    }
-                    ida.dky(mid, 0, &mut buf_y).map_err(setup_err)?;
-                    ida.dky(mid, 1, &mut buf_yp).map_err(setup_err)?;
-                    let ev = ida.problem_mut();
-                    ev.load(mid, &buf_y, &buf_yp);
-                    ev.run_main();
-                    ev.run(&self.assertions);
-                    if ev.reg(self.assert_out[i]) == 0.0 {
-                        hi = mid;
-                    } else {
-                        lo = mid;
-                    }
-                }
-                let a = &self.dae.assertions[i];
-                let mut e = SimError::new(
-                    SimErrorKind::Assertion,
-                    format!("assertion failed: {}", a.message),
-                )
-                .at(hi);
-                e.last_step = Some(h);
-                e.equations.push(EquationResidual {
-                    text: a.message.clone(),
-                    loc: a.loc,
-                    value: 0.0,
-                });
-                return Err(e);
-            }
-            let crossed: Vec<(usize, i32)> = match &reason {
-                StopReason::Tout => {
-                    let ev = ida.problem_mut();
-                    ev.run_indicators();
-                    ds.record_indicators(ev);
-                    ev.relax_root_shifts();
-                    continue;
-                }
-                StopReason::RootFound { roots } => roots
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, &r)| r != 0)
-                    .map(|(i, &r)| (self.roots[i], r))
-                    .collect(),
-                StopReason::TstopReached => match &next_te {
-                    Some((te, ks)) if (te - t).abs() <= 1e-12 * (1.0 + t.abs()) => {
-                        ks.iter().map(|&k| (k, 0)).collect()
-                    }
-                    _ => continue,
-                },
-            };
-            // Event.
-            stats.events += 1;
-            if stats.events as usize > opts.max_events {
-                return Err(SimError::new(
-                    SimErrorKind::TooManyEvents,
-                    format!("more than {} events", opts.max_events),
-                )
-                .at(t));
-            }
-            if t - last_event_t < 1e-10 * (1.0 + t.abs()) {
-                chatter += 1;
-                if chatter >= CHATTER_LIMIT {
-                    let names: Vec<&str> = crossed
-                        .iter()
-                        .map(|&(k, _)| self.dae.conditions[k].text.as_str())
-                        .collect();
-                    let mut e = SimError::new(
-                        SimErrorKind::Chattering,
-                        format!(
-                            "{CHATTER_LIMIT} events without time advancing (chattering) on: {}",
-                            names.join(", ")
-                        ),
-                    )
-                    .at(t);
-                    e.last_step = Some(h);
-                    return Err(e);
-                }
-            } else {
-                chatter = 0;
-            }
-            last_event_t = t;
-            let ev = ida.problem_mut();
-            ev.run_main();
-            let before = ev.regs.clone();
-            let outcome = handle_event(ev, &mut ds, t, &crossed)?;
-            if let Some(why) = zeno.record(self, t, &outcome) {
-                let mut e = SimError::new(SimErrorKind::Chattering, why).at(t);
-                e.last_step = Some(h);
-                return Err(e);
-            }
-            if outcome.changed {
+            let events_before = run.events;
+            run.event(&crossed)?;
+            let t = run.t;
+            let ev = run.ida.problem_mut();
+            if run.events > events_before {
                 event_times.push(t);
-                let after = std::mem::replace(&mut ev.regs, before);
+                let after = std::mem::replace(&mut ev.regs, std::mem::take(&mut run.before_event));
                 out.push(ev, t)?;
-                ev.regs = after;
+                run.before_event = std::mem::replace(&mut ev.regs, after);
                 out.push(ev, t)?;
-            } else {
+            } else if k_grid > 1 && (grid(k_grid - 1) - t).abs() <= end_eps {
                 // a relation flipped and changed nothing: no event of the model (the grid row
                 // left to the event's rows is written once)
-                stats.events -= 1;
-                if k_grid > 1 && (grid(k_grid - 1) - t).abs() <= end_eps {
-                    out.push(ev, t)?;
-                }
+                out.push(ev, t)?;
             }
-            ev.run_indicators();
-            ev.set_root_bands();
-            let tol = ds.crossing_tolerances();
-            ev.shift_crossed_roots(&crossed, &tol);
-            ds.record_indicators(ev);
-            let (ny, nyp) = (ev.y().to_vec(), ev.yp().to_vec());
-            // IDAReInit resets IDA's counters: bank them first.
-            stats.steps += ida.stats().steps;
-            ida.reinit(t, &ny, &nyp).map_err(setup_err)?;
         }
         // Grid points not reached (terminate): none are emitted beyond the final time.
+        let t = run.t;
         if out.time.last().is_some_and(|&tl| tl < t - end_eps) {
-            let ev = ida.problem_mut();
+            let ev = run.ida.problem_mut();
             ev.run_main();
             out.push(ev, t)?;
         }
-        let s = ida.stats();
-        stats.steps += s.steps;
-        stats.residual_evals = ida.problem().residual_evals;
-        stats.jacobian_evals = ida.problem().jacobian_evals;
+        stats.events = run.events;
+        stats.steps = run.steps();
+        stats.residual_evals = run.ida.problem().residual_evals;
+        stats.jacobian_evals = run.ida.problem().jacobian_evals;
         stats.integration_seconds = int_start.elapsed().as_secs_f64();
         let (time, data) = (out.time, out.data);
         Ok(SimResult {
@@ -891,8 +606,4 @@ impl CompiledModel {
             bound_violations: bounds.violations,
         })
     }
-}
-
-fn ida_t_or(t: Option<f64>, fallback: f64) -> f64 {
-    t.filter(|x| x.is_finite()).unwrap_or(fallback)
 }

@@ -17,12 +17,13 @@ use hmcc_compiler::dae::VarRole;
 use hmcc_compiler::expr::VarId;
 
 use crate::error::{SimError, SimErrorKind};
-use crate::events::{algebraic_columns, handle_event, DiscreteState};
-use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, Problem, StopReason};
-use crate::init::{initialize, named};
-use crate::model::{CompiledModel, Evaluator};
+use crate::events::{algebraic_columns, DiscreteState};
+use crate::ida::Problem;
+use crate::init::named;
+use crate::integration::{setup_error, Integration};
+use crate::model::CompiledModel;
 use crate::newton::newton;
-use crate::simulate::{SimOptions, StallWatch, CHATTER_LIMIT, SPARSE_FROM};
+use crate::simulate::SimOptions;
 
 /// How a call to [`Stepper::advance`] ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -47,25 +48,9 @@ pub struct Snapshot {
 /// One run advanced by its caller.
 pub struct Stepper<'m> {
     m: &'m CompiledModel,
-    ida: Ida<Evaluator<'m>>,
-    ds: DiscreteState,
-    t: f64,
-    max_events: usize,
-    events: u64,
-    chatter: usize,
-    last_event_t: f64,
+    run: Integration<'m>,
     /// Model exchange: the next time event announced to the caller, with its conditions.
     announced: Option<(f64, Vec<usize>)>,
-}
-
-fn ida_error(e: &IdaError, message: &str) -> SimError {
-    let t = e.time().unwrap_or(f64::NAN);
-    let text = if message.is_empty() {
-        format!("integration failed: {e}")
-    } else {
-        format!("integration failed: {e} — {message}")
-    };
-    SimError::new(SimErrorKind::Integration, text).at(t)
 }
 
 impl<'m> Stepper<'m> {
@@ -78,195 +63,50 @@ impl<'m> Stepper<'m> {
                 "invalid start time or tolerance",
             ));
         }
-        let t0 = opts.start_time;
-        let mut ev = m.evaluator();
-        ev.tolerances = m.tolerances(opts.tolerance);
-        m.apply_parameters(&mut ev, opts)?;
-        let mut ds = DiscreteState::default();
-        initialize(&mut ev, &mut ds, t0)?;
-        ev.run_main();
-        let (y0, yp0) = (ev.y().to_vec(), ev.yp().to_vec());
-        let cfg = IdaConfig {
-            rtol: opts.tolerance,
-            atol: ev.tolerances.atol.clone(),
-            id: m
-                .differential
-                .iter()
-                .map(|&d| if d { 1.0 } else { 0.0 })
-                .collect(),
-            n_roots: m.roots.len(),
-            pattern: m.pattern.clone(),
-            linear_solver: if m.n < SPARSE_FROM {
-                LinearSolverKind::Dense
-            } else {
-                LinearSolverKind::Klu
-            },
-            max_steps: 100_000,
-            max_step: 0.0,
-            suppress_algebraic: true,
-        };
-        let ida = Ida::new(ev, t0, &y0, &yp0, &cfg).map_err(|e| {
-            SimError::new(SimErrorKind::Integration, format!("cannot set up IDA: {e}")).at(t0)
-        })?;
-        let mut s = Stepper {
-            m,
-            ida,
-            ds,
-            t: t0,
-            max_events: opts.max_events,
-            events: 0,
-            chatter: 0,
-            last_event_t: f64::NEG_INFINITY,
-            announced: None,
-        };
-        s.announced = m.next_time_event(s.ida.problem(), t0);
-        s.arm_roots();
-        Ok(s)
+        let run = Integration::start(m, opts)?;
+        let announced = m.next_time_event(run.ida.problem(), opts.start_time);
+        Ok(Stepper { m, run, announced })
     }
 
     /// The current time.
     pub fn time(&self) -> f64 {
-        self.t
+        self.run.t
     }
 
-    /// The number of events so far.
+    /// The number of events so far (those that changed something).
     pub fn events(&self) -> u64 {
-        self.events
+        self.run.events
     }
 
     /// The value of variable `v` at the current point.
     pub fn value(&self, v: VarId) -> f64 {
-        self.ida.problem().var(v)
+        self.run.ida.problem().var(v)
     }
 
     /// The message of a `terminate(...)` that fired, if any.
     pub fn terminated(&self) -> Option<&str> {
-        self.ds.terminate.as_deref()
+        self.run.ds.terminate.as_deref()
     }
 
-    fn setup_err(&self, e: IdaError) -> SimError {
-        SimError::new(SimErrorKind::Integration, format!("IDA: {e}")).at(self.t)
-    }
-
-    /// Evaluates the indicators at the loaded point and sets the root bands around them.
-    fn arm_roots(&mut self) {
-        let ev = self.ida.problem_mut();
-        ev.run_main();
-        ev.run_indicators();
-        ev.set_root_bands();
-        self.ds.record_indicators(ev);
-    }
-
-    /// Integrates to `t_end`, handling every event on the way.
+    /// Integrates to `t_end`, handling every event on the way as `simulate` does.
     pub fn advance(&mut self, t_end: f64) -> Result<StepEnd, SimError> {
-        let m = self.m;
         let end_eps = 1e-12 * (1.0 + t_end.abs());
-        let mut stall = StallWatch::default();
-        while self.t < t_end - end_eps {
-            if let Some(msg) = &self.ds.terminate {
-                return Ok(StepEnd::Terminated(msg.clone()));
+        while self.run.t < t_end - end_eps && self.run.ds.terminate.is_none() {
+            let step = self.run.step(t_end)?;
+            self.run.check_step(&step)?;
+            if let Some(crossed) = self.run.crossings(&step) {
+                self.run.event(&crossed)?;
             }
-            let next_te = m.next_time_event(self.ida.problem(), self.t);
-            let tstop = match &next_te {
-                Some((te, _)) if *te < t_end => *te,
-                _ => t_end,
-            };
-            self.ida
-                .set_stop_time(tstop)
-                .map_err(|e| self.setup_err(e))?;
-            let reason = self.ida.step(tstop).map_err(|e| {
-                let mut err = ida_error(&e, self.ida.last_message());
-                err.last_step = Some(self.ida.last_step());
-                err
-            })?;
-            let t = self.ida.t();
-            let h = self.ida.last_step();
-            if stall.step(reason == StopReason::Tout, h, t) {
-                let mut err = SimError::new(
-                    SimErrorKind::Integration,
-                    format!("the step size collapsed to {h:e}"),
-                )
-                .at(t);
-                err.last_step = Some(h);
-                return Err(err);
-            }
-            self.t = t;
-            let (y, yp) = (self.ida.y().to_vec(), self.ida.yp().to_vec());
-            let ev = self.ida.problem_mut();
-            ev.load(t, &y, &yp);
-            ev.run_main();
-            ev.run(&m.assertions);
-            if let Some(i) = m.assert_out.iter().position(|&r| ev.reg(r) == 0.0) {
-                let a = &m.dae.assertions[i];
-                return Err(SimError::new(
-                    SimErrorKind::Assertion,
-                    format!("assertion failed: {}", a.message),
-                )
-                .at(t));
-            }
-            let crossed: Vec<(usize, i32)> = match &reason {
-                StopReason::Tout => {
-                    ev.run_indicators();
-                    self.ds.record_indicators(ev);
-                    ev.relax_root_shifts();
-                    continue;
-                }
-                StopReason::RootFound { roots } => roots
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, &r)| r != 0)
-                    .map(|(i, &r)| (m.roots[i], r))
-                    .collect(),
-                StopReason::TstopReached => match &next_te {
-                    Some((te, ks)) if (te - t).abs() <= 1e-12 * (1.0 + t.abs()) => {
-                        ks.iter().map(|&k| (k, 0)).collect()
-                    }
-                    _ => continue,
-                },
-            };
-            self.event(&crossed)?;
         }
+        self.run.ida.problem_mut().run_main();
         // Land exactly on the requested time (IDA stops at it; round-off of the sum of steps).
-        self.t = self.t.max(t_end);
-        Ok(match &self.ds.terminate {
+        if self.run.ds.terminate.is_none() {
+            self.run.t = self.run.t.max(t_end);
+        }
+        Ok(match &self.run.ds.terminate {
             Some(msg) => StepEnd::Terminated(msg.clone()),
             None => StepEnd::Reached,
         })
-    }
-
-    /// Handles an event at the current time (`crossed` as for [`handle_event`]) and restarts IDA.
-    fn event(&mut self, crossed: &[(usize, i32)]) -> Result<(), SimError> {
-        let t = self.t;
-        self.events += 1;
-        if self.events as usize > self.max_events {
-            return Err(SimError::new(
-                SimErrorKind::TooManyEvents,
-                format!("more than {} events", self.max_events),
-            )
-            .at(t));
-        }
-        if t - self.last_event_t < 1e-10 * (1.0 + t.abs()) {
-            self.chatter += 1;
-            if self.chatter >= CHATTER_LIMIT {
-                return Err(SimError::new(
-                    SimErrorKind::Chattering,
-                    format!("{CHATTER_LIMIT} events without time advancing (chattering)"),
-                )
-                .at(t));
-            }
-        } else {
-            self.chatter = 0;
-        }
-        self.last_event_t = t;
-        let ev = self.ida.problem_mut();
-        handle_event(ev, &mut self.ds, t, crossed)?;
-        ev.run_indicators();
-        ev.set_root_bands();
-        let tol = self.ds.crossing_tolerances();
-        ev.shift_crossed_roots(crossed, &tol);
-        self.ds.record_indicators(ev);
-        let (y, yp) = (ev.y().to_vec(), ev.yp().to_vec());
-        self.ida.reinit(t, &y, &yp).map_err(|e| self.setup_err(e))
     }
 
     /// Sets parameters or inputs (by variable) at the current time, computes the dependent
@@ -274,7 +114,7 @@ impl<'m> Stepper<'m> {
     /// without crossings).
     pub fn set_values(&mut self, values: &[(VarId, f64)]) -> Result<(), SimError> {
         let m = self.m;
-        let ev = self.ida.problem_mut();
+        let ev = self.run.ida.problem_mut();
         for &(v, x) in values {
             if m.dae.variables[v].role != VarRole::Parameter {
                 return Err(SimError::new(
@@ -291,35 +131,35 @@ impl<'m> Stepper<'m> {
             }
         }
         ev.run(&m.event_times);
-        self.event(&[])
+        self.run.event(&[]).map(|_| ())
     }
 
     /// Saves the complete run state.
     pub fn snapshot(&self) -> Snapshot {
-        let ev = self.ida.problem();
+        let ev = self.run.ida.problem();
         Snapshot {
-            t: self.t,
+            t: self.run.t,
             regs: ev.regs.clone(),
-            ds: self.ds.clone(),
+            ds: self.run.ds.clone(),
             root_offset: ev.root_offset.clone(),
             root_band: ev.root_band.clone(),
-            events: self.events,
+            events: self.run.events,
         }
     }
 
     /// Restores a state saved by [`Stepper::snapshot`] of a stepper of the same model.
     pub fn restore(&mut self, s: &Snapshot) -> Result<(), SimError> {
-        self.t = s.t;
-        self.ds = s.ds.clone();
-        self.events = s.events;
-        self.chatter = 0;
-        let ev = self.ida.problem_mut();
+        let run = &mut self.run;
+        run.t = s.t;
+        run.ds = s.ds.clone();
+        run.events = s.events;
+        run.reset_watches();
+        let ev = run.ida.problem_mut();
         ev.regs.clone_from(&s.regs);
         ev.root_offset.clone_from(&s.root_offset);
         ev.root_band.clone_from(&s.root_band);
         let (y, yp) = (ev.y().to_vec(), ev.yp().to_vec());
-        let t = self.t;
-        self.ida.reinit(t, &y, &yp).map_err(|e| self.setup_err(e))
+        run.ida.reinit(s.t, &y, &yp).map_err(|e| setup_error(e, s.t))
     }
 
     // Model exchange: the caller integrates the differential unknowns itself.
@@ -337,19 +177,19 @@ impl<'m> Stepper<'m> {
 
     /// The current value of IDA's unknown `i`.
     pub fn unknown(&self, i: usize) -> f64 {
-        self.ida.problem().y()[i]
+        self.run.ida.problem().y()[i]
     }
 
     /// The current derivative of IDA's unknown `i` (valid after [`Stepper::derivatives`]).
     pub fn unknown_derivative(&self, i: usize) -> f64 {
-        self.ida.problem().yp()[i]
+        self.run.ida.problem().yp()[i]
     }
 
     /// Sets the time and the differential unknowns `(index, value)` of the ODE form; call
     /// [`Stepper::derivatives`] before reading anything that depends on them.
     pub fn set_states(&mut self, t: f64, states: &[(usize, f64)]) {
-        self.t = t;
-        let ev = self.ida.problem_mut();
+        self.run.t = t;
+        let ev = self.run.ida.problem_mut();
         let mut y = ev.y().to_vec();
         for &(i, x) in states {
             y[i] = x;
@@ -361,8 +201,8 @@ impl<'m> Stepper<'m> {
     /// Solves the residuals for the algebraic unknowns and every derivative at the loaded time
     /// and states (the ODE form of the index-1 DAE), then runs the main program.
     pub fn derivatives(&mut self) -> Result<(), SimError> {
-        let t = self.t;
-        let ev = self.ida.problem_mut();
+        let t = self.run.t;
+        let ev = self.run.ida.problem_mut();
         let cols = algebraic_columns(ev);
         let tol = ev.tolerances.clone();
         if let Err(fail) = newton(ev, &cols, false, &tol) {
@@ -380,8 +220,8 @@ impl<'m> Stepper<'m> {
 
     /// The event indicators (the root functions IDA would watch) at the current point.
     pub fn indicators(&mut self, g: &mut [f64]) {
-        let t = self.t;
-        let ev = self.ida.problem_mut();
+        let t = self.run.t;
+        let ev = self.run.ida.problem_mut();
         let (y, yp) = (ev.y().to_vec(), ev.yp().to_vec());
         ev.roots(t, &y, &yp, g);
     }
@@ -390,9 +230,9 @@ impl<'m> Stepper<'m> {
     /// [`Stepper::derivatives`]): records the indicator magnitudes and relaxes the root shifts,
     /// as an accepted IDA step does.
     pub fn accept_point(&mut self) {
-        let ev = self.ida.problem_mut();
+        let ev = self.run.ida.problem_mut();
         ev.run_indicators();
-        self.ds.record_indicators(ev);
+        self.run.ds.record_indicators(ev);
         ev.relax_root_shifts();
     }
 
@@ -407,7 +247,7 @@ impl<'m> Stepper<'m> {
     /// a continuous state was re-initialized.
     pub fn event_update(&mut self, before: &[f64]) -> Result<bool, SimError> {
         let m = self.m;
-        let t = self.t;
+        let t = self.run.t;
         let mut g = vec![0.0; m.roots.len()];
         self.indicators(&mut g);
         let mut crossed: Vec<(usize, i32)> = Vec::new();
@@ -427,8 +267,8 @@ impl<'m> Stepper<'m> {
             .iter()
             .map(|&i| self.unknown(i))
             .collect();
-        self.event(&crossed)?;
-        self.announced = m.next_time_event(self.ida.problem(), t);
+        self.run.event(&crossed)?;
+        self.announced = m.next_time_event(self.run.ida.problem(), t);
         let changed = self
             .state_indices()
             .iter()
