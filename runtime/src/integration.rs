@@ -15,7 +15,7 @@
 use crate::error::{EquationResidual, SimError, SimErrorKind};
 use crate::eval::Program;
 use crate::events::{handle_event, DiscreteState, EventOutcome, ZenoWatch};
-use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
+use crate::ida::{Ida, IdaConfig, IdaError, IdaStats, LinearSolverKind, StopReason};
 use crate::init::initialize;
 use crate::model::{CompiledModel, Evaluator};
 use crate::simulate::{SimOptions, StallWatch, CHATTER_LIMIT, SPARSE_FROM};
@@ -51,8 +51,19 @@ pub(crate) struct Integration<'m> {
     stall: StallWatch,
     /// What must run after every step: what the assertions, bounds and indicators read.
     step_program: Program,
-    /// IDA's steps before its last restart (a restart resets its counters).
-    steps_banked: u64,
+    /// IDA's counters before its last restart (a restart resets them).
+    banked: IdaStats,
+}
+
+/// The sum of IDA's counters over two stretches of a run.
+fn add(a: IdaStats, b: IdaStats) -> IdaStats {
+    IdaStats {
+        steps: a.steps + b.steps,
+        residual_evals: a.residual_evals + b.residual_evals,
+        jacobian_evals: a.jacobian_evals + b.jacobian_evals,
+        corrector_failures: a.corrector_failures + b.corrector_failures,
+        error_test_failures: a.error_test_failures + b.error_test_failures,
+    }
 }
 
 /// IDA's settings for `m` at relative tolerance `rtol`.
@@ -203,15 +214,15 @@ impl<'m> Integration<'m> {
             zeno: ZenoWatch::default(),
             stall: StallWatch::default(),
             step_program: m.step_program(),
-            steps_banked: 0,
+            banked: IdaStats::default(),
         };
         run.arm_roots();
         Ok(run)
     }
 
-    /// IDA's steps so far, over every restart.
-    pub fn steps(&self) -> u64 {
-        self.steps_banked + self.ida.stats().steps
+    /// IDA's counters so far, over every restart.
+    pub fn ida_stats(&self) -> IdaStats {
+        add(self.banked, self.ida.stats())
     }
 
     /// Evaluates the indicators at the loaded point and sets the root bands around them.
@@ -430,7 +441,7 @@ impl<'m> Integration<'m> {
         ev.shift_crossed_roots(crossed, &tol);
         self.ds.record_indicators(ev);
         let (y, yp) = (ev.y().to_vec(), ev.yp().to_vec());
-        self.steps_banked += self.ida.stats().steps;
+        self.banked = add(self.banked, self.ida.stats());
         self.ida.reinit(t, &y, &yp).map_err(|e| setup_error(e, t))?;
         Ok(outcome)
     }

@@ -68,6 +68,11 @@ pub struct SimStats {
     pub jacobian_evals: u64,
     /// Events handled (time and state).
     pub events: u64,
+    /// IDA's corrector (Newton) iterations that failed to converge, each retried with a
+    /// smaller step.
+    pub corrector_failures: u64,
+    /// IDA's steps rejected by the local error test.
+    pub error_test_failures: u64,
     /// Wall time of initialization, seconds.
     pub init_seconds: f64,
     /// Wall time of integration, seconds.

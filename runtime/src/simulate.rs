@@ -591,7 +591,10 @@ impl CompiledModel {
             out.push(ev, t)?;
         }
         stats.events = run.events;
-        stats.steps = run.steps();
+        let ida_stats = run.ida_stats();
+        stats.steps = ida_stats.steps;
+        stats.corrector_failures = ida_stats.corrector_failures;
+        stats.error_test_failures = ida_stats.error_test_failures;
         stats.residual_evals = run.ida.problem().residual_evals;
         stats.jacobian_evals = run.ida.problem().jacobian_evals;
         stats.integration_seconds = int_start.elapsed().as_secs_f64();

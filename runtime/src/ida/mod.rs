@@ -258,6 +258,10 @@ pub struct IdaStats {
     pub residual_evals: u64,
     /// Jacobian evaluations.
     pub jacobian_evals: u64,
+    /// Failures of the nonlinear (corrector) iteration to converge.
+    pub corrector_failures: u64,
+    /// Steps rejected by the local error test.
+    pub error_test_failures: u64,
 }
 
 /// What the trampolines see through `user_data`.
@@ -763,10 +767,18 @@ impl<P: Problem> Ida<P> {
             sys::IDAGetNumJacEvals(self.mem, &mut jac);
             sys::IDAGetNumLinResEvals(self.mem, &mut lres);
         }
+        let (mut ncf, mut etf): (c_long, c_long) = (0, 0);
+        // SAFETY: `mem` is live.
+        unsafe {
+            sys::IDAGetNumNonlinSolvConvFails(self.mem, &mut ncf);
+            sys::IDAGetNumErrTestFails(self.mem, &mut etf);
+        }
         IdaStats {
             steps: steps as u64,
             residual_evals: (res + lres) as u64,
             jacobian_evals: jac as u64,
+            corrector_failures: ncf as u64,
+            error_test_failures: etf as u64,
         }
     }
 }
