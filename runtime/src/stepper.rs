@@ -159,7 +159,9 @@ impl<'m> Stepper<'m> {
         ev.root_offset.clone_from(&s.root_offset);
         ev.root_band.clone_from(&s.root_band);
         let (y, yp) = (ev.y().to_vec(), ev.yp().to_vec());
-        run.ida.reinit(s.t, &y, &yp).map_err(|e| setup_error(e, s.t))
+        run.ida
+            .reinit(s.t, &y, &yp)
+            .map_err(|e| setup_error(e, s.t))
     }
 
     // Model exchange: the caller integrates the differential unknowns itself.
