@@ -92,6 +92,15 @@ impl Flattener<'_, '_> {
         context: &Modifier,
     ) -> Option<Elem> {
         let redeclared = outer.and_then(|o| o.redeclare.clone());
+        if let (Some(Redeclared::Component { decl, .. }), false) =
+            (redeclared.as_deref(), c.prefixes.replaceable)
+        {
+            // `c` is the declaration being replaced unless it is the new one itself
+            if !std::ptr::eq(&**decl, c) {
+                let at = outer.and_then(|o| o.loc).unwrap_or(loc);
+                self.error(not_replaceable_error(&c.name.name, at));
+            }
+        }
         // the constraint of the declaration as written, which a redeclaration must fit
         let written = if c.prefixes.replaceable {
             self.constraint_of(c, scope.lexical)
@@ -187,7 +196,7 @@ impl Flattener<'_, '_> {
     }
 
     /// Reports a redeclared element `e` that does not fit the constraint of the element it
-    /// replaces; `at` is the redeclaration.
+    /// replaces (no constraint: that element is not replaceable); `at` is the redeclaration.
     pub(super) fn check_constraint(
         &mut self,
         e: &Elem,
@@ -195,6 +204,7 @@ impl Flattener<'_, '_> {
         at: Loc,
     ) {
         let Some((required, written)) = constraint else {
+            self.error(not_replaceable_error(&e.name, at));
             return;
         };
         if let Some(why) = self.kind_mismatch(&e.kind, required) {
@@ -322,4 +332,16 @@ fn constraint_error(name: &str, why: &str, at: Loc, constraint: Loc) -> Diagnost
     .with_primary(at, "redeclared here")
     .with_secondary(constraint, "the constraining type")
     .with_hint("redeclare it with the constraining class or a class that extends it")
+}
+
+/// The error for a redeclaration of the component `name`, which is not `replaceable`.
+fn not_replaceable_error(name: &str, at: Loc) -> Diagnostic {
+    Diagnostic::error(
+        codes::INVALID,
+        format!("`{name}` cannot be redeclared: it is not declared `replaceable`"),
+    )
+    .with_primary(at, "redeclared here")
+    .with_hint(
+        "declare it `replaceable` where it is declared, or change it with a modifier instead of `redeclare`",
+    )
 }
