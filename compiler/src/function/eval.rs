@@ -118,13 +118,9 @@ impl Functions {
                     let mut flow = Flow::Normal;
                     for i in 0..=(n as i64) {
                         frame[*var] = a + i as f64 * h;
-                        match self.run(body, frame, depth, fail) {
-                            Flow::Normal => {}
-                            Flow::Break => break,
-                            f => {
-                                flow = f;
-                                break;
-                            }
+                        if let Some(f) = loop_exit(self.run(body, frame, depth, fail)) {
+                            flow = f;
+                            break;
                         }
                     }
                     flow
@@ -137,13 +133,9 @@ impl Functions {
                         if count > MAX_LOOP_ITERATIONS {
                             return Flow::Failed;
                         }
-                        match self.run(body, frame, depth, fail) {
-                            Flow::Normal => {}
-                            Flow::Break => break,
-                            f => {
-                                flow = f;
-                                break;
-                            }
+                        if let Some(f) = loop_exit(self.run(body, frame, depth, fail)) {
+                            flow = f;
+                            break;
                         }
                     }
                     flow
@@ -168,6 +160,16 @@ impl Functions {
             }
         }
         Flow::Normal
+    }
+}
+
+/// How a loop goes on after its body ended with `f`: `None` for the next iteration, else the
+/// flow of the whole loop (a `break` leaves it normally).
+fn loop_exit(f: Flow) -> Option<Flow> {
+    match f {
+        Flow::Normal => None,
+        Flow::Break => Some(Flow::Normal),
+        f => Some(f),
     }
 }
 
