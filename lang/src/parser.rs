@@ -1525,17 +1525,8 @@ impl Builder<'_> {
                     });
                 }
                 Rule::for_equation => {
-                    self.enter_block(&c)?;
-                    let mut iterators = Vec::new();
-                    let mut body = Vec::new();
-                    for x in c.into_inner() {
-                        match x.as_rule() {
-                            Rule::for_index => iterators.push(self.for_index(x)?),
-                            Rule::equation_list => body = self.equation_list(x)?,
-                            _ => {}
-                        }
-                    }
-                    self.leave_block();
+                    let (iterators, body) =
+                        self.for_loop(c, Rule::equation_list, Self::equation_list)?;
                     kind = Some(EquationKind::For { iterators, body });
                 }
                 _ => {}
@@ -1669,17 +1660,8 @@ impl Builder<'_> {
                     }
                 }
                 Rule::for_statement => {
-                    self.enter_block(&c)?;
-                    let mut iterators = Vec::new();
-                    let mut body = Vec::new();
-                    for x in c.into_inner() {
-                        match x.as_rule() {
-                            Rule::for_index => iterators.push(self.for_index(x)?),
-                            Rule::statement_list => body = self.statement_list(x)?,
-                            _ => {}
-                        }
-                    }
-                    self.leave_block();
+                    let (iterators, body) =
+                        self.for_loop(c, Rule::statement_list, Self::statement_list)?;
                     kind = Some(StatementKind::For { iterators, body });
                 }
                 _ => {}
@@ -1691,6 +1673,27 @@ impl Builder<'_> {
             description,
             span,
         })
+    }
+
+    /// The iterators and the body (of rule `list`) of a `for` equation or statement.
+    fn for_loop<T>(
+        &mut self,
+        c: Pair<Rule>,
+        list: Rule,
+        parse: fn(&mut Self, Pair<Rule>) -> Result<Vec<T>>,
+    ) -> Result<(Vec<ForIterator>, Vec<T>)> {
+        self.enter_block(&c)?;
+        let mut iterators = Vec::new();
+        let mut body = Vec::new();
+        for x in c.into_inner() {
+            match x.as_rule() {
+                Rule::for_index => iterators.push(self.for_index(x)?),
+                r if r == list => body = parse(self, x)?,
+                _ => {}
+            }
+        }
+        self.leave_block();
+        Ok((iterators, body))
     }
 
     fn for_index(&mut self, x: Pair<Rule>) -> Result<ForIterator> {
