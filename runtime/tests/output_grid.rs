@@ -17,8 +17,8 @@ impl SourceLoader for DirLoader {
     }
 }
 
-#[test]
-fn step_polynomial_matches_per_point_interpolation() {
+/// The shipped CoupledClutches model, compiled, with its experiment cut to 1.5 s on a 1 ms grid.
+fn coupled_clutches() -> (CompiledModel, SimOptions) {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let path = root.join("models/coupled_clutches.hmc");
     let text = std::fs::read_to_string(&path).expect("model file");
@@ -36,6 +36,12 @@ fn step_polynomial_matches_per_point_interpolation() {
     let mut o = SimOptions::from_experiment(&dae);
     o.stop_time = 1.5;
     o.interval = 1e-3;
+    (model, o)
+}
+
+#[test]
+fn step_polynomial_matches_per_point_interpolation() {
+    let (model, mut o) = coupled_clutches();
     let fast = model.simulate(&o).unwrap();
     o.interpolation = Interpolation::PerPoint;
     let reference = model.simulate(&o).unwrap();
@@ -75,23 +81,7 @@ fn step_polynomial_matches_per_point_interpolation() {
 /// the same rows (an unknown left out of the interpolation would leave a stale value).
 #[test]
 fn recording_a_subset_gives_the_same_values_as_recording_everything() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let path = root.join("models/coupled_clutches.hmc");
-    let text = std::fs::read_to_string(&path).expect("model file");
-    let input = CompileInput {
-        file_name: path.display().to_string(),
-        text,
-        model: None,
-        overrides: vec![],
-    };
-    let flat = flatten_file(&mut DirLoader(root.join("stdlib")), &input)
-        .unwrap_or_else(|f| panic!("{}", hmcc_lang::render(&f.sources, &f.diagnostics)));
-    let (dae, _) =
-        lower(&flat.flat).unwrap_or_else(|d| panic!("{}", hmcc_lang::render(&flat.sources, &d)));
-    let model = CompiledModel::new(&dae).unwrap();
-    let mut o = SimOptions::from_experiment(&dae);
-    o.stop_time = 1.5;
-    o.interval = 1e-3;
+    let (model, mut o) = coupled_clutches();
     let all = model.simulate(&o).unwrap();
     // a state, an acceleration (read from y') and a torque of a torn loop
     let picked = ["J2.w", "J3.a", "J4.flange_a.tau"];
