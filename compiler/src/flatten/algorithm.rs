@@ -428,21 +428,14 @@ impl Flattener<'_, '_> {
                     let var = self.alg_expr(&args[0].value, scope, iters)?;
                     let value = values.current(self.alg_expr(&args[1].value, scope, iters)?);
                     let Expr::Var(var) = var else {
-                        return Err(Diagnostic::error(
-                            codes::INVALID,
-                            "the first argument of `reinit` must be a state variable",
-                        )
-                        .with_primary(loc, "here"));
+                        return Err(super::expr::reinit_target_error(loc));
                     };
                     out.push(WhenStatement::Reinit { var, value, loc });
                 }
-                "terminate" => {
-                    let message = match args.first().map(|a| &a.value.kind) {
-                        Some(ExprKind::String(s)) => s.clone(),
-                        _ => "terminate() called".into(),
-                    };
-                    out.push(WhenStatement::Terminate { message, loc });
-                }
+                "terminate" => out.push(WhenStatement::Terminate {
+                    message: super::expr::terminate_message(args),
+                    loc,
+                }),
                 "assert" => {
                     if let Some(mut a) = self.assertion(args, scope, iters, loc) {
                         a.condition = values.current(a.condition);

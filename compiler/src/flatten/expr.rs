@@ -999,17 +999,14 @@ impl Flattener<'_, '_> {
                     let x = self.convert(&args[1].value, scope, iters);
                     match (v, x) {
                         (Ok(Expr::Var(var)), Ok(value)) => out.push(WhenStatement::Reinit { var, value, loc }),
-                        (Ok(_), Ok(_)) => self.error(Diagnostic::error(codes::INVALID, "the first argument of `reinit` must be a state variable").with_primary(loc, "here")),
+                        (Ok(_), Ok(_)) => self.error(reinit_target_error(loc)),
                         (Err(d), _) | (_, Err(d)) => self.error(d),
                     }
                 }
-                "terminate" => {
-                    let message = match args.first().map(|a| &a.value.kind) {
-                        Some(ExprKind::String(s)) => s.clone(),
-                        _ => "terminate() called".into(),
-                    };
-                    out.push(WhenStatement::Terminate { message, loc });
-                }
+                "terminate" => out.push(WhenStatement::Terminate {
+                    message: terminate_message(args),
+                    loc,
+                }),
                 "assert" => {
                     if let Some(a) = self.assertion(args, scope, iters, loc) {
                         out.push(WhenStatement::Assert(a));
@@ -1062,4 +1059,21 @@ pub(super) fn check_arity(
         )
         .with_primary(loc, "here"))
     }
+}
+
+/// The message of `terminate(...)`: its string argument, or a default one.
+pub(super) fn terminate_message(args: &[ast::FunctionArg]) -> String {
+    match args.first().map(|a| &a.value.kind) {
+        Some(ExprKind::String(s)) => s.clone(),
+        _ => "terminate() called".into(),
+    }
+}
+
+/// The error for a `reinit` whose first argument is not a variable.
+pub(super) fn reinit_target_error(loc: Loc) -> Diagnostic {
+    Diagnostic::error(
+        codes::INVALID,
+        "the first argument of `reinit` must be a state variable",
+    )
+    .with_primary(loc, "here")
 }
