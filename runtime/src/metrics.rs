@@ -12,9 +12,13 @@
 //! Metrics: δ = (n̄_o − n_o,min)/n̄_o; γ = T_o,max/T̄_o (T̄_o = `nominal_torque` if given);
 //! J = (r_q/i_r)·max|d²ω/dt²| with ω in rad/s after a zero-phase low-pass filter (uniform
 //! resampling, 2nd-order Butterworth applied forward then backward, 3-point central second
-//! difference); switching time = first time after which ω stays ≥ `settle_fraction`·ω_final,
-//! minus t_s (linearly interpolated between samples). Bad input gives `Err`, never a panic.
-//! The full description is in docs/metrics.md.
+//! difference), also at a second, lower cut-off (`impact_strength_low`); switching time = the
+//! time, minus t_s, at which ω comes back to `settle_fraction`·ω_final after it first fell
+//! short ([`SettleRule::First`], the paper's wording) or after which it stays there
+//! ([`SettleRule::Stay`]), linearly interpolated between samples. The speed metrics read the
+//! output-shaft or the vehicle-body speed ([`SpeedSignal`]); the wheel radius and axle ratio
+//! may name result columns (parameters). Bad input gives `Err`, never a panic. The full
+//! description is in docs/metrics.md.
 
 use crate::result::SimResult;
 use hmcc_compiler::flat::AnnotationValue;
@@ -54,6 +58,63 @@ impl SpeedUnit {
     }
 }
 
+/// When the switch counts as complete.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SettleRule {
+    /// The speed first comes back to the threshold after it first fell short of it (the
+    /// paper's "reaches 99 % of the target mode's stable speed").
+    First,
+    /// The speed stays at or above the threshold from then on.
+    Stay,
+}
+
+impl SettleRule {
+    /// `"first"` or `"stay"`.
+    pub fn parse(s: &str) -> Option<SettleRule> {
+        match s.trim() {
+            "first" => Some(SettleRule::First),
+            "stay" => Some(SettleRule::Stay),
+            _ => None,
+        }
+    }
+
+    /// The name used in annotations and study files.
+    pub fn name(self) -> &'static str {
+        match self {
+            SettleRule::First => "first",
+            SettleRule::Stay => "stay",
+        }
+    }
+}
+
+/// Which speed the velocity drop, the impact strength and the switching time read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpeedSignal {
+    /// The output shaft (`speed`).
+    Shaft,
+    /// The vehicle body (`bodySpeed`, reflected to the output shaft).
+    Body,
+}
+
+impl SpeedSignal {
+    /// `"shaft"` or `"body"`.
+    pub fn parse(s: &str) -> Option<SpeedSignal> {
+        match s.trim() {
+            "shaft" => Some(SpeedSignal::Shaft),
+            "body" => Some(SpeedSignal::Body),
+            _ => None,
+        }
+    }
+
+    /// The name used in annotations and study files.
+    pub fn name(self) -> &'static str {
+        match self {
+            SpeedSignal::Shaft => "shaft",
+            SpeedSignal::Body => "body",
+        }
+    }
+}
+
 /// What to measure: columns, switch instant, vehicle constants and evaluation settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ShiftQualitySpec {
@@ -70,25 +131,50 @@ pub struct ShiftQualitySpec {
     pub nominal_torque: Option<f64>,
     /// Driving-wheel radius r_q, m.
     pub wheel_radius: f64,
+    /// A result column (a parameter such as `r_q`) whose start value replaces `wheel_radius`.
+    pub wheel_radius_from: Option<String>,
     /// Rear-axle ratio i_r.
     pub axle_ratio: f64,
+    /// A result column (a parameter such as `i_r`) whose start value replaces `axle_ratio`.
+    pub axle_ratio_from: Option<String>,
+    /// Vehicle-body speed column, reflected to the output shaft (same unit as `speed`).
+    pub body_speed: Option<String>,
+    /// Which speed the speed metrics read (default: the shaft).
+    pub signal: SpeedSignal,
     /// Length of the steady window before the switch, s (default 2).
     pub pre_window: f64,
     /// Cut-off of the low-pass filter applied before differentiating, Hz (default 25).
     pub filter_hz: f64,
+    /// Second, lower cut-off for `impact_strength_low`, Hz (default 5).
+    pub low_filter_hz: f64,
     /// Fraction of the new steady speed that ends the switch (default 0.99).
     pub settle_fraction: f64,
+    /// When the switch counts as complete (default [`SettleRule::First`]).
+    pub settle_rule: SettleRule,
     /// Unit of the speed column; `None`: from the column's unit (rad/s if it has none).
     pub speed_unit: Option<SpeedUnit>,
 }
 
 impl ShiftQualitySpec {
-    /// Names of the result columns the metrics read: speed, torque and, if set, the
-    /// switch-time column.
+    /// Names of the result columns the metrics read: speed, torque and, if set, the body
+    /// speed and the switch-time, wheel-radius and axle-ratio columns.
     pub fn columns(&self) -> Vec<&str> {
         let mut c = vec![self.speed.as_str(), self.torque.as_str()];
+        c.extend(self.body_speed.as_deref());
         c.extend(self.switch_time_from.as_deref());
+        c.extend(self.wheel_radius_from.as_deref());
+        c.extend(self.axle_ratio_from.as_deref());
         c
+    }
+
+    /// The column the speed metrics read: `speed`, or `bodySpeed` for [`SpeedSignal::Body`].
+    pub fn speed_column(&self) -> Result<&str, String> {
+        match self.signal {
+            SpeedSignal::Shaft => Ok(&self.speed),
+            SpeedSignal::Body => self.body_speed.as_deref().ok_or_else(|| {
+                "shiftQuality: speedSignal = \"body\" needs a `bodySpeed` column".to_string()
+            }),
+        }
     }
 
     /// A spec with the default windows, filter and settle fraction.
@@ -106,22 +192,30 @@ impl ShiftQualitySpec {
             switch_time_from: None,
             nominal_torque: None,
             wheel_radius,
+            wheel_radius_from: None,
             axle_ratio,
+            axle_ratio_from: None,
+            body_speed: None,
+            signal: SpeedSignal::Shaft,
             pre_window: 2.0,
             filter_hz: 25.0,
+            low_filter_hz: 5.0,
             settle_fraction: 0.99,
+            settle_rule: SettleRule::First,
             speed_unit: None,
         }
     }
 
     /// Reads a `shiftQuality(...)` annotation record. Required keys: `speed`, `torque`
-    /// (strings), `switchTime`, `wheelRadius`, `axleRatio` (numbers); optional: `nominalTorque`,
-    /// `preWindow`, `filterHz`, `settleFraction` (numbers), `speedUnit` (`"rad/s"` or `"rpm"`).
+    /// (strings), `switchTime`, `wheelRadius`, `axleRatio` (numbers, or strings naming a
+    /// column); optional: `nominalTorque`, `preWindow`, `filterHz`, `lowFilterHz`,
+    /// `settleFraction` (numbers), `speedUnit` (`"rad/s"` or `"rpm"`), `bodySpeed` (a column),
+    /// `speedSignal` (`"shaft"` or `"body"`), `settleRule` (`"first"` or `"stay"`).
     /// Unknown keys, wrong value types and out-of-range values are errors.
     pub fn from_annotation(
         record: &IndexMap<String, AnnotationValue>,
     ) -> Result<ShiftQualitySpec, String> {
-        const KEYS: [&str; 10] = [
+        const KEYS: [&str; 14] = [
             "speed",
             "torque",
             "switchTime",
@@ -130,8 +224,12 @@ impl ShiftQualitySpec {
             "axleRatio",
             "preWindow",
             "filterHz",
+            "lowFilterHz",
             "settleFraction",
+            "settleRule",
             "speedUnit",
+            "bodySpeed",
+            "speedSignal",
         ];
         if let Some(k) = record.keys().find(|k| !KEYS.contains(&k.as_str())) {
             return Err(format!(
@@ -152,19 +250,34 @@ impl ShiftQualitySpec {
         let required = |k: &str| format!("shiftQuality: `{k}` is required");
         let speed = string("speed")?.ok_or_else(|| required("speed"))?;
         let torque = string("torque")?.ok_or_else(|| required("torque"))?;
-        // `switchTime` is a number, or the name of a result column (a parameter) that holds it
-        let (switch_time, switch_time_from) = match record.get("switchTime") {
-            Some(AnnotationValue::String(s)) => (0.0, Some(s.clone())),
-            _ => (
-                number("switchTime")?.ok_or_else(|| required("switchTime"))?,
-                None,
-            ),
+        // `switchTime`, `wheelRadius` and `axleRatio` are numbers, or the name of a result
+        // column (a parameter) that holds the value; a named column is read at the start
+        let number_or_column = |k: &str| match record.get(k) {
+            Some(AnnotationValue::String(s)) => Ok((1.0, Some(s.clone()))),
+            _ => Ok::<_, String>((number(k)?.ok_or_else(|| required(k))?, None)),
         };
-        let wheel_radius = number("wheelRadius")?.ok_or_else(|| required("wheelRadius"))?;
-        let axle_ratio = number("axleRatio")?.ok_or_else(|| required("axleRatio"))?;
+        let (switch_time, switch_time_from) = number_or_column("switchTime")?;
+        let (wheel_radius, wheel_radius_from) = number_or_column("wheelRadius")?;
+        let (axle_ratio, axle_ratio_from) = number_or_column("axleRatio")?;
         let mut spec =
             ShiftQualitySpec::new(&speed, &torque, switch_time, wheel_radius, axle_ratio);
         spec.switch_time_from = switch_time_from;
+        spec.wheel_radius_from = wheel_radius_from;
+        spec.axle_ratio_from = axle_ratio_from;
+        spec.body_speed = string("bodySpeed")?;
+        if let Some(x) = number("lowFilterHz")? {
+            spec.low_filter_hz = x;
+        }
+        if let Some(r) = string("settleRule")? {
+            spec.settle_rule = SettleRule::parse(&r).ok_or_else(|| {
+                format!("shiftQuality: `settleRule` must be \"first\" or \"stay\", not \"{r}\"")
+            })?;
+        }
+        if let Some(g) = string("speedSignal")? {
+            spec.signal = SpeedSignal::parse(&g).ok_or_else(|| {
+                format!("shiftQuality: `speedSignal` must be \"shaft\" or \"body\", not \"{g}\"")
+            })?;
+        }
         spec.nominal_torque = number("nominalTorque")?;
         if let Some(x) = number("preWindow")? {
             spec.pre_window = x;
@@ -191,11 +304,15 @@ impl ShiftQualitySpec {
             ("axleRatio", self.axle_ratio),
             ("preWindow", self.pre_window),
             ("filterHz", self.filter_hz),
+            ("lowFilterHz", self.low_filter_hz),
         ];
         for (k, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("shiftQuality: `{k}` must be positive, got {v}"));
             }
+        }
+        if self.signal == SpeedSignal::Body && self.body_speed.is_none() {
+            return Err("shiftQuality: speedSignal = \"body\" needs a `bodySpeed` column".into());
         }
         if !self.switch_time.is_finite() {
             return Err("shiftQuality: `switchTime` must be finite".to_string());
@@ -224,10 +341,17 @@ pub struct ShiftQuality {
     pub velocity_drop: f64,
     /// γ = T_o,max/T̄_o.
     pub dynamic_load_coefficient: f64,
-    /// J = (r_q/i_r)·max|d²ω/dt²|, m/s³.
+    /// J = (r_q/i_r)·max|d²ω/dt²|, m/s³, filtered at `filter_hz`.
     pub impact_strength: f64,
-    /// Time from the switch until the speed stays at ≥ settle_fraction of its new steady value, s.
+    /// The same at the lower cut-off `low_filter_hz`, m/s³.
+    pub impact_strength_low: f64,
+    /// Time from the switch until the speed reaches settle_fraction of its new steady value
+    /// by the settle rule, s.
     pub switching_time: f64,
+    /// Cut-off of `impact_strength`, Hz.
+    pub filter_hz: f64,
+    /// Cut-off of `impact_strength_low`, Hz.
+    pub low_filter_hz: f64,
     /// n̄_o: mean speed of the pre-switch window, rad/s.
     pub mean_speed_before: f64,
     /// n_o,min: lowest speed after the switch, rad/s.
@@ -241,20 +365,24 @@ pub struct ShiftQuality {
 }
 
 impl ShiftQuality {
-    /// The four metrics as a JSON object with the keys `velocity_drop`,
-    /// `dynamic_load_coefficient`, `impact_strength` and `switching_time`.
+    /// The metrics as a JSON object with the keys `velocity_drop`,
+    /// `dynamic_load_coefficient`, `impact_strength`, `switching_time` and
+    /// `impact_strength_low` (J at the lower cut-off).
     pub fn to_json(&self) -> String {
         serde_json::json!({
             "velocity_drop": self.velocity_drop,
             "dynamic_load_coefficient": self.dynamic_load_coefficient,
             "impact_strength": self.impact_strength,
             "switching_time": self.switching_time,
+            "impact_strength_low": self.impact_strength_low,
         })
         .to_string()
     }
 
     /// A Markdown table of the metrics and the values they come from.
     pub fn table(&self) -> String {
+        let j_high = format!("impact strength J ({} Hz filter)", self.filter_hz);
+        let j_low = format!("impact strength J ({} Hz filter)", self.low_filter_hz);
         let rows = [
             (
                 "velocity drop δ",
@@ -271,8 +399,13 @@ impl ShiftQuality {
                 "–",
             ),
             (
-                "impact strength J",
+                j_high.as_str(),
                 format!("{:.4}", self.impact_strength),
+                "m/s³",
+            ),
+            (
+                j_low.as_str(),
+                format!("{:.4}", self.impact_strength_low),
                 "m/s³",
             ),
             ("switching time", format!("{:.4}", self.switching_time), "s"),
@@ -324,10 +457,21 @@ pub fn shift_quality(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Shif
     let torque = column(result, &spec.torque)?;
 
     let (t0, t_end) = (t[0], t[t.len() - 1]);
-    let ts = match &spec.switch_time_from {
-        Some(c) => column(result, c)?.first().copied().unwrap_or(f64::NAN),
-        None => spec.switch_time,
+    let start_value = |from: &Option<String>, value: f64| -> Result<f64, String> {
+        match from {
+            Some(c) => Ok(column(result, c)?.first().copied().unwrap_or(f64::NAN)),
+            None => Ok(value),
+        }
     };
+    let ts = start_value(&spec.switch_time_from, spec.switch_time)?;
+    let wheel_radius = start_value(&spec.wheel_radius_from, spec.wheel_radius)?;
+    let axle_ratio = start_value(&spec.axle_ratio_from, spec.axle_ratio)?;
+    if !(wheel_radius.is_finite() && wheel_radius > 0.0 && axle_ratio.is_finite() && axle_ratio > 0.0)
+    {
+        return Err(format!(
+            "shift quality: wheel radius {wheel_radius} and axle ratio {axle_ratio} must be positive"
+        ));
+    }
     if !(ts > t0 && ts < t_end) {
         return Err(format!(
             "shift quality: switch time {ts} is not inside the run ({t0}, {t_end})"
@@ -356,16 +500,25 @@ pub fn shift_quality(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Shif
     let dynamic_load_coefficient = max_torque_after / reference_torque;
 
     let jerk = max_abs_second_derivative(t, &w, spec.filter_hz, ts)?;
-    let impact_strength = spec.wheel_radius / spec.axle_ratio * jerk;
+    let impact_strength = wheel_radius / axle_ratio * jerk;
+    let jerk_low = max_abs_second_derivative(t, &w, spec.low_filter_hz, ts)?;
+    let impact_strength_low = wheel_radius / axle_ratio * jerk_low;
 
     let final_speed = time_mean(t, &w, (t_end - FINAL_WINDOW).max(t0), t_end);
-    let switching_time = settle_time(t, &w, ts, spec.settle_fraction * final_speed)? - ts;
+    let threshold = spec.settle_fraction * final_speed;
+    let switching_time = match spec.settle_rule {
+        SettleRule::Stay => settle_time(t, &w, ts, threshold)?,
+        SettleRule::First => first_reach_time(t, &w, ts, threshold)?,
+    } - ts;
 
     Ok(ShiftQuality {
         velocity_drop,
         dynamic_load_coefficient,
         impact_strength,
+        impact_strength_low,
         switching_time,
+        filter_hz: spec.filter_hz,
+        low_filter_hz: spec.low_filter_hz,
         mean_speed_before,
         min_speed_after,
         final_speed,
@@ -498,24 +651,23 @@ fn filtered_second_derivative(
     Ok((grid[1..n - 1].to_vec(), d2))
 }
 
-/// The speed column in rad/s (its unit from `speedUnit`, else the column's own unit).
+/// The speed column the metrics read (shaft or body) in rad/s (its unit from `speedUnit`,
+/// else the column's own unit).
 fn speed_rad_per_sec(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Vec<f64>, String> {
+    let name = spec.speed_column()?;
     let speed_col = result
-        .column(&spec.speed)
-        .ok_or_else(|| format!("shift quality: no column `{}`", spec.speed))?;
+        .column(name)
+        .ok_or_else(|| format!("shift quality: no column `{name}`"))?;
     let unit = match spec.speed_unit {
         Some(u) => u,
         None => match result.columns[speed_col].unit.as_deref() {
             None | Some("") => SpeedUnit::RadPerSec,
             Some(u) => SpeedUnit::parse(u).ok_or_else(|| {
-                format!(
-                    "shift quality: unit `{u}` of `{}` is not a speed unit; set speedUnit",
-                    spec.speed
-                )
+                format!("shift quality: unit `{u}` of `{name}` is not a speed unit; set speedUnit")
             })?,
         },
     };
-    Ok(column(result, &spec.speed)?
+    Ok(column(result, name)?
         .into_iter()
         .map(|x| x * unit.to_rad_per_sec())
         .collect())
@@ -529,7 +681,12 @@ pub fn jerk_series(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Vec<f6
         return Err("shift quality: too few samples for the jerk".to_string());
     }
     let (grid, d2) = filtered_second_derivative(&result.time, &w, spec.filter_hz)?;
-    let k = spec.wheel_radius / spec.axle_ratio;
+    let constant = |from: &Option<String>, value: f64| match from {
+        Some(c) => column(result, c).map(|v| v.first().copied().unwrap_or(f64::NAN)),
+        None => Ok(value),
+    };
+    let k = constant(&spec.wheel_radius_from, spec.wheel_radius)?
+        / constant(&spec.axle_ratio_from, spec.axle_ratio)?;
     Ok(result
         .time
         .iter()
@@ -593,6 +750,32 @@ fn settle_time(t: &[f64], y: &[f64], ts: f64, threshold: f64) -> Result<f64, Str
     };
     let (ya, yb) = (y[k], y[k + 1]);
     let (ta, tb) = (t[k], t[k + 1]);
+    let cross = if yb != ya {
+        ta + (threshold - ya) / (yb - ya) * (tb - ta)
+    } else {
+        tb
+    };
+    Ok(cross.max(ts))
+}
+
+/// The first time after `ts` at which y, having fallen short of `threshold` (above it for a
+/// negative threshold), comes back to it, linearly interpolated; `ts` itself if y never falls
+/// short after `ts`. An error if y falls short and never comes back before the end.
+fn first_reach_time(t: &[f64], y: &[f64], ts: f64, threshold: f64) -> Result<f64, String> {
+    let sign = if threshold < 0.0 { -1.0 } else { 1.0 };
+    let short = |i: usize| sign * y[i] < sign * threshold;
+    let first_after = t.partition_point(|&x| x < ts);
+    let Some(dip) = (first_after..t.len()).find(|&i| short(i)) else {
+        return Ok(ts);
+    };
+    let Some(k) = (dip..t.len()).find(|&i| !short(i)) else {
+        return Err(
+            "shift quality: the speed does not come back to its final value before the end of the run"
+                .to_string(),
+        );
+    };
+    let (ya, yb) = (y[k - 1], y[k]);
+    let (ta, tb) = (t[k - 1], t[k]);
     let cross = if yb != ya {
         ta + (threshold - ya) / (yb - ya) * (tb - ta)
     } else {
