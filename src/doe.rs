@@ -14,12 +14,12 @@
 
 use crate::compile::{read_input, Compiled, Session};
 use crate::error::CliError;
-use crate::simulate::{
-    metrics, options, recorded_columns, run_compiled, shift_quality_spec, RunSettings,
-};
+use crate::simulate::{options, recorded_columns, run_compiled, shift_quality_spec, RunSettings};
 use hmcc_compiler::dae::VarRole;
 use hmcc_compiler::flatten::Override;
-use hmcc_runtime::metrics::{jerk_series, ShiftQuality, ShiftQualitySpec};
+use hmcc_runtime::metrics::{
+    jerk_series, shift_quality, SettleRule, ShiftQuality, ShiftQualitySpec, SpeedSignal,
+};
 use hmcc_runtime::result::SimResult;
 use hmcc_runtime::simulate::{result_columns, CompiledModel};
 use hmcc_study::report::{
@@ -96,12 +96,38 @@ impl ModelRunner<'_> {
                 Metric::VelocityDrop
                 | Metric::DynamicLoadCoefficient
                 | Metric::ImpactStrength
+                | Metric::ImpactStrengthLow
                 | Metric::SwitchingTime => None,
             })
             .filter_map(|v| cols.iter().position(|c| c.name == v))
             .collect();
-        let spec = shift_quality_spec(dae).and_then(Result::ok);
+        let spec = self.spec(dae).and_then(Result::ok);
         recorded_columns(dae, &selected, spec.as_ref())
+    }
+
+    /// The model's shift-quality spec with the study's `[shift_quality]` settings applied.
+    fn spec(
+        &self,
+        dae: &hmcc_compiler::dae::DaeSystem,
+    ) -> Option<Result<ShiftQualitySpec, String>> {
+        let settings = &self.study.shift_quality;
+        shift_quality_spec(dae).map(|spec| {
+            let mut spec = spec?;
+            if let Some(rule) = settings.settle.as_deref().and_then(SettleRule::parse) {
+                spec.settle_rule = rule;
+            }
+            if let Some(signal) = settings.signal.as_deref().and_then(SpeedSignal::parse) {
+                spec.signal = signal;
+            }
+            if let Some(f) = settings.filter_hz {
+                spec.filter_hz = f;
+            }
+            if let Some(f) = settings.low_filter_hz {
+                spec.low_filter_hz = f;
+            }
+            spec.validate()?;
+            Ok(spec)
+        })
     }
 
     /// Compiles and simulates with `params`; returns each response's value.
@@ -133,8 +159,11 @@ impl ModelRunner<'_> {
                 let r = model
                     .simulate(&opts)
                     .map_err(|e| hmcc_lang::render(&c.flattened.sources, &[e.to_diagnostic()]))?;
-                let q = metrics(&c.dae, &r);
-                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
+                let spec = self.spec(&c.dae);
+                let q = spec
+                    .clone()
+                    .map(|s| s.and_then(|s| shift_quality(&r, &s)));
+                (r, q, spec.and_then(Result::ok))
             }
             None => {
                 let c = self
@@ -144,8 +173,11 @@ impl ModelRunner<'_> {
                 let mut opts = options(&c.dae, self.settings()).map_err(|e| e.to_string())?;
                 opts.outputs = Some(self.outputs(&c.dae));
                 let r = run_compiled(&c, &opts).map_err(|e| e.to_string())?;
-                let q = metrics(&c.dae, &r);
-                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
+                let spec = self.spec(&c.dae);
+                let q = spec
+                    .clone()
+                    .map(|s| s.and_then(|s| shift_quality(&r, &s)));
+                (r, q, spec.and_then(Result::ok))
             }
         };
         let values = self
@@ -199,6 +231,7 @@ fn metric_value(
         Metric::VelocityDrop => Ok(quality()?.velocity_drop),
         Metric::DynamicLoadCoefficient => Ok(quality()?.dynamic_load_coefficient),
         Metric::ImpactStrength => Ok(quality()?.impact_strength),
+        Metric::ImpactStrengthLow => Ok(quality()?.impact_strength_low),
         Metric::SwitchingTime => Ok(quality()?.switching_time),
         Metric::Max(v) => series(v)?
             .into_iter()

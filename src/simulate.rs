@@ -138,11 +138,6 @@ pub fn shift_quality_spec(dae: &DaeSystem) -> Option<Result<ShiftQualitySpec, St
     }
 }
 
-/// The shift-quality metrics of a result, if the model asks for them.
-pub fn metrics(dae: &DaeSystem, result: &SimResult) -> Option<Result<ShiftQuality, String>> {
-    shift_quality_spec(dae).map(|spec| spec.and_then(|s| shift_quality(result, &s)))
-}
-
 fn seconds(x: f64) -> String {
     if x < 1.0 {
         format!("{:.1} ms", x * 1e3)

@@ -515,6 +515,168 @@ fn wet_clutch_fill_rise_and_dump_timing() {
 }
 
 #[test]
+fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
+    let r = simulate("tests/components/hydraulic_clutch_fill.hmc", &[], &[]);
+    let (a, s, q, f0, ks, k_pack, d, p_main, dp_c) = (
+        0.0106f64, 1.2e-3f64, 5.0 / 60000.0, 1500.0, 1e5, 5e7, 2000.0, 3.5e6f64, 0.2e6f64,
+    );
+    let (cgeo, mu_d) = (6.0 * 0.073, 0.10);
+    // fill: the flow valve passes Q*dp/sqrt(dp^2 + dp_c^2) with dp = p_main - p, p below
+    // 0.16 MPa, so the piston moves at v = q/A and the pressure only balances spring and seal
+    let flow = |p: f64| q * (p_main - p) / ((p_main - p).powi(2) + dp_c * dp_c).sqrt();
+    let v = flow(0.15e6) / a;
+    for t in [0.55, 0.6, 0.64] {
+        let x = v * (t - 0.5);
+        let p = (f0 + ks * x + d * v) / a;
+        assert_close("clutch.x (fill)", r.at("clutch.x", t), x, 2e-3 * x);
+        assert_close("clutch.p (fill)", r.at("clutch.p", t), p, 2e-3 * p);
+        assert_close("clutch.F_n (fill)", r.at("clutch.F_n", t), 0.0, 1e-9);
+    }
+    // the clearance closes after t_fill = A*s/q (within the 0.2 % the flow valve loses)
+    let t_touch = r
+        .first_time("clutch.F_n", |f| f > 0.0)
+        .expect("the clutch engages");
+    assert_close("end of fill", t_touch, 0.5 + s / v, 1e-3);
+    assert_close("t_fill = A*s/Q", s / v, a * s / q, 3e-3 * a * s / q);
+    // engaged: p = p_main, F_n = k_pack*(x_engaged - s) and the pack slides backward
+    let x_eng = (p_main * a - f0 + k_pack * s) / (ks + k_pack);
+    let f_n = k_pack * (x_eng - s);
+    assert_close("clutch.p (engaged)", r.at("clutch.p", 1.4), p_main, 1e-4 * p_main);
+    assert_close("clutch.x (engaged)", r.at("clutch.x", 1.4), x_eng, 1e-6 * x_eng);
+    assert_close("clutch.F_n (engaged)", r.at("clutch.F_n", 1.4), f_n, 1e-4 * f_n);
+    let w_rel = r.at("clutch.w_rel", 1.4);
+    assert!(w_rel < 0.0, "the pack slides backward");
+    assert_close(
+        "clutch.tau (engaged)",
+        r.at("clutch.tau", 1.4),
+        -mu_d * cgeo * f_n + 0.02 * w_rel,
+        1e-4 * mu_d * cgeo * f_n,
+    );
+    // release: the cylinder dumps, the clamp force goes and the piston returns
+    let t_open = r
+        .first_time("clutch.F_n", |f| f <= 0.0)
+        .filter(|&t| t > 1.5)
+        .expect("the clutch opens again");
+    assert!(
+        t_open > 1.5 && t_open < 1.8,
+        "released at {t_open} s, expected within 0.3 s of the command"
+    );
+    assert!(r.last("clutch.x") < s && r.last("clutch.F_n") == 0.0);
+}
+
+#[test]
+fn smooth_clutch_follows_its_friction_law() {
+    let r = simulate("tests/components/smooth_clutch.hmc", &[], &[]);
+    let (cgeo, fn_, mu_d, mu_s, w_str, w_slip) = (0.5, 1000.0, 0.10f64, 0.13, 1.0, 0.01);
+    for t in [0.5, 1.0, 1.9, 1.995, 2.0, 2.004, 2.5, 3.0, 3.9] {
+        let w = -2.0 + t;
+        let mu = (mu_d + (mu_s - mu_d) * (-(w / w_str) * (w / w_str)).exp()) * (w / w_slip).tanh();
+        assert_close("clutch.w_rel", r.at("clutch.w_rel", t), w, 1e-6);
+        assert_close("clutch.tau", r.at("clutch.tau", t), cgeo * fn_ * mu, 1e-3);
+    }
+    // the Stribeck peak: at 0.1 rad/s slip the coefficient is close to mu_s
+    let tau = r.at("clutch.tau", 2.1);
+    assert!(tau > cgeo * fn_ * 0.129, "peak friction {tau}");
+}
+
+#[test]
+fn check_valve_orifice_and_flow_valve_laws() {
+    let r = simulate("tests/components/hydraulic_valves.hmc", &[], &[]);
+    let ramp = |x: f64, band: f64| {
+        if x <= 0.0 {
+            0.0
+        } else if x < band {
+            x * x / (2.0 * band)
+        } else {
+            x - band / 2.0
+        }
+    };
+    for t in [0.0, 0.5, 0.9, 2.5, 3.0, 4.0, 5.0] {
+        let dp = -1e6 + 1e6 * t;
+        let check = 1e-14 * dp + 1e-9 * ramp(dp - 0.05e6, 0.05e6);
+        assert_close("check.q", r.at("check.q", t), check, 1e-9 + 1e-6 * check.abs());
+        let k = 0.7 * 1.767e-6 * (2.0f64 / 850.0).sqrt();
+        let orifice = k * dp / (dp * dp + 1e6).powf(0.25);
+        assert_close("orifice.q", r.at("orifice.q", t), orifice, 1e-6 * orifice.abs());
+        if dp.abs() > 7e3 {
+            let turbulent = k * dp.abs().sqrt() * dp.signum();
+            assert_close("orifice vs turbulent law", orifice, turbulent, 0.01 * turbulent.abs());
+        }
+        let q_max = 5.0 / 60000.0;
+        let flow = q_max * dp / (dp * dp + 0.04e12).sqrt();
+        assert_close("flowValve.q", r.at("flowValve.q", t), flow, 1e-6 * q_max);
+        if dp > 3.2e6 {
+            assert_close("flowValve.q limit", flow, q_max, 2e-3 * q_max);
+        }
+    }
+}
+
+#[test]
+fn closed_loop_hst_relieves_both_ways_and_charges_the_low_line() {
+    let r = simulate("tests/components/closed_loop_hst.hmc", &[], &[]);
+    let q = 0.5 * 1e-4 * 100.0;
+    let dp = 42e6 + q / 1e-9 + 0.5e6 / 2.0;
+    assert_close("dp forward", r.at("hst.dp", 1.9), dp, 1e-4 * dp);
+    assert_close("dp reverse", r.last("hst.dp"), -dp, 1e-4 * dp);
+    let floor = 2e6 - 0.02e6 - 0.02e6 - q / 1e-8;
+    let c_a = r.col("hst.lineA.p");
+    let c_b = r.col("hst.lineB.p");
+    let low = r
+        .rows
+        .iter()
+        .map(|row| row[c_a].min(row[c_b]))
+        .fold(f64::INFINITY, f64::min);
+    assert!(low >= floor, "low line fell to {low} Pa, below {floor}");
+}
+
+#[test]
+fn droop_governor_settles_below_the_set_speed() {
+    let r = simulate("tests/components/engine_droop.hmc", &[], &[]);
+    // the engine map rows alpha = 0.4 and 0.6 at 800 and 1000 r/min (stdlib, hmcvt.md §4)
+    let map = |alpha: f64, n: f64| {
+        let f = (n - 800.0) / 200.0;
+        let at = |lo: f64, hi: f64| lo + (hi - lo) * f;
+        let (t4, t6) = (at(151.0, 189.0), at(257.0, 316.0));
+        t4 + (t6 - t4) * (alpha - 0.4) / 0.2
+    };
+    let eps = 0.01f64;
+    let alpha_of = |n: f64| {
+        let u = 0.3 + 0.05 * (1000.0 - n) * PI / 30.0;
+        let low = 0.5 * (u + (u * u + eps * eps).sqrt());
+        1.0 - 0.5 * ((1.0 - low) + ((1.0 - low).powi(2) + eps * eps).sqrt())
+    };
+    // bisection for map(alpha(n), n) = 189 on 800..1000 r/min (torque falls as n rises)
+    let (mut lo, mut hi) = (800.0f64, 1000.0f64);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if map(alpha_of(mid), mid) > 189.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let n = 0.5 * (lo + hi);
+    assert!(n < 990.0, "a droop governor settles below its set speed ({n})");
+    assert_close("engine.n", r.last("engine.n"), n, 1e-3);
+    assert_close("engine.alpha", r.last("engine.alpha"), alpha_of(n), 1e-6);
+    assert_close("engine.tau_e", r.last("engine.tau_e"), 189.0, 1e-4);
+}
+
+#[test]
+fn ideal_hst_drives_a_rigid_vehicle() {
+    let r = simulate("tests/components/ideal_hst_rigid.hmc", &[], &[]);
+    let (j, t_l, dm) = (1000.0 * 0.25 / 100.0, 20.0f64, 1e-4);
+    for t in [0.2, 0.5, 0.9, 1.5, 1.9] {
+        let (w, acc) = if t < 1.0 { (50.0 * t, 50.0) } else { (50.0, 0.0) };
+        let tau = j * acc + t_l * (w / 0.5f64).tanh();
+        assert_close("motor.w = e*w_P", r.at("motor.w", t), w, 1e-9 * 50.0);
+        assert_close("vehicle.body.w", r.at("vehicle.body.w", t), w, 1e-9 * 50.0);
+        assert_close("vehicle.tau_shaft", r.at("vehicle.tau_shaft", t), tau, 1e-6 * tau);
+        assert_close("motor.dp = tau/Dm", r.at("motor.dp", t), tau / dm, 1e-6 * tau / dm);
+    }
+}
+
+#[test]
 fn vehicle_load_steady_torque_and_speed() {
     let r = simulate("tests/components/vehicle_load.hmc", &[], &[]);
     let t_shaft = 100.0 * (10.0f64 / 0.5).tanh();

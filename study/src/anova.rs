@@ -9,7 +9,9 @@
 //! moves effects into the error: the ones listed, or with [`Pooling::Auto`] every effect whose
 //! mean square is below the unpooled error mean square. `F = MS / MS_error` and `p` is the
 //! upper tail of the F(dof, dof_error) distribution. Significance marks: `***` p < 0.01,
-//! `**` p < 0.05, `*` p < 0.1.
+//! `**` p < 0.05, `*` p < 0.1. Repeats that are identical in every row (a deterministic
+//! simulation run several times) are not replications: they are analysed as one observation
+//! per row, with a note, so they add no error degrees of freedom.
 
 use crate::arrays::Design;
 use crate::error::StudyError;
@@ -138,6 +140,20 @@ pub fn column_ss(design: &Design, data: &[Vec<f64>], column: usize, grand: f64) 
         .sum()
 }
 
+/// Whether every row's observations are equal to each other within round-off (relative
+/// 1e-12 of the largest magnitude in the data).
+pub fn identical_repeats(data: &[Vec<f64>]) -> bool {
+    let scale = data
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, y| m.max(y.abs()))
+        .max(f64::MIN_POSITIVE);
+    data.iter().all(|d| {
+        d.iter()
+            .all(|y| (y - d[0]).abs() <= 1e-12 * scale)
+    })
+}
+
 fn line(label: String, columns: Vec<usize>, dof: usize, ss: f64) -> AnovaRow {
     AnovaRow {
         label,
@@ -180,8 +196,19 @@ pub fn anova(
             if uneven.is_empty() { "none".to_string() } else { uneven.join(", ") }
         )));
     }
+    let mut notes = Vec::new();
+    // Identical repeats (a deterministic simulation run twice) carry no information about
+    // the error: counting them would add error degrees of freedom with a zero sum of squares
+    // and make every effect look significant. Such data are analysed as one observation per
+    // row; true replication (measured data that scatter) is kept.
+    let identical = r > 1 && identical_repeats(data);
+    if identical {
+        notes.push(format!(
+            "the {r} repeats of every row are identical (a deterministic simulation): they are not replications and add no error degrees of freedom; analysed as one observation per row (use empty columns or pooling for an error term)"
+        ));
+    }
     let averaged: Vec<Vec<f64>>;
-    let data: &[Vec<f64>] = if options.error == ErrorTerm::Empty && r > 1 {
+    let data: &[Vec<f64>] = if (options.error == ErrorTerm::Empty || identical) && r > 1 {
         averaged = data
             .iter()
             .map(|d| vec![d.iter().sum::<f64>() / d.len() as f64])
@@ -224,7 +251,6 @@ pub fn anova(
     let empty = design.empty_columns();
     let empty_ss: f64 = empty.iter().map(|&c| col_ss[c - 1]).sum();
     let empty_dof = per_col * empty.len();
-    let mut notes = Vec::new();
     let (mut err_ss, mut err_dof, mut sources, unassigned) = match options.error {
         ErrorTerm::All | ErrorTerm::Empty => {
             let mut parts = Vec::new();
@@ -413,6 +439,31 @@ mod tests {
             let want = 32.0 * (k(1) - k(2)).powi(2) / 4.0;
             assert!((column_ss(&d, &data, c, grand) - want).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn identical_repeats_are_not_replications() {
+        let d = design("L16", &["A", "B", "C", "D"], &[(0, 1), (0, 2), (1, 2), (0, 3), (1, 3), (2, 3)]);
+        let y = noise(16, 11);
+        let once: Vec<Vec<f64>> = y.iter().map(|v| vec![*v]).collect();
+        let thrice: Vec<Vec<f64>> = y.iter().map(|v| vec![*v; 3]).collect();
+        let opts = AnovaOptions::default();
+        let t1 = anova(&d, &once, &opts).expect("anova");
+        let t3 = anova(&d, &thrice, &opts).expect("anova");
+        // the same table: no extra error dof, no p values from a zero error
+        assert_eq!(t3.error.dof, t1.error.dof);
+        assert_eq!(t3.observations, 16);
+        assert!(t3.rows.iter().all(|r| r.p.is_none()));
+        assert!(t3.notes.iter().any(|n| n.contains("identical")));
+        // true replication keeps its pure error
+        let scattered: Vec<Vec<f64>> = y
+            .iter()
+            .zip(noise(16, 5))
+            .map(|(v, e)| vec![*v, v + 0.01 * e])
+            .collect();
+        let t = anova(&d, &scattered, &opts).expect("anova");
+        assert_eq!(t.error.dof, 16 + d.empty_columns().len());
+        assert!(!t.notes.iter().any(|n| n.contains("identical")));
     }
 
     #[test]

@@ -648,8 +648,10 @@ pub struct PaperResponse {
 pub struct PaperReference {
     /// The four evaluation indices δ, γ, J, t.
     pub responses: Vec<PaperResponse>,
-    /// Comprehensive optimum.
+    /// Comprehensive optimum (section 3.3, abstract, Table 7).
     pub comprehensive: &'static str,
+    /// The optimum as the conclusion describes it in words (C1, C2, C4 early, C5 on time).
+    pub conclusion: &'static str,
 }
 
 /// The paper's findings as a [`PaperReference`].
@@ -702,6 +704,7 @@ pub fn paper_reference() -> PaperReference {
             },
         ],
         comprehensive: "A1D1C1B2",
+        conclusion: "A1B1C1D2",
     }
 }
 
@@ -801,15 +804,10 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
             missing.join(", ")
         );
     }
-    let mut agree = 0usize;
-    let mut total = 0usize;
-    let mut tally = |ok: bool| {
-        total += 1;
-        if ok {
-            agree += 1;
-        }
-        verdict(ok)
-    };
+    // Two tallies: items that compare the study with the paper's simulation (sections 3.3,
+    // Tables 3-7) and items that compare it with the paper's MIL tests (Tables 8-11).
+    let mut sim = Tally::default();
+    let mut mil = Tally::default();
     let baseline_row = row_with(
         study,
         &names.iter().map(|n| (n.clone(), 2u8)).collect::<Vec<_>>(),
@@ -847,7 +845,7 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                     .first()
                     .map(|e| e.label.as_str())
                     .unwrap_or("–"),
-                tally(top_ok)
+                sim.count(top_ok)
             );
             let mut p3: Vec<String> = paper_rank.iter().take(3).cloned().collect();
             let mut s3: Vec<String> = study_rank.iter().take(3).cloned().collect();
@@ -859,7 +857,7 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                 "- Three most influential effects: paper {{{}}}, study {{{}}} — {}. Full study order: {}; rank correlation with the paper's order (Kendall τ over common effects): {}.",
                 p3.join(", "),
                 s3.join(", "),
-                tally(p3 == s3),
+                sim.count(p3 == s3),
                 range.ranking.iter().map(|e| e.label.clone()).collect::<Vec<_>>().join(", "),
                 tau.map(|t| format!("{t:.2}")).unwrap_or_else(|| "–".into())
             );
@@ -882,7 +880,7 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                 code,
                 same,
                 paper_levels.len().max(4),
-                tally(same == 4 && paper_levels.len() == 4)
+                sim.count(same == 4 && paper_levels.len() == 4)
             );
         } else {
             let _ = writeln!(s, "- No range analysis in the study (see its notes): ranking and optimum not compared.");
@@ -925,10 +923,10 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                 .collect();
             let _ = writeln!(
                 s,
-                "- Factors significant at p < 0.1: paper {{{}}}, study {{{}}} — {} ({}).",
+                "- Factors significant at p < 0.1 (paper: MIL tests, Tables 8–11): paper {{{}}}, study {{{}}} — {} ({}).",
                 paper_sig.join(", "),
                 study_sig.join(", "),
-                tally(paper_sig == study_sig),
+                mil.count(paper_sig == study_sig),
                 detail.join("; ")
             );
         }
@@ -946,7 +944,7 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                         show(paper_value),
                         show(v),
                         dev * 100.0,
-                        tally(dev.abs() <= 0.10)
+                        sim.count(dev.abs() <= 0.10)
                     );
                 }
                 None => {
@@ -969,8 +967,8 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
             };
             let _ = writeln!(
                 s,
-                "- Improvement of A1D1C1B2 over the baseline: paper {paper_gain:.1} %, study {study_gain:.1} % — {} (criterion: same sign).",
-                tally(study_gain.is_finite() && study_gain.signum() == paper_gain.signum())
+                "- Improvement of A1D1C1B2 over the baseline: paper {paper_gain:.1} %, study {study_gain:.1} % — {} (criterion: same sign; a change under {NO_CHANGE} % is no change and agrees with no sign).",
+                sim.count(same_sign(study_gain, paper_gain))
             );
         }
         s.push('\n');
@@ -986,13 +984,94 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
             "### Comprehensive optimum\n\n- Paper {}, study {} ({same} of 4 factor levels equal) — {}. The study applies its own stated rule (see the comprehensive optimum section); the paper does not state its rule.\n",
             paper.comprehensive,
             code,
-            tally(same == 4 && paper_opt.len() == 4)
+            sim.count(same == 4 && paper_opt.len() == 4)
         );
     }
+    s.push_str(&conclusion_section(study, analysis, paper, baseline_row));
     let _ = writeln!(
         s,
-        "Summary: the study agrees with the paper on {agree} of {total} compared items."
+        "Summary: the study agrees with the paper on {} of {} compared items: {} of {} simulation items (section 3.3, Tables 3–7) and {} of {} MIL-significance items (Tables 8–11).",
+        sim.agree + mil.agree,
+        sim.total + mil.total,
+        sim.agree,
+        sim.total,
+        mil.agree,
+        mil.total
     );
+    s
+}
+
+/// Relative change (percent of the baseline) below which an improvement counts as none.
+const NO_CHANGE: f64 = 0.5;
+
+/// Whether two improvements (in percent) have the same sign; a change smaller than
+/// [`NO_CHANGE`] has no sign, so it agrees with neither a gain nor a loss.
+fn same_sign(study: f64, paper: f64) -> bool {
+    study.is_finite()
+        && study.abs() >= NO_CHANGE
+        && paper.abs() >= NO_CHANGE
+        && (study > 0.0) == (paper > 0.0)
+}
+
+/// Counts compared items and the agreeing ones.
+#[derive(Default)]
+struct Tally {
+    agree: usize,
+    total: usize,
+}
+
+impl Tally {
+    /// Counts one item and returns its verdict text.
+    fn count(&mut self, ok: bool) -> &'static str {
+        self.total += 1;
+        if ok {
+            self.agree += 1;
+        }
+        verdict(ok)
+    }
+}
+
+/// The paper's conclusion names a different comprehensive optimum from its section 3.3 and
+/// abstract; this section says so and shows the study's results for both against the
+/// baseline (not part of the tallies).
+fn conclusion_section(
+    study: &Study,
+    analysis: &Analysis,
+    paper: &PaperReference,
+    baseline_row: Option<usize>,
+) -> String {
+    let names = study.design.factor_names().to_vec();
+    let mut s = format!(
+        "### The paper's two optima
+
+Section 3.3 and the abstract give {} as the comprehensive optimum (C1, C4, C5 at 19.5 s, C2 at 20 s), which Table 7's values belong to; the conclusion describes it as \"C1, C2 and C4 0.5 s ahead, C5 on time\", which is {}. The paper contradicts itself; the study's values for both (not counted above):\n\n",
+        paper.comprehensive, paper.conclusion
+    );
+    let header: Vec<String> = std::iter::once("response".to_string())
+        .chain(
+            [paper.comprehensive, paper.conclusion]
+                .iter()
+                .map(|c| format!("{c} (change from baseline)")),
+        )
+        .collect();
+    let mut rows = Vec::new();
+    for a in &analysis.responses {
+        let base = baseline_row.and_then(|r| a.row_mean(r));
+        let mut row = vec![a.name.clone()];
+        for code in [paper.comprehensive, paper.conclusion] {
+            let v = row_with(study, &parse_code(code, &names)).and_then(|r| a.row_mean(r));
+            row.push(match (v, base) {
+                (Some(v), Some(b)) if b != 0.0 => {
+                    format!("{} ({:+.1} %)", fmt_num(v), (v - b) / b * 100.0)
+                }
+                (Some(v), _) => fmt_num(v),
+                _ => "–".into(),
+            });
+        }
+        rows.push(row);
+    }
+    s.push_str(&table(&header, &rows));
+    s.push('\n');
     s
 }
 

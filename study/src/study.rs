@@ -46,6 +46,58 @@ pub struct StudySpec {
     /// Analysis settings.
     #[serde(default)]
     pub analysis: AnalysisSpec,
+    /// Shift-quality metric settings that override the model's `shiftQuality` annotation.
+    #[serde(default)]
+    pub shift_quality: ShiftQualitySettings,
+}
+
+/// Shift-quality settings of a study (`[shift_quality]`); `None` keeps the model's
+/// annotation value. See docs/metrics.md.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShiftQualitySettings {
+    /// Settle rule of the switching time: `first` or `stay`.
+    #[serde(default)]
+    pub settle: Option<String>,
+    /// Speed the speed metrics read: `shaft` or `body`.
+    #[serde(default)]
+    pub signal: Option<String>,
+    /// Cut-off of the jerk filter for `impact_strength`, Hz.
+    #[serde(default)]
+    pub filter_hz: Option<f64>,
+    /// Cut-off of the second jerk filter for `impact_strength_low`, Hz.
+    #[serde(default)]
+    pub low_filter_hz: Option<f64>,
+}
+
+impl ShiftQualitySettings {
+    /// Checks the keywords and that the cut-offs are positive.
+    pub fn validate(&self) -> Result<(), StudyError> {
+        if let Some(s) = self.settle.as_deref() {
+            if s != "first" && s != "stay" {
+                return Err(StudyError::Spec(format!(
+                    "shift_quality.settle = '{s}' must be 'first' or 'stay'"
+                )));
+            }
+        }
+        if let Some(s) = self.signal.as_deref() {
+            if s != "shaft" && s != "body" {
+                return Err(StudyError::Spec(format!(
+                    "shift_quality.signal = '{s}' must be 'shaft' or 'body'"
+                )));
+            }
+        }
+        for (k, v) in [("filter_hz", self.filter_hz), ("low_filter_hz", self.low_filter_hz)] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(StudyError::Spec(format!(
+                        "shift_quality.{k} = {v} must be a positive number of Hz"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// One factor: a model parameter and its value at each level.
@@ -169,6 +221,8 @@ pub enum Metric {
     DynamicLoadCoefficient,
     /// Impact strength (jerk) J in m/s³ (paper Eq. 12).
     ImpactStrength,
+    /// Impact strength at the second, lower jerk-filter cut-off, m/s³.
+    ImpactStrengthLow,
     /// Switching time in s.
     SwitchingTime,
     /// Maximum of a variable over the run.
@@ -190,19 +244,20 @@ pub enum Metric {
 
 impl Metric {
     /// Parses `velocity_drop`, `dynamic_load_coefficient`, `impact_strength`,
-    /// `switching_time`, `max(var)`, `min(var)`, `final(var)` or `mean(var, t0, t1)`.
+    /// `impact_strength_low`, `switching_time`, `max(var)`, `min(var)`, `final(var)` or `mean(var, t0, t1)`.
     pub fn parse(text: &str) -> Result<Metric, StudyError> {
         let t = text.trim();
         match t {
             "velocity_drop" => return Ok(Metric::VelocityDrop),
             "dynamic_load_coefficient" => return Ok(Metric::DynamicLoadCoefficient),
             "impact_strength" => return Ok(Metric::ImpactStrength),
+            "impact_strength_low" => return Ok(Metric::ImpactStrengthLow),
             "switching_time" => return Ok(Metric::SwitchingTime),
             _ => {}
         }
         let bad = |why: &str| {
             StudyError::Spec(format!(
-                "metric '{t}': {why}; expected velocity_drop, dynamic_load_coefficient, impact_strength, switching_time, max(var), min(var), final(var) or mean(var, t0, t1)"
+                "metric '{t}': {why}; expected velocity_drop, dynamic_load_coefficient, impact_strength, impact_strength_low, switching_time, max(var), min(var), final(var) or mean(var, t0, t1)"
             ))
         };
         let open = t.find('(').ok_or_else(|| bad("unknown metric"))?;
@@ -257,6 +312,7 @@ impl fmt::Display for Metric {
             Metric::VelocityDrop => write!(f, "velocity_drop"),
             Metric::DynamicLoadCoefficient => write!(f, "dynamic_load_coefficient"),
             Metric::ImpactStrength => write!(f, "impact_strength"),
+            Metric::ImpactStrengthLow => write!(f, "impact_strength_low"),
             Metric::SwitchingTime => write!(f, "switching_time"),
             Metric::Max(v) => write!(f, "max({v})"),
             Metric::Min(v) => write!(f, "min({v})"),
@@ -319,6 +375,8 @@ pub struct Study {
     pub error_term: crate::anova::ErrorTerm,
     /// ANOVA pooling.
     pub pooling: crate::anova::Pooling,
+    /// Shift-quality settings that override the model's annotation.
+    pub shift_quality: ShiftQualitySettings,
 }
 
 /// One simulation to perform: an array row, a repeat and the parameter values.
@@ -473,6 +531,7 @@ impl Study {
                 unit: r.unit.clone(),
             });
         }
+        spec.shift_quality.validate()?;
         let repeats = spec.repeats.unwrap_or(1);
         if repeats == 0 {
             return Err(spec_err("'repeats' must be at least 1".into()));
@@ -561,6 +620,7 @@ impl Study {
             simulation: spec.simulation.clone(),
             error_term,
             pooling,
+            shift_quality: spec.shift_quality.clone(),
         })
     }
 
