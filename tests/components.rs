@@ -567,8 +567,8 @@ fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
 #[test]
 fn smooth_clutch_follows_its_friction_law() {
     let r = simulate("tests/components/smooth_clutch.hmc", &[], &[]);
-    let (cgeo, fn_, mu_d, mu_s, w_str, w_slip) = (0.5, 1000.0, 0.10f64, 0.13, 1.0, 0.01);
-    for t in [0.5, 1.0, 1.9, 1.995, 2.0, 2.004, 2.5, 3.0, 3.9] {
+    let (cgeo, fn_, mu_d, mu_s, w_str, w_slip) = (0.5f64, 1000.0f64, 0.10f64, 0.13f64, 1.0f64, 0.01f64);
+    for t in [0.5f64, 1.0, 1.9, 1.995, 2.0, 2.004, 2.5, 3.0, 3.9] {
         let w = -2.0 + t;
         let mu = (mu_d + (mu_s - mu_d) * (-(w / w_str) * (w / w_str)).exp()) * (w / w_slip).tanh();
         assert_close("clutch.w_rel", r.at("clutch.w_rel", t), w, 1e-6);

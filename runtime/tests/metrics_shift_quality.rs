@@ -4,7 +4,7 @@
 //! the annotation record.
 
 use hmcc_compiler::flat::AnnotationValue;
-use hmcc_runtime::metrics::{shift_quality, ShiftQualitySpec, SpeedUnit};
+use hmcc_runtime::metrics::{shift_quality, SettleRule, ShiftQualitySpec, SpeedSignal, SpeedUnit};
 use hmcc_runtime::result::{Column, ColumnKind, SimResult};
 use indexmap::IndexMap;
 use std::f64::consts::PI;
@@ -369,4 +369,66 @@ fn jerk_series_is_the_scaled_second_derivative_of_the_speed() {
             );
         }
     }
+}
+
+#[test]
+fn settle_rules_first_and_stay_differ_on_a_second_dip() {
+    // Two Gaussian dips below 99 % of the final speed: the first (10 %) ends the switch by the
+    // paper's wording ("first reaches 99 %"), the second (5 %) by the "stays" rule. With
+    // a·exp(-((t - c)/w)^2) = 0.01 the speed crosses 99 % at t = c + w·sqrt(ln(a/0.01)).
+    let (w0, w) = (100.0, 0.1);
+    let (c1, a1, c2, a2) = (TS + 0.5, 0.10, TS + 3.0, 0.05);
+    let r = result(
+        |t| w0 * (1.0 - a1 * gauss(t, c1, w) - a2 * gauss(t, c2, w)),
+        |_| 100.0,
+        None,
+    );
+    let mut s = spec();
+    assert_eq!(s.settle_rule, SettleRule::First);
+    let first = shift_quality(&r, &s).unwrap().switching_time;
+    let want_first = c1 + w * (a1 / 0.01f64).ln().sqrt() - TS;
+    assert!((first - want_first).abs() < 2e-4, "{first} vs {want_first}");
+    s.settle_rule = SettleRule::Stay;
+    let stay = shift_quality(&r, &s).unwrap().switching_time;
+    let want_stay = c2 + w * (a2 / 0.01f64).ln().sqrt() - TS;
+    assert!((stay - want_stay).abs() < 2e-4, "{stay} vs {want_stay}");
+}
+
+#[test]
+fn body_signal_and_low_filter_read_their_own_inputs() {
+    // Shaft: a slow sine plus a 10 Hz mode; body: the slow sine only. J of a sine
+    // A sin(2π f t) is (r_q/i_r)·A(2πf)²·(filter gain); the 5 Hz filter removes most of the
+    // 10 Hz mode (gain 1/(1 + 2^4)), the body signal has none of it.
+    let (w0, a, f, b, fm) = (100.0, 0.5, 0.5, 0.02, 10.0);
+    let slow = move |t: f64| w0 + a * (2.0 * PI * f * t).sin();
+    let mut r = result(
+        move |t| slow(t) + b * (2.0 * PI * fm * t).sin(),
+        |_| 100.0,
+        None,
+    );
+    r.columns.push(Column {
+        name: "body.w".to_string(),
+        unit: None,
+        description: None,
+        kind: ColumnKind::Variable,
+    });
+    for (row, &t) in r.data.iter_mut().zip(&r.time) {
+        row.push(slow(t));
+    }
+    let k = 0.8 / 20.0;
+    let j_slow = k * a * (2.0 * PI * f).powi(2);
+    let j_mode = |fc: f64| k * b * (2.0 * PI * fm).powi(2) / (1.0 + (fm / fc).powi(4));
+    let mut s = spec();
+    s.body_speed = Some("body.w".to_string());
+    let q = shift_quality(&r, &s).unwrap();
+    // at 25 Hz the mode passes almost whole and dominates; at 5 Hz it is cut to 1/17
+    assert!(q.impact_strength > 0.9 * j_mode(25.0), "{}", q.impact_strength);
+    assert!(q.impact_strength_low < j_slow + 1.01 * j_mode(5.0), "{}", q.impact_strength_low);
+    assert!(q.impact_strength_low > j_slow, "{}", q.impact_strength_low);
+    s.signal = SpeedSignal::Body;
+    let body = shift_quality(&r, &s).unwrap();
+    assert!((body.impact_strength - j_slow).abs() < 1e-3 * j_slow, "{}", body.impact_strength);
+    // a body signal without a bodySpeed column is refused
+    s.body_speed = None;
+    assert!(shift_quality(&r, &s).is_err());
 }
