@@ -3,8 +3,8 @@
 //!
 //! Contract: [`ModelRuns`] holds the model compiled once with its own values. A run whose
 //! parameters are all run-time parameters of that compilation only changes their values
-//! (`SimOptions::parameters`); a run that sets anything else (a structural parameter, or a
-//! name the shared compilation does not have) is compiled afresh with its values as `--set`
+//! (`SimOptions::parameters`); a run that sets anything else (a structural parameter, which
+//! the flat model marks, or a name the shared compilation does not have) is compiled afresh with its values as `--set`
 //! modifiers, so structural changes take effect. [`ModelRuns::simulate`] records the columns
 //! the caller asks for and measures the shift-quality metrics when the model's annotation
 //! declares them. A failure comes back as its rendered text, never as a panic or an exit.
@@ -96,11 +96,20 @@ impl ModelRuns<'_> {
         params: &[(String, f64)],
         outputs: &dyn Fn(&DaeSystem) -> Vec<String>,
     ) -> Result<Simulated, String> {
+        // a structural parameter (an `if` condition, a conditional component) is folded into
+        // the compiled system, so setting it needs a new compilation
         let reusable = self.base.as_ref().filter(|(c, _)| {
             params.iter().all(|(n, _)| {
-                c.dae
-                    .var_id(n)
-                    .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
+                let structural = c
+                    .flattened
+                    .flat
+                    .variables
+                    .get(n.as_str())
+                    .is_some_and(|v| v.structural);
+                !structural
+                    && c.dae
+                        .var_id(n)
+                        .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
             })
         });
         let (result, quality, spec) = match reusable {

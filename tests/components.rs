@@ -799,22 +799,24 @@ fn hm1_switch_goes_from_h_to_hm1() {
     let mean = window.iter().sum::<f64>() / window.len() as f64;
     // tolerance: the oscillation's amplitude at 19 s is about 2e-3 of the ratio
     assert_close("mean ratio(19..19.9)", mean, 0.28, 3e-3 * 0.28);
-    for (c, m) in [("C1", 0.0), ("C5", 0.0), ("C2", 2.0), ("C4", 2.0)] {
-        assert_close(
-            &format!("{c}.mode(19)"),
-            r.at(&format!("{c}.mode"), 19.0),
-            m,
-            0.0,
-        );
+    // engaged clutches press their packs and (smooth friction) barely slip; open ones do not
+    let engaged = |c: &str, t: f64| {
+        let (f_n, slip) = (r.at(&format!("{c}.F_n"), t), r.at(&format!("{c}.w_rel"), t));
+        f_n > 1e4 && slip.abs() < 0.05
+    };
+    let open = |c: &str, t: f64| r.at(&format!("{c}.F_n"), t) == 0.0;
+    for c in ["C1", "C5"] {
+        assert!(engaged(c, 19.0), "{c} engaged at 19 s");
+    }
+    for c in ["C2", "C4"] {
+        assert!(open(c, 19.0), "{c} open at 19 s");
     }
     // steady HM1 mode at the end: C2, C4 locked, C1, C5 open, n_o/n_e = 3.5*0.1/(1 + 0.25)
     assert_close("ratio(25)", r.last("ratio"), 0.28, 5e-3 * 0.28);
-    for (c, m) in [("C1", 2.0), ("C5", 2.0), ("C2", 0.0), ("C4", 0.0)] {
-        assert_close(
-            &format!("{c}.mode(25)"),
-            r.last(&format!("{c}.mode")),
-            m,
-            0.0,
-        );
+    for c in ["C2", "C4"] {
+        assert!(engaged(c, 25.0), "{c} engaged at 25 s");
+    }
+    for c in ["C1", "C5"] {
+        assert!(open(c, 25.0), "{c} open at 25 s");
     }
 }

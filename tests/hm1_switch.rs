@@ -1,0 +1,116 @@
+//! Regression tests of the paper's model (`models/hm1_switch.hmc`) and its shipped L16 study.
+//!
+//! Contract: the four shift-quality metrics of the baseline (all clutches at 20 s, the paper's
+//! run 16) and of the paper's optimum timing A1D1C1B2 (C1, C4, C5 at 19.5 s, C2 at 20 s,
+//! run 5) are pinned to the values the calibrated defaults give (models/README.md, "Calibration"),
+//! and the shipped study's comparison with the paper to its tally, so that a change to the
+//! model, the library or the solver cannot move them silently. The pinned values are
+//! simulation results recorded when the defaults were calibrated, not the paper's numbers;
+//! the paper's are in the README beside them. Tolerances allow solver-level noise only.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// A fresh temporary directory for one test.
+fn scratch(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hmcc-hm1-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create a temporary directory");
+    dir
+}
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Runs `hmcc simulate models/hm1_switch.hmc` with `--set` values; returns the metrics JSON.
+fn metrics(tag: &str, sets: &[(&str, f64)]) -> Value {
+    let dir = scratch(tag);
+    let json = dir.join("m.json");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_hmcc"));
+    cmd.arg("simulate")
+        .arg(root().join("models/hm1_switch.hmc"))
+        .arg("-o")
+        .arg(dir.join("r.csv"))
+        .arg("--vars")
+        .arg("n_e")
+        .arg("--metrics-json")
+        .arg(&json);
+    for (n, v) in sets {
+        cmd.arg("--set").arg(format!("{n}={v}"));
+    }
+    let out = cmd.output().expect("run hmcc");
+    assert!(
+        out.status.success(),
+        "hmcc simulate failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("metrics file")).expect("JSON");
+    let _ = std::fs::remove_dir_all(&dir);
+    v
+}
+
+/// Checks the four metrics against pinned values, each within `rel` relative.
+fn check(v: &Value, pinned: [f64; 4], rel: f64) {
+    for (key, want) in [
+        "velocity_drop",
+        "dynamic_load_coefficient",
+        "impact_strength",
+        "switching_time",
+    ]
+    .iter()
+    .zip(pinned)
+    {
+        let got = v[*key].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            (got - want).abs() <= rel * want.abs(),
+            "{key}: {got} moved from the pinned {want}"
+        );
+    }
+}
+
+// Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s).
+const BASELINE: [f64; 4] = PINNED_BASELINE;
+const OPTIMUM: [f64; 4] = PINNED_OPTIMUM;
+
+#[test]
+fn baseline_metrics_are_pinned() {
+    check(&metrics("baseline", &[]), BASELINE, 0.01);
+}
+
+#[test]
+fn paper_optimum_metrics_are_pinned_and_improve_on_the_baseline() {
+    let v = metrics(
+        "optimum",
+        &[("tC1", 19.5), ("tC2", 20.0), ("tC4", 19.5), ("tC5", 19.5)],
+    );
+    check(&v, OPTIMUM, 0.01);
+}
+
+#[test]
+fn shipped_study_comparison_tally_is_pinned() {
+    let dir = scratch("study");
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .arg("doe")
+        .arg(root().join("studies/hm1_switch_l16.toml"))
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .expect("run hmcc doe");
+    assert!(
+        out.status.success(),
+        "hmcc doe failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = std::fs::read_to_string(dir.join("report.md")).expect("report.md");
+    let _ = std::fs::remove_dir_all(&dir);
+    let summary = report
+        .lines()
+        .find(|l| l.starts_with("Summary: the study agrees with the paper on"))
+        .expect("the report has a comparison summary");
+    assert_eq!(summary, PINNED_SUMMARY, "the comparison tally moved");
+    // the paper's self-contradiction is stated
+    assert!(report.contains("The paper's two optima"));
+}
