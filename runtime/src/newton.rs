@@ -322,18 +322,29 @@ pub fn newton(
         let factor = factor.expect("a step came from a factorization");
         let norm0 = wrms(&delta, &w);
         if norm0 <= STEP_TOLERANCE {
+            // Converged. The last step is taken unless it lands on the far side of a
+            // discontinuity (a `sign` of a quantity that is exactly zero) where the point
+            // before it was consistent.
+            let before = scaled_residuals(&trip, &w, &f);
             for (k, &c) in cols.iter().enumerate() {
                 set(ev, c, x0[k] + delta[k]);
             }
-            eval_rows(ev, with_init, &mut f);
-            let scaled = scaled_residuals(&trip, &w, &f);
-            if scaled.iter().all(|&s| s <= 1.0) {
+            eval_rows(ev, with_init, &mut f_try);
+            let after = scaled_residuals(&trip, &w, &f_try);
+            if after.iter().all(|&s| s <= 1.0) {
+                return Ok(());
+            }
+            if before.iter().all(|&s| s <= 1.0) {
+                for (k, &c) in cols.iter().enumerate() {
+                    set(ev, c, x0[k]);
+                }
+                eval_rows(ev, with_init, &mut f);
                 return Ok(());
             }
             return Err(fail(
                 "the equations contradict each other: no values satisfy all of them",
-                &f,
-                &scaled,
+                &f_try,
+                &after,
             ));
         }
         let mut alpha = 1.0;
@@ -378,4 +389,32 @@ pub fn newton(
         &f,
         &f,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_exactly_singular_matrix_is_refused_without_a_panic() {
+        // [[1, 1], [1, 1]]: faer's LU meets an exact zero pivot (and panics inside)
+        let trip = [(0, 0, 1.0), (0, 1, 1.0), (1, 0, 1.0), (1, 1, 1.0)];
+        assert!(Factor::new(&trip, 2, 2).map_or(true, |f| f.step(&[1.0, 2.0], 2).is_none()));
+        // a regular one still solves: [[2, 0], [1, 1]] δ = -(2, 3) → δ = (-1, -2)
+        let trip = [(0, 0, 2.0), (1, 0, 1.0), (1, 1, 1.0)];
+        let d = Factor::new(&trip, 2, 2)
+            .unwrap()
+            .step(&[2.0, 3.0], 2)
+            .unwrap();
+        assert!((d[0] + 1.0).abs() < 1e-15 && (d[1] + 2.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_weighted_norm_follows_ida() {
+        let tol = Tolerances::new(1e-6, [1.0, 1e-4].into_iter());
+        assert_eq!(tol.atol, vec![1e-6, 1e-10]);
+        assert!((tol.weight(Col::Y(1), 0.0) - 1e10).abs() < 1.0);
+        assert!((tol.weight(Col::Yp(0), 1.0) - 1.0 / 2e-6).abs() < 1e-3);
+        assert!((wrms(&[3.0, 4.0], &[1.0, 1.0]) - 12.5f64.sqrt()).abs() < 1e-15);
+    }
 }
