@@ -518,7 +518,15 @@ fn wet_clutch_fill_rise_and_dump_timing() {
 fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
     let r = simulate("tests/components/hydraulic_clutch_fill.hmc", &[], &[]);
     let (a, s, q, f0, ks, k_pack, d, p_main, dp_c) = (
-        0.0106f64, 1.2e-3f64, 5.0 / 60000.0, 1500.0, 1e5, 5e7, 2000.0, 3.5e6f64, 0.2e6f64,
+        0.0106f64,
+        1.2e-3f64,
+        5.0 / 60000.0,
+        1500.0,
+        1e5,
+        5e7,
+        2000.0,
+        3.5e6f64,
+        0.2e6f64,
     );
     let (cgeo, mu_d) = (6.0 * 0.073, 0.10);
     // fill: the flow valve passes Q*dp/sqrt(dp^2 + dp_c^2) with dp = p_main - p, p below
@@ -541,9 +549,24 @@ fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
     // engaged: p = p_main, F_n = k_pack*(x_engaged - s) and the pack slides backward
     let x_eng = (p_main * a - f0 + k_pack * s) / (ks + k_pack);
     let f_n = k_pack * (x_eng - s);
-    assert_close("clutch.p (engaged)", r.at("clutch.p", 1.4), p_main, 1e-4 * p_main);
-    assert_close("clutch.x (engaged)", r.at("clutch.x", 1.4), x_eng, 1e-6 * x_eng);
-    assert_close("clutch.F_n (engaged)", r.at("clutch.F_n", 1.4), f_n, 1e-4 * f_n);
+    assert_close(
+        "clutch.p (engaged)",
+        r.at("clutch.p", 1.4),
+        p_main,
+        1e-4 * p_main,
+    );
+    assert_close(
+        "clutch.x (engaged)",
+        r.at("clutch.x", 1.4),
+        x_eng,
+        1e-6 * x_eng,
+    );
+    assert_close(
+        "clutch.F_n (engaged)",
+        r.at("clutch.F_n", 1.4),
+        f_n,
+        1e-4 * f_n,
+    );
     let w_rel = r.at("clutch.w_rel", 1.4);
     assert!(w_rel < 0.0, "the pack slides backward");
     assert_close(
@@ -567,7 +590,8 @@ fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
 #[test]
 fn smooth_clutch_follows_its_friction_law() {
     let r = simulate("tests/components/smooth_clutch.hmc", &[], &[]);
-    let (cgeo, fn_, mu_d, mu_s, w_str, w_slip) = (0.5f64, 1000.0f64, 0.10f64, 0.13f64, 1.0f64, 0.01f64);
+    let (cgeo, fn_, mu_d, mu_s, w_str, w_slip) =
+        (0.5f64, 1000.0f64, 0.10f64, 0.13f64, 1.0f64, 0.01f64);
     for t in [0.5f64, 1.0, 1.9, 1.995, 2.0, 2.004, 2.5, 3.0, 3.9] {
         let w = -2.0 + t;
         let mu = (mu_d + (mu_s - mu_d) * (-(w / w_str) * (w / w_str)).exp()) * (w / w_slip).tanh();
@@ -594,13 +618,28 @@ fn check_valve_orifice_and_flow_valve_laws() {
     for t in [0.0, 0.5, 0.9, 2.5, 3.0, 4.0, 5.0] {
         let dp = -1e6 + 1e6 * t;
         let check = 1e-14 * dp + 1e-9 * ramp(dp - 0.05e6, 0.05e6);
-        assert_close("check.q", r.at("check.q", t), check, 1e-9 + 1e-6 * check.abs());
+        assert_close(
+            "check.q",
+            r.at("check.q", t),
+            check,
+            1e-9 + 1e-6 * check.abs(),
+        );
         let k = 0.7 * 1.767e-6 * (2.0f64 / 850.0).sqrt();
         let orifice = k * dp / (dp * dp + 1e6).powf(0.25);
-        assert_close("orifice.q", r.at("orifice.q", t), orifice, 1e-6 * orifice.abs());
+        assert_close(
+            "orifice.q",
+            r.at("orifice.q", t),
+            orifice,
+            1e-6 * orifice.abs(),
+        );
         if dp.abs() > 7e3 {
             let turbulent = k * dp.abs().sqrt() * dp.signum();
-            assert_close("orifice vs turbulent law", orifice, turbulent, 0.01 * turbulent.abs());
+            assert_close(
+                "orifice vs turbulent law",
+                orifice,
+                turbulent,
+                0.01 * turbulent.abs(),
+            );
         }
         let q_max = 5.0 / 60000.0;
         let flow = q_max * dp / (dp * dp + 0.04e12).sqrt();
@@ -656,7 +695,10 @@ fn droop_governor_settles_below_the_set_speed() {
         }
     }
     let n = 0.5 * (lo + hi);
-    assert!(n < 990.0, "a droop governor settles below its set speed ({n})");
+    assert!(
+        n < 990.0,
+        "a droop governor settles below its set speed ({n})"
+    );
     assert_close("engine.n", r.last("engine.n"), n, 1e-3);
     assert_close("engine.alpha", r.last("engine.alpha"), alpha_of(n), 1e-6);
     assert_close("engine.tau_e", r.last("engine.tau_e"), 189.0, 1e-4);
@@ -667,12 +709,26 @@ fn ideal_hst_drives_a_rigid_vehicle() {
     let r = simulate("tests/components/ideal_hst_rigid.hmc", &[], &[]);
     let (j, t_l, dm) = (1000.0 * 0.25 / 100.0, 20.0f64, 1e-4);
     for t in [0.2, 0.5, 0.9, 1.5, 1.9] {
-        let (w, acc) = if t < 1.0 { (50.0 * t, 50.0) } else { (50.0, 0.0) };
+        let (w, acc) = if t < 1.0 {
+            (50.0 * t, 50.0)
+        } else {
+            (50.0, 0.0)
+        };
         let tau = j * acc + t_l * (w / 0.5f64).tanh();
         assert_close("motor.w = e*w_P", r.at("motor.w", t), w, 1e-9 * 50.0);
         assert_close("vehicle.body.w", r.at("vehicle.body.w", t), w, 1e-9 * 50.0);
-        assert_close("vehicle.tau_shaft", r.at("vehicle.tau_shaft", t), tau, 1e-6 * tau);
-        assert_close("motor.dp = tau/Dm", r.at("motor.dp", t), tau / dm, 1e-6 * tau / dm);
+        assert_close(
+            "vehicle.tau_shaft",
+            r.at("vehicle.tau_shaft", t),
+            tau,
+            1e-6 * tau,
+        );
+        assert_close(
+            "motor.dp = tau/Dm",
+            r.at("motor.dp", t),
+            tau / dm,
+            1e-6 * tau / dm,
+        );
     }
 }
 

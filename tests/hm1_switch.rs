@@ -71,9 +71,13 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
     }
 }
 
-// Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s).
-const BASELINE: [f64; 4] = PINNED_BASELINE;
-const OPTIMUM: [f64; 4] = PINNED_OPTIMUM;
+// Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
+// with `hmcc simulate models/hm1_switch.hmc --metrics-json` when the defaults were fitted.
+const BASELINE: [f64; 4] = [0.146676, 1.284117, 13.66234, 1.409992];
+const OPTIMUM: [f64; 4] = [0.0446878, 1.064276, 9.636188, 1.724849];
+
+/// The comparison summary of the shipped study with the calibrated defaults.
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 7 of 25 compared items: 7 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 0 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {
@@ -87,6 +91,23 @@ fn paper_optimum_metrics_are_pinned_and_improve_on_the_baseline() {
         &[("tC1", 19.5), ("tC2", 20.0), ("tC4", 19.5), ("tC5", 19.5)],
     );
     check(&v, OPTIMUM, 0.01);
+    // the paper's optimum timing improves δ, γ and J here (not the switching time, see
+    // models/README.md)
+    for (i, key) in [
+        "velocity_drop",
+        "dynamic_load_coefficient",
+        "impact_strength",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let got = v[*key].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            got < BASELINE[i],
+            "{key}: {got} does not improve on {}",
+            BASELINE[i]
+        );
+    }
 }
 
 #[test]

@@ -466,7 +466,10 @@ pub fn shift_quality(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Shif
     let ts = start_value(&spec.switch_time_from, spec.switch_time)?;
     let wheel_radius = start_value(&spec.wheel_radius_from, spec.wheel_radius)?;
     let axle_ratio = start_value(&spec.axle_ratio_from, spec.axle_ratio)?;
-    if !(wheel_radius.is_finite() && wheel_radius > 0.0 && axle_ratio.is_finite() && axle_ratio > 0.0)
+    if !(wheel_radius.is_finite()
+        && wheel_radius > 0.0
+        && axle_ratio.is_finite()
+        && axle_ratio > 0.0)
     {
         return Err(format!(
             "shift quality: wheel radius {wheel_radius} and axle ratio {axle_ratio} must be positive"

@@ -422,12 +422,24 @@ fn body_signal_and_low_filter_read_their_own_inputs() {
     s.body_speed = Some("body.w".to_string());
     let q = shift_quality(&r, &s).unwrap();
     // at 25 Hz the mode passes almost whole and dominates; at 5 Hz it is cut to 1/17
-    assert!(q.impact_strength > 0.9 * j_mode(25.0), "{}", q.impact_strength);
-    assert!(q.impact_strength_low < j_slow + 1.01 * j_mode(5.0), "{}", q.impact_strength_low);
+    assert!(
+        q.impact_strength > 0.9 * j_mode(25.0),
+        "{}",
+        q.impact_strength
+    );
+    assert!(
+        q.impact_strength_low < j_slow + 1.01 * j_mode(5.0),
+        "{}",
+        q.impact_strength_low
+    );
     assert!(q.impact_strength_low > j_slow, "{}", q.impact_strength_low);
     s.signal = SpeedSignal::Body;
     let body = shift_quality(&r, &s).unwrap();
-    assert!((body.impact_strength - j_slow).abs() < 1e-3 * j_slow, "{}", body.impact_strength);
+    assert!(
+        (body.impact_strength - j_slow).abs() < 1e-3 * j_slow,
+        "{}",
+        body.impact_strength
+    );
     // a body signal without a bodySpeed column is refused
     s.body_speed = None;
     assert!(shift_quality(&r, &s).is_err());

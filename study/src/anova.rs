@@ -148,10 +148,8 @@ pub fn identical_repeats(data: &[Vec<f64>]) -> bool {
         .flatten()
         .fold(0.0f64, |m, y| m.max(y.abs()))
         .max(f64::MIN_POSITIVE);
-    data.iter().all(|d| {
-        d.iter()
-            .all(|y| (y - d[0]).abs() <= 1e-12 * scale)
-    })
+    data.iter()
+        .all(|d| d.iter().all(|y| (y - d[0]).abs() <= 1e-12 * scale))
 }
 
 fn line(label: String, columns: Vec<usize>, dof: usize, ss: f64) -> AnovaRow {
@@ -443,7 +441,11 @@ mod tests {
 
     #[test]
     fn identical_repeats_are_not_replications() {
-        let d = design("L16", &["A", "B", "C", "D"], &[(0, 1), (0, 2), (1, 2), (0, 3), (1, 3), (2, 3)]);
+        let d = design(
+            "L16",
+            &["A", "B", "C", "D"],
+            &[(0, 1), (0, 2), (1, 2), (0, 3), (1, 3), (2, 3)],
+        );
         let y = noise(16, 11);
         let once: Vec<Vec<f64>> = y.iter().map(|v| vec![*v]).collect();
         let thrice: Vec<Vec<f64>> = y.iter().map(|v| vec![*v; 3]).collect();

@@ -87,7 +87,10 @@ impl ShiftQualitySettings {
                 )));
             }
         }
-        for (k, v) in [("filter_hz", self.filter_hz), ("low_filter_hz", self.low_filter_hz)] {
+        for (k, v) in [
+            ("filter_hz", self.filter_hz),
+            ("low_filter_hz", self.low_filter_hz),
+        ] {
             if let Some(v) = v {
                 if !(v.is_finite() && v > 0.0) {
                     return Err(StudyError::Spec(format!(
