@@ -232,6 +232,7 @@ fn json_has_exactly_the_four_keys_and_table_lists_them() {
         [
             "dynamic_load_coefficient",
             "impact_strength",
+            "impact_strength_low",
             "switching_time",
             "velocity_drop"
         ]
@@ -295,6 +296,23 @@ fn annotation_record_is_parsed_and_checked() {
     // a string names a column (checked when the metrics are computed); a Boolean is wrong
     assert!(with("switchTime", s("tSwitch")).is_ok());
     assert!(with("switchTime", AnnotationValue::Bool(true)).is_err());
+    // the settle rule, the speed signal and the second jerk cut-off
+    let spec = with("settleRule", s("stay")).unwrap();
+    assert_eq!(spec.settle_rule, SettleRule::Stay);
+    assert!(with("settleRule", s("last")).is_err());
+    assert!(with("speedSignal", s("body")).is_err(), "body needs bodySpeed");
+    let mut body = rec.clone();
+    body.insert("bodySpeed".into(), s("veh.w"));
+    body.insert("speedSignal".into(), s("body"));
+    body.insert("lowFilterHz".into(), n(4.0));
+    body.insert("wheelRadius".into(), s("r_q"));
+    let spec = ShiftQualitySpec::from_annotation(&body).unwrap();
+    assert_eq!(
+        (spec.signal, spec.low_filter_hz, spec.wheel_radius_from.as_deref()),
+        (SpeedSignal::Body, 4.0, Some("r_q"))
+    );
+    assert_eq!(spec.speed_column(), Ok("veh.w"));
+    assert!(with("lowFilterHz", n(0.0)).is_err());
     assert!(with("switchtime", n(20.0))
         .unwrap_err()
         .contains("switchtime"));

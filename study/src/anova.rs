@@ -452,10 +452,14 @@ mod tests {
         let opts = AnovaOptions::default();
         let t1 = anova(&d, &once, &opts).expect("anova");
         let t3 = anova(&d, &thrice, &opts).expect("anova");
-        // the same table: no extra error dof, no p values from a zero error
+        // the same table as one observation per row: no extra error dof, the same p values
+        // (not the tiny ones a zero pure error would give)
         assert_eq!(t3.error.dof, t1.error.dof);
         assert_eq!(t3.observations, 16);
-        assert!(t3.rows.iter().all(|r| r.p.is_none()));
+        assert!(t1.rows.iter().any(|r| r.p.is_some()));
+        for (a, b) in t3.rows.iter().zip(&t1.rows) {
+            assert_eq!((a.dof, a.p), (b.dof, b.p), "{}", a.label);
+        }
         assert!(t3.notes.iter().any(|n| n.contains("identical")));
         // true replication keeps its pure error
         let scattered: Vec<Vec<f64>> = y

@@ -1094,3 +1094,20 @@ fn register_font() -> Result<(), StudyError> {
         ))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_change_has_no_sign() {
+        assert!(same_sign(20.0, 62.7));
+        assert!(same_sign(-3.0, -1.0));
+        assert!(!same_sign(-20.0, 62.7));
+        // a zero (or round-off) improvement agrees with neither a gain nor a loss
+        assert!(!same_sign(0.0, 62.7));
+        assert!(!same_sign(0.01, 62.7));
+        assert!(!same_sign(-0.0, -5.0));
+        assert!(!same_sign(f64::NAN, 5.0));
+    }
+}

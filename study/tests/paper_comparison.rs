@@ -118,14 +118,26 @@ fn comparison_reports_agreement_per_item() {
         let pct: f64 = line[start + 1..end].trim().parse().expect("number");
         assert_eq!(line.contains("**agrees**"), pct.abs() <= 10.0, "{line}");
     }
+    // The summary counts the simulation items and the MIL-significance items apart.
     let summary = text.lines().last().expect("summary");
     let agrees = text.matches("**agrees**").count();
     let disagrees = text.matches("**disagrees**").count();
+    let mil: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("- Factors significant at p < 0.1 (paper: MIL tests"))
+        .collect();
+    let mil_agree = mil.iter().filter(|l| l.contains("**agrees**")).count();
+    assert_eq!(mil.len(), 4, "the pooled study has an error term for every response");
     assert_eq!(
         summary,
         format!(
-            "Summary: the study agrees with the paper on {agrees} of {} compared items.",
-            agrees + disagrees
+            "Summary: the study agrees with the paper on {agrees} of {} compared items: {} of {} simulation items (section 3.3, Tables 3–7) and {mil_agree} of {} MIL-significance items (Tables 8–11).",
+            agrees + disagrees,
+            agrees - mil_agree,
+            agrees + disagrees - mil.len(),
+            mil.len()
         )
     );
+    // the paper's two optima are both named
+    assert!(text.contains("A1B1C1D2") && text.contains("The paper's two optima"));
 }
