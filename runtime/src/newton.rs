@@ -184,8 +184,8 @@ fn jacobian(ev: &mut Evaluator, cols: &[Col], with_init: bool) -> Vec<(usize, us
 
 /// A factorized Jacobian.
 enum Factor {
-    /// Square: LU.
-    Lu(Lu<usize, f64>),
+    /// Square: LU (boxed: it is far larger than the QR handle).
+    Lu(Box<Lu<usize, f64>>),
     /// More rows than columns: QR for least squares.
     Qr(Qr<usize, f64>),
 }
@@ -210,7 +210,7 @@ impl Factor {
         quietly(|| {
             let a = SparseColMat::<usize, f64>::try_new_from_triplets(rows, cols, trip).ok()?;
             if rows == cols {
-                a.sp_lu().ok().map(Factor::Lu)
+                a.sp_lu().ok().map(|lu| Factor::Lu(Box::new(lu)))
             } else {
                 a.sp_qr().ok().map(Factor::Qr)
             }
@@ -399,7 +399,7 @@ mod tests {
     fn an_exactly_singular_matrix_is_refused_without_a_panic() {
         // [[1, 1], [1, 1]]: faer's LU meets an exact zero pivot (and panics inside)
         let trip = [(0, 0, 1.0), (0, 1, 1.0), (1, 0, 1.0), (1, 1, 1.0)];
-        assert!(Factor::new(&trip, 2, 2).map_or(true, |f| f.step(&[1.0, 2.0], 2).is_none()));
+        assert!(Factor::new(&trip, 2, 2).is_none_or(|f| f.step(&[1.0, 2.0], 2).is_none()));
         // a regular one still solves: [[2, 0], [1, 1]] δ = -(2, 3) → δ = (-1, -2)
         let trip = [(0, 0, 2.0), (1, 0, 1.0), (1, 1, 1.0)];
         let d = Factor::new(&trip, 2, 2)

@@ -300,7 +300,10 @@ fn annotation_record_is_parsed_and_checked() {
     let spec = with("settleRule", s("stay")).unwrap();
     assert_eq!(spec.settle_rule, SettleRule::Stay);
     assert!(with("settleRule", s("last")).is_err());
-    assert!(with("speedSignal", s("body")).is_err(), "body needs bodySpeed");
+    assert!(
+        with("speedSignal", s("body")).is_err(),
+        "body needs bodySpeed"
+    );
     let mut body = rec.clone();
     body.insert("bodySpeed".into(), s("veh.w"));
     body.insert("speedSignal".into(), s("body"));
@@ -308,7 +311,11 @@ fn annotation_record_is_parsed_and_checked() {
     body.insert("wheelRadius".into(), s("r_q"));
     let spec = ShiftQualitySpec::from_annotation(&body).unwrap();
     assert_eq!(
-        (spec.signal, spec.low_filter_hz, spec.wheel_radius_from.as_deref()),
+        (
+            spec.signal,
+            spec.low_filter_hz,
+            spec.wheel_radius_from.as_deref()
+        ),
         (SpeedSignal::Body, 4.0, Some("r_q"))
     );
     assert_eq!(spec.speed_column(), Ok("veh.w"));

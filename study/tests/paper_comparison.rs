@@ -127,7 +127,11 @@ fn comparison_reports_agreement_per_item() {
         .filter(|l| l.starts_with("- Factors significant at p < 0.1 (paper: MIL tests"))
         .collect();
     let mil_agree = mil.iter().filter(|l| l.contains("**agrees**")).count();
-    assert_eq!(mil.len(), 4, "the pooled study has an error term for every response");
+    assert_eq!(
+        mil.len(),
+        4,
+        "the pooled study has an error term for every response"
+    );
     assert_eq!(
         summary,
         format!(
