@@ -458,7 +458,9 @@ mod tests {
         assert_eq!(t3.observations, 16);
         assert!(t1.rows.iter().any(|r| r.p.is_some()));
         for (a, b) in t3.rows.iter().zip(&t1.rows) {
-            assert_eq!((a.dof, a.p), (b.dof, b.p), "{}", a.label);
+            assert_eq!(a.dof, b.dof, "{}", a.label);
+            let (pa, pb) = (a.p.expect("p"), b.p.expect("p"));
+            assert!((pa - pb).abs() < 1e-12, "{}: p {pa} vs {pb}", a.label);
         }
         assert!(t3.notes.iter().any(|n| n.contains("identical")));
         // true replication keeps its pure error
