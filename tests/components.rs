@@ -533,9 +533,12 @@ fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
     // 0.16 MPa, so the piston moves at v = q/A and the pressure only balances spring and seal
     let flow = |p: f64| q * (p_main - p) / ((p_main - p).powi(2) + dp_c * dp_c).sqrt();
     let v = flow(0.15e6) / a;
-    // the released piston rests on its stop, pressed in by F_0/k_stop = 1.5 µm
+    // the released piston rests on its stop, pressed in by (F_0 - p*A)/k_stop (the closed
+    // solenoid's leakage holds the cylinder at about the check valve's cracking pressure)
     let x0 = r.at("clutch.x", 0.5);
-    assert_close("clutch.x (released)", x0, -f0 / 1e9, 1e-9);
+    let p0 = r.at("clutch.p", 0.49);
+    assert!(p0 > 0.0 && p0 < 0.1e6, "released cylinder pressure {p0}");
+    assert_close("clutch.x (released)", x0, -(f0 - p0 * a) / 1e9, 1e-10);
     for t in [0.55, 0.6, 0.64] {
         let x = x0 + v * (t - 0.5);
         let p = (f0 + ks * x + d * v) / a;
