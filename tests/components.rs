@@ -565,7 +565,7 @@ fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
         "clutch.x (engaged)",
         r.at("clutch.x", 1.4),
         x_eng,
-        1e-6 * x_eng,
+        2e-5 * x_eng, // the closed dump passage leaks 1e-14*p_main: about 84 Pa less, 1.8e-8 m of stroke
     );
     assert_close(
         "clutch.F_n (engaged)",
