@@ -47,25 +47,57 @@ pub struct DoeRequest {
     pub jobs: Option<usize>,
 }
 
-fn load_study(path: &Path) -> Result<Study, CliError> {
+pub(crate) fn load_study(path: &Path) -> Result<Study, CliError> {
     read_input(path)?;
     Study::from_file(path).map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))
 }
 
 /// One simulated run: response values, trajectories, and the model's shift-quality spec.
-struct Measured {
-    values: Vec<(String, f64)>,
-    result: SimResult,
-    spec: Option<ShiftQualitySpec>,
+pub(crate) struct Measured {
+    pub(crate) values: Vec<(String, f64)>,
+    pub(crate) result: SimResult,
+    pub(crate) spec: Option<ShiftQualitySpec>,
 }
 
 /// Simulates one run of a study on the study's [`ModelRuns`] (one shared compilation).
-struct ModelRunner<'a> {
+pub(crate) struct ModelRunner<'a> {
     runs: ModelRuns<'a>,
     study: &'a Study,
 }
 
-impl ModelRunner<'_> {
+impl<'a> ModelRunner<'a> {
+    /// A runner for `study` with the model compiled once without overrides; when that
+    /// compilation fails every run compiles on its own (and reports the failure).
+    pub(crate) fn new(session: &'a Session, study: &'a Study) -> Self {
+        let base = session
+            .compile(&study.model, study.class.as_deref(), &[])
+            .ok()
+            .and_then(|c| CompiledModel::new(&c.dae).ok().map(|m| (c, m)));
+        let s = &study.simulation;
+        ModelRunner {
+            runs: ModelRuns {
+                session,
+                file: study.model.clone(),
+                class: study.class.clone(),
+                settings: RunSettings {
+                    start_time: s.start_time,
+                    stop_time: s.stop_time,
+                    tolerance: s.rtol,
+                    interval: s.output_interval,
+                },
+                base,
+                base_overrides: vec![],
+                quality: study.shift_quality.clone(),
+            },
+            study,
+        }
+    }
+
+    /// The sources of the shared compilation (model and library files as read).
+    pub(crate) fn sources(&self) -> Option<&hmcc_lang::SourceMap> {
+        self.runs.base.as_ref().map(|(c, _)| &c.flattened.sources)
+    }
+
     /// The columns a run of `dae` records: the variables the responses read and the
     /// shift-quality columns (a name the model lacks is left to the response's own error).
     fn outputs(&self, dae: &hmcc_compiler::dae::DaeSystem) -> Vec<String> {
@@ -95,7 +127,7 @@ impl ModelRunner<'_> {
     }
 
     /// As [`ModelRunner::measure`], also returning the trajectories and the shift-quality spec.
-    fn measure_full(&self, params: &[(String, f64)]) -> Result<Measured, String> {
+    pub(crate) fn measure_full(&self, params: &[(String, f64)]) -> Result<Measured, String> {
         let Simulated {
             result,
             quality,
@@ -130,7 +162,7 @@ impl Runner for ModelRunner<'_> {
     }
 }
 
-fn output_dir(study: &Study, out: Option<&Path>) -> PathBuf {
+pub(crate) fn output_dir(study: &Study, out: Option<&Path>) -> PathBuf {
     out.map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from(format!("{}_results", study.name)))
 }
@@ -149,7 +181,7 @@ fn paper_section(study: &Study, analysis: &Analysis) -> Option<String> {
 ///
 /// The files are those of `hmcc_study::report::write_all`, written one by one so that a plot
 /// that cannot be drawn (a warning) does not cost the tables.
-fn write_reports(
+pub(crate) fn write_reports(
     study: &Study,
     results: Option<&hmcc_study::StudyResults>,
     analysis: &Analysis,
@@ -392,27 +424,7 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
             req.study.display()
         );
     }
-    let base = session
-        .compile(&study.model, study.class.as_deref(), &[])
-        .ok()
-        .and_then(|c| CompiledModel::new(&c.dae).ok().map(|m| (c, m)));
-    let s = &study.simulation;
-    let runner = ModelRunner {
-        runs: ModelRuns {
-            session,
-            file: study.model.clone(),
-            class: study.class.clone(),
-            settings: RunSettings {
-                start_time: s.start_time,
-                stop_time: s.stop_time,
-                tolerance: s.rtol,
-                interval: s.output_interval,
-            },
-            base,
-            quality: study.shift_quality.clone(),
-        },
-        study: &study,
-    };
+    let runner = ModelRunner::new(session, &study);
     let results = execute(&study, &runner, std::io::stderr().is_terminal());
     let failed = results.runs.iter().filter(|r| r.error.is_some()).count();
     for r in results.runs.iter().filter(|r| r.error.is_some()) {

@@ -2,7 +2,7 @@
 //!
 //! Contract: reads the fit file and its reference CSVs (unreadable or invalid: a usage error,
 //! exit 2, located at file:line:column), compiles the model once with its own values (model
-//! errors: exit 1), checks that every fitted and `set` name is a parameter of the model and
+//! errors: exit 1; the `[simulation] parameters` are compiled in), checks that every fitted and `set` name is a parameter of the model and
 //! that every compared column and metric variable is a result variable (else exit 2, located
 //! in the fit file), and that the simulated time covers the reference times. Then it searches
 //! with the fit's optimizer, evaluating each generation of candidates in parallel on the
@@ -19,6 +19,7 @@ use crate::runs::{metric_value, ModelRuns};
 use crate::simulate::{options, recorded_columns, shift_quality_spec, RunSettings};
 use hmcc_compiler::dae::{DaeSystem, VarRole};
 use hmcc_compiler::flat::VarKind;
+use hmcc_compiler::flatten::Override;
 use hmcc_fit::spec::TargetKind;
 use hmcc_fit::{
     optimize, sensitivity, FitError, FitReport, FitSpec, LocalExecutor, Location, Problem,
@@ -136,13 +137,14 @@ fn check_names(problem: &Problem, c: &Compiled) -> Result<(), CliError> {
             }
         }
     };
+    let runtime = |name: &str| {
+        c.dae
+            .var_id(name)
+            .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
+    };
     for p in &problem.spec.parameters {
         parameter(&p.name, &p.location, "fitted")?;
-        let runtime = c
-            .dae
-            .var_id(&p.name)
-            .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter);
-        if !runtime {
+        if !runtime(&p.name) {
             eprintln!(
                 "warning: {}: `{}` is a structural parameter of {model}: every candidate compiles the model again (slow)",
                 p.location, p.name
@@ -154,6 +156,12 @@ fn check_names(problem: &Problem, c: &Compiled) -> Result<(), CliError> {
     for t in &problem.spec.targets {
         for (name, _) in &t.set {
             parameter(name, &t.location, "set by this target")?;
+            if !runtime(name) {
+                eprintln!(
+                    "warning: {}: `{name}` is a structural parameter of {model}: this target's run compiles the model again for every candidate (fix it in [simulation] parameters if it is the same for all runs)",
+                    t.location
+                );
+            }
         }
         match &t.kind {
             TargetKind::Trajectory {
@@ -184,15 +192,10 @@ fn check_names(problem: &Problem, c: &Compiled) -> Result<(), CliError> {
             }
         }
     }
-    for (name, _) in &problem.spec.simulation.parameters {
-        if !flat
-            .variables
-            .get(name)
-            .is_some_and(|v| v.kind == VarKind::Parameter)
-        {
-            return Err(CliError::Usage(format!(
-                "[simulation] parameters: {model} has no parameter `{name}`"
-            )));
+    let sim = &problem.spec.simulation;
+    if let Some(at) = &sim.parameters_location {
+        for (name, _) in &sim.parameters {
+            parameter(name, at, "fixed in [simulation] parameters")?;
         }
     }
     Ok(())
@@ -224,35 +227,55 @@ fn write_all(dir: &Path, files: &[(String, String)]) -> Result<(), CliError> {
 }
 
 /// The progress display: a bar on a terminal, a line per generation otherwise.
-fn reporter(max: usize) -> impl FnMut(&Progress) {
-    let bar = std::io::stderr().is_terminal().then(|| {
-        let bar = ProgressBar::new(max as u64);
-        if let Ok(style) = ProgressStyle::with_template(
-            "fit [{bar:30}] {pos}/{len} evaluations, {elapsed} ({eta} left) {msg}",
-        ) {
-            bar.set_style(style.progress_chars("=> "));
+struct Reporter {
+    bar: Option<ProgressBar>,
+    last_generation: Option<usize>,
+}
+
+impl Reporter {
+    fn new(max: usize) -> Reporter {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = ProgressBar::new(max as u64);
+            if let Ok(style) = ProgressStyle::with_template(
+                "fit [{bar:30}] {pos}/{len} evaluations, {elapsed} ({eta} left) {msg}",
+            ) {
+                bar.set_style(style.progress_chars("=> "));
+            }
+            bar
+        });
+        Reporter {
+            bar,
+            last_generation: None,
         }
-        bar
-    });
-    let mut last_generation = usize::MAX;
-    move |p: &Progress| {
+    }
+
+    fn update(&mut self, p: &Progress) {
         let best = p.best.map_or("–".to_string(), |b| format!("{b:.4e}"));
-        match &bar {
+        match &self.bar {
             Some(bar) => {
                 bar.set_position(p.evaluations as u64);
                 bar.set_message(format!("best {best}, {} failed", p.failed));
-                if p.evaluations >= p.max_evaluations {
-                    bar.finish();
-                }
             }
-            None if p.generation != last_generation => {
-                last_generation = p.generation;
+            None if self.last_generation != Some(p.generation) => {
+                self.last_generation = Some(p.generation);
                 eprintln!(
                     "generation {}: {}/{} evaluations, best objective {best}, {} failed",
                     p.generation, p.evaluations, p.max_evaluations, p.failed
                 );
             }
             None => {}
+        }
+    }
+
+    /// Leaves the bar where the search stopped (it may stop before the budget is spent).
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            if let Ok(style) = ProgressStyle::with_template(
+                "fit [{bar:30}] {pos}/{len} evaluations in {elapsed} {msg}",
+            ) {
+                bar.set_style(style.progress_chars("=> "));
+            }
+            bar.abandon();
         }
     }
 }
@@ -284,8 +307,24 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
             .build_global();
     }
     read_input(&spec.model)?;
-    let compiled = session.compile(&spec.model, spec.model_name.as_deref(), &[])?;
-    check_names(&problem, &compiled)?;
+    let plain = session.compile(&spec.model, spec.model_name.as_deref(), &[])?;
+    check_names(&problem, &plain)?;
+    // the fixed parameters are compiled in, so that structural ones need no recompilation
+    let base_overrides: Vec<Override> = spec
+        .simulation
+        .parameters
+        .iter()
+        .map(|(name, value)| Override {
+            name: name.clone(),
+            value: *value,
+        })
+        .collect();
+    let compiled = if base_overrides.is_empty() {
+        plain
+    } else {
+        session.compile(&spec.model, spec.model_name.as_deref(), &base_overrides)?
+    };
+    compiled.print_warnings();
     let sim = &spec.simulation;
     let settings = RunSettings {
         start_time: sim.start_time,
@@ -311,6 +350,7 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
         class: spec.model_name.clone(),
         settings,
         base: Some((compiled, model)),
+        base_overrides,
         quality: ShiftQualitySettings::default(),
     };
     let executor = LocalExecutor {
@@ -325,9 +365,10 @@ pub fn run(session: &Session, req: &FitRequest) -> Result<(), CliError> {
         spec.optimizer.method,
         spec.optimizer.max_evaluations
     );
-    let mut progress = reporter(spec.optimizer.max_evaluations);
-    let outcome = optimize(&problem, &executor, &mut progress)
-        .map_err(|e| CliError::Model(format!("{shown}: {e}")))?;
+    let mut reporter = Reporter::new(spec.optimizer.max_evaluations);
+    let outcome = optimize(&problem, &executor, &mut |p| reporter.update(p));
+    reporter.finish();
+    let outcome = outcome.map_err(|e| CliError::Model(format!("{shown}: {e}")))?;
     let sens = sensitivity(
         &problem,
         &executor,

@@ -4,11 +4,12 @@
 //! Contract: [`sensitivity`] perturbs each fitted parameter at the optimum by ±`STEP` in the
 //! normalized space (one-sided, inward, at a bound) and evaluates all 2n candidates as one
 //! batch. From the residual vector `r` (whose squares sum to the objective) it forms the
-//! Jacobian `J = ∂r/∂ln x` and reports, per parameter and target, the norm of that target's
+//! Jacobian `J = ∂r/∂ln x = |x| ∂r/∂x` (for a parameter fitted as 0: its range times ∂r/∂x)
+//! and reports, per parameter and target, the norm of that target's
 //! rows of `J`: how much the target's root cost moves for a relative change of the parameter.
 //! The correlation of the fitted values is that of the Gauss–Newton covariance
-//! `(JᵀJ)⁺` (pseudo-inverse; scale-free). A parameter that no target responds to is
-//! unidentifiable; two whose correlation has a magnitude of at least [`CONFOUNDED`] are ones
+//! `(JᵀJ)⁺` (pseudo-inverse; scale-free). A parameter whose total sensitivity is below
+//! [`NO_EFFECT`] times the largest is unidentifiable (no target responds to it); two whose correlation has a magnitude of at least [`CONFOUNDED`] are ones
 //! the targets cannot tell apart (only a combination of them is determined).
 
 use crate::executor::Executor;
@@ -20,6 +21,9 @@ use serde::Serialize;
 pub const STEP: f64 = 1e-3;
 /// |correlation| from which two parameters count as indistinguishable.
 pub const CONFOUNDED: f64 = 0.95;
+/// Sensitivity, relative to the largest, below which a parameter counts as having no effect
+/// (finite differences of solver results carry noise of about the solver tolerance).
+pub const NO_EFFECT: f64 = 1e-4;
 
 /// The sensitivity analysis at the optimum.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -84,15 +88,16 @@ pub fn sensitivity(
             failures.push(format!("{}: the residuals changed length", params[i].name));
             continue;
         }
-        // d ln x / du: ln(max/min) for a log scale, (max − min)/x for a linear one
+        // ∂r/∂ln x = |x| ∂r/∂x (at x = 0: the range times ∂r/∂x)
         let (xlo, xhi) = (candidates[2 * i][i], candidates[2 * i + 1][i]);
-        let dlnx = if xlo > 0.0 && xhi > 0.0 {
-            (xhi / xlo).ln()
+        let x = best[i];
+        let scale = if x != 0.0 {
+            x.abs()
         } else {
-            f64::NAN
+            params[i].max - params[i].min
         };
         for k in 0..m {
-            jac[(k, i)] = (hi.residuals[k] - lo.residuals[k]) / dlnx;
+            jac[(k, i)] = scale * (hi.residuals[k] - lo.residuals[k]) / (xhi - xlo);
         }
     }
     let norm = |i: usize, range: std::ops::Range<usize>| -> f64 {
@@ -118,7 +123,7 @@ pub fn sensitivity(
         .collect();
     let largest = total.iter().flatten().copied().fold(0.0, f64::max);
     let unidentifiable: Vec<String> = (0..n)
-        .filter(|&i| total[i].is_some_and(|s| s <= 1e-9 * largest || s == 0.0))
+        .filter(|&i| total[i].is_some_and(|s| s <= NO_EFFECT * largest))
         .map(|i| params[i].name.clone())
         .collect();
     let (correlation, condition) = if ok.iter().all(|&b| b) && total.iter().all(Option::is_some) {
