@@ -6,11 +6,12 @@
 //! afresh with them as `--set` modifiers), measures the responses, analyses them (range
 //! analysis, ANOVA, comprehensive optimum) and writes the report files (`report.md`,
 //! `runs.csv`, `analysis.csv`, `analysis.json`, `main_effects_*.svg`) to the output directory
-//! (default `<study name>_results/` in the current directory; a plot that cannot be drawn is a
+//! (default `<study name>_results/` next to the study file; a plot that cannot be drawn is a
 //! warning). `--confirm` simulates the comprehensive optimum and the baseline (the model's own
 //! values) and adds both to the report. `hmcc doe analyze DATA.csv --study STUDY.toml`
 //! analyses results measured elsewhere. A failed run does not stop the study: it is listed in
-//! the report and left out of the analysis.
+//! the report and left out of the analysis. While the runs go, stderr shows a progress bar on
+//! a terminal and one line per finished run otherwise.
 
 use crate::compile::{read_input, Session};
 use crate::error::CliError;
@@ -24,7 +25,7 @@ use hmcc_study::report::{
     paper_reference, runs_csv,
 };
 use hmcc_study::{
-    analyze as analyze_results, analyze_csv, execute, Analysis, Metric, Runner, Study,
+    analyze as analyze_results, analyze_csv, execute, Analysis, Metric, RunResult, Runner, Study,
 };
 use std::fmt::Write as _;
 use std::io::IsTerminal;
@@ -162,9 +163,14 @@ impl Runner for ModelRunner<'_> {
     }
 }
 
-pub(crate) fn output_dir(study: &Study, out: Option<&Path>) -> PathBuf {
-    out.map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from(format!("{}_results", study.name)))
+/// The report directory: `--out`, else `<study name>_results` next to the study file.
+pub(crate) fn output_dir(study: &Study, study_file: &Path, out: Option<&Path>) -> PathBuf {
+    out.map(Path::to_path_buf).unwrap_or_else(|| {
+        study_file
+            .parent()
+            .unwrap_or(Path::new(""))
+            .join(format!("{}_results", study.name))
+    })
 }
 
 /// The paper comparison, for a study that measures the paper's four indices.
@@ -186,9 +192,10 @@ pub(crate) fn write_reports(
     results: Option<&hmcc_study::StudyResults>,
     analysis: &Analysis,
     extra: &str,
+    study_file: &Path,
     out: Option<&Path>,
 ) -> Result<(), CliError> {
-    let dir = output_dir(study, out);
+    let dir = output_dir(study, study_file, out);
     let mut extra = extra.to_string();
     if let Some(p) = paper_section(study, analysis) {
         extra.push_str(&p);
@@ -322,7 +329,8 @@ fn confirmation(
 }
 
 /// Output speed, torque and filtered jerk of the baseline and of the optimum on one time grid,
-/// one panel each (the paper's Figure 19).
+/// the two overlaid in one panel per quantity, from 1 s before to 3 s after the switch (the
+/// paper's Figure 19).
 fn figure19(
     base: &SimResult,
     opt: &SimResult,
@@ -330,7 +338,7 @@ fn figure19(
     code: &str,
     path: &Path,
 ) -> Result<(), CliError> {
-    use hmcc_runtime::result::{Column, ColumnKind};
+    use hmcc_runtime::result::Column;
     let err = |e: String| CliError::Model(format!("--plot: {e}"));
     let series = |r: &SimResult| -> Result<[Vec<f64>; 3], String> {
         let col = |n: &str| r.series(n).ok_or_else(|| format!("no column `{n}`"));
@@ -346,21 +354,20 @@ fn figure19(
         let w = (x - t[i - 1]) / (t[i] - t[i - 1]);
         y[i - 1] + w * (y[i] - y[i - 1])
     };
-    let names = [
-        (format!("baseline: {}", spec.speed), None),
-        (format!("{code}: {}", spec.speed), None),
-        (format!("baseline: {}", spec.torque), Some("N.m")),
-        (format!("{code}: {}", spec.torque), Some("N.m")),
-        ("baseline: jerk (filtered)".to_string(), Some("m/s3")),
-        (format!("{code}: jerk (filtered)"), Some("m/s3")),
+    let unit = |c: &str| base.column(c).and_then(|i| base.columns[i].unit.clone());
+    let quantities = [
+        (spec.speed.clone(), unit(&spec.speed)),
+        (spec.torque.clone(), unit(&spec.torque)),
+        ("jerk (filtered)".to_string(), Some("m/s3".to_string())),
     ];
-    let columns = names
+    let columns = quantities
         .iter()
-        .map(|(n, u)| Column {
-            name: n.clone(),
-            unit: u.map(str::to_string),
-            description: None,
-            kind: ColumnKind::Variable,
+        .flat_map(|(n, u)| {
+            [format!("{n} (baseline)"), format!("{n} ({code})")].map(|name| Column {
+                name,
+                unit: u.clone(),
+                ..Column::default()
+            })
         })
         .collect();
     let data = base
@@ -380,9 +387,22 @@ fn figure19(
         data,
         ..SimResult::default()
     };
-    let cols: Vec<usize> = (0..6).collect();
-    let title = format!("{}: baseline and optimum {code}", base.model);
-    hmcc_runtime::plot::plot(&fig, &cols, path, &title).map_err(CliError::Model)
+    // the switch instant of the baseline (a parameter column or the annotation's number)
+    let ts = match &spec.switch_time_from {
+        Some(c) => base.series(c).and_then(|v| v.first().copied()),
+        None => Some(spec.switch_time),
+    };
+    let (first, last) = (base.time[0], base.time[base.time.len() - 1]);
+    let window = ts
+        .filter(|t| t.is_finite())
+        .map(|t| ((t - 1.0).max(first), (t + 3.0).min(last)))
+        .filter(|(a, b)| a < b);
+    let figure = hmcc_runtime::plot::Figure {
+        title: format!("{}: baseline and optimum {code}", base.model),
+        panels: vec![vec![0, 1], vec![2, 3], vec![4, 5]],
+        window,
+    };
+    hmcc_runtime::plot::plot_figure(&fig, &figure, path).map_err(CliError::Model)
 }
 
 /// `hmcc doe STUDY.toml`.
@@ -425,7 +445,36 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
         );
     }
     let runner = ModelRunner::new(session, &study);
-    let results = execute(&study, &runner, std::io::stderr().is_terminal());
+    let total = study.runs().len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(total as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} runs, {elapsed} ({eta} left)",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_prefix(study.name.clone());
+        bar
+    });
+    let progress = |r: &RunResult| {
+        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        match &bar {
+            Some(bar) => bar.inc(1),
+            None => eprintln!(
+                "{}: run {k}/{total} finished (array row {}, repeat {}) in {:.3} s{}",
+                study.name,
+                r.plan.row,
+                r.plan.repeat,
+                r.seconds,
+                if r.error.is_some() { ", failed" } else { "" }
+            ),
+        }
+    };
+    let results = execute(&study, &runner, &progress);
+    if let Some(bar) = bar {
+        bar.finish();
+    }
     let failed = results.runs.iter().filter(|r| r.error.is_some()).count();
     for r in results.runs.iter().filter(|r| r.error.is_some()) {
         eprintln!(
@@ -453,6 +502,7 @@ pub fn run(session: &Session, req: &DoeRequest) -> Result<(), CliError> {
         Some(&results),
         &analysis,
         &extra,
+        &req.study,
         req.out.as_deref(),
     )
 }
@@ -463,5 +513,5 @@ pub fn analyze(data: &Path, study_file: &Path, out: Option<&Path>) -> Result<(),
     let csv = read_input(data)?;
     let analysis = analyze_csv(&study, &csv)
         .map_err(|e| CliError::Model(format!("{}: {e}", data.display())))?;
-    write_reports(&study, None, &analysis, "", out)
+    write_reports(&study, None, &analysis, "", study_file, out)
 }

@@ -3,15 +3,17 @@
 //! Contract: this file only declares the command line (clap derive) and maps each subcommand
 //! to its module: `check` and `flatten` ([`inspect`]), `simulate` ([`simulate`]), `doe`
 //! ([`doe`]; `--executor slurm` and `doe collect` in [`slurm`], `doe run-rows` in
-//! [`jobdir`]) and `fit` ([`fit`]). It is the only crate of the workspace that does file IO
-//! or prints. Exit codes:
+//! [`jobdir`]), `fit` ([`fit`]) and `fmu` ([`fmu`]). It is the only crate of the
+//! workspace that does file IO or prints. Exit codes:
 //! 0 success, 1 model errors (rendered diagnostics on stderr), 2 usage errors (clap's own
-//! code, and missing or unreadable input files).
+//! code, and missing or unreadable input files), 130 after an interrupt (the temporary file of
+//! a result being written is removed first).
 
 mod compile;
 mod doe;
 mod error;
 mod fit;
+mod fmu;
 mod inspect;
 mod jobdir;
 mod loader;
@@ -53,6 +55,31 @@ enum Command {
     Doe(DoeArgs),
     /// Calibrate model parameters to measured trajectories and metrics.
     Fit(FitArgs),
+    /// Export the model as an FMI 2.0 FMU (co-simulation and/or model exchange).
+    Fmu(FmuArgs),
+}
+
+/// The FMI interfaces of an exported FMU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum FmuKindArg {
+    /// Co-simulation: the FMU integrates itself (SUNDIALS IDA inside).
+    Cs,
+    /// Model exchange: the master's integrator solves the ODE form.
+    Me,
+    /// Both interfaces in one FMU.
+    Both,
+}
+
+#[derive(Debug, Args)]
+struct FmuArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Which FMI interfaces to provide.
+    #[arg(long, value_enum, default_value_t = FmuKindArg::Cs)]
+    kind: FmuKindArg,
+    /// The FMU file to write (`.fmu`).
+    #[arg(short = 'o', long = "output", value_name = "OUT.fmu")]
+    output: PathBuf,
 }
 
 /// The model to compile: a file and, if it holds several models, which one.
@@ -132,12 +159,20 @@ struct SimulateArgs {
     /// Result file: `.csv`, or `.mat` for MAT v4 (default: <Model>_res.csv).
     #[arg(short = 'o', long = "output", value_name = "FILE")]
     output: Option<PathBuf>,
-    /// Comma-separated glob patterns of the variables to write and plot (default: all).
+    /// Comma-separated glob patterns of the variables to write and plot, `'*'` for all
+    /// (default: the top-level variables, the states and the shift-quality columns).
     #[arg(long, value_name = "GLOB,...", value_delimiter = ',')]
     vars: Vec<String>,
-    /// Also plot the variables to an `.svg` or `.png` file.
+    /// Also plot the variables to an `.svg` or `.png` file, one panel each in `--vars` order.
     #[arg(long, value_name = "FILE")]
     plot: Option<PathBuf>,
+    /// Panels of the plot: `;` separates panels, `,` the variables (globs) overlaid in one,
+    /// e.g. `C1.tau,C2.tau;J_O.w`. The variables are recorded too.
+    #[arg(long, value_name = "GLOB,...;...", requires = "plot")]
+    plot_group: Option<String>,
+    /// Time window of the plot, `FROM:TO` in s (either side may be left out: `19:`).
+    #[arg(long, value_name = "FROM:TO", requires = "plot", value_parser = parse_window, allow_hyphen_values = true)]
+    plot_window: Option<(Option<f64>, Option<f64>)>,
     /// Write the shift-quality metrics as JSON (needs a `__hmc(shiftQuality(...))` annotation).
     #[arg(long, value_name = "FILE")]
     metrics_json: Option<PathBuf>,
@@ -276,6 +311,31 @@ fn parse_set(text: &str) -> Result<Override, String> {
     })
 }
 
+/// Parses `--plot-window FROM:TO`; an empty side is open.
+fn parse_window(text: &str) -> Result<(Option<f64>, Option<f64>), String> {
+    let (a, b) = text
+        .split_once(':')
+        .ok_or_else(|| format!("`{text}` is not FROM:TO (for example 19:23)"))?;
+    let side = |s: &str| -> Result<Option<f64>, String> {
+        let s = s.trim();
+        if s.is_empty() {
+            return Ok(None);
+        }
+        s.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .map(Some)
+            .ok_or_else(|| format!("`{s}` in `{text}` is not a finite time"))
+    };
+    let (a, b) = (side(a)?, side(b)?);
+    if let (Some(x), Some(y)) = (a, b) {
+        if x >= y {
+            return Err(format!("`{text}`: FROM must be before TO"));
+        }
+    }
+    Ok((a, b))
+}
+
 fn run(cli: Cli) -> Result<(), CliError> {
     let session = Session { libs: cli.libs };
     match cli.command {
@@ -303,7 +363,22 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 output: a.output,
                 vars: a.vars,
                 plot: a.plot,
+                plot_group: a.plot_group,
+                plot_window: a.plot_window,
                 metrics_json: a.metrics_json,
+            },
+        ),
+        Command::Fmu(a) => fmu::command(
+            &session,
+            &fmu::FmuRequest {
+                file: a.model.file,
+                model: a.model.model,
+                kind: match a.kind {
+                    FmuKindArg::Cs => fmu::FmuKind::CoSimulation,
+                    FmuKindArg::Me => fmu::FmuKind::ModelExchange,
+                    FmuKindArg::Both => fmu::FmuKind::Both,
+                },
+                output: a.output,
             },
         ),
         Command::Doe(a) => match a.action {
@@ -369,8 +444,18 @@ fn run(cli: Cli) -> Result<(), CliError> {
 /// recursive descent, and a 20,000-deep parenthesis must give a diagnostic, not a crash.
 const COMPILER_STACK_BYTES: usize = 256 << 20;
 
+/// Exit code after an interrupt (128 + SIGINT, as shells report it).
+const INTERRUPTED_EXIT: i32 = 130;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // SIGINT, SIGTERM or SIGHUP while a result file is written: remove its temporary file,
+    // then stop. Without a handler the process would die leaving the temporary file behind.
+    // If no handler can be installed, the default action (stop at once) remains.
+    let _ = ctrlc::set_handler(|| {
+        hmcc_runtime::output::remove_pending_files();
+        std::process::exit(INTERRUPTED_EXIT);
+    });
     let outcome = std::thread::Builder::new()
         .stack_size(COMPILER_STACK_BYTES)
         .spawn(move || run(cli));
@@ -425,5 +510,15 @@ mod tests {
         assert!(parse_set("=1").is_err());
         assert!(parse_set("x=abc").is_err());
         assert!(parse_set("x=inf").is_err());
+    }
+
+    #[test]
+    fn plot_windows() {
+        assert_eq!(parse_window("19:23"), Ok((Some(19.0), Some(23.0))));
+        assert_eq!(parse_window("19:"), Ok((Some(19.0), None)));
+        assert_eq!(parse_window(":-1"), Ok((None, Some(-1.0))));
+        assert!(parse_window("23:19").is_err());
+        assert!(parse_window("19").is_err());
+        assert!(parse_window("a:2").is_err());
     }
 }

@@ -283,7 +283,7 @@ pub fn run(session: &Session, req: &SlurmRequest) -> Result<(), CliError> {
             "--max-parallel must be at least 1".to_string(),
         ));
     }
-    let out = output_dir(&study, req.out.as_deref());
+    let out = output_dir(&study, &req.study, req.out.as_deref());
     if out.join("jobs").exists() {
         return Err(CliError::Usage(format!(
             "{} already holds a cluster study; run `hmcc doe collect {}` (with --resubmit to finish it), or give another --out",

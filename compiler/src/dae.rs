@@ -19,7 +19,7 @@ use hmcc_lang::Loc;
 use indexmap::IndexMap;
 
 /// What the runtime does with a variable.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum VarRole {
     /// In IDA's y, with its derivative in y' (id 1).
     State,
@@ -34,7 +34,7 @@ pub enum VarRole {
 }
 
 /// One variable of the DAE.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DaeVariable {
     /// Dotted name (`der(x)` for dummy derivatives).
     pub name: String,
@@ -48,10 +48,15 @@ pub struct DaeVariable {
     pub nominal: f64,
     /// Unit, if declared.
     pub unit: Option<String>,
+    /// Description string of the declaration, if any.
+    pub description: Option<String>,
+    /// Position of the declaration in the flat model (derivative variables come after every
+    /// declared one); result columns are listed in this order.
+    pub declared: usize,
 }
 
 /// One entry of IDA's unknown vector.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Unknown {
     /// The variable.
     pub var: VarId,
@@ -60,7 +65,7 @@ pub struct Unknown {
 }
 
 /// A residual `expr = 0` with where it came from.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Residual {
     /// Must be zero.
     pub expr: Expr,
@@ -71,7 +76,7 @@ pub struct Residual {
 }
 
 /// `var := expr`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Assignment {
     /// Target.
     pub var: VarId,
@@ -80,7 +85,7 @@ pub struct Assignment {
 }
 
 /// How a condition's changes are found.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum ConditionKind {
     /// A state event: the indicator crosses zero.
     State,
@@ -96,7 +101,7 @@ pub enum ConditionKind {
 }
 
 /// A relation outside `noEvent`, held constant between events.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Condition {
     /// The relation, evaluated with current values at events (no `Cond` inside).
     pub relation: Expr,
@@ -108,8 +113,19 @@ pub struct Condition {
     pub text: String,
 }
 
-/// `name = scale * var + offset` for an eliminated variable (`var = None`: a constant).
-#[derive(Debug, Clone, PartialEq)]
+impl Condition {
+    /// True for a value condition: its relation is a call of a discontinuous built-in
+    /// (`floor(x)`, `sign(x)`, ...) whose value, not its truth, is held between events.
+    pub fn holds_value(&self) -> bool {
+        matches!(&self.relation, Expr::Call(f, _) if f.is_discontinuous())
+    }
+}
+
+/// `name = scale * var + offset` for an eliminated variable (`var = None`: a constant, such as
+/// a structural parameter folded into the equations). The unit and description are the
+/// eliminated variable's own: they differ from the representative's when a scale converts
+/// between units (`n = 30/pi * w`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Alias {
     /// Dotted name of the eliminated variable.
     pub name: String,
@@ -119,10 +135,16 @@ pub struct Alias {
     pub scale: f64,
     /// Offset (the constant for `a = const`).
     pub offset: f64,
+    /// Unit of the eliminated variable, if declared.
+    pub unit: Option<String>,
+    /// Description string of the eliminated variable, if any.
+    pub description: Option<String>,
+    /// Position of the declaration in the flat model.
+    pub declared: usize,
 }
 
 /// The lowered system.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct DaeSystem {
     /// Model name.
     pub name: String,

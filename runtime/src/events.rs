@@ -12,7 +12,7 @@
 //! [`MAX_ITERATIONS`] times). Sampled conditions are true only during their event.
 
 use hmcc_compiler::dae::VarRole;
-use hmcc_compiler::expr::VarId;
+use hmcc_compiler::expr::{Builtin, VarId};
 
 use crate::error::{SimError, SimErrorKind};
 use crate::init::named;
@@ -51,7 +51,7 @@ impl DiscreteState {
         ev.run_main();
         ev.run_relations();
         for (k, &r) in m.rel_out.iter().enumerate() {
-            let v = truth(ev.reg(r));
+            let v = held(ev, k, ev.reg(r));
             ev.regs[m.cond_reg[k] as usize] = v;
         }
         self.pre_cond = m.cond_reg.iter().map(|&r| ev.reg(r)).collect();
@@ -100,6 +100,38 @@ impl DiscreteState {
     }
 }
 
+/// The value of built-in `f` just past the jump its argument `x` is crossing in direction
+/// `dir` of its indicator (`x` for `sign`, `sin(π·x)` for the others), so that round-off at
+/// the event instant cannot leave the value on the old side; `None` if `x` is not at a jump.
+fn far_side(f: Builtin, x: f64, dir: i32) -> Option<f64> {
+    if f == Builtin::Sign {
+        return Some(f64::from(dir.signum()));
+    }
+    let n = x.round();
+    if (x - n).abs() > 1e-6 * (1.0 + n.abs()) {
+        return None;
+    }
+    // sin(π·x) rises through an even n when x rises, through an odd n when x falls
+    let parity = if n.rem_euclid(2.0) == 0.0 { 1.0 } else { -1.0 };
+    let past = n + 0.5 * f64::from(dir) * parity;
+    match f {
+        Builtin::Floor | Builtin::Integer => Some(past.floor()),
+        Builtin::Ceil => Some(past.ceil()),
+        Builtin::Div => Some(past.trunc()),
+        _ => None,
+    }
+}
+
+/// The value condition `k` holds for relation value `x`: `x` itself for a value condition,
+/// else its truth (1 or 0).
+fn held(ev: &Evaluator, k: usize, x: f64) -> f64 {
+    if ev.m.cond_value[k].is_some() {
+        x
+    } else {
+        truth(x)
+    }
+}
+
 fn truth(x: f64) -> f64 {
     if x != 0.0 && !x.is_nan() {
         1.0
@@ -120,8 +152,13 @@ pub fn update_discrete(
     ev.run_indicators();
     ev.run_relations();
     for k in 0..m.cond_reg.len() {
-        let mut v = truth(ev.reg(m.rel_out[k]));
-        if let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k) {
+        let mut v = held(ev, k, ev.reg(m.rel_out[k]));
+        if let Some(f) = m.cond_value[k] {
+            if let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k && c.1 != 0) {
+                ev.run(&m.cond_args);
+                v = far_side(f, ev.reg(m.cond_arg_out[k]), dir).unwrap_or(v);
+            }
+        } else if let Some(&(_, dir)) = crossed.iter().find(|c| c.0 == k) {
             let g = ev.reg(m.ind_out[k]);
             let tol = ds.crossing_tolerance(k);
             if g == 0.0 || dir == 0 {
@@ -232,18 +269,35 @@ pub fn algebraic_columns(ev: &Evaluator) -> Vec<Col> {
         .collect()
 }
 
+/// What an event did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EventOutcome {
+    /// Whether anything changed (see [`handle_event`]).
+    pub changed: bool,
+    /// The states that `reinit` set to a new value.
+    pub reinitialized: Vec<VarId>,
+}
+
 /// Handles an event at `t` (the point is loaded); `crossed` lists the conditions whose
 /// indicator crossed zero, with the direction (+1 rising, -1 falling), or whose time instant
-/// this is (direction 0).
+/// this is (direction 0). Returns whether the event changed anything: a discrete value, a
+/// state (`reinit`), a condition that a continuous equation reads, or `terminate`. A relation
+/// that flips without any of these (it only feeds discrete equations whose values stay) is
+/// no event of the model, and the caller records none.
 pub fn handle_event(
     ev: &mut Evaluator,
     ds: &mut DiscreteState,
     t: f64,
     crossed: &[(usize, i32)],
-) -> Result<(), SimError> {
+) -> Result<EventOutcome, SimError> {
     let m = ev.m;
     ev.set_event(true);
     ds.commit_all(ev);
+    let discrete_before: Vec<f64> = ds.discrete_vars.iter().map(|&v| ev.var(v)).collect();
+    let states_before: Vec<f64> = (0..m.n)
+        .filter(|&i| m.differential[i])
+        .map(|i| ev.regs[m.y0 + i])
+        .collect();
     ds.cond_at_event = ds.pre_cond.clone();
     let cols = algebraic_columns(ev);
     let tol = ev.tolerances.clone();
@@ -257,6 +311,14 @@ pub fn handle_event(
                 format!("no consistent values after the event: {}", fail.reason),
             )
             .at(t);
+            if let Some(&(row, x)) = fail.worst.first().filter(|w| !w.1.is_finite()) {
+                if let Some(why) = ev.explain_row(row) {
+                    e.message.push_str(&format!(
+                        " ({} is {x}: {why})",
+                        named(ev, &[(row, x)])[0].text
+                    ));
+                }
+            }
             e.equations = named(ev, &fail.worst);
             return Err(e);
         }
@@ -295,8 +357,94 @@ pub fn handle_event(
         ev.run_main();
         ev.run(&m.when_conditions);
     }
+    let reinitialized: Vec<VarId> = (0..m.n)
+        .filter(|&i| m.differential[i])
+        .zip(&states_before)
+        .filter(|&(i, &x)| ev.regs[m.y0 + i] != x)
+        .map(|(i, _)| m.dae.unknowns[i].var)
+        .collect();
+    let changed = ds.terminate.is_some()
+        || !reinitialized.is_empty()
+        || ds
+            .discrete_vars
+            .iter()
+            .zip(&discrete_before)
+            .any(|(&v, &x)| ev.var(v) != x && !(x.is_nan() && ev.var(v).is_nan()))
+        || (0..m.cond_reg.len()).any(|k| {
+            m.cond_continuous[k]
+                && !matches!(m.cond_kind[k], CondKind::Sample(..))
+                && ev.reg(m.cond_reg[k]) != ds.cond_at_event[k]
+        });
     ds.commit_pre(ev);
     ds.commit_all(ev);
     ev.run_main();
-    Ok(())
+    Ok(EventOutcome {
+        changed,
+        reinitialized,
+    })
+}
+
+/// Consecutive events re-initializing the same states whose spacing shrinks (each at most
+/// [`ZENO_RATIO`] of the one before) after which the run stops as a Zeno point.
+pub const ZENO_EVENTS: usize = 8;
+
+/// Largest ratio of successive event spacings that counts as shrinking.
+pub const ZENO_RATIO: f64 = 0.95;
+
+/// Event spacing, relative to `1 + |t|`, below which shrinking re-initializations stop the run.
+pub const ZENO_SPACING: f64 = 1e-4;
+
+/// Watches the events that re-initialize states for a Zeno point: events of the same
+/// `reinit`s whose spacing shrinks geometrically to nothing (a bouncing ball that comes to
+/// rest), beyond which the integration cannot follow the model and a ball falls through its
+/// floor.
+#[derive(Debug, Clone, Default)]
+pub struct ZenoWatch {
+    vars: Vec<VarId>,
+    times: Vec<f64>,
+}
+
+impl ZenoWatch {
+    /// Records an event; returns a description of the Zeno point once it is reached.
+    pub fn record(
+        &mut self,
+        m: &crate::model::CompiledModel,
+        t: f64,
+        o: &EventOutcome,
+    ) -> Option<String> {
+        if o.reinitialized.is_empty() {
+            return None;
+        }
+        if o.reinitialized != self.vars {
+            self.vars = o.reinitialized.clone();
+            self.times.clear();
+        }
+        self.times.push(t);
+        let n = self.times.len();
+        if n < ZENO_EVENTS + 1 {
+            return None;
+        }
+        let dt: Vec<f64> = self.times[n - ZENO_EVENTS - 1..]
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .collect();
+        let shrinking = dt.windows(2).all(|w| w[1] <= ZENO_RATIO * w[0]);
+        let last = dt[dt.len() - 1];
+        if !shrinking || last > ZENO_SPACING * (1.0 + t.abs()) {
+            return None;
+        }
+        let r = last / dt[dt.len() - 2];
+        let t_zeno = t + last * r / (1.0 - r);
+        let names: Vec<String> = self
+            .vars
+            .iter()
+            .map(|&v| format!("`{}`", m.dae().variables[v].name))
+            .collect();
+        let shown: Vec<String> = self.times[n - 5..].iter().map(|x| format!("{x}")).collect();
+        Some(format!(
+            "Zeno point: the events that reinit {} come ever faster (at t = {}, spacing {last:.2e} s, shrinking by {r:.2}) and accumulate at t ≈ {t_zeno}; the model needs a rest state there (e.g. a `when` that holds the body once its speed is small)",
+            names.join(", "),
+            shown.join(", ")
+        ))
+    }
 }

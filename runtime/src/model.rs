@@ -11,7 +11,7 @@
 //! everything else runs the whole of `main` first.
 
 use hmcc_compiler::dae::{ConditionKind, DaeSystem};
-use hmcc_compiler::expr::{BinOp, Expr, Table, VarId};
+use hmcc_compiler::expr::{BinOp, Builtin, Expr, Table, VarId};
 use hmcc_lang::Loc;
 
 use crate::eval::{CompileError, Program, Reg, TapeBuilder, CJ, EVENT, INITIAL, TIME};
@@ -88,11 +88,12 @@ pub enum CondKind {
 /// [`Evaluator::set_root_bands`]).
 pub const ROOT_HYSTERESIS: f64 = 1e-12;
 
-/// +1 for `a > b` and `a >= b` (true when the indicator `a - b` is positive), -1 for `<` and
-/// `<=`, 0 for any other condition.
+/// +1 for `a > b` and `a >= b` (true when the indicator `a - b` is positive) and for a held
+/// `sign(x)` (whose value is the side of its indicator `x`), -1 for `<` and `<=`, 0 for any
+/// other condition.
 fn relation_polarity(relation: &Expr) -> f64 {
     match relation {
-        Expr::Binary(BinOp::Gt | BinOp::Ge, ..) => 1.0,
+        Expr::Binary(BinOp::Gt | BinOp::Ge, ..) | Expr::Call(Builtin::Sign, _) => 1.0,
         Expr::Binary(BinOp::Lt | BinOp::Le, ..) => -1.0,
         _ => 0.0,
     }
@@ -133,6 +134,15 @@ pub struct CompiledModel {
     pub(crate) relations: Program,
     pub(crate) rel_out: Vec<Reg>,
     pub(crate) cond_kind: Vec<CondKind>,
+    /// Per condition: the discontinuous built-in whose value it holds (`None`: a truth value).
+    pub(crate) cond_value: Vec<Option<Builtin>>,
+    /// Per condition: true if a continuous equation or assignment reads it (a change of it is
+    /// a change of the equations, not only of discrete bookkeeping).
+    pub(crate) cond_continuous: Vec<bool>,
+    /// Per condition: the argument of its built-in (`a/b` for `div`), 0 for a truth value.
+    pub(crate) cond_args: Program,
+    /// Registers of the arguments, one per condition.
+    pub(crate) cond_arg_out: Vec<Reg>,
     pub(crate) roots: Vec<usize>,
     /// Per root function: +1 if its condition is true for a positive indicator (`>`, `>=`),
     /// -1 if for a negative one (`<`, `<=`), 0 otherwise (no hysteresis).
@@ -255,6 +265,19 @@ impl CompiledModel {
         let (relations, rel_out) =
             compile_list(&mut tb, dae.conditions.iter().map(|c| &c.relation))?;
         tb.new_scope();
+        let args: Vec<Expr> = dae
+            .conditions
+            .iter()
+            .map(|c| match &c.relation {
+                Expr::Call(_, a) if c.holds_value() && a.len() == 2 => {
+                    Expr::div(a[0].clone(), a[1].clone())
+                }
+                Expr::Call(_, a) if c.holds_value() && a.len() == 1 => a[0].clone(),
+                _ => Expr::Const(0.0),
+            })
+            .collect();
+        let (cond_args, cond_arg_out) = compile_list(&mut tb, args.iter())?;
+        tb.new_scope();
         let (assertions, assert_out) =
             compile_list(&mut tb, dae.assertions.iter().map(|a| &a.condition))?;
 
@@ -322,6 +345,11 @@ impl CompiledModel {
             whens.push(branches);
         }
 
+        let cond_continuous = lay
+            .cond_reg
+            .iter()
+            .map(|&r| main.reads_any(r..r + 1))
+            .collect();
         Ok(CompiledModel {
             name: dae.name.clone(),
             dae: dae.clone(),
@@ -354,6 +382,17 @@ impl CompiledModel {
             relations,
             rel_out,
             cond_kind,
+            cond_value: dae
+                .conditions
+                .iter()
+                .map(|c| match &c.relation {
+                    Expr::Call(f, _) if c.holds_value() => Some(*f),
+                    _ => None,
+                })
+                .collect(),
+            cond_continuous,
+            cond_args,
+            cond_arg_out,
             root_polarity: roots
                 .iter()
                 .map(|&k| relation_polarity(&dae.conditions[k].relation))
@@ -415,6 +454,7 @@ impl CompiledModel {
             residual_evals: 0,
             jacobian_evals: 0,
             bad_residual: None,
+            bad_point: None,
             root_offset: vec![0.0; self.roots.len()],
             root_band: vec![0.0; self.roots.len()],
             tolerances: self.tolerances(1e-6),
@@ -445,6 +485,8 @@ pub struct Evaluator<'m> {
     pub jacobian_evals: u64,
     /// First residual found non-finite: (index, time).
     pub bad_residual: Option<(usize, f64)>,
+    /// The point `(t, y, y')` where [`Evaluator::bad_residual`] was found.
+    pub bad_point: Option<(f64, Vec<f64>, Vec<f64>)>,
     /// Shift of each root function (see [`Evaluator::shift_crossed_roots`]).
     pub root_offset: Vec<f64>,
     /// Half-width of each root function's hysteresis band (see [`Evaluator::set_root_bands`]).
@@ -545,6 +587,26 @@ impl Evaluator<'_> {
 }
 
 impl Evaluator<'_> {
+    /// The operation that makes row `i` (a residual, or initial equation `i - n`) not finite:
+    /// at the point recorded with [`Evaluator::bad_residual`] if there is one, else at the
+    /// loaded point. See [`crate::domain::explain`].
+    pub fn explain_row(&mut self, i: usize) -> Option<String> {
+        if let Some((t, y, yp)) = self.bad_point.clone() {
+            self.load(t, &y, &yp);
+        }
+        let m = self.m;
+        let e = if i < m.n {
+            self.run_main();
+            &m.dae.residuals.get(i)?.expr
+        } else {
+            self.run_init(0.0);
+            &m.dae.initial_equations.get(i - m.n)?.expr
+        };
+        crate::domain::explain(self, e)
+    }
+}
+
+impl Evaluator<'_> {
     /// After an event (indicators evaluated at the restart point): a root function that crossed
     /// in direction `dir` but is back on its old side within round-off (`|g| <= tol[k]`; the
     /// algebraic re-solve moved it) is shifted to lie just on its new side, so IDA does not
@@ -603,6 +665,9 @@ impl Problem for Evaluator<'_> {
             let v = self.regs[reg as usize];
             if !v.is_finite() && ok {
                 ok = false;
+                if self.bad_residual.is_none() {
+                    self.bad_point = Some((t, y.to_vec(), yp.to_vec()));
+                }
                 self.bad_residual = Some((i, t));
             }
             *dst = v;
@@ -640,8 +705,15 @@ impl Problem for Evaluator<'_> {
         self.run_indicators();
         for (i, (dst, &k)) in g.iter_mut().zip(&self.m.roots).enumerate() {
             // the held condition's side decides where the band puts the crossing
-            let held = self.regs[self.m.cond_reg[k] as usize] != 0.0;
-            let side = if held { 1.0 } else { -1.0 };
+            let held = self.regs[self.m.cond_reg[k] as usize];
+            let side = if self.m.cond_value[k].is_some() {
+                // a held `sign(x)`: its value is the side
+                held.signum() * f64::from(held != 0.0)
+            } else if held != 0.0 {
+                1.0
+            } else {
+                -1.0
+            };
             let band = self.m.root_polarity[i] * self.root_band[i] * side;
             *dst = self.regs[self.m.ind_out[k] as usize] - self.root_offset[i] + band;
         }

@@ -183,6 +183,8 @@ fn jacobian(ev: &mut Evaluator, cols: &[Col], with_init: bool) -> Vec<(usize, us
 }
 
 /// A factorized Jacobian.
+// One lives per Newton iteration, on the stack; boxing the larger variant would buy nothing.
+#[allow(clippy::large_enum_variant)]
 enum Factor {
     /// Square: LU.
     Lu(Box<Lu<usize, f64>>),

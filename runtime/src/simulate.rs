@@ -3,9 +3,10 @@
 //! Contract: [`CompiledModel::new`] compiles a [`DaeSystem`] once; [`CompiledModel::simulate`]
 //! may then run concurrently from several threads with different [`SimOptions`]. Output rows lie
 //! on the grid `start + k·interval` plus two rows (before, after) at each event instant.
-//! Columns: every non-parameter variable in table order, then the aliases, then the
-//! parameters (constant, [`ColumnKind::Parameter`]), or the subset [`SimOptions::outputs`]
-//! names, in the same order. A result is only returned complete; any
+//! Columns: the variables, aliases and parameters (constant, [`ColumnKind::Parameter`]) in
+//! declaration order, each with its own unit and description, or the subset
+//! [`SimOptions::outputs`] names, in the same order; a column equal to an earlier one up to
+//! sign is marked as its [`Repeat`]. A result is only returned complete; any
 //! failure is a [`SimError`] carrying the time, IDA's last step and the worst equations.
 
 use std::time::Instant;
@@ -15,12 +16,12 @@ use hmcc_compiler::expr::VarId;
 
 use crate::error::{EquationResidual, SimError, SimErrorKind};
 use crate::eval::{Program, Reg};
-use crate::events::{handle_event, DiscreteState};
+use crate::events::{handle_event, DiscreteState, ZenoWatch};
 use crate::ida::{Ida, IdaConfig, IdaError, LinearSolverKind, StopReason};
 use crate::init::initialize;
 pub use crate::model::CompiledModel;
 use crate::model::{CondKind, Evaluator};
-use crate::result::{Column, ColumnKind, SimResult, SimStats};
+use crate::result::{Column, ColumnKind, Repeat, SimResult, SimStats};
 
 /// Unknown count from which the sparse (KLU) linear solver is used.
 pub const SPARSE_FROM: usize = 20;
@@ -54,6 +55,91 @@ pub struct SimOptions {
     /// selected columns in [`CompiledModel::columns`] order; only what they depend on is
     /// evaluated at the output points.
     pub outputs: Option<Vec<String>>,
+    /// How the output points between IDA's steps are computed.
+    pub interpolation: Interpolation,
+}
+
+/// How the values at the output points inside an IDA step are computed. Both evaluate IDA's
+/// interpolating polynomial of the step; they differ in round-off only.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Interpolation {
+    /// The polynomial's Taylor coefficients are read once per step (`IDAGetDky` of orders
+    /// 0 to the step's order at its end) and evaluated in Rust at each output point.
+    #[default]
+    StepPolynomial,
+    /// `IDAGetDky` at every output point (once for y, once more for y' if needed): the
+    /// reference the step polynomial is tested against.
+    PerPoint,
+}
+
+/// IDA's interpolating polynomial over the last step, as Taylor coefficients about the step
+/// end `tn`: y(t) = Σ_j a_j (t − tn)^j, with a_j = y^(j)(tn)/j!, j = 0 ..= order.
+struct StepPolynomial {
+    tn: f64,
+    /// Number of coefficients (order + 1).
+    terms: usize,
+    /// `coef[j*n .. (j+1)*n]` = a_j.
+    coef: Vec<f64>,
+    n: usize,
+}
+
+impl StepPolynomial {
+    fn new(n: usize) -> StepPolynomial {
+        StepPolynomial {
+            tn: f64::NAN,
+            terms: 0,
+            coef: vec![0.0; n * (crate::ida::MAX_ORDER + 1)],
+            n,
+        }
+    }
+
+    /// Reads the polynomial of the step that ended at `tn`.
+    fn read<P: crate::ida::Problem>(&mut self, ida: &mut Ida<P>, tn: f64) -> Result<(), IdaError> {
+        let order = ida.last_order().min(crate::ida::MAX_ORDER);
+        let n = self.n;
+        let mut factorial = 1.0;
+        for j in 0..=order {
+            if j > 0 {
+                factorial *= j as f64;
+            }
+            let a = &mut self.coef[j * n..(j + 1) * n];
+            ida.dky(tn, j as i32, a)?;
+            if j > 1 {
+                a.iter_mut().for_each(|x| *x /= factorial);
+            }
+        }
+        self.tn = tn;
+        self.terms = order + 1;
+        Ok(())
+    }
+
+    /// y(t) into `y` and, if given, y'(t) into `yp` (Horner's scheme).
+    fn eval(&self, t: f64, y: &mut [f64], yp: Option<&mut [f64]>) {
+        let (n, s, last) = (self.n, t - self.tn, self.terms - 1);
+        let a = |j: usize| &self.coef[j * n..(j + 1) * n];
+        y.copy_from_slice(a(last));
+        for j in (0..last).rev() {
+            for (yi, aj) in y.iter_mut().zip(a(j)) {
+                *yi = *yi * s + aj;
+            }
+        }
+        if let Some(yp) = yp {
+            if last == 0 {
+                yp.fill(0.0);
+                return;
+            }
+            let lf = last as f64;
+            for (d, aj) in yp.iter_mut().zip(a(last)) {
+                *d = lf * aj;
+            }
+            for j in (1..last).rev() {
+                let jf = j as f64;
+                for (d, aj) in yp.iter_mut().zip(a(j)) {
+                    *d = *d * s + jf * aj;
+                }
+            }
+        }
+    }
 }
 
 impl SimOptions {
@@ -70,6 +156,7 @@ impl SimOptions {
             parameters: Vec::new(),
             max_events: 100_000,
             outputs: None,
+            interpolation: Interpolation::default(),
         }
     }
 }
@@ -200,45 +287,81 @@ struct ColumnOrigin {
     offset: f64,
 }
 
-/// Every result column with its origin: non-parameter variables (not the internal `$` ones),
-/// then the aliases, then the parameters.
+/// Every result column with its origin, in declaration order (the order of the model text;
+/// derivative variables after the declared ones): the variables (not the internal `$` ones),
+/// the aliases, and the parameters. Each column carries the unit and description of its own
+/// declaration, so an alias `n = 30/pi * w` keeps `1/min` while `w` keeps `rad/s`.
 fn column_table(d: &DaeSystem) -> Vec<(Column, ColumnOrigin)> {
-    let own = |i| ColumnOrigin {
-        var: Some(i),
-        scale: 1.0,
-        offset: 0.0,
-    };
-    let col = |name: &str, unit: &Option<String>, kind| Column {
-        name: name.to_string(),
-        unit: unit.clone(),
-        description: None,
-        kind,
-    };
-    let mut cols = Vec::new();
+    let mut cols: Vec<(usize, Column, ColumnOrigin)> =
+        Vec::with_capacity(d.variables.len() + d.aliases.len());
     for (i, v) in d.variables.iter().enumerate() {
-        if v.role != VarRole::Parameter && !v.name.starts_with('$') {
-            cols.push((col(&v.name, &v.unit, ColumnKind::Variable), own(i)));
+        if v.name.starts_with('$') {
+            continue;
         }
+        let kind = if v.role == VarRole::Parameter {
+            ColumnKind::Parameter
+        } else {
+            ColumnKind::Variable
+        };
+        let column = Column {
+            name: v.name.clone(),
+            unit: v.unit.clone(),
+            description: v.description.clone(),
+            kind,
+            repeats: None,
+        };
+        let origin = ColumnOrigin {
+            var: Some(i),
+            scale: 1.0,
+            offset: 0.0,
+        };
+        cols.push((v.declared, column, origin));
     }
     for a in &d.aliases {
-        let (unit, kind) = match a.var.and_then(|v| d.variables.get(v)) {
-            Some(v) if v.role != VarRole::Parameter => (v.unit.clone(), ColumnKind::Variable),
-            Some(v) => (v.unit.clone(), ColumnKind::Parameter),
-            None => (None, ColumnKind::Parameter),
+        let kind = match a.var.and_then(|v| d.variables.get(v)) {
+            Some(v) if v.role != VarRole::Parameter => ColumnKind::Variable,
+            _ => ColumnKind::Parameter,
+        };
+        let column = Column {
+            name: a.name.clone(),
+            unit: a.unit.clone(),
+            description: a.description.clone(),
+            kind,
+            repeats: None,
         };
         let origin = ColumnOrigin {
             var: a.var,
             scale: a.scale,
             offset: a.offset,
         };
-        cols.push((col(&a.name, &unit, kind), origin));
+        cols.push((a.declared, column, origin));
     }
-    for (i, v) in d.variables.iter().enumerate() {
-        if v.role == VarRole::Parameter {
-            cols.push((col(&v.name, &v.unit, ColumnKind::Parameter), own(i)));
+    // declaration indices are unique among the columns
+    cols.sort_unstable_by_key(|c| c.0);
+    cols.into_iter().map(|(_, c, o)| (c, o)).collect()
+}
+
+/// Marks each column of `columns` whose origin is `±var` with the first such column of the
+/// same variable as a [`Repeat`] of it.
+fn mark_repeats(columns: &mut [Column], origins: &[ColumnOrigin]) {
+    let mut first: std::collections::HashMap<VarId, (usize, f64)> = Default::default();
+    for (i, o) in origins.iter().enumerate() {
+        let Some(v) = o.var else { continue };
+        if o.offset != 0.0 || o.scale.abs() != 1.0 {
+            continue;
+        }
+        match first.get(&v) {
+            Some(&(of, scale)) => {
+                columns[i].repeats = Some(Repeat {
+                    of,
+                    negated: scale != o.scale,
+                })
+            }
+            None => {
+                first.insert(v, (i, o.scale));
+            }
         }
     }
-    cols
 }
 
 impl CompiledModel {
@@ -291,19 +414,37 @@ impl CompiledModel {
                 }
             })
             .collect();
+        let mut columns: Vec<Column> = keep.iter().map(|&i| columns[i].clone()).collect();
+        let kept: Vec<ColumnOrigin> = keep.iter().map(|&i| origins[i]).collect();
+        mark_repeats(&mut columns, &kept);
         let needed: Vec<Reg> = sources.iter().filter_map(|s| s.reg).collect();
         let observe = self.main.slice(&needed);
         let yp = (self.yp0 as Reg)..(self.yp0 + self.n) as Reg;
         let needs_yp = observe.reads_any(yp.clone()) || needed.iter().any(|r| yp.contains(r));
         Ok(OutputPlan {
-            columns: keep.iter().map(|&i| columns[i].clone()).collect(),
+            columns,
             sources,
             observe,
             needs_yp,
         })
     }
 
-    fn apply_parameters(&self, ev: &mut Evaluator, opts: &SimOptions) -> Result<(), SimError> {
+    /// The part of the main program that the assertions and the root indicators read: what
+    /// must run after every step.
+    fn step_program(&self) -> Program {
+        let mut needed = self.assertions.sources();
+        needed.extend(self.indicators.sources());
+        // an output may be a register of `main` itself (an indicator that is one variable)
+        needed.extend(&self.assert_out);
+        needed.extend(&self.ind_out);
+        self.main.slice(&needed)
+    }
+
+    pub(crate) fn apply_parameters(
+        &self,
+        ev: &mut Evaluator,
+        opts: &SimOptions,
+    ) -> Result<(), SimError> {
         let mut overridden = vec![false; self.dae.variables.len()];
         for (name, value) in &opts.parameters {
             match self.dae.var_id(name) {
@@ -338,7 +479,7 @@ impl CompiledModel {
     }
 
     /// Times of the time and sample events strictly after `t` (sorted, the first is next).
-    fn next_time_event(&self, ev: &Evaluator, t: f64) -> Option<(f64, Vec<usize>)> {
+    pub(crate) fn next_time_event(&self, ev: &Evaluator, t: f64) -> Option<(f64, Vec<usize>)> {
         let eps = 1e-12 * (1.0 + t.abs());
         let mut best: Option<(f64, Vec<usize>)> = None;
         for (k, kind) in self.cond_kind.iter().enumerate() {
@@ -372,8 +513,12 @@ impl CompiledModel {
 
     /// Runs one simulation.
     pub fn simulate(&self, opts: &SimOptions) -> Result<SimResult, SimError> {
-        let valid =
-            opts.stop_time >= opts.start_time && opts.interval > 0.0 && opts.tolerance > 0.0;
+        // the grid must advance time: `t + interval == t` would never reach the stop time
+        let valid = opts.stop_time >= opts.start_time
+            && opts.interval > 0.0
+            && opts.tolerance > 0.0
+            && opts.start_time + opts.interval > opts.start_time
+            && ((opts.stop_time - opts.start_time) / opts.interval).is_finite();
         if !valid {
             return Err(SimError::new(
                 SimErrorKind::Parameter,
@@ -433,15 +578,18 @@ impl CompiledModel {
         let setup_err = |e: IdaError| {
             SimError::new(SimErrorKind::Integration, format!("cannot set up IDA: {e}")).at(t0)
         };
+        let step_program = self.step_program();
         let mut ida = Ida::new(ev, t0, &y0, &yp0, &cfg).map_err(setup_err)?;
         let mut k_grid: u64 = 1;
         let grid = |k: u64| t0 + k as f64 * opts.interval;
         let end_eps = 1e-12 * (1.0 + opts.stop_time.abs());
         let mut buf_y = vec![0.0; n];
         let mut buf_yp = vec![0.0; n];
+        let mut poly = StepPolynomial::new(n);
         let mut chatter = 0usize;
         let mut tiny_steps = 0usize;
         let mut last_event_t = f64::NEG_INFINITY;
+        let mut zeno = ZenoWatch::default();
         let mut t = t0;
         {
             let ev = ida.problem_mut();
@@ -469,6 +617,9 @@ impl CompiledModel {
                     ev.load(ida_t_or(err.time, t), &ty, &typ);
                     err.equations = worst_equations(ev, 3);
                     if let (Some((i, _)), SimErrorKind::DomainError) = (ev.bad_residual, err.kind) {
+                        if let Some(why) = ev.explain_row(i) {
+                            err.message.push_str(&format!(": {why}"));
+                        }
                         let info = &self.residual_info[i];
                         err.equations.retain(|q| q.text != info.text);
                         err.equations.insert(
@@ -503,6 +654,9 @@ impl CompiledModel {
                 err.last_step = Some(h_last);
                 err.equations = worst_equations(ev, 3);
                 if let Some((i, _)) = ev.bad_residual {
+                    if let Some(why) = ev.explain_row(i) {
+                        err.message.push_str(&format!(": {why}"));
+                    }
                     let info = &self.residual_info[i];
                     err.equations.retain(|q| q.text != info.text);
                     err.equations.insert(
@@ -517,9 +671,13 @@ impl CompiledModel {
                 return Err(err);
             }
             if tiny_steps == 0 {
-                ida.problem_mut().bad_residual = None;
+                let ev = ida.problem_mut();
+                ev.bad_residual = None;
+                ev.bad_point = None;
             }
-            // Output grid points passed by this step (an event instant gets its own rows).
+            // Output grid points passed by this step (an event instant gets its own rows),
+            // from the step's interpolating polynomial, read once when a point needs it.
+            let mut poly_read = false;
             while grid(k_grid) <= t_new + end_eps && grid(k_grid) <= opts.stop_time + end_eps {
                 let tg = grid(k_grid).min(t_new);
                 let at_event = !matches!(reason, StopReason::Tout) && (tg - t_new).abs() <= end_eps;
@@ -527,9 +685,21 @@ impl CompiledModel {
                     k_grid += 1;
                     continue;
                 }
-                ida.dky(tg, 0, &mut buf_y).map_err(setup_err)?;
-                if plan.needs_yp {
-                    ida.dky(tg, 1, &mut buf_yp).map_err(setup_err)?;
+                match opts.interpolation {
+                    Interpolation::StepPolynomial => {
+                        if !poly_read {
+                            poly.read(&mut ida, t_new).map_err(setup_err)?;
+                            poly_read = true;
+                        }
+                        let yp = plan.needs_yp.then_some(buf_yp.as_mut_slice());
+                        poly.eval(tg, &mut buf_y, yp);
+                    }
+                    Interpolation::PerPoint => {
+                        ida.dky(tg, 0, &mut buf_y).map_err(setup_err)?;
+                        if plan.needs_yp {
+                            ida.dky(tg, 1, &mut buf_yp).map_err(setup_err)?;
+                        }
+                    }
                 }
                 let ev = ida.problem_mut();
                 ev.load(tg, &buf_y, &buf_yp);
@@ -537,29 +707,53 @@ impl CompiledModel {
                 out.push(ev, tg)?;
                 k_grid += 1;
             }
+            let t_prev = t;
             t = t_new;
             let (yv, ypv) = (ida.y().to_vec(), ida.yp().to_vec());
             let h = ida.last_step();
-            {
+            let failed = {
                 let ev = ida.problem_mut();
                 ev.load(t, &yv, &ypv);
-                ev.run_main();
+                // only what the assertions and the root indicators read; an event runs the
+                // whole main program below
+                ev.run(&step_program);
                 ev.run(&self.assertions);
-                if let Some(i) = self.assert_out.iter().position(|&r| ev.reg(r) == 0.0) {
-                    let a = &self.dae.assertions[i];
-                    let mut e = SimError::new(
-                        SimErrorKind::Assertion,
-                        format!("assertion failed: {}", a.message),
-                    )
-                    .at(t);
-                    e.last_step = Some(h);
-                    e.equations.push(EquationResidual {
-                        text: a.message.clone(),
-                        loc: a.loc,
-                        value: 0.0,
-                    });
-                    return Err(e);
+                self.assert_out.iter().position(|&r| ev.reg(r) == 0.0)
+            };
+            if let Some(i) = failed {
+                // The step shows only that the assertion fails at its end: bisect IDA's
+                // interpolant over the step for the instant it starts to fail.
+                let (mut lo, mut hi) = (t_prev, t);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    if mid <= lo || mid >= hi {
+                        break;
+                    }
+                    ida.dky(mid, 0, &mut buf_y).map_err(setup_err)?;
+                    ida.dky(mid, 1, &mut buf_yp).map_err(setup_err)?;
+                    let ev = ida.problem_mut();
+                    ev.load(mid, &buf_y, &buf_yp);
+                    ev.run_main();
+                    ev.run(&self.assertions);
+                    if ev.reg(self.assert_out[i]) == 0.0 {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
                 }
+                let a = &self.dae.assertions[i];
+                let mut e = SimError::new(
+                    SimErrorKind::Assertion,
+                    format!("assertion failed: {}", a.message),
+                )
+                .at(hi);
+                e.last_step = Some(h);
+                e.equations.push(EquationResidual {
+                    text: a.message.clone(),
+                    loc: a.loc,
+                    value: 0.0,
+                });
+                return Err(e);
             }
             let crossed: Vec<(usize, i32)> = match &reason {
                 StopReason::Tout => {
@@ -613,11 +807,29 @@ impl CompiledModel {
                 chatter = 0;
             }
             last_event_t = t;
-            event_times.push(t);
             let ev = ida.problem_mut();
-            out.push(ev, t)?;
-            handle_event(ev, &mut ds, t, &crossed)?;
-            out.push(ev, t)?;
+            ev.run_main();
+            let before = ev.regs.clone();
+            let outcome = handle_event(ev, &mut ds, t, &crossed)?;
+            if let Some(why) = zeno.record(self, t, &outcome) {
+                let mut e = SimError::new(SimErrorKind::Chattering, why).at(t);
+                e.last_step = Some(h);
+                return Err(e);
+            }
+            if outcome.changed {
+                event_times.push(t);
+                let after = std::mem::replace(&mut ev.regs, before);
+                out.push(ev, t)?;
+                ev.regs = after;
+                out.push(ev, t)?;
+            } else {
+                // a relation flipped and changed nothing: no event of the model (the grid row
+                // left to the event's rows is written once)
+                stats.events -= 1;
+                if k_grid > 1 && (grid(k_grid - 1) - t).abs() <= end_eps {
+                    out.push(ev, t)?;
+                }
+            }
             ev.run_indicators();
             ev.set_root_bands();
             let tol = ds.crossing_tolerances();

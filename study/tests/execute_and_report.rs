@@ -82,7 +82,7 @@ fn execute_runs_every_plan_and_analysis_matches_the_model() {
         calls: AtomicUsize::new(0),
         fail: None,
     };
-    let results = execute(&s, &toy, false);
+    let results = execute(&s, &toy, &|_| {});
     assert_eq!(toy.calls.load(Ordering::SeqCst), 16);
     assert_eq!(results.runs.len(), 16);
     for (i, r) in results.runs.iter().enumerate() {
@@ -122,7 +122,7 @@ fn failed_runs_are_listed_and_skipped() {
         calls: AtomicUsize::new(0),
         fail: Some(3),
     };
-    let results = execute(&s, &toy, false);
+    let results = execute(&s, &toy, &|_| {});
     let a = analyze(&s, &results);
     assert_eq!(a.failed.len(), 1);
     assert_eq!(
@@ -166,7 +166,7 @@ fn reports_render() {
                 calls: AtomicUsize::new(0),
                 fail: None,
             },
-            false,
+            &|_| {},
         ),
     );
     let md = markdown(&s, &a);
@@ -188,4 +188,22 @@ fn reports_render() {
     let cmp = paper_comparison(&s, &a, &paper_reference());
     assert!(cmp.contains("Not compared: the study has no response with metric `velocity_drop`"));
     assert!(cmp.contains("no factor named D"));
+}
+
+#[test]
+fn main_effects_of_extreme_responses_plot_without_hanging() {
+    // level means of ±1e308 overflow the axis width; a constant of 1e16 leaves no room for
+    // ticks: both used to loop forever inside the plotting crate
+    let s = study(1);
+    for (y_even, y_odd) in [(1e308, -1e308), (1e16, 1e16)] {
+        let mut csv = String::from("run,y,z\n");
+        for run in 1..=8 {
+            let y: f64 = if run % 2 == 0 { y_even } else { y_odd };
+            csv.push_str(&format!("{run},{y:e},{run}\n"));
+        }
+        let a = analyze_csv(&s, &csv).expect("analysis");
+        let svg = main_effects_svg(&s, &a.responses[0]).expect("svg");
+        assert!(svg.contains("Main effects: y"));
+        assert!(!svg.contains("NaN") && !svg.contains("inf"), "{svg}");
+    }
 }

@@ -54,6 +54,8 @@ pub(super) struct Modifier {
     pub binding: Option<Bound>,
     pub subs: FxIndexMap<String, Modifier>,
     pub loc: Option<Loc>,
+    /// Written with `each`: applies whole to every element of an array of components.
+    pub each: bool,
 }
 
 impl Modifier {
@@ -62,6 +64,7 @@ impl Modifier {
         if outer.binding.is_some() {
             self.binding = outer.binding.clone();
         }
+        self.each |= outer.each;
         for (k, v) in &outer.subs {
             let inner = self.subs.shift_remove(k).unwrap_or_default();
             self.subs.insert(k.clone(), inner.merged(v));
@@ -89,6 +92,9 @@ pub(super) enum ElemKind {
     Scalar { base: Base, type_mods: Rc<Modifier> },
     /// A component of a class (model, connector, record...).
     Composite { class: ClassId, node: Option<usize> },
+    /// An array of components of a class: the instances of its elements in row-major order
+    /// (named `J[1]`, `J[2]`, ... like the elements of an array of scalars).
+    CompositeArray { dims: Vec<usize>, nodes: Vec<usize> },
     /// A conditional component whose condition is false.
     Removed,
 }
@@ -110,6 +116,8 @@ pub(super) struct Elem {
     pub variability: Option<ast::Variability>,
     pub causality: Option<ast::Causality>,
     pub flow: bool,
+    /// Declared in a `protected` section.
+    pub protected: bool,
     pub loc: Loc,
 }
 
@@ -130,7 +138,7 @@ impl PendingEq {
             ClassBody::Parts { equations, .. } => {
                 equations.get(self.section)?.equations.get(self.index)
             }
-            ClassBody::Short { .. } => None,
+            ClassBody::Short { .. } | ClassBody::Enumeration { .. } => None,
         }
     }
 }
@@ -221,6 +229,16 @@ pub(super) struct Flattener<'t, 'l> {
     pub pending_attrs: Vec<(usize, usize, Bound)>,
     /// The elements and equations of each class with its bases, as collected once.
     collected: HashMap<ClassId, (Elements, Rc<Vec<PendingEq>>)>,
+    /// Each array of variables by flat name: its first variable (the others follow in
+    /// row-major order) and its dimensions.
+    pub array_vars: HashMap<String, (usize, Vec<usize>)>,
+    /// Set by the scalar converter when it meets an array (see `array.rs`).
+    pub array_hit: bool,
+    /// Bindings of arrays of variables (`Real y[3] = A*x`): first variable, dimensions,
+    /// value, flat name and declaration.
+    pending_array_bindings: Vec<(usize, Vec<usize>, Bound, String, Loc)>,
+    /// The classes of the instances being built, from the model down to the current one.
+    instantiating: Vec<ClassId>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -240,6 +258,10 @@ fn builtin_base(name: &ast::Name) -> Option<Base> {
 
 const MAX_DEPTH: usize = 64;
 
+/// The most instances one model may have (conditional components of their own class could
+/// otherwise double the tree at every level).
+const MAX_INSTANCES: usize = 1_000_000;
+
 impl<'t, 'l> Flattener<'t, 'l> {
     pub fn new(table: &'t mut ClassTable<'l>) -> Self {
         Flattener {
@@ -255,6 +277,10 @@ impl<'t, 'l> Flattener<'t, 'l> {
             pending_bindings: vec![],
             pending_attrs: vec![],
             collected: HashMap::default(),
+            array_vars: HashMap::default(),
+            array_hit: false,
+            pending_array_bindings: vec![],
+            instantiating: vec![],
         }
     }
 
@@ -286,6 +312,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
         if !self.diagnostics.is_empty() {
             return None;
         }
+        for o in overrides {
+            if let Err(why) = self.settable(root, &o.name, o.value) {
+                self.error(
+                    Diagnostic::error(codes::INVALID, format!("--set {}={}: {why}", o.name, o.value))
+                        .with_hint("--set takes a public, non-constant parameter of the model and a value of its type"),
+                );
+            }
+        }
+        if !self.diagnostics.is_empty() {
+            return None;
+        }
         self.convert_bindings();
         let written: usize = self.nodes.iter().map(|n| n.equations.len()).sum();
         self.model.equations.reserve(written);
@@ -297,6 +334,76 @@ impl<'t, 'l> Flattener<'t, 'l> {
             return None;
         }
         Some(std::mem::take(&mut self.model))
+    }
+
+    /// Whether `--set name=value` may set the element `name` (dotted, from the model's
+    /// instance `root`): a public parameter, through public components, with a value of its
+    /// type. The reason why not otherwise.
+    fn settable(&self, root: usize, name: &str, value: f64) -> Result<(), String> {
+        let mut node = root;
+        let parts: Vec<&str> = name.split('.').collect();
+        for (k, part) in parts.iter().enumerate() {
+            let n = &self.nodes[node];
+            // an unknown name is reported where the modifier is applied
+            let Some(pos) = n.elements.position(part) else {
+                return Ok(());
+            };
+            let elem = n.elements.at(pos);
+            let shown = parts[..=k].join(".");
+            if elem.protected {
+                return Err(format!(
+                    "`{shown}` is protected and cannot be set from outside"
+                ));
+            }
+            match (&elem.kind, k + 1 == parts.len()) {
+                (ElemKind::Composite { node: Some(c), .. }, false) => node = *c,
+                (ElemKind::Composite { .. }, true) => {
+                    return Err(format!("`{shown}` is a component, not a parameter; set one of its parameters (`{shown}.NAME=VALUE`)"));
+                }
+                (ElemKind::Removed, _) | (ElemKind::CompositeArray { .. }, false) => return Ok(()),
+                (ElemKind::CompositeArray { .. }, true) => {
+                    return Err(format!("`{shown}` is an array of components, not a parameter; set a parameter of one element (`{shown}[1].NAME=VALUE`)"));
+                }
+                (ElemKind::Scalar { .. }, false)
+                | (ElemKind::Composite { node: None, .. }, false) => {
+                    return Err(format!("`{shown}` has no element `{}`", parts[k + 1]));
+                }
+                (ElemKind::Scalar { base, .. }, true) => {
+                    let var = self.model.variables.get(name);
+                    let kind = var.map(|v| v.kind).or(match elem.variability {
+                        Some(ast::Variability::Constant) => Some(VarKind::Constant),
+                        Some(ast::Variability::Parameter) => Some(VarKind::Parameter),
+                        _ => None,
+                    });
+                    match kind {
+                        Some(VarKind::Parameter) => {}
+                        Some(VarKind::Constant) => {
+                            return Err(format!(
+                                "`{name}` is a constant; only parameters can be set"
+                            ))
+                        }
+                        _ if !elem.dims.is_empty() && var.is_none() => {}
+                        _ => {
+                            return Err(format!(
+                            "`{name}` is a variable, not a parameter; only parameters can be set"
+                        ))
+                        }
+                    }
+                    match base {
+                        Base::Boolean if value != 0.0 && value != 1.0 => {
+                            return Err(format!(
+                                "`{name}` is a Boolean: give true or false (or 1 or 0)"
+                            ));
+                        }
+                        Base::Integer if value.fract() != 0.0 => {
+                            return Err(format!("`{name}` is an Integer: give a whole number"));
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Builds the instance of `class` at `path` with the outer modifier `m`.
@@ -341,6 +448,21 @@ impl<'t, 'l> Flattener<'t, 'l> {
         };
         let is_connector = matches!(self.table.get(class).def.kind, ClassKind::Connector);
         let id = self.nodes.len();
+        if id >= MAX_INSTANCES {
+            let e = self.table.get(class);
+            let loc = e.loc(e.def.name.span);
+            self.error(
+                Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "the model has more than {MAX_INSTANCES} component instances (at `{path}`)"
+                    ),
+                )
+                .with_primary(loc, "instantiated here")
+                .with_hint("a class probably contains components of its own type"),
+            );
+            return None;
+        }
         // apply the outer modifier
         for (name, sub) in &m.subs {
             match elements.position(name) {
@@ -348,6 +470,19 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     let e = Rc::make_mut(elements.at_mut(k));
                     let inner = Rc::unwrap_or_clone(std::mem::take(&mut e.modifier));
                     e.modifier = Rc::new(inner.merged(sub));
+                }
+                None if element_key(name).is_some_and(|(b, _)| elements.position(b).is_some()) => {
+                    // `J[2].J = 3` or `ratios[2] = 1.9` (from `--set`): kept under the key
+                    // `[2]` of the array's modifier, for its element 2
+                    if let Some((base, key)) = element_key(name) {
+                        if let Some(k) = elements.position(base) {
+                            let e = Rc::make_mut(elements.at_mut(k));
+                            let mut inner = Rc::unwrap_or_clone(std::mem::take(&mut e.modifier));
+                            let prev = inner.subs.shift_remove(&key).unwrap_or_default();
+                            inner.subs.insert(key, prev.merged(sub));
+                            e.modifier = Rc::new(inner);
+                        }
+                    }
                 }
                 None => {
                     let loc = sub.loc.unwrap_or_else(|| {
@@ -376,9 +511,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
             is_connector,
         });
         // resolve element types and expand children
+        self.instantiating.push(class);
         for k in 0..self.nodes[id].elements.len() {
             self.expand_element(id, k, depth, stack);
         }
+        self.instantiating.pop();
         Some(id)
     }
 
@@ -404,22 +541,27 @@ impl<'t, 'l> Flattener<'t, 'l> {
             ElemKind::Composite { class, .. } => {
                 let class = *class;
                 let child_path = dotted(&self.nodes[id].path, name);
-                if stack.contains(&class) && stack.len() > MAX_DEPTH {
-                    return;
-                }
-                if !elem.dims.is_empty() {
+                if elem.condition.is_none() && self.instantiating.contains(&class) {
+                    let cname = self.table.get(class).full_name.clone();
                     self.error(
                         Diagnostic::error(
-                            codes::UNSUPPORTED,
-                            format!("arrays of components (`{child_path}`) are not supported yet"),
+                            codes::INVALID,
+                            format!(
+                                "component `{child_path}` is of class `{cname}`, which contains it: \
+                                 the model would be infinite"
+                            ),
                         )
-                        .with_primary(elem.loc, "array of components")
-                        .with_hint("declare the components one by one"),
+                        .with_primary(elem.loc, "a component of an enclosing class")
+                        .with_hint("a class cannot contain a component of its own type"),
                     );
                     return;
                 }
                 let mut outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
                 Self::fix_scopes(&mut outer, id);
+                if !elem.dims.is_empty() {
+                    self.expand_array(id, k, class, &child_path, &outer, depth, stack);
+                    return;
+                }
                 if let Some(child) = self.instantiate(class, child_path, outer, depth + 1, stack) {
                     Rc::make_mut(self.nodes[id].elements.at_mut(k)).kind = ElemKind::Composite {
                         class,
@@ -430,7 +572,185 @@ impl<'t, 'l> Flattener<'t, 'l> {
             ElemKind::Scalar { .. } => {
                 // attribute modifiers are checked when declaring
             }
-            ElemKind::Removed => {}
+            ElemKind::CompositeArray { .. } | ElemKind::Removed => {}
+        }
+    }
+
+    /// Instantiates the elements of the array of components at position `k` of node `id`,
+    /// each with its part of the modifier `outer` (see [`Flattener::element_modifier`]).
+    #[allow(clippy::too_many_arguments)]
+    fn expand_array(
+        &mut self,
+        id: usize,
+        k: usize,
+        class: ClassId,
+        path: &str,
+        outer: &Modifier,
+        depth: usize,
+        stack: &mut Vec<ClassId>,
+    ) {
+        let elem = Rc::clone(self.nodes[id].elements.at(k));
+        let scope = Scope {
+            node: id,
+            lexical: elem.lexical,
+        };
+        let Some(dims) = self.dims(&elem, scope, None) else {
+            return;
+        };
+        if !self.check_element_keys(outer, &dims, &elem) {
+            return;
+        }
+        let indices = expand_indices(&dims);
+        let mut nodes = Vec::with_capacity(indices.len());
+        for idx in &indices {
+            let Some(m) = self.element_modifier(outer, idx, &dims, &elem) else {
+                return;
+            };
+            let child_path = format!("{path}[{}]", index_text(idx));
+            match self.instantiate(class, child_path, m, depth + 1, stack) {
+                Some(child) => nodes.push(child),
+                None => return,
+            }
+        }
+        Rc::make_mut(self.nodes[id].elements.at_mut(k)).kind =
+            ElemKind::CompositeArray { dims, nodes };
+    }
+
+    /// Whether every value given to a single element (key `[i]` of `m`) names an element of
+    /// an array with dimensions `dims`; reports those that do not.
+    fn check_element_keys(&mut self, m: &Modifier, dims: &[usize], elem: &Elem) -> bool {
+        let mut ok = true;
+        for (key, sub) in &m.subs {
+            let Some(inner) = key.strip_prefix('[').and_then(|k| k.strip_suffix(']')) else {
+                continue;
+            };
+            let idx: Vec<usize> = inner.split(',').filter_map(|i| i.parse().ok()).collect();
+            let inside = idx.len() == dims.len() && idx.iter().zip(dims).all(|(i, n)| i <= n);
+            if !inside {
+                ok = false;
+                self.error(
+                    Diagnostic::error(
+                        codes::UNKNOWN_MODIFIER,
+                        format!(
+                            "`{}` has no element {key}: its size is [{}]",
+                            elem.name,
+                            index_text(dims)
+                        ),
+                    )
+                    .with_primary(sub.loc.unwrap_or(elem.loc), "no such element")
+                    .with_hint("give an index within the array's size"),
+                );
+            }
+        }
+        ok
+    }
+
+    /// The part of the modifier `m` of an array of components that applies to its element
+    /// `idx`: a value written with `each` applies whole; an array value (a literal `{...}` or
+    /// an array parameter) gives its element `idx`; a scalar value applies to every element.
+    /// `None` after an error (an array value of the wrong size).
+    /// A modifier kept under the key `[i]` (see [`element_key`]) is merged on top for element `i`.
+    fn element_modifier(
+        &mut self,
+        m: &Modifier,
+        idx: &[usize],
+        dims: &[usize],
+        elem: &Elem,
+    ) -> Option<Modifier> {
+        if m.binding.is_none() && m.subs.is_empty() {
+            return Some(m.clone());
+        }
+        let binding = match &m.binding {
+            Some(b) if !m.each => {
+                Some(self.element_bound(b, idx, dims, m.loc.unwrap_or(elem.loc), elem)?)
+            }
+            other => other.clone(),
+        };
+        let mut subs = FxIndexMap::default();
+        for (name, sub) in &m.subs {
+            if name.starts_with('[') {
+                continue;
+            }
+            let sub = if m.each {
+                sub.clone()
+            } else {
+                self.element_modifier(sub, idx, dims, elem)?
+            };
+            subs.insert(name.clone(), sub);
+        }
+        let out = Modifier {
+            binding,
+            subs,
+            loc: m.loc,
+            each: false,
+        };
+        Some(match m.subs.get(&format!("[{}]", index_text(idx))) {
+            Some(at) => out.merged(at),
+            None => out,
+        })
+    }
+
+    /// The element `idx` of the modifier value `b` of an array of components (see
+    /// [`Flattener::element_modifier`]).
+    pub(super) fn element_bound(
+        &mut self,
+        b: &Bound,
+        idx: &[usize],
+        dims: &[usize],
+        loc: Loc,
+        elem: &Elem,
+    ) -> Option<Bound> {
+        let Bound::Ast(e, scope) = b else {
+            return Some(b.clone());
+        };
+        let literal_len = match &e.kind {
+            ast::ExprKind::Array(items) => Some(items.len()),
+            ast::ExprKind::Matrix(rows) => Some(rows.len()),
+            _ => None,
+        };
+        if literal_len.is_some_and(|n| Some(&n) != dims.first()) {
+            self.error(
+                Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "this modifier value has {} elements, but `{}` has {}",
+                        literal_len.unwrap_or(0),
+                        elem.name,
+                        dims.first().copied().unwrap_or(0)
+                    ),
+                )
+                .with_primary(loc, "array value of the wrong size")
+                .with_hint("give one value per element of the array, or write `each` for one value for all"),
+            );
+            return None;
+        }
+        if let Some(x) = literal_element(e, idx) {
+            return Some(Bound::Ast(Rc::new(x), *scope));
+        }
+        if !matches!(e.kind, ast::ExprKind::Ref(_) | ast::ExprKind::Call { .. }) {
+            return Some(b.clone());
+        }
+        match self.eval_bound(b) {
+            Some(v @ super::eval::Val::Arr(_)) => match v.index(idx) {
+                Some(x) => Some(Bound::Value(x)),
+                None => {
+                    self.error(
+                        Diagnostic::error(
+                            codes::INVALID,
+                            format!(
+                                "this modifier value has size {:?}, but `{}` has no element [{}] in it",
+                                v.shape(),
+                                elem.name,
+                                index_text(idx)
+                            ),
+                        )
+                        .with_primary(loc, "array value of the wrong size")
+                        .with_hint("give one value per element of the array, or write `each` for one value for all"),
+                    );
+                    None
+                }
+            },
+            _ => Some(b.clone()),
         }
     }
 
@@ -537,6 +857,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                 variability: c.prefixes.variability.or(var),
                                 causality: c.prefixes.causality.or(caus),
                                 flow: c.prefixes.flow,
+                                protected: el.visibility == ast::Visibility::Protected,
                                 loc,
                             }));
                         }
@@ -555,11 +876,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     }
                 }
             }
+            ClassBody::Short { base, .. } if builtin_base(base).is_some() => {}
             ClassBody::Short { base, .. } => {
-                if let Ok(b) = self.table.lookup_name(base, Some(class), true) {
-                    self.collect(b, ext_mod, elements, equations, stack);
+                match self.table.lookup_name(base, Some(class), true) {
+                    Ok(b) => self.collect(b, ext_mod, elements, equations, stack),
+                    Err(d) => self.error(d),
                 }
             }
+            ClassBody::Enumeration { .. } => {}
         }
         stack.pop();
     }
@@ -591,7 +915,33 @@ impl<'t, 'l> Flattener<'t, 'l> {
         let mut mods = Modifier::default();
         let mut var = None;
         let mut caus = None;
-        for _ in 0..32 {
+        let mut chain: Vec<ClassId> = vec![];
+        loop {
+            if chain.contains(&class) || chain.len() > MAX_DEPTH {
+                let names: Vec<String> = chain
+                    .iter()
+                    .skip_while(|c| **c != class)
+                    .chain(std::iter::once(&class))
+                    .map(|c| self.table.get(*c).full_name.clone())
+                    .collect();
+                let e = self.table.get(class);
+                let loc = e.loc(e.def.name.span);
+                self.error(
+                    Diagnostic::error(
+                        codes::RECURSIVE_EXTENDS,
+                        format!(
+                            "the type of `{}` is defined by itself: {}",
+                            c.name.name,
+                            names.join(" = ")
+                        ),
+                    )
+                    .with_primary(loc, "this definition refers back to itself")
+                    .with_secondary(self.table.get(lexical).loc(c.type_name.span), "used here")
+                    .with_hint("define the type from a built-in type such as `Real`"),
+                );
+                return None;
+            }
+            chain.push(class);
             let entry = self.table.get(class).clone();
             match &entry.def.body {
                 ClassBody::Short {
@@ -646,9 +996,19 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     }
                     return Some((ElemKind::Composite { class, node: None }, var, caus));
                 }
+                // an enumeration value is the Integer position of its literal (1, 2, ...)
+                ClassBody::Enumeration { .. } => {
+                    return Some((
+                        ElemKind::Scalar {
+                            base: Base::Integer,
+                            type_mods: Rc::new(mods),
+                        },
+                        var,
+                        caus,
+                    ));
+                }
             }
         }
-        None
     }
 
     /// Converts an AST modification into a [`Modifier`] whose expressions are evaluated in `scope`.
@@ -658,6 +1018,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             binding: None,
             subs: FxIndexMap::default(),
             loc: Some(Loc::new(source, m.span)),
+            each: false,
         };
         if let Some(b) = &m.binding {
             out.binding = Some(Bound::Ast(Rc::new(b.clone()), scope));
@@ -669,6 +1030,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 .map(|mm| self.modifier_from_ast(mm, scope))
                 .unwrap_or_default();
             sub.loc = Some(Loc::new(source, a.span));
+            sub.each = a.each;
             // dotted names `w.start = 1` nest
             let parts: Vec<&str> = a.name.parts.iter().map(|p| p.name.as_str()).collect();
             let mut target = &mut out;
@@ -721,6 +1083,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 ElemKind::Composite {
                     node: Some(child), ..
                 } => self.declare_node(*child),
+                ElemKind::CompositeArray { nodes, .. } => {
+                    for &child in nodes {
+                        self.declare_node(child);
+                    }
+                }
                 ElemKind::Scalar { base, type_mods } => {
                     self.declare_scalar(id, k, &elem, *base, type_mods)
                 }
@@ -769,7 +1136,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             "quantity",
         ];
         for (k, v) in &m.subs {
-            if !ATTRS.contains(&k.as_str()) {
+            if !ATTRS.contains(&k.as_str()) && !k.starts_with('[') {
                 let loc = v.loc.unwrap_or(elem.loc);
                 let mut d = Diagnostic::error(
                     codes::UNKNOWN_MODIFIER,
@@ -819,6 +1186,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
             .get("fixed")
             .and_then(|f| f.binding.as_ref())
             .and_then(|b| self.eval_bound_bool(&b.at(node)));
+        if !self.check_element_keys(m, &dims, elem) {
+            return;
+        }
         let indices = expand_indices(&dims);
         let array_value =
             if dims.is_empty() || !matches!(kind, VarKind::Parameter | VarKind::Constant) {
@@ -826,6 +1196,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
             } else {
                 binding.as_ref().map(|b| self.eval_bound(b))
             };
+        // an attribute value of the wrong size is reported once, not for every element
+        let mut bad_attr = [false; 4];
         for idx in indices {
             let name = if idx.is_empty() {
                 // the only index tuple of a scalar: its name is the element's
@@ -862,13 +1234,38 @@ impl<'t, 'l> Flattener<'t, 'l> {
             self.model.variables.insert(v.name.clone(), v);
             if idx.is_empty() {
                 self.nodes[node].scalar_vars[pos] = Some(id);
+            } else if idx.iter().all(|i| *i == 1) {
+                self.array_vars
+                    .insert(self.flat_name(node, pos), (id, dims.clone()));
             }
             for (k, key) in ["start", "nominal", "min", "max"].iter().enumerate() {
-                if let Some(b) = m.subs.get(*key).and_then(|a| a.binding.as_ref()) {
-                    self.pending_attrs.push((id, k, b.at(node)));
+                if let Some(a) = m.subs.get(*key).filter(|_| !bad_attr[k]) {
+                    if let Some(b) = &a.binding {
+                        let b = b.at(node);
+                        // an array's attribute: its element `idx` (`start = {1, 2, 3}`)
+                        let b = if idx.is_empty() || a.each {
+                            Some(b)
+                        } else {
+                            self.element_bound(&b, &idx, &dims, a.loc.unwrap_or(elem.loc), elem)
+                        };
+                        match b {
+                            Some(b) => self.pending_attrs.push((id, k, b)),
+                            None => bad_attr[k] = true,
+                        }
+                    }
                 }
             }
-            if let Some(b) = &binding {
+            let element_value = if idx.is_empty() {
+                None
+            } else {
+                m.subs
+                    .get(&format!("[{}]", index_text(&idx)))
+                    .and_then(|o| o.binding.as_ref())
+            };
+            if let Some(b) = element_value {
+                // a value for this element alone (`--set 'ratios[2]=1.9'`)
+                self.pending_bindings.push((id, b.at(node)));
+            } else if let Some(b) = &binding {
                 if idx.is_empty() {
                     self.pending_bindings.push((id, b.clone()));
                 } else if let Some(Some(val)) = &array_value {
@@ -876,16 +1273,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         self.model.variables[id].binding = Some(Expr::Const(x));
                         self.model.variables[id].value = Some(x);
                     }
-                } else if !matches!(kind, VarKind::Parameter | VarKind::Constant) {
-                    self.error(
-                        Diagnostic::error(
-                            codes::UNSUPPORTED,
-                            format!("array binding of `{full}` is not supported"),
-                        )
-                        .with_primary(elem.loc, "array variable with a binding")
-                        .with_hint("write the elements' equations in a `for` loop"),
-                    );
-                    return;
+                } else if !matches!(kind, VarKind::Parameter | VarKind::Constant)
+                    && idx.iter().all(|i| *i == 1)
+                {
+                    // `Real y[3] = A*x`: equations for all elements, once all variables exist
+                    self.pending_array_bindings.push((
+                        id,
+                        dims.clone(),
+                        b.clone(),
+                        full.clone(),
+                        elem.loc,
+                    ));
                 }
             }
         }
@@ -1016,6 +1414,29 @@ impl<'t, 'l> Flattener<'t, 'l> {
             let e = self.bound_expr(&b);
             let var = &self.model.variables[id];
             if matches!(var.kind, VarKind::Parameter | VarKind::Constant) {
+                if let Some(what) = self.time_varying_part(&e) {
+                    let loc = match &b {
+                        Bound::Ast(x, s) => Loc::new(self.source_of(s.lexical), x.span),
+                        Bound::Value(_) => var.loc,
+                    };
+                    let (kind, name) = (var.kind, var.name.clone());
+                    let kind = if kind == VarKind::Constant {
+                        "constant"
+                    } else {
+                        "parameter"
+                    };
+                    self.error(
+                        Diagnostic::error(
+                            codes::INVALID,
+                            format!("the binding of {kind} `{name}` uses {what}, which changes in time"),
+                        )
+                        .with_primary(loc, "not a parameter expression")
+                        .with_hint(format!(
+                            "bind a {kind} to constants and parameters only, or declare `{name}` without `{kind}`"
+                        )),
+                    );
+                    continue;
+                }
                 // evaluated through the instance tree, which reports cycles and missing values
                 if let Some(super::eval::Val::Num(x)) = self.eval_bound(&b) {
                     self.model.variables[id].value = Some(x);
@@ -1035,6 +1456,26 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 });
             }
         }
+        for (first, dims, b, name, decl) in std::mem::take(&mut self.pending_array_bindings) {
+            let eqs = match &b {
+                Bound::Ast(x, s) => {
+                    let loc = Loc::new(self.source_of(s.lexical), x.span);
+                    self.array_binding((first, &dims), (x, *s), EquationOrigin::Binding(name), loc)
+                }
+                Bound::Value(v) => Ok((0..dims.iter().product::<usize>())
+                    .map(|k| FlatEquation {
+                        lhs: Expr::Var(first + k),
+                        rhs: Expr::Const(*v),
+                        origin: EquationOrigin::Binding(name.clone()),
+                        loc: decl,
+                    })
+                    .collect()),
+            };
+            match eqs {
+                Ok(eqs) => self.model.equations.extend(eqs),
+                Err(d) => self.error(d),
+            }
+        }
         // parameter values
         for id in 0..self.model.variables.len() {
             let v = &self.model.variables[id];
@@ -1045,6 +1486,32 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
         }
+    }
+
+    /// What makes `e` vary in time, if anything does: `der`, `pre`, `time`, an event operator
+    /// or a continuous or discrete variable.
+    fn time_varying_part(&self, e: &Expr) -> Option<String> {
+        let mut found = None;
+        e.walk(&mut |n| {
+            if found.is_some() {
+                return;
+            }
+            found = match n {
+                Expr::Der(_) => Some("`der(...)`".to_string()),
+                Expr::Pre(_) => Some("`pre(...)`".to_string()),
+                Expr::Time => Some("`time`".to_string()),
+                Expr::Initial | Expr::Terminal | Expr::Sample(..) => {
+                    Some("an event operator".to_string())
+                }
+                Expr::Var(v) => {
+                    let var = &self.model.variables[*v];
+                    matches!(var.kind, VarKind::Continuous | VarKind::Discrete)
+                        .then(|| format!("the variable `{}`", var.name))
+                }
+                _ => None,
+            };
+        });
+        found
     }
 
     fn convert_equations(&mut self, id: usize) {
@@ -1060,11 +1527,19 @@ impl<'t, 'l> Flattener<'t, 'l> {
             }
         }
         for k in 0..self.nodes[id].elements.len() {
-            if let ElemKind::Composite {
-                node: Some(child), ..
-            } = self.nodes[id].elements.at(k).kind
-            {
-                self.convert_equations(child);
+            match &self.nodes[id].elements.at(k).kind {
+                ElemKind::Composite {
+                    node: Some(child), ..
+                } => {
+                    let child = *child;
+                    self.convert_equations(child);
+                }
+                ElemKind::CompositeArray { nodes, .. } => {
+                    for child in nodes.clone() {
+                        self.convert_equations(child);
+                    }
+                }
+                _ => {}
             }
         }
     }
@@ -1178,6 +1653,45 @@ pub(super) fn dotted(path: &str, name: &str) -> String {
     s.push('.');
     s.push_str(name);
     s
+}
+
+/// `("J", "[2]")` for a modifier name `J[2]` that gives a value to one element of an array
+/// (from `--set`), the subscripts without blanks; `None` for other names.
+fn element_key(name: &str) -> Option<(&str, String)> {
+    let (base, rest) = name.split_once('[')?;
+    let inner = rest.strip_suffix(']')?;
+    let idx: Option<Vec<usize>> = inner
+        .split(',')
+        .map(|i| i.trim().parse::<usize>().ok().filter(|i| *i > 0))
+        .collect();
+    Some((base, format!("[{}]", index_text(&idx?))))
+}
+
+/// The subscripts of an array element as written in its name: `2` or `1,3`.
+pub(super) fn index_text(idx: &[usize]) -> String {
+    idx.iter()
+        .map(|i| i.to_string())
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// The element `idx` (1-based) of an array literal `{...}` or matrix `[...]`, if `e` is one
+/// with that element (an empty `idx` is `e` itself).
+fn literal_element(e: &ast::Expr, idx: &[usize]) -> Option<ast::Expr> {
+    let Some((&i, rest)) = idx.split_first() else {
+        return Some(e.clone());
+    };
+    match &e.kind {
+        ast::ExprKind::Array(items) => literal_element(items.get(i.checked_sub(1)?)?, rest),
+        ast::ExprKind::Matrix(rows) => {
+            let row = rows.get(i.checked_sub(1)?)?;
+            match rest {
+                [j] => Some(row.get(j.checked_sub(1)?)?.clone()),
+                _ => None,
+            }
+        }
+        _ => None,
+    }
 }
 
 /// All index tuples of an array with these dimensions, in row-major order (1-based).
