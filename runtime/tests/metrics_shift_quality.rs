@@ -439,6 +439,7 @@ fn body_signal_and_low_filter_read_their_own_inputs() {
         unit: None,
         description: None,
         kind: ColumnKind::Variable,
+        repeats: None,
     });
     for (row, &t) in r.data.iter_mut().zip(&r.time) {
         row.push(slow(t));

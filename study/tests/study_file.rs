@@ -1,6 +1,8 @@
 //! Study files and flags: parsing, validation messages, run plans.
 
-use hmcc_study::study::{parse_factor_flag, parse_response_flag, FactorSpec, ResponseSpec};
+use hmcc_study::study::{
+    parse_factor_flag, parse_response_flag, AnalysisSpec, FactorSpec, PoolSpec, ResponseSpec,
+};
 use hmcc_study::{Metric, Study, StudySpec};
 use std::path::Path;
 
@@ -163,7 +165,18 @@ fn flags_build_the_same_study_as_the_file() {
         .map(|r| parse_response_flag(r).expect("response flag"))
         .collect::<Vec<ResponseSpec>>(),
         repeats: None,
+        // the sections without a flag form, as the shipped file writes them
         simulation: file.simulation.clone(),
+        analysis: AnalysisSpec {
+            error: Some("all".into()),
+            pool: Some(PoolSpec::List(
+                ["A*B", "AxC", "B×C", "A×D", "B x D", "C*D"]
+                    .iter()
+                    .map(|s| s.to_string())
+                    .collect(),
+            )),
+        },
+        shift_quality: file.shift_quality.clone(),
         ..StudySpec::default()
     };
     let mut flags = Study::from_spec(&spec).expect("valid");
