@@ -68,8 +68,16 @@ impl Trace {
 
     /// First time at which `pred` holds for the value of `name`.
     fn first_time(&self, name: &str, pred: impl Fn(f64) -> bool) -> Option<f64> {
+        self.first_time_after(name, f64::NEG_INFINITY, pred)
+    }
+
+    /// First time later than `after` at which `pred` holds for the value of `name`.
+    fn first_time_after(&self, name: &str, after: f64, pred: impl Fn(f64) -> bool) -> Option<f64> {
         let c = self.col(name);
-        self.rows.iter().find(|r| pred(r[c])).map(|r| r[0])
+        self.rows
+            .iter()
+            .find(|r| r[0] > after && pred(r[c]))
+            .map(|r| r[0])
     }
 }
 
@@ -586,9 +594,9 @@ fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
         1e-4 * mu_d * cgeo * f_n,
     );
     // release: the cylinder dumps, the clamp force goes and the piston returns
+    // (the clutch is open before the command too, so look after the off command only)
     let t_open = r
-        .first_time("clutch.F_n", |f| f <= 0.0)
-        .filter(|&t| t > 1.5)
+        .first_time_after("clutch.F_n", 1.5, |f| f <= 0.0)
         .expect("the clutch opens again");
     assert!(
         t_open > 1.5 && t_open < 1.8,

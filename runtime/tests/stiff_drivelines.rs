@@ -122,6 +122,7 @@ fn hm1_switch_rigid() -> String {
   parameter Real w_eps(unit = "rad/s") = 0.5;
   parameter Real k_out = 0 "unused";
   parameter Real d_out = 0 "unused";
+  parameter Boolean rigid = true "unused (the model's own switch to a rigid driveline)";
   Rotational.Interfaces.Flange_a flange_a;
   Rotational.Components.Inertia body(J = m * r_q ^ 2 / i_r ^ 2);
   Rotational.Sources.Torque loadTorque;
