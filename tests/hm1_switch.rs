@@ -71,13 +71,14 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
     }
 }
 
-// Pinned metrics of the shipped defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
-// with `hmcc simulate models/hm1_switch.hmc --metrics-json`.
-const BASELINE: [f64; 4] = [0.1395023, 1.272646, 10.57731, 1.399443];
-const OPTIMUM: [f64; 4] = [0.04292427, 1.062989, 6.385227, 1.725209];
+// Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
+// with `hmcc simulate models/hm1_switch.hmc --metrics-json`; they equal the simulated values of
+// the fit's report (`hmcc fit studies/hm1_switch_fit.toml`).
+const BASELINE: [f64; 4] = [0.1468704, 1.442631, 9.042586, 1.679002];
+const OPTIMUM: [f64; 4] = [0.06072049, 1.155118, 6.398416, 1.974645];
 
 /// The comparison summary of the shipped study with the calibrated defaults.
-const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 4 of 25 compared items: 4 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 0 MIL-significance items (Tables 8–11).";
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 5 of 25 compared items: 5 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 0 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {

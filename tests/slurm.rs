@@ -147,25 +147,57 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// The records of a CSV text: fields split at commas outside double quotes, `""` inside
+/// quotes read as one quote, and records at newlines outside quotes (a failed run's error
+/// message is a quoted field that may hold commas and newlines).
+fn csv_records(text: &str) -> Vec<Vec<String>> {
+    let (mut records, mut record, mut field) = (vec![], vec![], String::new());
+    let (mut quoted, mut chars) = (false, text.chars().peekable());
+    while let Some(c) = chars.next() {
+        match (quoted, c) {
+            (true, '"') if chars.peek() == Some(&'"') => {
+                chars.next();
+                field.push('"');
+            }
+            (_, '"') => quoted = !quoted,
+            (false, ',') => record.push(std::mem::take(&mut field)),
+            (false, '\n') => {
+                record.push(std::mem::take(&mut field));
+                records.push(std::mem::take(&mut record));
+            }
+            (_, c) => field.push(c),
+        }
+    }
+    if !field.is_empty() || !record.is_empty() {
+        record.push(field);
+        records.push(record);
+    }
+    records
+}
+
 /// The study's response columns of a runs.csv (everything but the wall time), as text: the
 /// values are printed as the shortest decimals that read back to the same bits, so equal text
 /// is equal bits.
 fn responses(dir: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(dir.join("runs.csv")).expect("runs.csv");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let records = csv_records(&text);
+    let header = &records[0];
     let keep: Vec<usize> = header
         .iter()
         .enumerate()
-        .filter(|(_, h)| **h != "seconds")
+        .filter(|(_, h)| *h != "seconds")
         .map(|(i, _)| i)
         .collect();
     assert_eq!(keep.len() + 1, header.len(), "{header:?}");
-    std::iter::once(header.join(","))
-        .chain(lines.map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            keep.iter().map(|&i| f[i]).collect::<Vec<_>>().join(",")
-        }))
+    records
+        .iter()
+        .map(|f| {
+            assert_eq!(f.len(), header.len(), "a record of runs.csv: {f:?}");
+            keep.iter()
+                .map(|&i| f[i].as_str())
+                .collect::<Vec<_>>()
+                .join(",")
+        })
         .collect()
 }
 
