@@ -74,11 +74,11 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
 // Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
 // with `hmcc simulate models/hm1_switch.hmc --metrics-json`; they equal the simulated values of
 // the fit's report (`hmcc fit studies/hm1_switch_fit.toml`).
-const BASELINE: [f64; 4] = [0.1468704, 1.442631, 9.042586, 1.679002];
-const OPTIMUM: [f64; 4] = [0.06072049, 1.155118, 6.398416, 1.974645];
+const BASELINE: [f64; 4] = [0.1601459, 1.328391, 9.860518, 1.795225];
+const OPTIMUM: [f64; 4] = [0.06642068, 1.189222, 7.162032, 2.124536];
 
 /// The comparison summary of the shipped study with the calibrated defaults.
-const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 5 of 25 compared items: 5 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 0 MIL-significance items (Tables 8–11).";
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 6 of 25 compared items: 6 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 0 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {
