@@ -6,14 +6,16 @@
 //! The mutations work on tokens of the source: deletion, duplication, swaps of two tokens,
 //! truncation, numbers replaced by 0, −1, 1e308, −1e308, NaN-like and overflowing literals,
 //! Unicode and control characters inserted, deep nesting (parentheses, `if` expressions,
-//! `if` equations), long lines and long names. The generator is seeded, so a failure
-//! reproduces with the same seed and index.
+//! `if` equations), long lines and long names, a modifier given twice, and a Boolean where a
+//! number was. The generator is seeded, so a failure reproduces with the same seed and index.
 //!
 //! Knobs (environment variables):
 //! - `HMCC_FUZZ_MUTANTS`: number of mutants (default [`DEFAULT_MUTANTS`], chosen so that the
 //!   test takes a few minutes in the debug build CI uses);
 //! - `HMCC_FUZZ_SEED`: the seed (default 11);
-//! - `HMCC_FUZZ_KEEP`: a directory where every failing mutant is kept.
+//! - `HMCC_FUZZ_KEEP`: a directory where every failing mutant is kept;
+//! - `HMCC_FUZZ_BIN`: the `hmcc` binary to run (default: the one cargo built with this test),
+//!   for a long campaign on a copy that later builds do not replace.
 //!
 //! A 10,000-mutant campaign on the release binary:
 //! `HMCC_FUZZ_MUTANTS=10000 cargo test --release --test fuzz_mutants -- --nocapture`.
@@ -115,7 +117,7 @@ fn tokens(text: &str) -> Vec<Token> {
 }
 
 /// The mutation kinds.
-const KINDS: usize = 12;
+const KINDS: usize = 14;
 
 /// Replacement numbers.
 const NUMBERS: [&str; 9] = [
@@ -227,6 +229,37 @@ fn mutate(text: &str, rng: &mut fastrand::Rng) -> String {
                 &text[at..]
             )
         }
+        12 => {
+            // a modifier given twice: `(k = v` becomes `(k = 0, k = v`
+            let at: Vec<(usize, &str)> = toks
+                .windows(3)
+                .filter(|w| {
+                    &text[w[0].start..w[0].end] == "("
+                        && text[w[1].start..w[1].end].starts_with(|c: char| c.is_ascii_alphabetic())
+                        && &text[w[2].start..w[2].end] == "="
+                        && !text[w[2].end..].starts_with('=')
+                })
+                .map(|w| (w[1].start, &text[w[1].start..w[1].end]))
+                .collect();
+            if at.is_empty() {
+                return splice(pick(rng), "");
+            }
+            let (pos, name) = at[rng.usize(..at.len())];
+            insert_at(pos, &format!("{name} = 0, "))
+        }
+        13 => {
+            // a Boolean where a number was
+            let nums: Vec<Token> = toks.iter().copied().filter(|t| t.number).collect();
+            let t = if nums.is_empty() {
+                pick(rng)
+            } else {
+                nums[rng.usize(..nums.len())]
+            };
+            splice(
+                t,
+                ["true", "false", "(time > 0.5)", "not true"][rng.usize(..4)],
+            )
+        }
         _ => {
             // a token replaced by another token of the file
             let (a, b) = (pick(rng), pick(rng));
@@ -235,9 +268,15 @@ fn mutate(text: &str, rng: &mut fastrand::Rng) -> String {
     }
 }
 
+/// The binary under test: `HMCC_FUZZ_BIN`, else the one cargo built.
+fn binary() -> PathBuf {
+    std::env::var_os("HMCC_FUZZ_BIN")
+        .map_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_hmcc")), PathBuf::from)
+}
+
 /// What went wrong with one run, if anything.
 fn judge(args: &[&str], dir: &Path, file: &str) -> Result<Option<i32>, String> {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+    let mut child = Command::new(binary())
         .current_dir(dir)
         .args(args)
         .env_remove("HMC_PATH")
@@ -313,14 +352,16 @@ fn mutants_of_the_shipped_models_never_crash_or_hang() {
     let next = AtomicUsize::new(0);
     let failures = Mutex::new(Vec::<String>::new());
     let tally = Mutex::new([0usize; 3]);
+    // runs of hmcc: a check per mutant, and a simulate per mutant that passed it
+    let runs = AtomicUsize::new(0);
     let workers = std::thread::available_parallelism()
         .map_or(2, |n| n.get())
         .min(4);
     let started = Instant::now();
     std::thread::scope(|s| {
         for w in 0..workers {
-            let (seeds, base, next, failures, tally, keep) =
-                (&seeds, &base, &next, &failures, &tally, &keep);
+            let (seeds, base, next, failures, tally, keep, runs) =
+                (&seeds, &base, &next, &failures, &tally, &keep, &runs);
             s.spawn(move || {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
@@ -350,7 +391,9 @@ fn mutants_of_the_shipped_models_never_crash_or_hang() {
                         std::fs::write(&path, &mutant).expect("write mutant");
                     }
                     let mut outcome = judge(&["check", name], &dir, name);
+                    runs.fetch_add(1, Ordering::Relaxed);
                     if let Ok(Some(0)) = outcome {
+                        runs.fetch_add(1, Ordering::Relaxed);
                         outcome = judge(
                             &[
                                 "simulate",
@@ -389,7 +432,8 @@ fn mutants_of_the_shipped_models_never_crash_or_hang() {
     let t = tally.into_inner().expect("tally");
     let failures = failures.into_inner().expect("failures");
     eprintln!(
-        "{count} mutants (seed {seed}) in {:.1} s: {} ok, {} model errors, {} usage errors, {} failures",
+        "{count} mutants (seed {seed}), {} runs, in {:.1} s: {} ok, {} model errors, {} usage errors, {} failures",
+        runs.load(Ordering::Relaxed),
         started.elapsed().as_secs_f64(),
         t[0],
         t[1],
