@@ -15,7 +15,10 @@
 use std::collections::{HashMap, HashSet};
 
 use hmcc_compiler::dae::DaeSystem;
+use std::sync::Arc;
+
 use hmcc_compiler::expr::{BinOp, Builtin, Expr, Table, VarId};
+use hmcc_compiler::function::{FuncRef, Functions};
 
 /// Register index.
 pub type Reg = u32;
@@ -207,6 +210,29 @@ pub enum Op {
         start: u32,
         len: u32,
     },
+    /// `d = f(x...)` of a user-defined function: `terms[start]` holds the function (see
+    /// [`pack_func`]) and the registers of `terms[start + 1..start + len]` are the arguments
+    /// (their coefficients are unused). Kept out of the instruction so that `Op` stays small.
+    Fn {
+        d: Reg,
+        start: u32,
+        len: u32,
+    },
+}
+
+/// A function reference stored in the coefficient of a term (as the bits of an `f64`).
+fn pack_func(f: FuncRef) -> f64 {
+    f64::from_bits(u64::from(f.id) | (u64::from(f.order) << 32) | (u64::from(f.output) << 40))
+}
+
+/// The function reference stored by [`pack_func`].
+fn unpack_func(x: f64) -> FuncRef {
+    let b = x.to_bits();
+    FuncRef {
+        id: b as u32,
+        order: (b >> 32) as u8,
+        output: (b >> 40) as u16,
+    }
 }
 
 impl Op {
@@ -230,7 +256,8 @@ impl Op {
             | Op::Interp1 { d, .. }
             | Op::Interp2 { d, .. }
             | Op::Sample { d, .. }
-            | Op::Lin { d, .. } => d,
+            | Op::Lin { d, .. }
+            | Op::Fn { d, .. } => d,
         }
     }
 }
@@ -279,6 +306,11 @@ impl Op {
                     f(x);
                 }
             }
+            Op::Fn { start, len, .. } => {
+                for &(_, x) in &terms[start as usize + 1..(start + len) as usize] {
+                    f(x);
+                }
+            }
         }
     }
 }
@@ -288,8 +320,11 @@ impl Op {
 pub struct Program {
     /// Instructions in execution order.
     pub ops: Vec<Op>,
-    /// Coefficients and registers of the linear combinations (`Op::Lin`).
+    /// Coefficients and registers of the linear combinations (`Op::Lin`) and the arguments
+    /// of function calls (`Op::Fn`).
     pub terms: Vec<(f64, Reg)>,
+    /// The model's functions, when the program calls one.
+    pub functions: Option<Arc<Functions>>,
 }
 
 fn truth(x: f64) -> bool {
@@ -477,10 +512,13 @@ impl Program {
                 op.for_each_source(&self.terms, |r| live[r as usize] = true);
             }
         }
-        let mut out = Program::default();
+        let mut out = Program {
+            functions: self.functions.clone(),
+            ..Program::default()
+        };
         for (op, _) in self.ops.iter().zip(&keep).filter(|(_, &k)| k) {
             let mut op = *op;
-            if let Op::Lin { start, len, .. } = &mut op {
+            if let Op::Lin { start, len, .. } | Op::Fn { start, len, .. } = &mut op {
                 let from = *start as usize;
                 *start = out.terms.len() as u32;
                 out.terms
@@ -586,6 +624,25 @@ impl Program {
                     }
                     regs[d as usize] = a0 + a1;
                 }
+                Op::Fn { d, start, len } => {
+                    let f = unpack_func(self.terms[start as usize].0);
+                    let (start, len) = (start as usize + 1, len as usize - 1);
+                    let mut buf = [0.0; 16];
+                    let mut long = Vec::new();
+                    let args: &mut [f64] = if len <= buf.len() {
+                        &mut buf[..len]
+                    } else {
+                        long.resize(len, 0.0);
+                        &mut long
+                    };
+                    for (a, &(_, x)) in args.iter_mut().zip(&self.terms[start..start + len]) {
+                        *a = regs[x as usize];
+                    }
+                    regs[d as usize] = self
+                        .functions
+                        .as_ref()
+                        .map_or(f64::NAN, |fs| fs.call(f, args));
+                }
                 Op::Sample { d, start, interval } => {
                     regs[d as usize] = sample(
                         regs[TIME as usize],
@@ -613,6 +670,7 @@ enum Key {
     Interp1(usize, usize, Reg, u8),
     Interp2(usize, Reg, Reg, u8),
     Sample(Reg, Reg),
+    Fn(FuncRef, Vec<Reg>),
 }
 
 /// Builds programs over one register file: constant pool, temporaries, CSE scopes.
@@ -625,6 +683,7 @@ pub struct TapeBuilder {
     const_val: HashMap<Reg, f64>,
     memo: HashMap<Key, Reg>,
     last: Option<(Key, Reg)>,
+    functions: Arc<Functions>,
 }
 
 /// Something an expression cannot be compiled from.
@@ -642,6 +701,7 @@ impl TapeBuilder {
             const_val: HashMap::new(),
             memo: HashMap::new(),
             last: None,
+            functions: Arc::new(dae.functions.clone()),
         }
     }
 
@@ -952,6 +1012,45 @@ impl TapeBuilder {
                     }
                 }
             }
+            Expr::Fn(f, args) => {
+                let func = self
+                    .functions
+                    .get(*f)
+                    .ok_or_else(|| CompileError(format!("no compiled function for call {f:?}")))?;
+                if func.n_inputs != args.len() {
+                    return Err(CompileError(format!(
+                        "{} takes {} arguments",
+                        func.name, func.n_inputs
+                    )));
+                }
+                let mut regs = Vec::with_capacity(args.len());
+                for a in args {
+                    regs.push(self.compile(a, prog)?);
+                }
+                let vals: Option<Vec<f64>> = regs.iter().map(|&r| self.cval(r)).collect();
+                match vals {
+                    Some(xs) => {
+                        let y = self.functions.call(*f, &xs);
+                        self.constant(y)
+                    }
+                    None => {
+                        if prog.functions.is_none() {
+                            prog.functions = Some(Arc::clone(&self.functions));
+                        }
+                        let f = *f;
+                        let key = Key::Fn(f, regs.clone());
+                        if let Some(&r) = self.memo.get(&key) {
+                            self.last = None;
+                            return Ok(r);
+                        }
+                        let start = prog.terms.len() as u32;
+                        let len = regs.len() as u32 + 1;
+                        prog.terms.push((pack_func(f), 0));
+                        prog.terms.extend(regs.iter().map(|&r| (0.0, r)));
+                        self.emit(prog, key, |d| Op::Fn { d, start, len })
+                    }
+                }
+            }
             Expr::If(c, x, y) => {
                 let c = self.compile(c, prog)?;
                 if let Some(cv) = self.cval(c) {
@@ -1015,6 +1114,17 @@ impl TapeBuilder {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn instructions_stay_small_and_function_references_round_trip() {
+        assert!(std::mem::size_of::<Op>() <= 20);
+        let f = FuncRef {
+            id: 70_000,
+            order: 3,
+            output: 513,
+        };
+        assert_eq!(unpack_func(pack_func(f)), f);
+    }
+
     use super::*;
     use hmcc_compiler::dae::VarRole;
 
@@ -1045,6 +1155,7 @@ mod tests {
                 }, // dead for out2
             ],
             terms: vec![(2.0, 10), (-1.0, 4)],
+            functions: None,
         };
         let s = p.slice(&[12]);
         assert_eq!(

@@ -10,6 +10,9 @@ mod array;
 mod connect;
 mod eval;
 mod expr;
+mod function;
+mod redeclare;
+mod reduction;
 mod tree;
 
 use crate::flat::FlatModel;

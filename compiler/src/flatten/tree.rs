@@ -56,6 +56,8 @@ pub(super) struct Modifier {
     pub loc: Option<Loc>,
     /// Written with `each`: applies whole to every element of an array of components.
     pub each: bool,
+    /// `redeclare ...`: a new declaration of the element, or a class for a local class.
+    pub redeclare: Option<Rc<super::redeclare::Redeclared>>,
 }
 
 impl Modifier {
@@ -71,11 +73,14 @@ impl Modifier {
     }
 
     /// `outer` applied on top of `self`.
-    fn merged(mut self, outer: &Modifier) -> Modifier {
+    pub(super) fn merged(mut self, outer: &Modifier) -> Modifier {
         if outer.binding.is_some() {
             self.binding = outer.binding.clone();
         }
         self.each |= outer.each;
+        if outer.redeclare.is_some() {
+            self.redeclare = outer.redeclare.clone();
+        }
         for (k, v) in &outer.subs {
             let inner = self.subs.shift_remove(k).unwrap_or_default();
             self.subs.insert(k.clone(), inner.merged(v));
@@ -99,8 +104,13 @@ pub(super) enum Base {
 /// What an element of an instance is.
 #[derive(Debug, Clone)]
 pub(super) enum ElemKind {
-    /// A scalar (or array of scalars) of a built-in type.
-    Scalar { base: Base, type_mods: Rc<Modifier> },
+    /// A scalar (or array of scalars) of a built-in type; `enumeration` is the enumeration
+    /// type of an Integer that holds enumeration values.
+    Scalar {
+        base: Base,
+        type_mods: Rc<Modifier>,
+        enumeration: Option<ClassId>,
+    },
     /// A component of a class (model, connector, record...).
     Composite { class: ClassId, node: Option<usize> },
     /// An array of components of a class: the instances of its elements in row-major order
@@ -130,6 +140,9 @@ pub(super) struct Elem {
     /// Declared in a `protected` section.
     pub protected: bool,
     pub loc: Loc,
+    /// The declared type when it is a single name (`Gear`), which a class redeclaration
+    /// of the enclosing instance may replace.
+    pub type_name: Option<Rc<str>>,
 }
 
 /// An equation to flatten: its place in the definition of the class it was written in.
@@ -250,6 +263,10 @@ pub(super) struct Flattener<'t, 'l> {
     pending_array_bindings: Vec<(usize, Vec<usize>, Bound, String, Loc)>,
     /// The classes of the instances being built, from the model down to the current one.
     instantiating: Vec<ClassId>,
+    /// Index of each function class in `model.functions` (`None`: its translation failed).
+    pub function_ids: HashMap<ClassId, Option<u32>>,
+    /// The call signature of each translated function.
+    pub function_sigs: HashMap<u32, super::function::Signature>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -292,6 +309,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
             array_hit: false,
             pending_array_bindings: vec![],
             instantiating: vec![],
+            function_ids: HashMap::default(),
+            function_sigs: HashMap::default(),
         }
     }
 
@@ -474,15 +493,27 @@ impl<'t, 'l> Flattener<'t, 'l> {
             );
             return None;
         }
-        // apply the outer modifier
+        // apply the outer modifier: redeclarations first replace classes and components
+        self.redeclare_classes(&mut elements.list, &m);
         for (name, sub) in &m.subs {
-            match elements.position(name) {
-                Some(k) => {
+            match (elements.position(name), sub.redeclare.as_deref()) {
+                (_, Some(super::redeclare::Redeclared::Class(_))) => {}
+                (Some(k), Some(super::redeclare::Redeclared::Component { decl, scope })) => {
+                    let old = Rc::clone(elements.at(k));
+                    if let Some(e) =
+                        self.declared_elem(decl, *scope, old.loc, old.protected, Some(sub), &m)
+                    {
+                        *elements.at_mut(k) = Rc::new(e);
+                    }
+                }
+                (Some(k), None) => {
                     let e = Rc::make_mut(elements.at_mut(k));
                     let inner = Rc::unwrap_or_clone(std::mem::take(&mut e.modifier));
                     e.modifier = Rc::new(inner.merged(sub));
                 }
-                None if element_key(name).is_some_and(|(b, _)| elements.position(b).is_some()) => {
+                (None, _)
+                    if element_key(name).is_some_and(|(b, _)| elements.position(b).is_some()) =>
+                {
                     // `J[2].J = 3` or `ratios[2] = 1.9` (from `--set`): kept under the key
                     // `[2]` of the array's modifier, for its element 2
                     if let Some((base, key)) = element_key(name) {
@@ -495,7 +526,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         }
                     }
                 }
-                None => {
+                (None, _) => {
                     let loc = sub.loc.unwrap_or_else(|| {
                         self.table
                             .get(class)
@@ -694,6 +725,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             subs,
             loc: m.loc,
             each: false,
+            redeclare: m.redeclare.clone(),
         };
         Some(match m.subs.get(&format!("[{}]", index_text(idx))) {
             Some(at) => out.merged(at),
@@ -738,7 +770,12 @@ impl<'t, 'l> Flattener<'t, 'l> {
         if let Some(x) = literal_element(e, idx) {
             return Some(Bound::Ast(Rc::new(x), *scope));
         }
-        if !matches!(e.kind, ast::ExprKind::Ref(_) | ast::ExprKind::Call { .. }) {
+        if !matches!(
+            e.kind,
+            ast::ExprKind::Ref(_)
+                | ast::ExprKind::Call { .. }
+                | ast::ExprKind::Reduction { func: None, .. }
+        ) {
             return Some(b.clone());
         }
         match self.eval_bound(b) {
@@ -800,8 +837,22 @@ impl<'t, 'l> Flattener<'t, 'l> {
             ClassBody::Parts {
                 elements: elems,
                 equations: eqs,
+                algorithms,
                 ..
             } => {
+                if let Some(a) = algorithms.first() {
+                    self.error(
+                        Diagnostic::error(
+                            codes::UNSUPPORTED,
+                            format!(
+                                "algorithm sections in models are not supported (in `{}`)",
+                                entry.full_name
+                            ),
+                        )
+                        .with_primary(Loc::new(entry.source, a.span), "algorithm section")
+                        .with_hint("move the statements into a `function` and call it from an equation, or write equations"),
+                    );
+                }
                 for el in elems {
                     match &el.kind {
                         ElementKind::Extends(x) => {
@@ -829,48 +880,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         }
                         ElementKind::Component(c) => {
                             let loc = entry.loc(el.span);
-                            let decl_mod = c
-                                .modification
-                                .as_ref()
-                                .map(|m| {
-                                    self.modifier_from_ast(
-                                        m,
-                                        Scope {
-                                            node: usize::MAX,
-                                            lexical: class,
-                                        },
-                                    )
-                                })
-                                .unwrap_or_default();
-                            let modifier = match ext_mod.subs.get(&c.name.name) {
-                                Some(o) => decl_mod.merged(o),
-                                None => decl_mod,
-                            };
-                            let Some((kind, var, caus)) = self.element_type(c, class) else {
-                                continue;
-                            };
-                            elements.insert(Rc::new(Elem {
-                                name: c.name.name.as_str().into(),
-                                dims: c
-                                    .type_subscripts
-                                    .iter()
-                                    .chain(&c.subscripts)
-                                    .cloned()
-                                    .collect(),
-                                condition: c.condition.clone().map(Rc::new),
-                                description: c
-                                    .description
-                                    .as_ref()
-                                    .map(|d| d.value.as_str().into()),
+                            let outer = ext_mod.subs.get(&c.name.name);
+                            let protected = el.visibility == ast::Visibility::Protected;
+                            let own = Scope {
+                                node: usize::MAX,
                                 lexical: class,
-                                modifier: Rc::new(modifier),
-                                kind,
-                                variability: c.prefixes.variability.or(var),
-                                causality: c.prefixes.causality.or(caus),
-                                flow: c.prefixes.flow,
-                                protected: el.visibility == ast::Visibility::Protected,
-                                loc,
-                            }));
+                            };
+                            if let Some(e) =
+                                self.declared_elem(c, own, loc, protected, outer, ext_mod)
+                            {
+                                elements.insert(Rc::new(e));
+                            }
                         }
                         ElementKind::Class(_) | ElementKind::Import(_) => {}
                     }
@@ -900,22 +920,29 @@ impl<'t, 'l> Flattener<'t, 'l> {
     }
 
     /// The kind of a declared component and the prefixes its type contributes.
-    fn element_type(
+    /// `subst` is the class that replaces the declared type (a class redeclaration).
+    pub(super) fn element_type(
         &mut self,
         c: &ast::Component,
         lexical: ClassId,
+        subst: Option<ClassId>,
     ) -> Option<(ElemKind, Option<ast::Variability>, Option<ast::Causality>)> {
-        if let Some(b) = builtin_base(&c.type_name) {
+        if let (Some(b), None) = (builtin_base(&c.type_name), subst) {
             return Some((
                 ElemKind::Scalar {
                     base: b,
                     type_mods: Rc::default(),
+                    enumeration: None,
                 },
                 None,
                 None,
             ));
         }
-        let mut class = match self.table.lookup_name(&c.type_name, Some(lexical), false) {
+        let found = match subst {
+            Some(x) => Ok(x),
+            None => self.table.lookup_name(&c.type_name, Some(lexical), false),
+        };
+        let mut class = match found {
             Ok(x) => x,
             Err(d) => {
                 self.error(d);
@@ -981,6 +1008,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             ElemKind::Scalar {
                                 base: b,
                                 type_mods: Rc::new(mods),
+                                enumeration: None,
                             },
                             var,
                             caus,
@@ -1000,6 +1028,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             ElemKind::Scalar {
                                 base: Base::Real,
                                 type_mods: Rc::new(mods),
+                                enumeration: None,
                             },
                             var,
                             caus,
@@ -1013,6 +1042,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         ElemKind::Scalar {
                             base: Base::Integer,
                             type_mods: Rc::new(mods),
+                            enumeration: Some(class),
                         },
                         var,
                         caus,
@@ -1020,6 +1050,30 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
         }
+    }
+
+    /// The description of a variable of `elem`: its description string, and for an
+    /// enumeration the names of the values (`Gear: 1 = low, 2 = high`), which the results
+    /// carry because the values are stored as Integers.
+    fn described(&self, elem: &Elem, enumeration: Option<ClassId>) -> Option<String> {
+        let own = elem.description.as_deref().map(str::to_string);
+        let Some(e) = enumeration else {
+            return own;
+        };
+        let entry = self.table.get(e);
+        let ClassBody::Enumeration { literals, .. } = &entry.def.body else {
+            return own;
+        };
+        let names: Vec<String> = literals
+            .iter()
+            .enumerate()
+            .map(|(k, (l, _))| format!("{} = {}", k + 1, l.name))
+            .collect();
+        let values = format!("{}: {}", entry.def.name.name, names.join(", "));
+        Some(match own {
+            Some(d) if !d.is_empty() => format!("{d} ({values})"),
+            _ => values,
+        })
     }
 
     /// Converts an AST modification into a [`Modifier`] whose expressions are evaluated in `scope`.
@@ -1030,6 +1084,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             subs: FxIndexMap::default(),
             loc: Some(Loc::new(source, m.span)),
             each: false,
+            redeclare: None,
         };
         if let Some(b) = &m.binding {
             out.binding = Some(Bound::Ast(Rc::new(b.clone()), scope));
@@ -1044,6 +1099,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 .unwrap_or_default();
             sub.loc = Some(Loc::new(source, a.span));
             sub.each = a.each;
+            if let Some(r) = &a.redeclare {
+                sub.redeclare = self.redeclared(r, scope, Loc::new(source, a.span));
+            }
             // dotted names `w.start = 1` nest
             let parts: Vec<&str> = a.name.parts.iter().map(|p| p.name.as_str()).collect();
             let mut target = &mut out;
@@ -1089,6 +1147,15 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 s.node = node;
             }
         }
+        if let Some(r) = &mut m.redeclare {
+            if let super::redeclare::Redeclared::Component { scope, .. } = &**r {
+                if scope.node == usize::MAX {
+                    if let super::redeclare::Redeclared::Component { scope, .. } = Rc::make_mut(r) {
+                        scope.node = node;
+                    }
+                }
+            }
+        }
         for v in m.subs.values_mut() {
             Self::fix_scopes(v, node);
         }
@@ -1124,9 +1191,11 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         self.declare_node(child);
                     }
                 }
-                ElemKind::Scalar { base, type_mods } => {
-                    self.declare_scalar(id, k, &elem, *base, type_mods)
-                }
+                ElemKind::Scalar {
+                    base,
+                    type_mods,
+                    enumeration,
+                } => self.declare_scalar(id, k, &elem, *base, type_mods, *enumeration),
                 _ => {}
             }
         }
@@ -1140,11 +1209,13 @@ impl<'t, 'l> Flattener<'t, 'l> {
         elem: &Elem,
         base: Base,
         type_mods: &Modifier,
+        enumeration: Option<ClassId>,
     ) {
         let scope = Scope {
             node,
             lexical: elem.lexical,
         };
+        let description = self.described(elem, enumeration);
         let path = &self.nodes[node].path;
         let mut full = dotted(path, &elem.name);
         // the type's modifier with the declaration's on top; most declarations change nothing
@@ -1263,7 +1334,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 binding: None,
                 value: None,
                 structural: !dims.is_empty(),
-                description: elem.description.as_deref().map(str::to_string),
+                description: description.clone(),
                 loc: elem.loc,
             };
             let id = self.model.variables.len();
