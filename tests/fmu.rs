@@ -7,15 +7,29 @@
 //! `simulate_fmu` (co-simulation, and model exchange with fmpy's CVode) and a rig loop that
 //! sets an input before every `fmi2DoStep`.
 
+mod common;
+
+use common::{root, wait_limited};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
+use std::time::Duration;
 
 use hmcc_runtime::metrics::{shift_quality, ShiftQualitySpec, SpeedUnit};
 use hmcc_runtime::result::{Column, ColumnKind, SimResult, SimStats};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+/// Longest an hmcc or fmpy run of these tests may take (the model-exchange run of hm1_switch
+/// takes minutes on a loaded machine with a debug build).
+const LIMIT: Duration = Duration::from_secs(1200);
+
+/// Runs `c` with the time limit, capturing its output.
+fn output(c: &mut Command, what: &str) -> Output {
+    let child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {what}: {e}"));
+    wait_limited(child, LIMIT, what)
 }
 
 fn work_dir(name: &str) -> PathBuf {
@@ -79,11 +93,12 @@ fn fmpy() -> Option<&'static Path> {
 }
 
 fn driver(python: &Path, args: &[&str]) -> String {
-    let out = Command::new(python)
-        .arg(root().join("tests/fmu/fmpy_driver.py"))
-        .args(args)
-        .output()
-        .expect("run the fmpy driver");
+    let out = output(
+        Command::new(python)
+            .arg(root().join("tests/fmu/fmpy_driver.py"))
+            .args(args),
+        "the fmpy driver",
+    );
     assert!(
         out.status.success(),
         "fmpy driver {args:?} failed:\n{}{}",
@@ -94,11 +109,12 @@ fn driver(python: &Path, args: &[&str]) -> String {
 }
 
 fn hmcc(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
-        .current_dir(root())
-        .args(args)
-        .output()
-        .expect("run hmcc");
+    let out = output(
+        Command::new(env!("CARGO_BIN_EXE_hmcc"))
+            .current_dir(root())
+            .args(args),
+        "hmcc",
+    );
     assert!(
         out.status.success(),
         "hmcc {args:?} failed:\n{}",
@@ -280,12 +296,14 @@ fn hm1_metrics(table: &Table) -> [f64; 4] {
     ]
 }
 
-#[test]
-fn hm1_switch_co_simulation_matches_shift_quality_metrics() {
+/// Runs the exported hm1_switch in fmpy (`kind` CS or ME, results every `step` s) and checks
+/// its shift-quality metrics against `hmcc simulate` on the same output grid.
+fn hm1_switch_agrees(kind: &str, step: &str) {
     let Some(py) = fmpy() else { return };
-    let dir = work_dir("hm1_switch");
+    let dir = work_dir(&format!("hm1_switch_{kind}"));
     let fmu = dir.join("HM1Switch.fmu");
-    export_valid(py, "models/hm1_switch.hmc", "cs", &fmu);
+    let exported = if kind == "CS" { "cs" } else { "me" };
+    export_valid(py, "models/hm1_switch.hmc", exported, &fmu);
     let vars = "J_O.w,torqueSensor.tau";
     let reference = dir.join("ref.csv");
     hmcc(&[
@@ -293,19 +311,21 @@ fn hm1_switch_co_simulation_matches_shift_quality_metrics() {
         "models/hm1_switch.hmc",
         "--vars",
         vars,
+        "--interval",
+        step,
         "-o",
         reference.to_str().unwrap(),
     ]);
-    let out = dir.join("CS.csv");
+    let out = dir.join(format!("{kind}.csv"));
     driver(
         py,
         &[
             "simulate",
             fmu.to_str().unwrap(),
-            "CS",
+            kind,
             out.to_str().unwrap(),
             vars,
-            "0.001",
+            step,
         ],
     );
     let (want, got) = (
@@ -317,12 +337,25 @@ fn hm1_switch_co_simulation_matches_shift_quality_metrics() {
         .zip(want.iter().zip(&got))
     {
         let rel = (g - w).abs() / w.abs();
-        eprintln!("HM1Switch CS {name}: simulate {w}, FMU {g}, relative difference {rel:e}");
+        eprintln!("HM1Switch {kind} {name}: simulate {w}, FMU {g}, relative difference {rel:e}");
         assert!(
             rel <= 0.01,
-            "{name}: {g} from the FMU, {w} from hmcc simulate"
+            "{kind} {name}: {g} from the FMU, {w} from hmcc simulate"
         );
     }
+}
+
+#[test]
+fn hm1_switch_co_simulation_matches_shift_quality_metrics() {
+    hm1_switch_agrees("CS", "0.001");
+}
+
+/// fmpy's CVode integrates the ODE form; every right-hand side solves the algebraic part by
+/// Newton inside the FMU, which is slow in a debug build, so the results are sampled every
+/// 10 ms (the reference too).
+#[test]
+fn hm1_switch_model_exchange_matches_shift_quality_metrics() {
+    hm1_switch_agrees("ME", "0.01");
 }
 
 #[test]
@@ -416,6 +449,42 @@ fn an_unseen_model_matches_its_closed_form_at_half_millisecond_steps() {
             "{kind}: w deviates from -2 sin(20 t) by {worst}"
         );
     }
+}
+
+#[test]
+fn tunable_parameters_change_mid_run_and_fixed_ones_are_refused() {
+    let Some(py) = fmpy() else { return };
+    let dir = work_dir("tunable");
+    let fmu = dir.join("Tunable.fmu");
+    export_valid(py, "tests/data/fmu/Tunable.hmc", "both", &fmu);
+    let out = driver(py, &["tune", fmu.to_str().unwrap()]);
+    eprintln!("{out}");
+    let get = |key: &str| -> &str {
+        out.lines()
+            .find_map(|l| l.strip_prefix(key)?.strip_prefix(' '))
+            .unwrap_or_else(|| panic!("no `{key}` in:\n{out}"))
+    };
+    let num = |key: &str| -> f64 { get(key).parse().expect("a number") };
+    assert_eq!(get("variability.rate"), "tunable");
+    assert_eq!(get("variability.gain"), "tunable");
+    assert_eq!(get("variability.tStep"), "fixed");
+    // rate 1 for 0.5 s, then 3: x(1) = 0.5 + 1.5, and gain = 2 rate follows the change
+    assert!((num("cs.x_half") - 0.5).abs() < 1e-9);
+    assert_eq!(get("cs.set_rate"), "ok");
+    assert_eq!(num("cs.gain_after_set"), 6.0);
+    assert!((num("cs.x_end") - 2.0).abs() < 1e-9, "{out}");
+    assert!((num("cs.y_end") - 12.0).abs() < 1e-8, "{out}");
+    assert_eq!(num("cs.u_end"), 1.0, "the time event at tStep still fires");
+    // fmi2Error (3) and the reason, through the logger
+    let refused = get("cs.set_tStep");
+    assert!(refused.starts_with("status=3"), "{refused}");
+    assert!(refused.contains("`tStep` is fixed"), "{refused}");
+    let refused = get("me.set_rate_continuous");
+    assert!(refused.starts_with("status=3"), "{refused}");
+    assert!(refused.contains("fmi2EnterEventMode"), "{refused}");
+    assert_eq!(get("me.set_rate_event"), "ok");
+    assert_eq!(num("me.derivative"), 3.0);
+    assert_eq!(num("me.gain"), 6.0);
 }
 
 #[test]
