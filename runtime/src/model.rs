@@ -10,7 +10,7 @@
 //! indicators depend on, so observed variables outside those slices are stale after them;
 //! everything else runs the whole of `main` first.
 
-use hmcc_compiler::dae::{ConditionKind, DaeSystem};
+use hmcc_compiler::dae::{Assignment, ConditionKind, DaeSystem};
 use hmcc_compiler::expr::{BinOp, Builtin, Expr, Table, VarId};
 use hmcc_lang::Loc;
 
@@ -247,6 +247,24 @@ impl CompiledModel {
                 )));
             }
         }
+        // The assignments read the derivatives that residuals state explicitly through those
+        // residuals' expressions (`der(phi)` of an inertia as its speed state): at every
+        // consistent point the values are the same, but IDA's corrector then sees a friction
+        // torque of the speed state and not of `cj` times an angle correction, which at small
+        // steps turns a steep tanh(w_rel/w_slip) into a step the Newton cannot follow.
+        let explicit = explicit_derivatives(dae);
+        let substituted = DaeSystem {
+            assignments: dae
+                .assignments
+                .iter()
+                .map(|a| Assignment {
+                    var: a.var,
+                    expr: with_explicit_derivatives(&a.expr, &explicit),
+                })
+                .collect(),
+            ..dae.clone()
+        };
+        let dae = &substituted;
         let mut tb = TapeBuilder::new(dae);
         let lay = tb.layout.clone();
 
