@@ -74,11 +74,11 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
 // Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
 // with `hmcc simulate models/hm1_switch.hmc --metrics-json`; they equal the simulated values of
 // the fit's report (`hmcc fit studies/hm1_switch_fit.toml`).
-const BASELINE: [f64; 4] = [0.1601459, 1.328391, 9.860518, 1.795225];
-const OPTIMUM: [f64; 4] = [0.06642068, 1.189222, 7.162032, 2.124536];
+const BASELINE: [f64; 4] = [0.1601486, 1.328321, 9.863822, 1.795197];
+const OPTIMUM: [f64; 4] = [0.06642274, 1.189230, 7.162528, 2.124423];
 
 /// The comparison summary of the shipped study with the calibrated defaults.
-const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 6 of 25 compared items: 6 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 0 MIL-significance items (Tables 8–11).";
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 7 of 29 compared items: 7 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 4 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {
@@ -133,6 +133,27 @@ fn shipped_study_comparison_tally_is_pinned() {
         .find(|l| l.starts_with("Summary: the study agrees with the paper on"))
         .expect("the report has a comparison summary");
     assert_eq!(summary, PINNED_SUMMARY, "the comparison tally moved");
+    // every one of the 16 runs simulates (none is left out of the range analysis and ANOVA)
+    assert!(
+        !report.contains("## Failed runs"),
+        "runs of the shipped study failed:\n{}",
+        report
+            .lines()
+            .skip_while(|l| !l.starts_with("## Failed runs"))
+            .take(20)
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    let rows = report
+        .lines()
+        .filter(|l| {
+            l.starts_with("| ")
+                && l.split('|')
+                    .nth(1)
+                    .is_some_and(|c| c.trim().parse::<u32>().is_ok())
+        })
+        .count();
+    assert!(rows >= 16, "the run table has {rows} rows, not 16");
     // the paper's self-contradiction is stated
     assert!(report.contains("The paper's two optima"));
 }
