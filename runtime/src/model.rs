@@ -252,14 +252,36 @@ impl CompiledModel {
         // consistent point the values are the same, but IDA's corrector then sees a friction
         // torque of the speed state and not of `cj` times an angle correction, which at small
         // steps turns a steep tanh(w_rel/w_slip) into a step the Newton cannot follow.
+        // An expression that reads an assignment target stands in only for the assignments
+        // after that target's own (the assignments run in order).
+        let mut position = vec![None; dae.variables.len()];
+        for (i, a) in dae.assignments.iter().enumerate() {
+            position[a.var] = Some(i);
+        }
         let explicit = explicit_derivatives(dae);
+        let needs: Vec<Option<usize>> = explicit
+            .iter()
+            .map(|e| {
+                e.as_ref()
+                    .and_then(|e| e.vars().iter().filter_map(|&v| position[v]).max())
+            })
+            .collect();
         let substituted = DaeSystem {
             assignments: dae
                 .assignments
                 .iter()
-                .map(|a| Assignment {
+                .enumerate()
+                .map(|(i, a)| Assignment {
                     var: a.var,
-                    expr: with_explicit_derivatives(&a.expr, &explicit),
+                    expr: a.expr.clone().map(&mut |node| match &node {
+                        Expr::Der(x) => match **x {
+                            Expr::Var(v) if needs[v].is_none_or(|p| p < i) => {
+                                explicit[v].clone().unwrap_or(node)
+                            }
+                            _ => node,
+                        },
+                        _ => node,
+                    }),
                 })
                 .collect(),
             ..dae.clone()
