@@ -726,12 +726,11 @@ fn end_of_previous_line(text: &str, pos: usize) -> Option<usize> {
 fn unsupported_message(kind: &Token, tok: &str) -> Option<String> {
     let what = match (kind, tok) {
         (Token::Keyword, "algorithm") => {
-            "algorithm sections are not supported; write equations instead"
+            "an `algorithm` section cannot start here: it follows the elements or another section of a class"
         }
         (Token::Keyword, "class") => {
             "the `class` restriction is not supported; use `model`, `block`, `record`, ..."
         }
-        (Token::Keyword, "inner" | "outer") => "`inner`/`outer` declarations are not supported",
         (Token::Keyword, "stream") => "`stream` connectors are not supported",
         (Token::Keyword, "expandable") => "expandable connectors are not supported",
         (Token::Keyword, "external") => "external functions are not supported",
@@ -739,9 +738,11 @@ fn unsupported_message(kind: &Token, tok: &str) -> Option<String> {
         (Token::Keyword, "pure" | "impure") => {
             "`pure`/`impure` function prefixes are not supported"
         }
-        (Token::Keyword, "while" | "break" | "return") => "algorithm statements are not supported",
+        (Token::Keyword, "while" | "break" | "return") => {
+            "`while`, `break` and `return` are statements: write them in an `algorithm` section"
+        }
         (Token::Symbol, ":=") => {
-            "`:=` assignments belong to algorithm sections, which are not supported; use `=`"
+            "`:=` assignments belong to algorithm sections; in an equation section write `=`"
         }
         _ => return None,
     };
@@ -918,6 +919,7 @@ impl Builder<'_> {
             name,
             description,
             body,
+            constraint: None,
             span,
         })
     }
@@ -1080,8 +1082,32 @@ impl Builder<'_> {
         let span = span_of(&p);
         let mut final_ = false;
         let (mut redeclare, mut replaceable) = (false, false);
+        let (mut inner, mut outer) = (false, false);
+        let first = out.len();
         for c in p.into_inner() {
             let kind = match c.as_rule() {
+                Rule::constraining_clause => {
+                    let Some(n) = c.into_inner().find(|x| x.as_rule() == Rule::name) else {
+                        continue;
+                    };
+                    let n = self.name(n);
+                    for e in &mut out[first..] {
+                        match &mut e.kind {
+                            ElementKind::Class(d) => d.constraint = Some(n.clone()),
+                            ElementKind::Component(comp) => comp.constraint = Some(n.clone()),
+                            _ => {}
+                        }
+                    }
+                    continue;
+                }
+                Rule::K_INNER => {
+                    inner = true;
+                    continue;
+                }
+                Rule::K_OUTER => {
+                    outer = true;
+                    continue;
+                }
                 Rule::K_FINAL => {
                     final_ = true;
                     continue;
@@ -1103,6 +1129,13 @@ impl Builder<'_> {
                         span_of(&c),
                     ))
                 }
+                Rule::class_definition if inner || outer => {
+                    return Err(ParseError::new(
+                        "E0105",
+                        "`inner`/`outer` classes are not supported; declare an `inner` component and `outer` components of its class",
+                        span_of(&c),
+                    ))
+                }
                 Rule::class_definition => ElementKind::Class(Box::new(self.class_definition(c)?)),
                 Rule::component_clause => {
                     let first = out.len();
@@ -1111,6 +1144,8 @@ impl Builder<'_> {
                         if let ElementKind::Component(comp) = &mut e.kind {
                             comp.prefixes.redeclare = redeclare;
                             comp.prefixes.replaceable = replaceable;
+                            comp.prefixes.inner = inner;
+                            comp.prefixes.outer = outer;
                         }
                     }
                     continue;
@@ -1223,6 +1258,7 @@ impl Builder<'_> {
                         condition: None,
                         description: None,
                         annotation: None,
+                        constraint: None,
                     };
                     for d in c.into_inner() {
                         match d.as_rule() {
@@ -1494,16 +1530,7 @@ impl Builder<'_> {
                     let mut body = Vec::new();
                     for x in c.into_inner() {
                         match x.as_rule() {
-                            Rule::for_index => {
-                                let mut parts =
-                                    x.into_inner().filter(|y| y.as_rule() != Rule::K_IN);
-                                if let (Some(n), Some(r)) = (parts.next(), parts.next()) {
-                                    iterators.push(ForIterator {
-                                        name: ident(&n),
-                                        range: self.expr(r)?.0,
-                                    });
-                                }
-                            }
+                            Rule::for_index => iterators.push(self.for_index(x)?),
                             Rule::equation_list => body = self.equation_list(x)?,
                             _ => {}
                         }
