@@ -536,7 +536,7 @@ fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
         1500.0,
         1e5,
         5e7,
-        2000.0,
+        3e4,
         3.5e6f64,
         0.2e6f64,
     );
@@ -545,12 +545,18 @@ fn hydraulic_clutch_fill_is_flow_limited_then_the_pack_is_pressed() {
     // 0.16 MPa, so the piston moves at v = q/A and the pressure only balances spring and seal
     let flow = |p: f64| q * (p_main - p) / ((p_main - p).powi(2) + dp_c * dp_c).sqrt();
     let v = flow(0.15e6) / a;
-    // the released piston rests on its stop, pressed in by (F_0 - p*A)/k_stop (the closed
-    // solenoid's leakage holds the cylinder at about the check valve's cracking pressure)
+    // the released piston rests on its stop, pressed in by (F_0 - p*A)/(k_stop + k_s) (the closed
+    // solenoid passage leaks oil in, the closed check valve lets it out: the cylinder settles
+    // near p_main*G_closed/(G_closed + G_leak), 35 kPa, below the cracking pressure)
     let x0 = r.at("clutch.x", 0.5);
-    let p0 = r.at("clutch.p", 0.49);
-    assert!(p0 > 0.0 && p0 < 0.1e6, "released cylinder pressure {p0}");
-    assert_close("clutch.x (released)", x0, -(f0 - p0 * a) / 1e9, 1e-10);
+    let p0 = r.at("clutch.p", 0.4995);
+    assert!(p0 > 0.0 && p0 < 0.05e6, "released cylinder pressure {p0}");
+    assert_close(
+        "clutch.x (released)",
+        r.at("clutch.x", 0.4995),
+        -(f0 - p0 * a) / (1e9 + ks),
+        1e-10,
+    );
     for t in [0.55, 0.6, 0.64] {
         let x = x0 + v * (t - 0.5);
         let p = (f0 + ks * x + d * v) / a;

@@ -74,11 +74,11 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
 // Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
 // with `hmcc simulate models/hm1_switch.hmc --metrics-json`; they equal the simulated values of
 // the fit's report (`hmcc fit studies/hm1_switch_fit.toml`).
-const BASELINE: [f64; 4] = [0.1601486, 1.328321, 9.863822, 1.795197];
-const OPTIMUM: [f64; 4] = [0.06642274, 1.189230, 7.162528, 2.124423];
+const BASELINE: [f64; 4] = [0.1663106, 1.545833, 10.01968, 2.023534];
+const OPTIMUM: [f64; 4] = [0.07545962, 1.268769, 7.737166, 2.229380];
 
 /// The comparison summary of the shipped study with the calibrated defaults.
-const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 7 of 29 compared items: 7 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 4 MIL-significance items (Tables 8–11).";
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 5 of 29 compared items: 5 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 4 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {
@@ -156,4 +156,55 @@ fn shipped_study_comparison_tally_is_pinned() {
     assert!(rows >= 16, "the run table has {rows} rows, not 16");
     // the paper's self-contradiction is stated
     assert!(report.contains("The paper's two optima"));
+}
+
+/// `hmcc fit` (and `hmcc doe`) set the fitted parameters at run time on one compiled model.
+/// An engaged clutch starts at the stroke where the main pressure balances spring and pack,
+/// which depends on `k_pack` and `s_clear`: set at run time far from their defaults, the start
+/// must follow them (a start value fixed at compile time started the piston off its
+/// equilibrium, and the run failed in its first millisecond). The fit's objective at its start
+/// point must equal the one computed from `hmcc simulate --set` runs of the same values.
+#[test]
+fn run_time_parameters_move_the_engaged_clutch_start() {
+    let dir = scratch("runtime-start");
+    let (k_pack, s_clear) = (3e8, 3e-3);
+    let fit = dir.join("probe.toml");
+    std::fs::write(
+        &fit,
+        format!(
+            "name = \"probe\"\nmodel = {:?}\n\
+             [[parameter]]\nname = \"k_pack\"\nmin = 5e6\nmax = 5e8\nstart = {k_pack}\nscale = \"log\"\n\
+             [[parameter]]\nname = \"s_clear\"\nmin = 0.5e-3\nmax = 6e-3\nstart = {s_clear}\nscale = \"log\"\n\
+             [[target]]\nkind = \"metric\"\nmetric = \"velocity_drop\"\nvalue = 0.17647\n\
+             [[target]]\nkind = \"metric\"\nmetric = \"impact_strength\"\nvalue = 14.125\n\
+             [optimizer]\nmethod = \"nelder-mead\"\nmax_evaluations = 6\nseed = 7\n",
+            root().join("models/hm1_switch.hmc")
+        ),
+    )
+    .expect("write the fit file");
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .arg("fit")
+        .arg(&fit)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .expect("run hmcc fit");
+    assert!(
+        out.status.success(),
+        "hmcc fit failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("out/fit.json")).expect("fit.json"),
+    )
+    .expect("JSON");
+    let _ = std::fs::remove_dir_all(&dir);
+    let v = metrics("runtime-start", &[("k_pack", k_pack), ("s_clear", s_clear)]);
+    let rel = |key: &str, want: f64| (v[key].as_f64().unwrap_or(f64::NAN) - want) / want;
+    let want = rel("velocity_drop", 0.17647).powi(2) + rel("impact_strength", 14.125).powi(2);
+    let got = report["start_objective"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (got - want).abs() <= 1e-3 * want,
+        "objective at the start point: {got} from hmcc fit, {want} from hmcc simulate --set"
+    );
 }
