@@ -194,10 +194,9 @@ fn run_time_parameters_move_the_engaged_clutch_start() {
         "hmcc fit failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let report: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("out/fit.json")).expect("fit.json"),
-    )
-    .expect("JSON");
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/fit.json")).expect("fit.json"))
+            .expect("JSON");
     let _ = std::fs::remove_dir_all(&dir);
     let v = metrics("runtime-start", &[("k_pack", k_pack), ("s_clear", s_clear)]);
     let rel = |key: &str, want: f64| (v[key].as_f64().unwrap_or(f64::NAN) - want) / want;
