@@ -74,11 +74,11 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
 // Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
 // with `hmcc simulate models/hm1_switch.hmc --metrics-json`; they equal the simulated values of
 // the fit's report (`hmcc fit studies/hm1_switch_fit.toml`).
-const BASELINE: [f64; 4] = [0.1663106, 1.545833, 10.01968, 2.023534];
-const OPTIMUM: [f64; 4] = [0.07545962, 1.268769, 7.737166, 2.229380];
+const BASELINE: [f64; 4] = [0.1633411, 1.568035, 10.26398, 1.546424];
+const OPTIMUM: [f64; 4] = [0.06984406, 1.213259, 7.167628, 1.735796];
 
 /// The comparison summary of the shipped study with the calibrated defaults.
-const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 5 of 29 compared items: 5 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 4 MIL-significance items (Tables 8–11).";
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 9 of 29 compared items: 8 of 25 simulation items (section 3.3, Tables 3–7) and 1 of 4 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {

@@ -10,7 +10,8 @@
 //!   shaft of any stiffness only adds transients that have decayed long before.
 //! - `Launch` (`tests/data/launch.hmc`): engine, wet launch clutch, two-speed box whose dog
 //!   clutch stays locked; its normal force from 2e4 to 1e7 N must change nothing.
-//! - `hm1_switch` with the vehicle driveline stiffness from 1.5e3 to 1e7 N·m/rad and rigid.
+//! - `hm1_switch` with its default rigid driveline against compliant ones (the shipped k_out,
+//!   then 5e3 to 1e7 N·m/rad) and a rigid coupling written out by hand.
 
 mod common;
 
@@ -140,14 +141,23 @@ end RigidVehicle;
 
 #[test]
 fn hm1_switch_from_a_compliant_to_a_rigid_vehicle_driveline() {
+    // the shipped default is the rigid driveline (`rigidDriveline = true`, the paper's)
     let m = compile_file("models/hm1_switch.hmc", None);
     let speed = |r: &SimResult, t: f64| at(r, "J_O.w", t);
     let base = run(&m, &[], &["J_O.w"]);
     let before = speed(&base, 19.5);
     let after = speed(&base, 25.0);
-    let mut runs = vec![];
+    let text = std::fs::read_to_string(repo().join("models/hm1_switch.hmc")).expect("model");
+    let rigid_default = "parameter Boolean rigidDriveline = true";
+    assert!(text.contains(rigid_default), "the model's driveline switch");
+    let compliant = compile_text(
+        "hm1_switch_compliant.hmc",
+        text.replace(rigid_default, "parameter Boolean rigidDriveline = false"),
+        Some("HM1Switch"),
+    );
+    let mut runs = vec![("k_out default".to_string(), run(&compliant, &[], &["J_O.w"]))];
     for (k, d) in [(5e3, 8.0), (1e5, 300.0), (1e7, 8.0)] {
-        let r = run(&m, &[("k_out", k), ("d_out", d)], &["J_O.w"]);
+        let r = run(&compliant, &[("k_out", k), ("d_out", d)], &["J_O.w"]);
         runs.push((format!("k_out = {k:e}"), r));
     }
     let rigid = compile_text(
