@@ -155,7 +155,10 @@ fn hm1_switch_from_a_compliant_to_a_rigid_vehicle_driveline() {
         text.replace(rigid_default, "parameter Boolean rigidDriveline = false"),
         Some("HM1Switch"),
     );
-    let mut runs = vec![("k_out default".to_string(), run(&compliant, &[], &["J_O.w"]))];
+    let mut runs = vec![(
+        "k_out default".to_string(),
+        run(&compliant, &[], &["J_O.w"]),
+    )];
     for (k, d) in [(5e3, 8.0), (1e5, 300.0), (1e7, 8.0)] {
         let r = run(&compliant, &[("k_out", k), ("d_out", d)], &["J_O.w"]);
         runs.push((format!("k_out = {k:e}"), r));
