@@ -160,24 +160,23 @@ fn shipped_study_comparison_tally_is_pinned() {
 
 /// `hmcc fit` (and `hmcc doe`) set the fitted parameters at run time on one compiled model.
 /// An engaged clutch starts at the stroke where the main pressure balances spring and pack,
-/// which depends on `k_pack` and `s_clear`: set at run time far from their defaults, the start
-/// must follow them (a start value fixed at compile time started the piston off its
-/// equilibrium, and the run failed in its first millisecond). The fit's objective at its start
-/// point must equal the one computed from `hmcc simulate --set` runs of the same values.
+/// x = (p_main·A − F_0 + k_pack·s_clear)/(k_s + k_pack), which depends on `k_pack` and
+/// `s_clear`: set at run time far from their defaults, the start must follow them (a start
+/// value fixed at compile time kept the defaults' stroke, 7.6 mm instead of 3.1 mm here). The
+/// fit's bounds pin `k_pack` to within 0.03 % of 3e8, the run sets `s_clear` = 3 mm, and the
+/// largest stroke of C1 (engaged from the start until 20 s) must be that closed form.
 #[test]
 fn run_time_parameters_move_the_engaged_clutch_start() {
     let dir = scratch("runtime-start");
-    let (k_pack, s_clear) = (3e8, 3e-3);
+    let s_clear = 3e-3;
     let fit = dir.join("probe.toml");
     std::fs::write(
         &fit,
         format!(
             "name = \"probe\"\nmodel = {:?}\n\
-             [[parameter]]\nname = \"k_pack\"\nmin = 5e6\nmax = 5e8\nstart = {k_pack}\nscale = \"log\"\n\
-             [[parameter]]\nname = \"s_clear\"\nmin = 0.5e-3\nmax = 6e-3\nstart = {s_clear}\nscale = \"log\"\n\
-             [[target]]\nkind = \"metric\"\nmetric = \"velocity_drop\"\nvalue = 0.17647\n\
-             [[target]]\nkind = \"metric\"\nmetric = \"impact_strength\"\nvalue = 14.125\n\
-             [optimizer]\nmethod = \"nelder-mead\"\nmax_evaluations = 6\nseed = 7\n",
+             [[parameter]]\nname = \"k_pack\"\nmin = 2.999e8\nmax = 3.001e8\nstart = 3e8\nscale = \"linear\"\n\
+             [[target]]\nkind = \"metric\"\nmetric = \"max(C1.x)\"\nvalue = 3.1e-3\nset = {{ s_clear = {s_clear} }}\n\
+             [optimizer]\nmethod = \"nelder-mead\"\nmax_evaluations = 4\nseed = 7\n",
             root().join("models/hm1_switch.hmc")
         ),
     )
@@ -198,12 +197,16 @@ fn run_time_parameters_move_the_engaged_clutch_start() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("out/fit.json")).expect("fit.json"))
             .expect("JSON");
     let _ = std::fs::remove_dir_all(&dir);
-    let v = metrics("runtime-start", &[("k_pack", k_pack), ("s_clear", s_clear)]);
-    let rel = |key: &str, want: f64| (v[key].as_f64().unwrap_or(f64::NAN) - want) / want;
-    let want = rel("velocity_drop", 0.17647).powi(2) + rel("impact_strength", 14.125).powi(2);
-    let got = report["start_objective"].as_f64().unwrap_or(f64::NAN);
+    let k_pack = report["parameters"]["k_pack"]
+        .as_f64()
+        .expect("fitted k_pack");
+    let got = report["targets"][0]["simulated"]
+        .as_f64()
+        .expect("simulated max(C1.x)");
+    // HydraulicClutch defaults: A = 0.0106 m², F_0 = 1500 N, k_s = 1e5 N/m; p_main = 3.5 MPa
+    let want = (3.5e6 * 0.0106 - 1500.0 + k_pack * s_clear) / (1e5 + k_pack);
     assert!(
-        (got - want).abs() <= 1e-3 * want,
-        "objective at the start point: {got} from hmcc fit, {want} from hmcc simulate --set"
+        (got - want).abs() <= 1e-4 * want,
+        "engaged stroke at the start: {got} m from hmcc fit, {want} m for k_pack = {k_pack}"
     );
 }
