@@ -16,7 +16,7 @@
 use crate::compile::{read_input, Session};
 use crate::error::CliError;
 use crate::runs::{metric_value, ModelRuns, Simulated};
-use crate::simulate::{recorded_columns, shift_quality_spec, RunSettings};
+use crate::simulate::{recorded_columns, RunSettings};
 use hmcc_runtime::metrics::{jerk_series, ShiftQualitySpec};
 use hmcc_runtime::result::SimResult;
 use hmcc_runtime::simulate::{result_columns, CompiledModel};
@@ -88,6 +88,7 @@ impl<'a> ModelRunner<'a> {
                 },
                 base,
                 base_overrides: vec![],
+                quality: study.shift_quality.clone(),
             },
             study,
         }
@@ -112,11 +113,12 @@ impl<'a> ModelRunner<'a> {
                 Metric::VelocityDrop
                 | Metric::DynamicLoadCoefficient
                 | Metric::ImpactStrength
+                | Metric::ImpactStrengthLow
                 | Metric::SwitchingTime => None,
             })
             .filter_map(|v| cols.iter().position(|c| c.name == v))
             .collect();
-        let spec = shift_quality_spec(dae).and_then(Result::ok);
+        let spec = self.runs.spec(dae).and_then(Result::ok);
         recorded_columns(dae, &selected, spec.as_ref())
     }
 

@@ -28,6 +28,7 @@ use hmcc_fit::{
     Problem, Progress, Reference, RunOutput, RunSpec, Simulator,
 };
 use hmcc_runtime::simulate::{result_columns, CompiledModel};
+use hmcc_study::study::ShiftQualitySettings;
 use hmcc_study::Metric;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
@@ -64,6 +65,7 @@ fn metric_variable(m: &Metric) -> Option<&str> {
         Metric::VelocityDrop
         | Metric::DynamicLoadCoefficient
         | Metric::ImpactStrength
+        | Metric::ImpactStrengthLow
         | Metric::SwitchingTime => None,
     }
 }
@@ -366,6 +368,7 @@ pub(crate) fn prepare<'a>(
         settings,
         base: Some((compiled, model)),
         base_overrides,
+        quality: ShiftQualitySettings::default(),
     };
     Ok(Prepared { problem, runs })
 }

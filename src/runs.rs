@@ -4,20 +4,24 @@
 //! Contract: [`ModelRuns`] holds the model compiled once (with its own values, or with given
 //! `--set` modifiers). A run whose parameters are all run-time parameters of that compilation,
 //! or values it was compiled with, only changes the run-time values
-//! (`SimOptions::parameters`); a run that sets anything else (a structural parameter, or a
-//! name the shared compilation does not have) is compiled afresh with its values as `--set`
+//! (`SimOptions::parameters`); a run that sets anything else (a structural parameter, which
+//! the flat model marks, or a name the shared compilation does not have) is compiled afresh
+//! with its values as `--set`
 //! modifiers, so structural changes take effect. [`ModelRuns::simulate`] records the columns
 //! the caller asks for and measures the shift-quality metrics when the model's annotation
 //! declares them. A failure comes back as its rendered text, never as a panic or an exit.
 //! [`metric_value`] measures one study [`Metric`] on a result.
 
 use crate::compile::{Compiled, Session};
-use crate::simulate::{metrics, options, run_compiled, shift_quality_spec, RunSettings};
+use crate::simulate::{options, run_compiled, shift_quality_spec, RunSettings};
 use hmcc_compiler::dae::{DaeSystem, VarRole};
 use hmcc_compiler::flatten::Override;
-use hmcc_runtime::metrics::{ShiftQuality, ShiftQualitySpec};
+use hmcc_runtime::metrics::{
+    shift_quality, SettleRule, ShiftQuality, ShiftQualitySpec, SpeedSignal,
+};
 use hmcc_runtime::result::SimResult;
 use hmcc_runtime::simulate::CompiledModel;
+use hmcc_study::study::ShiftQualitySettings;
 use hmcc_study::Metric;
 use std::path::PathBuf;
 
@@ -45,9 +49,50 @@ pub struct ModelRuns<'a> {
     pub base: Option<(Compiled, CompiledModel)>,
     /// The `--set` modifiers `base` was compiled with (empty: the model's own values).
     pub base_overrides: Vec<Override>,
+    /// Shift-quality settings that override the model's annotation (a study's
+    /// `[shift_quality]`; the default keeps the annotation).
+    pub quality: ShiftQualitySettings,
 }
 
 impl ModelRuns<'_> {
+    /// The model's shift-quality spec with [`ModelRuns::quality`] applied.
+    pub fn spec(&self, dae: &DaeSystem) -> Option<Result<ShiftQualitySpec, String>> {
+        let settings = &self.quality;
+        shift_quality_spec(dae).map(|spec| {
+            let mut spec = spec?;
+            if let Some(rule) = settings.settle.as_deref().and_then(SettleRule::parse) {
+                spec.settle_rule = rule;
+            }
+            if let Some(signal) = settings.signal.as_deref().and_then(SpeedSignal::parse) {
+                spec.signal = signal;
+            }
+            if let Some(f) = settings.filter_hz {
+                spec.filter_hz = f;
+            }
+            if let Some(f) = settings.low_filter_hz {
+                spec.low_filter_hz = f;
+            }
+            spec.validate()?;
+            Ok(spec)
+        })
+    }
+
+    /// The metrics of `result` by [`ModelRuns::spec`].
+    fn metrics(
+        &self,
+        dae: &DaeSystem,
+        result: &SimResult,
+    ) -> (
+        Option<Result<ShiftQuality, String>>,
+        Option<ShiftQualitySpec>,
+    ) {
+        let spec = self.spec(dae);
+        let quality = spec
+            .clone()
+            .map(|s| s.and_then(|s| shift_quality(result, &s)));
+        (quality, spec.and_then(Result::ok))
+    }
+
     /// Simulates with `params` (a later entry wins), recording the columns `outputs` names for
     /// the compiled system.
     pub fn simulate(
@@ -55,10 +100,19 @@ impl ModelRuns<'_> {
         params: &[(String, f64)],
         outputs: &dyn Fn(&DaeSystem) -> Vec<String>,
     ) -> Result<Simulated, String> {
+        // a structural parameter (an `if` condition, a conditional component) is folded into
+        // the compiled system, so setting it needs a new compilation
         let runtime = |c: &Compiled, n: &str| {
-            c.dae
-                .var_id(n)
-                .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
+            let structural = c
+                .flattened
+                .flat
+                .variables
+                .get(n)
+                .is_some_and(|v| v.structural);
+            !structural
+                && c.dae
+                    .var_id(n)
+                    .is_some_and(|v| c.dae.variables[v].role == VarRole::Parameter)
         };
         // a value the base was compiled with needs no run-time change
         let compiled_in = |n: &str, v: f64| {
@@ -83,8 +137,8 @@ impl ModelRuns<'_> {
                 let r = model
                     .simulate(&opts)
                     .map_err(|e| hmcc_lang::render(&c.flattened.sources, &[e.to_diagnostic()]))?;
-                let q = metrics(&c.dae, &r);
-                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
+                let (q, spec) = self.metrics(&c.dae, &r);
+                (r, q, spec)
             }
             None => {
                 // later entries win, as they do for run-time parameters
@@ -103,8 +157,8 @@ impl ModelRuns<'_> {
                 let mut opts = options(&c.dae, self.settings).map_err(|e| e.to_string())?;
                 opts.outputs = Some(outputs(&c.dae));
                 let r = run_compiled(&c, &opts).map_err(|e| e.to_string())?;
-                let q = metrics(&c.dae, &r);
-                (r, q, shift_quality_spec(&c.dae).and_then(Result::ok))
+                let (q, spec) = self.metrics(&c.dae, &r);
+                (r, q, spec)
             }
         };
         Ok(Simulated {
@@ -137,6 +191,7 @@ pub fn metric_value(
         Metric::VelocityDrop => Ok(quality()?.velocity_drop),
         Metric::DynamicLoadCoefficient => Ok(quality()?.dynamic_load_coefficient),
         Metric::ImpactStrength => Ok(quality()?.impact_strength),
+        Metric::ImpactStrengthLow => Ok(quality()?.impact_strength_low),
         Metric::SwitchingTime => Ok(quality()?.switching_time),
         Metric::Max(v) => series(v)?
             .into_iter()

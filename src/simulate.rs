@@ -22,7 +22,7 @@ use crate::error::CliError;
 use hmcc_compiler::dae::DaeSystem;
 use hmcc_compiler::flat::AnnotationValue;
 use hmcc_compiler::flatten::Override;
-use hmcc_runtime::metrics::{shift_quality, ShiftQuality, ShiftQualitySpec};
+use hmcc_runtime::metrics::{shift_quality, ShiftQualitySpec};
 use hmcc_runtime::output::{csv::write_csv, mat::write_mat, select_columns};
 use hmcc_runtime::plot::{plot_figure, Figure};
 use hmcc_runtime::result::{ColumnKind, SimResult};
@@ -236,11 +236,6 @@ pub fn shift_quality_spec(dae: &DaeSystem) -> Option<Result<ShiftQualitySpec, St
                 .to_string(),
         )),
     }
-}
-
-/// The shift-quality metrics of a result, if the model asks for them.
-pub fn metrics(dae: &DaeSystem, result: &SimResult) -> Option<Result<ShiftQuality, String>> {
-    shift_quality_spec(dae).map(|spec| spec.and_then(|s| shift_quality(result, &s)))
 }
 
 fn seconds(x: f64) -> String {
