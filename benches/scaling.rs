@@ -13,6 +13,8 @@
 //!
 //! Run with `cargo bench --bench scaling`. `HMCC_BENCH_COMPILE=100,1000` and
 //! `HMCC_BENCH_SIMULATE=10,100` choose other sizes (an empty value skips the part).
+//! `HMCC_BENCH_FORMS=array` (or `written`) times only that form of the chain, and
+//! `HMCC_BENCH_RUNS=1` sets the number of compile runs per size (for a profiler).
 //! The standard library is read from `stdlib/` of this repository. Like the `hmcc` binary, the
 //! benchmark allocates with mimalloc.
 
@@ -142,9 +144,13 @@ fn main() -> Result<(), String> {
             chain_array_model,
         ),
     ];
-    for (title, model) in variants {
+    let forms = std::env::var("HMCC_BENCH_FORMS").unwrap_or_else(|_| "written,array".into());
+    for ((title, model), form) in variants.into_iter().zip(["written", "array"]) {
         if compile_sizes.is_empty() {
             break;
+        }
+        if !forms.split(',').any(|f| f.trim() == form) {
+            continue;
         }
         println!("{title}");
         println!(
@@ -154,7 +160,10 @@ fn main() -> Result<(), String> {
         let mut rows = vec![];
         for &n in &compile_sizes {
             let text = model(n);
-            let runs = if n >= 10_000 { 3 } else { 5 };
+            let runs = std::env::var("HMCC_BENCH_RUNS")
+                .ok()
+                .and_then(|r| r.parse().ok())
+                .unwrap_or(if n >= 10_000 { 3 } else { 5 });
             let mut per_stage = vec![vec![]; 4];
             let mut vars = 0;
             for _ in 0..runs {

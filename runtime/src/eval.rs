@@ -12,7 +12,7 @@
 //! to the table range. A `sample(start, interval)` outside a `Cond` is true only while the
 //! event flag is set and `time` is within 1e-9·(1+|t|) of `start + k·interval`, k ≥ 0.
 
-use std::collections::{HashMap, HashSet};
+use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 
 use hmcc_compiler::dae::DaeSystem;
 use std::sync::Arc;
@@ -531,7 +531,7 @@ impl Program {
 
     /// Every register an instruction reads, each once, in first-use order.
     pub fn sources(&self) -> Vec<Reg> {
-        let mut seen = HashSet::new();
+        let mut seen = HashSet::default();
         let mut out = Vec::new();
         for op in &self.ops {
             op.for_each_source(&self.terms, |r| {
@@ -697,9 +697,9 @@ impl TapeBuilder {
         TapeBuilder {
             layout,
             next,
-            consts: HashMap::new(),
-            const_val: HashMap::new(),
-            memo: HashMap::new(),
+            consts: HashMap::default(),
+            const_val: HashMap::default(),
+            memo: HashMap::default(),
             last: None,
             functions: Arc::new(dae.functions.clone()),
         }
