@@ -370,7 +370,9 @@ impl Expr {
             | Expr::Cond(_) => {}
         }
         let e = std::mem::replace(self, Expr::Const(0.0));
-        *self = f(e);
+        // the placeholder owns nothing: forgetting it spares a call of `Expr`'s drop glue for
+        // every node rewritten (a measurable share of lowering a large model)
+        std::mem::forget(std::mem::replace(self, f(e)));
     }
 
     /// Visits every node, parents before children.

@@ -42,6 +42,24 @@ pub(super) fn build(
         vendor_annotation: flat.vendor_annotation.clone(),
         ..Default::default()
     };
+    // the tables are sized up front: growing vectors of a quarter million entries by doubling
+    // copies them and touches fresh memory again
+    let kept = |w: usize, wv: &WVar| match wv.kind {
+        VarKind::Discrete => !aliases.contains_key(&w),
+        VarKind::Parameter => !wv.structural,
+        _ => false,
+    };
+    let n_kept = wvars
+        .iter()
+        .enumerate()
+        .take(n_flat)
+        .filter(|(w, wv)| kept(*w, wv))
+        .count();
+    dae.variables
+        .reserve_exact(ida_vars.len().max(1) + assignments.len() + n_kept);
+    dae.residuals.reserve_exact(ida_eqs.len().max(1));
+    dae.unknowns.reserve_exact(ida_vars.len().max(1));
+    dae.assignments.reserve_exact(assignments.len());
     let mut new_id = DenseIndex::default();
     let mut add = |dae: &mut DaeSystem, w: usize, role: VarRole| {
         let v = &wvars[w];
@@ -79,10 +97,13 @@ pub(super) fn build(
         add(&mut dae, *w, VarRole::Observed);
     }
     for (w, wv) in wvars.iter().enumerate().take(n_flat) {
-        match wv.kind {
-            VarKind::Discrete if !aliases.contains_key(&w) => add(&mut dae, w, VarRole::Discrete),
-            VarKind::Parameter if !wv.structural => add(&mut dae, w, VarRole::Parameter),
-            _ => {}
+        if kept(w, wv) {
+            let role = if wv.kind == VarKind::Discrete {
+                VarRole::Discrete
+            } else {
+                VarRole::Parameter
+            };
+            add(&mut dae, w, role);
         }
     }
     if ida_vars.is_empty() {
