@@ -774,7 +774,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             each: false,
             redeclare: m.redeclare.clone(),
         };
-        Some(match m.subs.get(&format!("[{}]", index_text(idx))) {
+        Some(match element_sub(m, idx) {
             Some(at) => out.merged(at),
             None => out,
         })
@@ -1368,13 +1368,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 // the only index tuple of a scalar: its name is the element's
                 std::mem::take(&mut full)
             } else {
-                format!(
-                    "{full}[{}]",
-                    idx.iter()
-                        .map(|i| i.to_string())
-                        .collect::<Vec<_>>()
-                        .join(",")
-                )
+                format!("{full}[{}]", index_text(&idx))
             };
             let v = FlatVariable {
                 name,
@@ -1431,9 +1425,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             let element_value = if idx.is_empty() {
                 None
             } else {
-                m.subs
-                    .get(&format!("[{}]", index_text(&idx)))
-                    .and_then(|o| o.binding.as_ref())
+                element_sub(m, &idx).and_then(|o| o.binding.as_ref())
             };
             if let Some(b) = element_value {
                 // a value for this element alone (`--set 'ratios[2]=1.9'`)
@@ -1872,10 +1864,25 @@ fn element_key(name: &str) -> Option<(&str, String)> {
 
 /// The subscripts of an array element as written in its name: `2` or `1,3`.
 pub(super) fn index_text(idx: &[usize]) -> String {
-    idx.iter()
-        .map(|i| i.to_string())
-        .collect::<Vec<_>>()
-        .join(",")
+    use std::fmt::Write;
+    let mut text = String::with_capacity(4 * idx.len());
+    for (k, i) in idx.iter().enumerate() {
+        if k > 0 {
+            text.push(',');
+        }
+        // writing into a String cannot fail
+        let _ = write!(text, "{i}");
+    }
+    text
+}
+
+/// The modifier that `m` keeps under the key `[idx]` for one element of an array (see
+/// [`element_key`]); most modifiers have no such key, and then no key text is made.
+fn element_sub<'m>(m: &'m Modifier, idx: &[usize]) -> Option<&'m Modifier> {
+    if !m.subs.keys().any(|k| k.starts_with('[')) {
+        return None;
+    }
+    m.subs.get(&format!("[{}]", index_text(idx)))
 }
 
 /// The element `idx` (1-based) of an array literal `{...}` or matrix `[...]`, if `e` is one
