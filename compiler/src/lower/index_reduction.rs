@@ -45,9 +45,7 @@ pub(super) fn reduce(
             s_to_w.push(v);
         }
     }
-    // derivative variables for der(x), at most one per unknown: room for them is made once
-    // instead of growing the table by doubling
-    wvars.reserve(s_to_w.len());
+    // derivative variables for der(x)
     let mut der_of = DenseIndex::default(); // working var -> its working derivative var
     for eq in &mut eqs {
         eq.expr = std::mem::replace(&mut eq.expr, Expr::Const(0.0)).map(&mut |n| match n {
