@@ -915,6 +915,30 @@ fn redeclared_components_and_classes_run_like_the_model_written_directly() {
 }
 
 #[test]
+fn constrainedby_modifiers_apply_to_declarations_and_redeclarations() {
+    let r = simulate("tests/components/constrainedby_modifier.hmc", &[], &[]);
+    // J from the clause, from the declaration over the clause, from the redeclaration
+    for (load, j) in [
+        ("base.load", 4.0),
+        ("base.own", 3.0),
+        ("swapped.load", 2.0),
+        ("swapped.own", 3.0),
+    ] {
+        assert_eq!(r.last(&format!("{load}.J")), j, "{load}.J");
+        for t in [0.0, 0.5, 1.0] {
+            // from rest (the clause's start values) under a torque of 10: w = 10 t / J
+            let w = r.at(&format!("{load}.w"), t);
+            assert!((w - 10.0 * t / j).abs() < 1e-6, "{load}.w({t}) = {w}");
+            let phi = r.at(&format!("{load}.phi"), t);
+            assert!(
+                (phi - 5.0 * t * t / j).abs() < 1e-6,
+                "{load}.phi({t}) = {phi}"
+            );
+        }
+    }
+}
+
+#[test]
 fn outer_components_use_the_nearest_inner_one() {
     let r = simulate("tests/components/inner_outer.hmc", &[], &[]);
     // only the inner components are variables of the model

@@ -76,6 +76,8 @@ pub struct ClassDef {
     pub body: ClassBody,
     /// `constrainedby Name` after a replaceable class definition.
     pub constraint: Option<Name>,
+    /// `replaceable` prefix of a local class: it may be redeclared.
+    pub replaceable: bool,
     /// The whole definition.
     pub span: Span,
 }
@@ -236,8 +238,10 @@ pub struct Component {
     pub description: Option<StringLit>,
     /// Annotation.
     pub annotation: Option<Annotation>,
-    /// `constrainedby Name` after a replaceable declaration (its modifiers are not kept).
+    /// `constrainedby Name` after a replaceable declaration.
     pub constraint: Option<Name>,
+    /// The modifier of the `constrainedby` clause: `constrainedby Base(mu = 0.3)`.
+    pub constraint_modification: Option<Modification>,
 }
 
 /// An array subscript or dimension.

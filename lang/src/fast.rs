@@ -317,6 +317,7 @@ impl<'t> Fast<'t> {
                 description,
                 body,
                 constraint: None,
+                replaceable: false,
                 span: p.span_from(start),
             })
         })
@@ -685,6 +686,7 @@ impl<'t> Fast<'t> {
             description,
             annotation,
             constraint: None,
+            constraint_modification: None,
         };
         Some((Box::new(component), self.pos))
     }

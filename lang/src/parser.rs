@@ -920,6 +920,7 @@ impl Builder<'_> {
             description,
             body,
             constraint: None,
+            replaceable: false,
             span,
         })
     }
@@ -1087,14 +1088,31 @@ impl Builder<'_> {
         for c in p.into_inner() {
             let kind = match c.as_rule() {
                 Rule::constraining_clause => {
-                    let Some(n) = c.into_inner().find(|x| x.as_rule() == Rule::name) else {
+                    let (mut n, mut modification) = (None, None);
+                    for x in c.into_inner() {
+                        match x.as_rule() {
+                            Rule::name => n = Some(self.name(x)),
+                            Rule::class_modification => {
+                                let span = span_of(&x);
+                                modification = Some(Modification {
+                                    args: self.class_modification(x)?,
+                                    binding: None,
+                                    span,
+                                });
+                            }
+                            _ => {}
+                        }
+                    }
+                    let Some(n) = n else {
                         continue;
                     };
-                    let n = self.name(n);
                     for e in &mut out[first..] {
                         match &mut e.kind {
                             ElementKind::Class(d) => d.constraint = Some(n.clone()),
-                            ElementKind::Component(comp) => comp.constraint = Some(n.clone()),
+                            ElementKind::Component(comp) => {
+                                comp.constraint = Some(n.clone());
+                                comp.constraint_modification = modification.clone();
+                            }
                             _ => {}
                         }
                     }
@@ -1136,7 +1154,11 @@ impl Builder<'_> {
                         span_of(&c),
                     ))
                 }
-                Rule::class_definition => ElementKind::Class(Box::new(self.class_definition(c)?)),
+                Rule::class_definition => {
+                    let mut def = self.class_definition(c)?;
+                    def.replaceable = replaceable;
+                    ElementKind::Class(Box::new(def))
+                }
                 Rule::component_clause => {
                     let first = out.len();
                     self.component_clause(c, final_, visibility, out)?;
@@ -1259,6 +1281,7 @@ impl Builder<'_> {
                         description: None,
                         annotation: None,
                         constraint: None,
+                        constraint_modification: None,
                     };
                     for d in c.into_inner() {
                         match d.as_rule() {

@@ -107,6 +107,12 @@ impl Flattener<'_, '_> {
         } else {
             None
         };
+        // the modifier of the `constrainedby` clause applies to the declaration as written and
+        // to every redeclaration of it, under the declaration's own modifiers (MLS 7.3.2)
+        let constraint_mod = match (c.prefixes.replaceable, &c.constraint_modification) {
+            (true, Some(m)) => Some(self.modifier_from_ast(m, scope)),
+            _ => None,
+        };
         let (decl, scope) = match redeclared.as_deref() {
             Some(Redeclared::Component { decl, scope }) => (&**decl, *scope),
             _ => (c, scope),
@@ -116,6 +122,10 @@ impl Flattener<'_, '_> {
             .as_ref()
             .map(|m| self.modifier_from_ast(m, scope))
             .unwrap_or_default();
+        let decl_mod = match &constraint_mod {
+            Some(m) => m.clone().merged(&decl_mod),
+            None => decl_mod,
+        };
         let modifier = match outer {
             Some(o) if o.redeclare.is_some() => {
                 let mut o = o.clone();
@@ -178,6 +188,7 @@ impl Flattener<'_, '_> {
             protected,
             inner: decl.prefixes.inner,
             constraint: constraint.map(Rc::new),
+            constraint_modifier: constraint_mod.map(Rc::new),
             loc,
             type_name: single.map(Rc::from),
         })
@@ -193,6 +204,23 @@ impl Flattener<'_, '_> {
         let (kind, _, _) = self.element_type(&probe, lexical, None)?;
         let loc = self.table.get(lexical).loc(name.span);
         Some((kind, loc))
+    }
+
+    /// Makes the redeclared element `e` the successor of `old`, which it replaces: checks
+    /// that it fits the constraint of `old` (E0210 at `at`, the redeclaration), keeps that
+    /// constraint when `e` declares none of its own, and applies the modifier of the
+    /// constraining clause of `old` under the modifiers of `e`.
+    pub(super) fn replace_elem(&mut self, e: &mut Elem, old: &Elem, at: Loc) {
+        self.check_constraint(e, old.constraint.as_deref(), at);
+        if e.constraint.is_none() {
+            e.constraint = old.constraint.clone();
+        }
+        if e.constraint_modifier.is_none() {
+            if let Some(m) = &old.constraint_modifier {
+                e.modifier = Rc::new((**m).clone().merged(&e.modifier));
+                e.constraint_modifier = Some(Rc::clone(m));
+            }
+        }
     }
 
     /// Reports a redeclared element `e` that does not fit the constraint of the element it
@@ -231,6 +259,11 @@ impl Flattener<'_, '_> {
                 continue;
             };
             let entry = self.table.get(old).clone();
+            if !entry.def.replaceable {
+                let at = sub.loc.unwrap_or_else(|| entry.loc(entry.def.name.span));
+                self.error(not_replaceable_error(name, at));
+                continue;
+            }
             let required = match (&entry.def.constraint, &entry.def.body) {
                 (Some(c), _) => c.clone(),
                 (None, ClassBody::Short { base, .. }) => base.clone(),
@@ -304,6 +337,7 @@ impl Flattener<'_, '_> {
                 description: None,
                 annotation: None,
                 constraint: None,
+                constraint_modification: None,
             };
             if let Some((kind, _, _)) = self.element_type(&decl, e.lexical, Some(class)) {
                 match &mut Rc::make_mut(e).kind {
@@ -334,7 +368,8 @@ fn constraint_error(name: &str, why: &str, at: Loc, constraint: Loc) -> Diagnost
     .with_hint("redeclare it with the constraining class or a class that extends it")
 }
 
-/// The error for a redeclaration of the component `name`, which is not `replaceable`.
+/// The error for a redeclaration of the component or local class `name`, which is not
+/// `replaceable`.
 fn not_replaceable_error(name: &str, at: Loc) -> Diagnostic {
     Diagnostic::error(
         codes::INVALID,

@@ -148,6 +148,9 @@ pub(super) struct Elem {
     /// For a replaceable element: the kind its `constrainedby` class (or else its declared
     /// type) gives, which a redeclaration must fit, and where the constraint is written.
     pub constraint: Option<Rc<(ElemKind, Loc)>>,
+    /// For a replaceable element: the modifier of its `constrainedby` clause, which applies
+    /// under the modifiers of the element and of every redeclaration of it.
+    pub constraint_modifier: Option<Rc<Modifier>>,
     pub loc: Loc,
     /// The declared type when it is a single name (`Gear`), which a class redeclaration
     /// of the enclosing instance may replace.
@@ -519,10 +522,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         self.declared_elem(decl, *scope, old.loc, old.protected, Some(sub), &m)
                     {
                         let at = sub.loc.unwrap_or(old.loc);
-                        self.check_constraint(&e, old.constraint.as_deref(), at);
-                        if e.constraint.is_none() {
-                            e.constraint = old.constraint.clone();
-                        }
+                        self.replace_elem(&mut e, &old, at);
                         *elements.at_mut(k) = Rc::new(e);
                     }
                 }
@@ -931,10 +931,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                     .flatten()
                                     .map(|k| Rc::clone(elements.at(k)));
                                 if let Some(old) = old {
-                                    self.check_constraint(&e, old.constraint.as_deref(), loc);
-                                    if e.constraint.is_none() {
-                                        e.constraint = old.constraint.clone();
-                                    }
+                                    self.replace_elem(&mut e, &old, loc);
                                 }
                                 elements.insert(Rc::new(e));
                             }
