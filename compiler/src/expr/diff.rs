@@ -89,6 +89,13 @@ fn chain(e: &Expr, leaf: &mut Leaf<'_>) -> Result<Expr, DiffError> {
                     let db = chain(b, leaf)?;
                     if let Some(k) = simplify(b.clone()).as_const() {
                         Expr::mul(Expr::mul(c(k), Expr::pow(a.clone(), c(k - 1.0))), da)
+                    } else if simplify(db.clone()).as_const() == Some(0.0) {
+                        // an exponent that does not change (an Integer loop variable): the
+                        // power rule, which stays finite at a = 0
+                        Expr::mul(
+                            Expr::mul(b.clone(), Expr::pow(a.clone(), Expr::sub(b.clone(), c(1.0)))),
+                            da,
+                        )
                     } else {
                         // a^b * (db*log(a) + b*da/a)
                         Expr::mul(

@@ -14,6 +14,7 @@
 //! `break`, `return`, array assignments and calls of functions as statements give E0212;
 //! so does an expansion larger than [`MAX_NODES`] (move such code into a function).
 
+use super::array::Shaped;
 use super::eval::{EvalError, Val};
 use super::expr::ref_text;
 use super::tree::{Flattener, FxIndexMap, Scope};
@@ -243,9 +244,21 @@ impl Flattener<'_, '_> {
                     targets.len(),
                     loc,
                     scope.lexical,
-                    &mut |me, a| me.alg_expr(a, scope, iters),
+                    &mut |me, a| me.alg_expr(a, scope, iters).map(Shaped::scalar),
                 )?;
-                let results: Vec<Expr> = results.into_iter().map(|e| values.current(e)).collect();
+                let mut scalars = vec![];
+                for r in results {
+                    if !r.is_scalar() {
+                        return Err(Diagnostic::error(
+                            codes::UNSUPPORTED,
+                            "array outputs of `(a, b) := f(x)` in a model's algorithm are not supported",
+                        )
+                        .with_primary(loc, "array output")
+                        .with_hint("call the function in an equation: `(a, b) = f(x)`"));
+                    }
+                    scalars.extend(r.elems);
+                }
+                let results: Vec<Expr> = scalars.into_iter().map(|e| values.current(e)).collect();
                 for (t, e) in targets.iter().zip(results) {
                     if let Some(t) = t {
                         let v = self.alg_target(t, scope, iters)?;

@@ -50,18 +50,18 @@ pub(super) struct Shaped {
 }
 
 impl Shaped {
-    fn scalar(e: Expr) -> Shaped {
+    pub(super) fn scalar(e: Expr) -> Shaped {
         Shaped {
             dims: vec![],
             elems: vec![e],
         }
     }
 
-    fn is_scalar(&self) -> bool {
+    pub(super) fn is_scalar(&self) -> bool {
         self.dims.is_empty()
     }
 
-    fn map(self, f: impl FnMut(Expr) -> Expr) -> Shaped {
+    pub(super) fn map(self, f: impl FnMut(Expr) -> Expr) -> Shaped {
         Shaped {
             dims: self.dims,
             elems: self.elems.into_iter().map(f).collect(),
@@ -69,7 +69,7 @@ impl Shaped {
     }
 
     /// The value of a compile-time array.
-    fn from_val(v: &Val) -> Shaped {
+    pub(super) fn from_val(v: &Val) -> Shaped {
         let dims = v.shape();
         let mut elems = vec![];
         fn flatten(v: &Val, out: &mut Vec<Expr>) {
@@ -84,7 +84,7 @@ impl Shaped {
 }
 
 /// `[3, 2]` as written in messages.
-fn dims_text(d: &[usize]) -> String {
+pub(super) fn dims_text(d: &[usize]) -> String {
     format!(
         "[{}]",
         d.iter()
@@ -94,7 +94,7 @@ fn dims_text(d: &[usize]) -> String {
     )
 }
 
-fn add_all(items: impl Iterator<Item = Expr>, op: BinOp, empty: f64) -> Expr {
+pub(super) fn add_all(items: impl Iterator<Item = Expr>, op: BinOp, empty: f64) -> Expr {
     let mut acc: Option<Expr> = None;
     for x in items {
         acc = Some(match acc {
@@ -605,22 +605,8 @@ impl Flattener<'_, '_> {
             "transpose" => {
                 arity(1)?;
                 let x = self.shaped(&args[0].value, scope, iters)?;
-                let [r, c] = x.dims[..] else {
-                    return Err(Diagnostic::error(
-                        codes::INVALID,
-                        format!(
-                            "`transpose` needs a matrix, not an array of size {}",
-                            dims_text(&x.dims)
-                        ),
-                    )
-                    .with_primary(here, "here"));
-                };
-                Shaped {
-                    dims: vec![c, r],
-                    elems: (0..r * c)
-                        .map(|k| x.elems[(k % r) * c + k / r].clone())
-                        .collect(),
-                }
+                transposed(x)
+                    .map_err(|m| Diagnostic::error(codes::INVALID, m).with_primary(here, "here"))?
             }
             "cat" => {
                 if args.len() < 2 {
@@ -686,7 +672,14 @@ impl Flattener<'_, '_> {
                     let x = self.shaped(&args[0].value, scope, iters)?;
                     x.map(|a| Expr::Call(b, vec![a]))
                 }
-                _ => Shaped::scalar(self.convert(e, scope, iters)?),
+                _ => match self.user_function(func, scope.lexical) {
+                    Some(class) => self
+                        .function_value(class, func, args, here, &mut |me, a| {
+                            me.shaped(a, scope, iters)
+                        })?
+                        .unwrap_or_else(|| Shaped::scalar(Expr::Const(0.0))),
+                    None => Shaped::scalar(self.convert(e, scope, iters)?),
+                },
             },
         })
     }
@@ -694,7 +687,7 @@ impl Flattener<'_, '_> {
 
 /// `a op b` for arrays: element-wise `+`/`-` of equal shapes, products and quotients with a
 /// scalar, and the matrix products.
-fn binary(op: BinaryOp, a: Shaped, b: Shaped) -> Result<Shaped, String> {
+pub(super) fn binary(op: BinaryOp, a: Shaped, b: Shaped) -> Result<Shaped, String> {
     let bin = |o: BinOp, x: Expr, y: Expr| Expr::Binary(o, Box::new(x), Box::new(y));
     let o = super::eval::map_op(op);
     if a.is_scalar() && b.is_scalar() {
@@ -776,8 +769,24 @@ fn binary(op: BinaryOp, a: Shaped, b: Shaped) -> Result<Shaped, String> {
     }
 }
 
+/// The transpose of a matrix.
+pub(super) fn transposed(x: Shaped) -> Result<Shaped, String> {
+    let [r, c] = x.dims[..] else {
+        return Err(format!(
+            "`transpose` needs a matrix, not an array of size {}",
+            dims_text(&x.dims)
+        ));
+    };
+    Ok(Shaped {
+        dims: vec![c, r],
+        elems: (0..r * c)
+            .map(|k| x.elems[(k % r) * c + k / r].clone())
+            .collect(),
+    })
+}
+
 /// `cat(k, a, b, ...)`: the arrays joined along dimension `k` (1-based).
-fn concatenate(k: usize, parts: Vec<Shaped>) -> Result<Shaped, String> {
+pub(super) fn concatenate(k: usize, parts: Vec<Shaped>) -> Result<Shaped, String> {
     let Some(first) = parts.first() else {
         return Err("`cat` needs at least one array".into());
     };

@@ -456,13 +456,27 @@ impl Flattener<'_, '_> {
                 }
                 None => {
                     if let Some(class) = self.user_function(func, scope.lexical) {
-                        let Some(id) = self.function_id(class) else {
-                            return Ok(Expr::Const(0.0));
-                        };
-                        let xs = self.call_inputs(id, func, args, loc, &mut |me, a| {
-                            me.convert(a, scope, iters)
+                        let v = self.function_value(class, func, args, loc, &mut |me, a| {
+                            me.shaped(a, scope, iters)
                         })?;
-                        return self.function_value(id, func, xs, loc);
+                        return match v {
+                            None => Ok(Expr::Const(0.0)),
+                            Some(v) if v.is_scalar() => {
+                                Ok(v.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
+                            }
+                            Some(v) => {
+                                // an array-valued call: the array path converts the equation
+                                self.array_hit = true;
+                                Err(Diagnostic::error(
+                                    codes::INVALID,
+                                    format!(
+                                        "`{name}` returns an array of size {}, where a scalar is needed",
+                                        super::array::dims_text(&v.dims)
+                                    ),
+                                )
+                                .with_primary(loc, "array value"))
+                            }
+                        };
                     }
                     let known = [
                         "der",
@@ -683,7 +697,7 @@ impl Flattener<'_, '_> {
             EquationKind::Tuple { targets, rhs } => {
                 let values =
                     self.function_outputs(rhs, targets.len(), loc, scope.lexical, &mut |me, a| {
-                        me.convert(a, scope, iters)
+                        me.shaped(a, scope, iters)
                     });
                 let values = match values {
                     Ok(v) => v,
@@ -695,14 +709,35 @@ impl Flattener<'_, '_> {
                         kind: ExprKind::Ref(t.clone()),
                         span: t.span,
                     };
-                    match self.convert(&e, scope, iters) {
-                        Ok(lhs) => out.push(FlatEquation {
-                            lhs,
-                            rhs: value,
+                    let lhs = match self.shaped(&e, scope, iters) {
+                        Ok(l) => l,
+                        Err(d) => {
+                            self.error(d);
+                            continue;
+                        }
+                    };
+                    if lhs.dims != value.dims {
+                        self.error(
+                            Diagnostic::error(
+                                codes::INVALID,
+                                format!(
+                                    "the target `{}` has size {}, but its output has size {}",
+                                    ref_text(t),
+                                    super::array::dims_text(&lhs.dims),
+                                    super::array::dims_text(&value.dims)
+                                ),
+                            )
+                            .with_primary(self.loc_in(scope, t.span), "sizes differ"),
+                        );
+                        continue;
+                    }
+                    for (l, r) in lhs.elems.into_iter().zip(value.elems) {
+                        out.push(FlatEquation {
+                            lhs: l,
+                            rhs: r,
                             origin: origin.clone(),
                             loc,
-                        }),
-                        Err(d) => self.error(d),
+                        });
                     }
                 }
             }

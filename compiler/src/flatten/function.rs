@@ -1,23 +1,31 @@
 //! `function` classes translated into the function IR ([`crate::function`]), and their calls.
 //!
-//! Contract: a function class is translated once, on its first call, into an entry of
-//! `FlatModel::functions`; a call becomes `Expr::Fn` with every input given (positional,
-//! named, or the input's default, which may use earlier inputs). Inputs, outputs and
-//! protected locals must be scalars of `Real`, `Integer`, `Boolean`, an enumeration or a
-//! type derived from them; bindings of outputs and locals are assignments before the
-//! algorithm. Inside a body names are the function's own locals, constants of enclosing
-//! classes (`Modelica.Constants.pi`) and other functions; `time`, `der`, `pre`, events,
-//! tables and arrays are refused with a located E0212. `annotation(derivative = g)` names
-//! the first derivative function (see [`crate::function`] for its inputs).
+//! Contract: a function class is translated on its first call with each combination of input
+//! sizes, into an entry of `FlatModel::functions` (an input declared `x[:]` takes the size
+//! of the argument; every other size must be known from the input sizes and constants, e.g.
+//! `output Real y[size(x, 1)]`). Arrays are laid out element by element in row-major order:
+//! an array input, output or protected variable is one scalar slot per element, and a call
+//! passes and returns its arrays element by element, so that the IR, its interpreter and its
+//! derivatives stay scalar. A call becomes `Expr::Fn` (one per scalar output) with every
+//! input given (positional, named, or the default of a scalar input, which may use earlier
+//! inputs). Element types are `Real`, `Integer`, `Boolean`, an enumeration or a type derived
+//! from them; bindings of outputs and locals are assignments before the algorithm. Inside a
+//! body names are the function's own locals, constants of enclosing classes
+//! (`Modelica.Constants.pi`) and other functions; `time`, `der`, `pre`, events and tables
+//! are refused with a located E0212 (`function_body.rs` translates the statements).
+//! `annotation(derivative = g)` names the first derivative function (see
+//! [`crate::function`] for its inputs); for array inputs it is translated with the sizes of
+//! the inputs followed by those of the Real inputs.
 
 use std::collections::HashMap;
 
-use super::tree::{Flattener, Scope};
-use crate::expr::{Builtin, Expr};
+use super::array::{dims_text, Shaped};
+use super::tree::Flattener;
+use crate::expr::Expr;
 use crate::flat::ScalarType;
-use crate::function::{FuncRef, Function, Slot, Stmt};
+use crate::function::{FuncRef, Function, Slot};
 use crate::resolve::{codes, ClassId};
-use hmcc_lang::ast::{self, ClassBody, ExprKind, StatementKind, UnaryOp};
+use hmcc_lang::ast::{self, ClassBody, ExprKind};
 use hmcc_lang::{Diagnostic, Loc, SourceId};
 
 /// What a call needs to know about a translated function.
@@ -25,35 +33,84 @@ use hmcc_lang::{Diagnostic, Loc, SourceId};
 pub(super) struct Signature {
     /// Input names in order.
     inputs: Vec<String>,
-    /// Default value of each input, over the input slots.
+    /// Default value of each input (scalar inputs only), over the input slots.
     defaults: Vec<Option<Expr>>,
-    /// Number of outputs.
-    outputs: usize,
+    /// Per output: its first scalar output index and its dimensions.
+    pub outputs: Vec<(usize, Vec<usize>)>,
+}
+
+/// A variable of a function body: its first slot and its dimensions (none for a scalar).
+#[derive(Debug, Clone)]
+pub(super) struct Local {
+    pub first: usize,
+    pub dims: Vec<usize>,
+}
+
+impl Local {
+    /// Number of slots.
+    pub fn len(&self) -> usize {
+        self.dims.iter().product()
+    }
 }
 
 /// The translation state of one function body.
-struct Body {
-    class: ClassId,
-    source: SourceId,
-    name: String,
+pub(super) struct Body {
+    pub class: ClassId,
+    pub source: SourceId,
+    pub name: String,
     /// Visible locals by name (loop variables shadow while their loop is read).
-    names: HashMap<String, usize>,
-    slots: Vec<Slot>,
-    n_inputs: usize,
-    loops: usize,
+    pub names: HashMap<String, Local>,
+    /// Variables of unrolled `for` loops and their values in the iteration being read.
+    pub consts: HashMap<String, f64>,
+    pub slots: Vec<Slot>,
+    /// Number of input slots (the inputs are slots `0..n_inputs`).
+    pub n_inputs: usize,
+    pub loops: usize,
 }
 
 impl Body {
-    fn loc(&self, span: hmcc_lang::Span) -> Loc {
+    pub fn loc(&self, span: hmcc_lang::Span) -> Loc {
         Loc::new(self.source, span)
     }
 
-    fn unsupported(&self, span: hmcc_lang::Span, what: &str) -> Diagnostic {
+    pub fn unsupported(&self, span: hmcc_lang::Span, what: &str) -> Diagnostic {
         Diagnostic::error(
             codes::UNSUPPORTED,
             format!("{what} in functions are not supported (in `{}`)", self.name),
         )
         .with_primary(self.loc(span), "not supported in a function")
+    }
+
+    /// A fresh hidden scalar slot.
+    pub fn hidden(&mut self, name: &str, ty: ScalarType) -> usize {
+        self.slots.push(Slot {
+            name: format!("${name}"),
+            ty,
+        });
+        self.slots.len() - 1
+    }
+}
+
+/// The inputs, outputs and other variables of a function class, in slot order.
+fn function_components(def: &ast::ClassDef) -> Vec<ast::Component> {
+    let mut comps = vec![];
+    if let ClassBody::Parts { elements, .. } = &def.body {
+        for e in elements {
+            if let ast::ElementKind::Component(c) = &e.kind {
+                comps.push((**c).clone());
+            }
+        }
+    }
+    comps.sort_by_key(rank);
+    comps
+}
+
+/// 0 for an input, 1 for an output, 2 for a protected variable.
+fn rank(c: &ast::Component) -> u8 {
+    match c.prefixes.causality {
+        Some(ast::Causality::Input) => 0,
+        Some(ast::Causality::Output) => 1,
+        None => 2,
     }
 }
 
@@ -74,14 +131,15 @@ impl Flattener<'_, '_> {
         }
     }
 
-    /// The table index of function `class`, translating it on first use. Errors are
-    /// reported once; `None` then.
-    pub(super) fn function_id(&mut self, class: ClassId) -> Option<u32> {
-        if let Some(r) = self.function_ids.get(&class) {
+    /// The table index of function `class` for inputs of sizes `dims`, translating it on
+    /// first use; `at` is the call that needs it. Errors are reported once; `None` then.
+    pub(super) fn function_id(&mut self, class: ClassId, dims: &[Vec<usize>], at: Loc) -> Option<u32> {
+        let key = (class, dims.to_vec());
+        if let Some(r) = self.function_ids.get(&key) {
             return *r;
         }
         let id = self.model.functions.base.len() as u32;
-        self.function_ids.insert(class, Some(id));
+        self.function_ids.insert(key.clone(), Some(id));
         let entry = self.table.get(class).clone();
         let loc = Loc::new(entry.source, entry.def.name.span);
         self.model.functions.base.push(Function {
@@ -93,20 +151,115 @@ impl Flattener<'_, '_> {
             derivative: None,
             loc,
         });
-        match self.translate_function(class, id) {
+        match self.translate_function(class, id, dims, at) {
             Ok(f) => {
                 self.model.functions.base[id as usize] = f;
                 Some(id)
             }
             Err(d) => {
                 self.error(d);
-                self.function_ids.insert(class, None);
+                self.function_ids.insert(key, None);
                 None
             }
         }
     }
 
-    fn translate_function(&mut self, class: ClassId, id: u32) -> Result<Function, Diagnostic> {
+    /// The dimensions of the function variable `c`: those of its input argument `given`,
+    /// or else its declared ones, evaluated over the earlier variables of `b`.
+    fn local_dims(
+        &mut self,
+        c: &ast::Component,
+        given: Option<&Vec<usize>>,
+        b: &mut Body,
+        at: Loc,
+    ) -> Result<Vec<usize>, Diagnostic> {
+        let declared: Vec<&ast::Subscript> =
+            c.type_subscripts.iter().chain(&c.subscripts).collect();
+        if let Some(given) = given {
+            let fits = given.len() == declared.len()
+                && declared.iter().zip(given).try_fold(true, |ok, (d, &n)| {
+                    Ok::<bool, Diagnostic>(
+                        ok && match d {
+                            ast::Subscript::Colon(_) => true,
+                            ast::Subscript::Expr(x) => self.function_size(x, b)? == n,
+                        },
+                    )
+                })?;
+            if !fits {
+                let want = declared
+                    .iter()
+                    .map(|d| match d {
+                        ast::Subscript::Colon(_) => ":".to_string(),
+                        ast::Subscript::Expr(x) => self
+                            .function_size(x, b)
+                            .map_or_else(|_| "?".into(), |n| n.to_string()),
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                return Err(Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "input `{}` of `{}` is declared with size [{want}], but the argument has size {}",
+                        c.name.name,
+                        b.name,
+                        dims_text(given)
+                    ),
+                )
+                .with_primary(at, "in this call")
+                .with_secondary(b.loc(c.name.span), "the input"));
+            }
+            return Ok(given.clone());
+        }
+        let mut dims = vec![];
+        for d in declared {
+            match d {
+                ast::Subscript::Colon(span) => {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        format!(
+                            "`{}` in function `{}` has a size `:`, which only inputs may have",
+                            c.name.name, b.name
+                        ),
+                    )
+                    .with_primary(b.loc(*span), "unknown size")
+                    .with_hint("give the size from the inputs, e.g. `y[size(x, 1)]`"))
+                }
+                ast::Subscript::Expr(x) => dims.push(self.function_size(x, b)?),
+            }
+        }
+        Ok(dims)
+    }
+
+    /// A size in a function: a non-negative integer known from the input sizes and
+    /// constants.
+    pub(super) fn function_size(&mut self, x: &ast::Expr, b: &mut Body) -> Result<usize, Diagnostic> {
+        let v = self.function_expr(x, b)?;
+        match crate::expr::simplify(v).as_const() {
+            Some(n) if n >= 0.0 && n.fract() == 0.0 && n <= 1e6 => Ok(n as usize),
+            Some(n) => Err(Diagnostic::error(
+                codes::INVALID,
+                format!("{n} is not a size"),
+            )
+            .with_primary(b.loc(x.span), "not a non-negative integer")),
+            None => Err(Diagnostic::error(
+                codes::UNSUPPORTED,
+                format!(
+                    "sizes in function `{}` must be known from the sizes of the inputs and constants",
+                    b.name
+                ),
+            )
+            .with_primary(b.loc(x.span), "depends on a value known only when the function runs")
+            .with_hint("use `size(x, k)` of an input, or declare the variable as an input `x[:]`")),
+        }
+    }
+
+    fn translate_function(
+        &mut self,
+        class: ClassId,
+        id: u32,
+        input_dims: &[Vec<usize>],
+        at: Loc,
+    ) -> Result<Function, Diagnostic> {
         let entry = self.table.get(class).clone();
         let def = &entry.def;
         let mut b = Body {
@@ -114,6 +267,7 @@ impl Flattener<'_, '_> {
             source: entry.source,
             name: entry.full_name.clone(),
             names: HashMap::new(),
+            consts: HashMap::new(),
             slots: vec![],
             n_inputs: 0,
             loops: 0,
@@ -137,30 +291,26 @@ impl Flattener<'_, '_> {
             .with_hint("compute the outputs in an `algorithm` section with `:=`"));
         }
         // slots: inputs first, then outputs, then protected locals, each in declaration order
-        let mut comps = vec![];
         for e in elements {
-            match &e.kind {
-                ast::ElementKind::Component(c) => comps.push((**c).clone()),
-                ast::ElementKind::Extends(x) => {
-                    return Err(b.unsupported(x.base.span, "`extends` clauses"))
-                }
-                _ => {}
+            if let ast::ElementKind::Extends(x) = &e.kind {
+                return Err(b.unsupported(x.base.span, "`extends` clauses"));
             }
         }
-        let rank = |c: &ast::Component| match c.prefixes.causality {
-            Some(ast::Causality::Input) => 0,
-            Some(ast::Causality::Output) => 1,
-            None => 2,
-        };
-        comps.sort_by_key(rank);
+        let comps = function_components(def);
         let mut bindings = vec![];
-        for c in &comps {
-            if !c.subscripts.is_empty() || !c.type_subscripts.is_empty() {
-                return Err(b.unsupported(c.name.span, "array variables"));
-            }
+        let mut input_slots = vec![];
+        let mut outputs = vec![];
+        let mut n_outputs = 0;
+        let mut real_input_dims = vec![];
+        for (k, c) in comps.iter().enumerate() {
             let ty = self.slot_type(&c.type_name, class, &b)?;
-            let k = b.slots.len();
-            if b.names.insert(c.name.name.clone(), k).is_some() {
+            let given = if rank(c) == 0 { input_dims.get(k) } else { None };
+            let dims = self.local_dims(c, given, &mut b, at)?;
+            let local = Local {
+                first: b.slots.len(),
+                dims: dims.clone(),
+            };
+            if b.names.insert(c.name.name.clone(), local.clone()).is_some() {
                 return Err(Diagnostic::error(
                     codes::INVALID,
                     format!(
@@ -170,65 +320,88 @@ impl Flattener<'_, '_> {
                 )
                 .with_primary(b.loc(c.name.span), "second declaration"));
             }
-            b.slots.push(Slot {
-                name: c.name.name.clone(),
-                ty,
-            });
-            if rank(c) == 0 {
-                b.n_inputs += 1;
+            for idx in super::tree::expand_indices(&dims) {
+                let name = if idx.is_empty() {
+                    c.name.name.clone()
+                } else {
+                    let idx: Vec<String> = idx.iter().map(|i| i.to_string()).collect();
+                    format!("{}[{}]", c.name.name, idx.join(","))
+                };
+                b.slots.push(Slot { name, ty });
+            }
+            match rank(c) {
+                0 => {
+                    b.n_inputs = b.slots.len();
+                    input_slots.push(local.first);
+                    if ty == ScalarType::Real {
+                        real_input_dims.push(dims.clone());
+                    }
+                }
+                1 => {
+                    outputs.push((n_outputs, dims.clone()));
+                    n_outputs += local.len();
+                }
+                _ => {}
             }
             if let Some(m) = &c.modification {
                 if let Some(a) = m.args.first() {
                     return Err(b.unsupported(a.span, "modifiers of function variables"));
                 }
                 if let Some(e) = &m.binding {
-                    bindings.push((k, e.clone(), rank(c) == 0));
+                    bindings.push((local, e.clone(), rank(c) == 0, input_slots.len()));
                 }
             }
         }
-        let outputs: Vec<usize> = comps
+        let output_slots: Vec<usize> = comps
             .iter()
-            .enumerate()
-            .filter(|(_, c)| rank(c) == 1)
-            .map(|(k, _)| k)
+            .filter(|c| rank(c) == 1)
+            .flat_map(|c| {
+                let l = &b.names[&c.name.name];
+                l.first..l.first + l.len()
+            })
             .collect();
         // defaults of inputs are expressions over the earlier inputs, substituted at calls
-        let mut defaults = vec![None; b.n_inputs];
+        let mut defaults = vec![None; input_slots.len()];
         let mut body = vec![];
-        for (k, e, input) in bindings {
-            let x = self.function_expr(&e, &mut b)?;
+        for (local, e, input, n) in bindings {
             if input {
-                if x.vars().iter().any(|&v| v >= k) {
+                if !local.dims.is_empty() {
+                    return Err(b.unsupported(e.span, "default values of array inputs"));
+                }
+                let x = self.function_expr(&e, &mut b)?;
+                if x.vars().iter().any(|&v| v >= local.first) {
                     return Err(Diagnostic::error(
                         codes::INVALID,
                         format!(
                             "the default of input `{}` uses a later input or a local",
-                            b.slots[k].name
+                            b.slots[local.first].name
                         ),
                     )
                     .with_primary(b.loc(e.span), "default value"));
                 }
-                defaults[k] = Some(x);
+                defaults[n - 1] = Some(x);
             } else {
-                body.push(Stmt::Assign(k, x));
+                let v = self.function_shaped(&e, &mut b)?;
+                self.assign_all(&local, v, b.loc(e.span), &mut b, &mut body)?;
             }
         }
         self.function_sigs.insert(
             id,
             Signature {
-                inputs: b.slots[..b.n_inputs]
+                inputs: comps
                     .iter()
-                    .map(|s| s.name.clone())
+                    .filter(|c| rank(c) == 0)
+                    .map(|c| c.name.name.clone())
                     .collect(),
                 defaults,
-                outputs: outputs.len(),
+                outputs: outputs.clone(),
             },
         );
         for section in algorithms {
             if section.initial {
                 return Err(b.unsupported(section.span, "`initial algorithm` sections"));
             }
-            body.extend(self.statements(&section.statements, &mut b)?);
+            self.statements_into(&section.statements, &mut b, &mut body)?;
         }
         let derivative = match annotation.as_ref().and_then(derivative_name) {
             Some(name) => {
@@ -244,7 +417,10 @@ impl Flattener<'_, '_> {
                         )
                         .with_primary(b.loc(name.span), "not a function")
                     })?;
-                match self.function_id(d) {
+                // the derivative's inputs: these inputs, then one per Real input
+                let mut der_dims = input_dims.to_vec();
+                der_dims.extend(real_input_dims);
+                match self.function_id(d, &der_dims, b.loc(name.span)) {
                     Some(did) => {
                         let reals = b.slots[..b.n_inputs]
                             .iter()
@@ -254,14 +430,14 @@ impl Flattener<'_, '_> {
                         // the derivative may still be being translated (it calls this one)
                         if !target.slots.is_empty()
                             && (target.n_inputs != b.n_inputs + reals
-                                || target.outputs.len() != outputs.len())
+                                || target.outputs.len() != output_slots.len())
                         {
                             return Err(Diagnostic::error(
                                 codes::INVALID,
                                 format!(
-                                    "the derivative `{}` of `{}` must have {} inputs (the {} inputs, then the derivatives of the {} Real inputs) and {} output(s); it has {} and {}",
+                                    "the derivative `{}` of `{}` must have {} scalar inputs (the {} inputs, then the derivatives of the {} Real inputs) and {} scalar output(s); it has {} and {}",
                                     target.name, entry.full_name, b.n_inputs + reals, b.n_inputs, reals,
-                                    outputs.len(), target.n_inputs, target.outputs.len()
+                                    output_slots.len(), target.n_inputs, target.outputs.len()
                                 ),
                             )
                             .with_primary(b.loc(name.span), "derivative function"));
@@ -277,7 +453,7 @@ impl Flattener<'_, '_> {
             name: entry.full_name.clone(),
             slots: b.slots,
             n_inputs: b.n_inputs,
-            outputs,
+            outputs: output_slots,
             body,
             derivative,
             loc: Loc::new(entry.source, def.name.span),
@@ -312,9 +488,12 @@ impl Flattener<'_, '_> {
                     name = base.clone();
                     from = self.table.get(c).parent.unwrap_or(c);
                 }
+                ClassBody::Short { .. } => {
+                    return Err(b.unsupported(name.span, "variables of array types (`type V = Real[3]`)"))
+                }
                 _ => {
                     return Err(
-                        b.unsupported(name.span, "variables of records, models and array types")
+                        b.unsupported(name.span, "variables of records and models")
                     )
                 }
             }
@@ -322,341 +501,41 @@ impl Flattener<'_, '_> {
         Err(b.unsupported(name.span, "deeply nested type definitions"))
     }
 
-    fn statements(
-        &mut self,
-        list: &[ast::Statement],
-        b: &mut Body,
-    ) -> Result<Vec<Stmt>, Diagnostic> {
-        let mut out = vec![];
-        for s in list {
-            out.push(self.statement(s, b)?);
-        }
-        Ok(out)
-    }
-
-    /// The slot a statement assigns (a local that is not an input).
-    fn target(&mut self, r: &ast::ComponentRef, b: &Body) -> Result<usize, Diagnostic> {
-        let k = match r.parts.as_slice() {
-            [p] if p.subscripts.is_empty() => b.names.get(&p.ident.name).copied(),
-            _ => None,
-        };
-        match k {
-            Some(k) if k >= b.n_inputs => Ok(k),
-            Some(_) => Err(Diagnostic::error(
-                codes::INVALID,
-                format!("input `{}` cannot be assigned", super::expr::ref_text(r)),
-            )
-            .with_primary(b.loc(r.span), "an input of the function")
-            .with_hint("assign a protected variable initialised from the input instead")),
-            None => Err(Diagnostic::error(
-                codes::UNKNOWN_VARIABLE,
-                format!(
-                    "`{}` is not a variable of function `{}`",
-                    super::expr::ref_text(r),
-                    b.name
-                ),
-            )
-            .with_primary(b.loc(r.span), "not declared in the function")),
-        }
-    }
-
-    fn statement(&mut self, s: &ast::Statement, b: &mut Body) -> Result<Stmt, Diagnostic> {
-        Ok(match &s.kind {
-            StatementKind::Assign { target, value } => {
-                let k = self.target(target, b)?;
-                Stmt::Assign(k, self.function_expr(value, b)?)
-            }
-            StatementKind::TupleAssign { targets, value } => {
-                let ExprKind::Call { func, args } = &value.kind else {
-                    return Err(Diagnostic::error(
-                        codes::INVALID,
-                        "the right side of `(a, b) := ...` must be a function call",
+    /// Output `k` of function `id` called with the scalar inputs `args`, as an array value.
+    pub(super) fn function_result(&self, id: u32, k: usize, args: &[Expr]) -> Shaped {
+        let (first, dims) = self.function_sigs[&id].outputs[k].clone();
+        let n: usize = dims.iter().product();
+        Shaped {
+            dims,
+            elems: (first..first + n)
+                .map(|o| {
+                    Expr::Fn(
+                        FuncRef {
+                            id,
+                            order: 0,
+                            output: o as u16,
+                        },
+                        args.to_vec(),
                     )
-                    .with_primary(b.loc(value.span), "not a call"));
-                };
-                let Some(class) = self.user_function(func, b.class) else {
-                    return Err(unknown_function(func, b.loc(func.span)));
-                };
-                let Some(id) = self.function_id(class) else {
-                    return Ok(Stmt::Return);
-                };
-                let args = self.call_inputs(id, func, args, b.loc(value.span), &mut |me, a| {
-                    me.function_expr(a, b)
-                })?;
-                let n = self.function_sigs.get(&id).map_or(0, |s| s.outputs);
-                if targets.len() > n {
-                    return Err(too_many_targets(func, targets.len(), n, b.loc(s.span)));
-                }
-                let mut slots = vec![];
-                for t in targets {
-                    slots.push(match t {
-                        Some(r) => Some(self.target(r, b)?),
-                        None => None,
-                    });
-                }
-                Stmt::Call {
-                    targets: slots,
-                    func: FuncRef {
-                        id,
-                        order: 0,
-                        output: 0,
-                    },
-                    args,
-                }
-            }
-            StatementKind::Call { name, args }
-                if super::expr::ref_text(name) == "assert"
-                    && self.user_function(name, b.class).is_none() =>
-            {
-                let (Some(c), Some(ExprKind::String(message)), None) = (
-                    args.first().filter(|a| a.name.is_none()),
-                    args.get(1).map(|a| &a.value.kind),
-                    args.get(2),
-                ) else {
-                    return Err(Diagnostic::error(
-                        codes::INVALID,
-                        "`assert` in a function takes a condition and a message string",
-                    )
-                    .with_primary(b.loc(s.span), "here")
-                    .with_hint("write `assert(condition, \"message\")`"));
-                };
-                Stmt::Assert {
-                    condition: self.function_expr(&c.value, b)?,
-                    message: message.clone(),
-                    loc: b.loc(s.span),
-                }
-            }
-            StatementKind::Call { name, args } => {
-                let Some(class) = self.user_function(name, b.class) else {
-                    return Err(b.unsupported(
-                        name.span,
-                        "call statements other than user functions and `assert` (`terminate`, ...)",
-                    ));
-                };
-                let Some(id) = self.function_id(class) else {
-                    return Ok(Stmt::Return);
-                };
-                let args = self.call_inputs(id, name, args, b.loc(s.span), &mut |me, a| {
-                    me.function_expr(a, b)
-                })?;
-                Stmt::Call {
-                    targets: vec![],
-                    func: FuncRef {
-                        id,
-                        order: 0,
-                        output: 0,
-                    },
-                    args,
-                }
-            }
-            StatementKind::If {
-                branches,
-                else_branch,
-            } => {
-                let mut bs = vec![];
-                for (c, body) in branches {
-                    bs.push((self.function_expr(c, b)?, self.statements(body, b)?));
-                }
-                Stmt::If(bs, self.statements(else_branch, b)?)
-            }
-            StatementKind::For { iterators, body } => self.for_statement(iterators, body, b)?,
-            StatementKind::While { condition, body } => {
-                let c = self.function_expr(condition, b)?;
-                b.loops += 1;
-                let body = self.statements(body, b);
-                b.loops -= 1;
-                Stmt::While(c, body?)
-            }
-            StatementKind::When { .. } => return Err(b.unsupported(s.span, "`when` statements")),
-            StatementKind::Return => Stmt::Return,
-            StatementKind::Break if b.loops == 0 => {
-                return Err(Diagnostic::error(codes::INVALID, "`break` outside a loop")
-                    .with_primary(b.loc(s.span), "not inside `for` or `while`"))
-            }
-            StatementKind::Break => Stmt::Break,
-        })
-    }
-
-    /// `for i in a:b, j in c:d loop ... end for` as nested loops over fresh Integer slots.
-    fn for_statement(
-        &mut self,
-        iterators: &[ast::ForIterator],
-        body: &[ast::Statement],
-        b: &mut Body,
-    ) -> Result<Stmt, Diagnostic> {
-        let Some((it, rest)) = iterators.split_first() else {
-            return Err(b.unsupported(hmcc_lang::Span::new(0, 0), "empty `for` loops"));
-        };
-        let (start, step, stop) = match &it.range.kind {
-            ExprKind::Range { start, step, stop } => (
-                self.function_expr(start, b)?,
-                match step {
-                    Some(s) => self.function_expr(s, b)?,
-                    None => Expr::Const(1.0),
-                },
-                self.function_expr(stop, b)?,
-            ),
-            _ => {
-                return Err(b.unsupported(
-                    it.range.span,
-                    "`for` ranges other than `a:b` and `a:step:b`",
-                ))
-            }
-        };
-        if step.as_const() == Some(0.0) {
-            return Err(
-                Diagnostic::error(codes::INVALID, "the step of a `for` range is 0")
-                    .with_primary(b.loc(it.range.span), "here"),
-            );
+                })
+                .collect(),
         }
-        let var = b.slots.len();
-        b.slots.push(Slot {
-            name: it.name.name.clone(),
-            ty: ScalarType::Integer,
-        });
-        let shadowed = b.names.insert(it.name.name.clone(), var);
-        b.loops += 1;
-        let inner = if rest.is_empty() {
-            self.statements(body, b)
-        } else {
-            self.for_statement(rest, body, b).map(|s| vec![s])
-        };
-        b.loops -= 1;
-        match shadowed {
-            Some(k) => b.names.insert(it.name.name.clone(), k),
-            None => b.names.remove(&it.name.name),
-        };
-        Ok(Stmt::For {
-            var,
-            start,
-            step,
-            stop,
-            body: inner?,
-        })
     }
 
-    /// An expression of a function body.
-    fn function_expr(&mut self, e: &ast::Expr, b: &mut Body) -> Result<Expr, Diagnostic> {
-        Ok(match &e.kind {
-            ExprKind::Integer(i) => Expr::Const(*i as f64),
-            ExprKind::Real(r) => Expr::Const(*r),
-            ExprKind::Bool(v) => Expr::Const(if *v { 1.0 } else { 0.0 }),
-            ExprKind::String(_) => return Err(b.unsupported(e.span, "strings")),
-            ExprKind::Ref(r) => {
-                if let [p] = r.parts.as_slice() {
-                    if let Some(&k) = b.names.get(&p.ident.name) {
-                        if !p.subscripts.is_empty() {
-                            return Err(b.unsupported(e.span, "subscripts"));
-                        }
-                        return Ok(Expr::Var(k));
-                    }
-                    if p.ident.name == "time" {
-                        return Err(Diagnostic::error(
-                            codes::INVALID,
-                            format!("function `{}` uses `time`", b.name),
-                        )
-                        .with_primary(b.loc(e.span), "not visible in a function")
-                        .with_hint("pass `time` as an input"));
-                    }
-                }
-                let scope = Scope {
-                    node: usize::MAX,
-                    lexical: b.class,
-                };
-                match self.lexical_constant(r, scope) {
-                    Some(super::eval::Val::Num(x)) => Expr::Const(x),
-                    _ => {
-                        return Err(Diagnostic::error(
-                            codes::UNKNOWN_VARIABLE,
-                            format!(
-                                "`{}` is neither a variable of function `{}` nor a constant",
-                                super::expr::ref_text(r),
-                                b.name
-                            ),
-                        )
-                        .with_primary(b.loc(r.span), "unknown in this function")
-                        .with_hint("a function sees only its inputs, outputs, protected variables and constants"))
-                    }
-                }
-            }
-            ExprKind::Unary { op, operand } => {
-                let x = self.function_expr(operand, b)?;
-                match op {
-                    UnaryOp::Neg => Expr::neg(x),
-                    UnaryOp::Plus => x,
-                    UnaryOp::Not => Expr::Not(Box::new(x)),
-                }
-            }
-            ExprKind::Binary { op, lhs, rhs } => {
-                let x = self.function_expr(lhs, b)?;
-                let y = self.function_expr(rhs, b)?;
-                Expr::Binary(super::eval::map_op(*op), Box::new(x), Box::new(y))
-            }
-            ExprKind::If {
-                branches,
-                else_value,
-            } => {
-                let mut out = self.function_expr(else_value, b)?;
-                for (c, v) in branches.iter().rev() {
-                    let c = self.function_expr(c, b)?;
-                    let v = self.function_expr(v, b)?;
-                    out = Expr::If(Box::new(c), Box::new(v), Box::new(out));
-                }
-                out
-            }
-            ExprKind::Call { func, args } => {
-                let name = super::expr::ref_text(func);
-                let loc = b.loc(e.span);
-                match name.as_str() {
-                    "noEvent" | "Integer" | "homotopy" if !args.is_empty() => {
-                        self.function_expr(&args[0].value, b)?
-                    }
-                    "smooth" if args.len() == 2 => self.function_expr(&args[1].value, b)?,
-                    "der" | "pre" | "edge" | "change" | "sample" | "initial" | "terminal"
-                    | "reinit" | "delay" | "interpolate1D" | "interpolate2D" => {
-                        return Err(b.unsupported(func.span, &format!("`{name}` calls")))
-                    }
-                    _ => match Builtin::from_name(&name) {
-                        Some(f) => {
-                            super::expr::check_arity(&name, args.len(), f.arity(), loc)?;
-                            let mut xs = vec![];
-                            for a in args {
-                                xs.push(self.function_expr(&a.value, b)?);
-                            }
-                            Expr::Call(f, xs)
-                        }
-                        None => {
-                            let Some(class) = self.user_function(func, b.class) else {
-                                return Err(unknown_function(func, b.loc(func.span)));
-                            };
-                            let Some(id) = self.function_id(class) else {
-                                return Ok(Expr::Const(0.0));
-                            };
-                            let xs = self.call_inputs(id, func, args, loc, &mut |me, a| {
-                                me.function_expr(a, b)
-                            })?;
-                            self.function_value(id, func, xs, loc)?
-                        }
-                    },
-                }
-            }
-            ExprKind::Array(_)
-            | ExprKind::Matrix(_)
-            | ExprKind::Range { .. }
-            | ExprKind::End
-            | ExprKind::Reduction { .. } => return Err(b.unsupported(e.span, "array expressions")),
-        })
-    }
-
-    /// The first output of function `id` called with `args`.
+    /// The value of the call of function `class` at `loc`: its first output, or `None` when
+    /// the function could not be translated (reported already).
     pub(super) fn function_value(
         &mut self,
-        id: u32,
+        class: ClassId,
         func: &ast::ComponentRef,
-        args: Vec<Expr>,
+        args: &[ast::FunctionArg],
         loc: Loc,
-    ) -> Result<Expr, Diagnostic> {
-        if self.function_sigs.get(&id).map_or(0, |s| s.outputs) == 0 {
+        convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
+    ) -> Result<Option<Shaped>, Diagnostic> {
+        let Some((id, xs)) = self.call_inputs(class, func, args, loc, convert)? else {
+            return Ok(None);
+        };
+        if self.function_sigs[&id].outputs.is_empty() {
             return Err(Diagnostic::error(
                 codes::INVALID,
                 format!(
@@ -666,25 +545,19 @@ impl Flattener<'_, '_> {
             )
             .with_primary(loc, "used as a value"));
         }
-        Ok(Expr::Fn(
-            FuncRef {
-                id,
-                order: 0,
-                output: 0,
-            },
-            args,
-        ))
+        Ok(Some(self.function_result(id, 0, &xs)))
     }
 
-    /// The outputs of `(a, b) = f(x)` in an equation: one value per target.
+    /// The outputs of `(a, b) = f(x)` in an equation: one value per target (zeros when the
+    /// function could not be translated).
     pub(super) fn function_outputs(
         &mut self,
         rhs: &ast::Expr,
         targets: usize,
         loc: Loc,
         lexical: ClassId,
-        convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Expr, Diagnostic>,
-    ) -> Result<Vec<Expr>, Diagnostic> {
+        convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
+    ) -> Result<Vec<Shaped>, Diagnostic> {
         let ExprKind::Call { func, args } = &rhs.kind else {
             return Err(Diagnostic::error(
                 codes::INVALID,
@@ -695,48 +568,38 @@ impl Flattener<'_, '_> {
         let Some(class) = self.user_function(func, lexical) else {
             return Err(unknown_function(func, Loc::new(loc.source, func.span)));
         };
-        let Some(id) = self.function_id(class) else {
-            return Ok(vec![Expr::Const(0.0); targets]);
+        let Some((id, xs)) = self.call_inputs(class, func, args, loc, convert)? else {
+            return Ok(vec![Shaped::scalar(Expr::Const(0.0)); targets]);
         };
-        let args = self.call_inputs(id, func, args, loc, convert)?;
-        let n = self.function_sigs.get(&id).map_or(0, |s| s.outputs);
+        let n = self.function_sigs[&id].outputs.len();
         if targets > n {
             return Err(too_many_targets(func, targets, n, loc));
         }
         Ok((0..targets)
-            .map(|k| {
-                Expr::Fn(
-                    FuncRef {
-                        id,
-                        order: 0,
-                        output: k as u16,
-                    },
-                    args.clone(),
-                )
-            })
+            .map(|k| self.function_result(id, k, &xs))
             .collect())
     }
 
-    /// Every input of a call of function `id`: the positional arguments, then the named
-    /// ones, then the defaults.
+    /// The translated function of a call of `class` and all its scalar inputs: the
+    /// positional arguments, then the named ones, then the defaults; `None` when the
+    /// function could not be translated (reported already).
     pub(super) fn call_inputs(
         &mut self,
-        id: u32,
+        class: ClassId,
         func: &ast::ComponentRef,
         args: &[ast::FunctionArg],
         loc: Loc,
-        convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Expr, Diagnostic>,
-    ) -> Result<Vec<Expr>, Diagnostic> {
+        convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
+    ) -> Result<Option<(u32, Vec<Expr>)>, Diagnostic> {
         let name = super::expr::ref_text(func);
-        let Some(sig) = self.function_sigs.get(&id).cloned() else {
-            return Err(Diagnostic::error(
-                codes::INVALID,
-                format!("function `{name}` is called in its own input defaults"),
-            )
-            .with_primary(loc, "here"));
-        };
-        let n = sig.inputs.len();
-        let mut given: Vec<Option<Expr>> = vec![None; n];
+        let def = std::rc::Rc::clone(&self.table.get(class).def);
+        let inputs: Vec<String> = function_components(&def)
+            .iter()
+            .filter(|c| rank(c) == 0)
+            .map(|c| c.name.name.clone())
+            .collect();
+        let n = inputs.len();
+        let mut given: Vec<Option<Shaped>> = vec![None; n];
         let mut positional = 0;
         for a in args {
             let k = match &a.name {
@@ -751,7 +614,7 @@ impl Flattener<'_, '_> {
                     }
                     positional - 1
                 }
-                Some(id) => match sig.inputs.iter().position(|i| *i == id.name) {
+                Some(id) => match inputs.iter().position(|i| *i == id.name) {
                     Some(k) => k,
                     None => {
                         let mut d = Diagnostic::error(
@@ -760,7 +623,7 @@ impl Flattener<'_, '_> {
                         )
                         .with_primary(Loc::new(loc.source, id.span), "unknown input");
                         if let Some(s) =
-                            crate::resolve::closest(&id.name, sig.inputs.iter().map(|s| s.as_str()))
+                            crate::resolve::closest(&id.name, inputs.iter().map(|s| s.as_str()))
                         {
                             d = d.with_hint(format!("did you mean `{s}`?"));
                         }
@@ -771,41 +634,54 @@ impl Flattener<'_, '_> {
             if given[k].is_some() {
                 return Err(Diagnostic::error(
                     codes::INVALID,
-                    format!("input `{}` of `{name}` is given twice", sig.inputs[k]),
+                    format!("input `{}` of `{name}` is given twice", inputs[k]),
                 )
                 .with_primary(Loc::new(loc.source, a.value.span), "second value"));
             }
             given[k] = Some(convert(self, &a.value)?);
         }
-        let mut out: Vec<Expr> = Vec::with_capacity(n);
-        for (k, g) in given.iter_mut().enumerate() {
-            let x = match g.take() {
-                Some(x) => x,
+        let dims: Vec<Vec<usize>> = given
+            .iter()
+            .map(|g| g.as_ref().map(|s| s.dims.clone()).unwrap_or_default())
+            .collect();
+        let Some(id) = self.function_id(class, &dims, loc) else {
+            return Ok(None);
+        };
+        let Some(sig) = self.function_sigs.get(&id).cloned() else {
+            return Err(Diagnostic::error(
+                codes::INVALID,
+                format!("function `{name}` is called in its own input defaults"),
+            )
+            .with_primary(loc, "here"));
+        };
+        let mut out: Vec<Expr> = vec![];
+        for (k, g) in given.into_iter().enumerate() {
+            match g {
+                Some(x) => out.extend(x.elems),
                 None => match &sig.defaults[k] {
-                    Some(d) => d.clone().map(&mut |x| match x {
-                        Expr::Var(j) => out.get(j).cloned().unwrap_or(Expr::Const(f64::NAN)),
-                        o => o,
-                    }),
+                    Some(d) => {
+                        let x = d.clone().map(&mut |x| match x {
+                            Expr::Var(j) => out.get(j).cloned().unwrap_or(Expr::Const(f64::NAN)),
+                            o => o,
+                        });
+                        out.push(x);
+                    }
                     None => {
                         return Err(Diagnostic::error(
                             codes::INVALID,
                             format!("input `{}` of `{name}` has no value", sig.inputs[k]),
                         )
                         .with_primary(loc, "in this call")
-                        .with_hint(format!(
-                            "pass it, by position or as `{} = ...`",
-                            sig.inputs[k]
-                        )))
+                        .with_hint(format!("pass it, by position or as `{} = ...`", sig.inputs[k])))
                     }
                 },
-            };
-            out.push(x);
+            }
         }
-        Ok(out)
+        Ok(Some((id, out)))
     }
 }
 
-fn unknown_function(func: &ast::ComponentRef, loc: Loc) -> Diagnostic {
+pub(super) fn unknown_function(func: &ast::ComponentRef, loc: Loc) -> Diagnostic {
     Diagnostic::error(
         codes::UNKNOWN_FUNCTION,
         format!("unknown function `{}`", super::expr::ref_text(func)),
@@ -813,7 +689,7 @@ fn unknown_function(func: &ast::ComponentRef, loc: Loc) -> Diagnostic {
     .with_primary(loc, "not a built-in or user-defined function")
 }
 
-fn too_many_targets(func: &ast::ComponentRef, got: usize, n: usize, loc: Loc) -> Diagnostic {
+pub(super) fn too_many_targets(func: &ast::ComponentRef, got: usize, n: usize, loc: Loc) -> Diagnostic {
     Diagnostic::error(
         codes::INVALID,
         format!(

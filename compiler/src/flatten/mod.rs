@@ -12,6 +12,7 @@ mod connect;
 mod eval;
 mod expr;
 mod function;
+mod function_body;
 mod outer;
 mod redeclare;
 mod reduction;

@@ -290,8 +290,9 @@ pub(super) struct Flattener<'t, 'l> {
     pending_array_bindings: Vec<(usize, Vec<usize>, Bound, String, Loc)>,
     /// The classes of the instances being built, from the model down to the current one.
     instantiating: Vec<ClassId>,
-    /// Index of each function class in `model.functions` (`None`: its translation failed).
-    pub function_ids: HashMap<ClassId, Option<u32>>,
+    /// Index in `model.functions` of each function class per combination of input sizes
+    /// (`None`: its translation failed).
+    pub function_ids: HashMap<(ClassId, Vec<Vec<usize>>), Option<u32>>,
     /// The call signature of each translated function.
     pub function_sigs: HashMap<u32, super::function::Signature>,
 }
