@@ -915,6 +915,56 @@ fn redeclared_components_and_classes_run_like_the_model_written_directly() {
 }
 
 #[test]
+fn functions_over_arrays_match_closed_forms() {
+    let r = simulate("tests/components/array_functions.hmc", &[], &[]);
+    // the rotation through matVec equals the model written element by element, and cos/sin
+    let (x1, x2, e1, e2) = (r.col("x[1]"), r.col("x[2]"), r.col("xe[1]"), r.col("xe[2]"));
+    for row in &r.rows {
+        assert!(
+            (row[x1] - row[e1]).abs() < 1e-9,
+            "x[1] {} xe[1] {}",
+            row[x1],
+            row[e1]
+        );
+        assert!(
+            (row[x2] - row[e2]).abs() < 1e-9,
+            "x[2] {} xe[2] {}",
+            row[x2],
+            row[e2]
+        );
+    }
+    for t in [0.0f64, 0.7, 1.3, 2.0] {
+        let close = |name: &str, want: f64, tol: f64| {
+            let got = r.at(name, t);
+            assert!(
+                (got - want).abs() <= tol,
+                "{name}({t}) = {got}, expected {want}"
+            );
+        };
+        close("x[1]", t.cos(), 1e-4);
+        close("x[2]", -t.sin(), 1e-4);
+        close("n", 5.0 * t, 1e-9);
+        // (t, 1) [1, 2; 3, 4] (t, 1)' = t^2 + 5 t + 4
+        close("qf", t * t + 5.0 * t + 4.0, 1e-9);
+        close("s", 3.0 * t + 3.0, 1e-9);
+        close("m", 2.0 * t, 1e-9);
+        for (i, k) in [1.0, 4.0, 9.0].iter().enumerate() {
+            close(&format!("sq[{}]", i + 1), k * t * t, 1e-9);
+        }
+        close("q[1]", t, 1e-9);
+        close("q[2]", 2.0 * t * t, 1e-9);
+        close("vq[1]", 1.0, 1e-6);
+        close("vq[2]", 4.0 * t, 1e-6);
+        close("w", t * t + 1.0, 1e-9);
+        close("dw", 2.0 * t, 1e-6);
+        for (i, k) in [1.0, 3.0, 6.0].iter().enumerate() {
+            close(&format!("cs[{}]", i + 1), k * t, 1e-9);
+        }
+        close("fs", 6.0 * t, 1e-9);
+    }
+}
+
+#[test]
 fn constrainedby_modifiers_apply_to_declarations_and_redeclarations() {
     let r = simulate("tests/components/constrainedby_modifier.hmc", &[], &[]);
     // J from the clause, from the declaration over the clause, from the redeclaration

@@ -93,7 +93,10 @@ fn chain(e: &Expr, leaf: &mut Leaf<'_>) -> Result<Expr, DiffError> {
                         // an exponent that does not change (an Integer loop variable): the
                         // power rule, which stays finite at a = 0
                         Expr::mul(
-                            Expr::mul(b.clone(), Expr::pow(a.clone(), Expr::sub(b.clone(), c(1.0)))),
+                            Expr::mul(
+                                b.clone(),
+                                Expr::pow(a.clone(), Expr::sub(b.clone(), c(1.0))),
+                            ),
                             da,
                         )
                     } else {

@@ -673,11 +673,9 @@ impl Flattener<'_, '_> {
                     x.map(|a| Expr::Call(b, vec![a]))
                 }
                 _ => match self.user_function(func, scope.lexical) {
-                    Some(class) => self
-                        .function_value(class, func, args, here, &mut |me, a| {
-                            me.shaped(a, scope, iters)
-                        })?
-                        .unwrap_or_else(|| Shaped::scalar(Expr::Const(0.0))),
+                    Some(class) => self.function_value(class, func, args, here, &mut |me, a| {
+                        me.shaped(a, scope, iters)
+                    })?,
                     None => Shaped::scalar(self.convert(e, scope, iters)?),
                 },
             },

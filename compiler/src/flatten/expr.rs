@@ -460,11 +460,10 @@ impl Flattener<'_, '_> {
                             me.shaped(a, scope, iters)
                         })?;
                         return match v {
-                            None => Ok(Expr::Const(0.0)),
-                            Some(v) if v.is_scalar() => {
+                            v if v.is_scalar() => {
                                 Ok(v.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
                             }
-                            Some(v) => {
+                            v => {
                                 // an array-valued call: the array path converts the equation
                                 self.array_hit = true;
                                 Err(Diagnostic::error(

@@ -132,14 +132,20 @@ impl Flattener<'_, '_> {
     }
 
     /// The table index of function `class` for inputs of sizes `dims`, translating it on
-    /// first use; `at` is the call that needs it. Errors are reported once; `None` then.
-    pub(super) fn function_id(&mut self, class: ClassId, dims: &[Vec<usize>], at: Loc) -> Option<u32> {
+    /// first use; `at` is the call that needs it. A failed translation gives the same error
+    /// at every call (the flattener reports it once).
+    pub(super) fn function_id(
+        &mut self,
+        class: ClassId,
+        dims: &[Vec<usize>],
+        at: Loc,
+    ) -> Result<u32, Diagnostic> {
         let key = (class, dims.to_vec());
         if let Some(r) = self.function_ids.get(&key) {
-            return *r;
+            return r.clone();
         }
         let id = self.model.functions.base.len() as u32;
-        self.function_ids.insert(key.clone(), Some(id));
+        self.function_ids.insert(key.clone(), Ok(id));
         let entry = self.table.get(class).clone();
         let loc = Loc::new(entry.source, entry.def.name.span);
         self.model.functions.base.push(Function {
@@ -154,12 +160,11 @@ impl Flattener<'_, '_> {
         match self.translate_function(class, id, dims, at) {
             Ok(f) => {
                 self.model.functions.base[id as usize] = f;
-                Some(id)
+                Ok(id)
             }
             Err(d) => {
-                self.error(d);
-                self.function_ids.insert(key, None);
-                None
+                self.function_ids.insert(key, Err(d.clone()));
+                Err(d)
             }
         }
     }
@@ -232,7 +237,11 @@ impl Flattener<'_, '_> {
 
     /// A size in a function: a non-negative integer known from the input sizes and
     /// constants.
-    pub(super) fn function_size(&mut self, x: &ast::Expr, b: &mut Body) -> Result<usize, Diagnostic> {
+    pub(super) fn function_size(
+        &mut self,
+        x: &ast::Expr,
+        b: &mut Body,
+    ) -> Result<usize, Diagnostic> {
         let v = self.function_expr(x, b)?;
         match crate::expr::simplify(v).as_const() {
             Some(n) if n >= 0.0 && n.fract() == 0.0 && n <= 1e6 => Ok(n as usize),
@@ -304,7 +313,11 @@ impl Flattener<'_, '_> {
         let mut real_input_dims = vec![];
         for (k, c) in comps.iter().enumerate() {
             let ty = self.slot_type(&c.type_name, class, &b)?;
-            let given = if rank(c) == 0 { input_dims.get(k) } else { None };
+            let given = if rank(c) == 0 {
+                input_dims.get(k)
+            } else {
+                None
+            };
             let dims = self.local_dims(c, given, &mut b, at)?;
             let local = Local {
                 first: b.slots.len(),
@@ -420,32 +433,28 @@ impl Flattener<'_, '_> {
                 // the derivative's inputs: these inputs, then one per Real input
                 let mut der_dims = input_dims.to_vec();
                 der_dims.extend(real_input_dims);
-                match self.function_id(d, &der_dims, b.loc(name.span)) {
-                    Some(did) => {
-                        let reals = b.slots[..b.n_inputs]
-                            .iter()
-                            .filter(|s| s.ty == ScalarType::Real)
-                            .count();
-                        let target = &self.model.functions.base[did as usize];
-                        // the derivative may still be being translated (it calls this one)
-                        if !target.slots.is_empty()
-                            && (target.n_inputs != b.n_inputs + reals
-                                || target.outputs.len() != output_slots.len())
-                        {
-                            return Err(Diagnostic::error(
-                                codes::INVALID,
-                                format!(
-                                    "the derivative `{}` of `{}` must have {} scalar inputs (the {} inputs, then the derivatives of the {} Real inputs) and {} scalar output(s); it has {} and {}",
-                                    target.name, entry.full_name, b.n_inputs + reals, b.n_inputs, reals,
-                                    output_slots.len(), target.n_inputs, target.outputs.len()
-                                ),
-                            )
-                            .with_primary(b.loc(name.span), "derivative function"));
-                        }
-                        Some(did)
-                    }
-                    None => None,
+                let did = self.function_id(d, &der_dims, b.loc(name.span))?;
+                let reals = b.slots[..b.n_inputs]
+                    .iter()
+                    .filter(|s| s.ty == ScalarType::Real)
+                    .count();
+                let target = &self.model.functions.base[did as usize];
+                // the derivative may still be being translated (it calls this one)
+                if !target.slots.is_empty()
+                    && (target.n_inputs != b.n_inputs + reals
+                        || target.outputs.len() != output_slots.len())
+                {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        format!(
+                            "the derivative `{}` of `{}` must have {} scalar inputs (the {} inputs, then the derivatives of the {} Real inputs) and {} scalar output(s); it has {} and {}",
+                            target.name, entry.full_name, b.n_inputs + reals, b.n_inputs, reals,
+                            output_slots.len(), target.n_inputs, target.outputs.len()
+                        ),
+                    )
+                    .with_primary(b.loc(name.span), "derivative function"));
                 }
+                Some(did)
             }
             None => None,
         };
@@ -489,13 +498,11 @@ impl Flattener<'_, '_> {
                     from = self.table.get(c).parent.unwrap_or(c);
                 }
                 ClassBody::Short { .. } => {
-                    return Err(b.unsupported(name.span, "variables of array types (`type V = Real[3]`)"))
-                }
-                _ => {
                     return Err(
-                        b.unsupported(name.span, "variables of records and models")
+                        b.unsupported(name.span, "variables of array types (`type V = Real[3]`)")
                     )
                 }
+                _ => return Err(b.unsupported(name.span, "variables of records and models")),
             }
         }
         Err(b.unsupported(name.span, "deeply nested type definitions"))
@@ -522,8 +529,7 @@ impl Flattener<'_, '_> {
         }
     }
 
-    /// The value of the call of function `class` at `loc`: its first output, or `None` when
-    /// the function could not be translated (reported already).
+    /// The value of the call of function `class` at `loc`: its first output.
     pub(super) fn function_value(
         &mut self,
         class: ClassId,
@@ -531,10 +537,8 @@ impl Flattener<'_, '_> {
         args: &[ast::FunctionArg],
         loc: Loc,
         convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
-    ) -> Result<Option<Shaped>, Diagnostic> {
-        let Some((id, xs)) = self.call_inputs(class, func, args, loc, convert)? else {
-            return Ok(None);
-        };
+    ) -> Result<Shaped, Diagnostic> {
+        let (id, xs) = self.call_inputs(class, func, args, loc, convert)?;
         if self.function_sigs[&id].outputs.is_empty() {
             return Err(Diagnostic::error(
                 codes::INVALID,
@@ -545,11 +549,10 @@ impl Flattener<'_, '_> {
             )
             .with_primary(loc, "used as a value"));
         }
-        Ok(Some(self.function_result(id, 0, &xs)))
+        Ok(self.function_result(id, 0, &xs))
     }
 
-    /// The outputs of `(a, b) = f(x)` in an equation: one value per target (zeros when the
-    /// function could not be translated).
+    /// The outputs of `(a, b) = f(x)` in an equation: one value per target.
     pub(super) fn function_outputs(
         &mut self,
         rhs: &ast::Expr,
@@ -568,9 +571,7 @@ impl Flattener<'_, '_> {
         let Some(class) = self.user_function(func, lexical) else {
             return Err(unknown_function(func, Loc::new(loc.source, func.span)));
         };
-        let Some((id, xs)) = self.call_inputs(class, func, args, loc, convert)? else {
-            return Ok(vec![Shaped::scalar(Expr::Const(0.0)); targets]);
-        };
+        let (id, xs) = self.call_inputs(class, func, args, loc, convert)?;
         let n = self.function_sigs[&id].outputs.len();
         if targets > n {
             return Err(too_many_targets(func, targets, n, loc));
@@ -581,8 +582,7 @@ impl Flattener<'_, '_> {
     }
 
     /// The translated function of a call of `class` and all its scalar inputs: the
-    /// positional arguments, then the named ones, then the defaults; `None` when the
-    /// function could not be translated (reported already).
+    /// positional arguments, then the named ones, then the defaults.
     pub(super) fn call_inputs(
         &mut self,
         class: ClassId,
@@ -590,7 +590,7 @@ impl Flattener<'_, '_> {
         args: &[ast::FunctionArg],
         loc: Loc,
         convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
-    ) -> Result<Option<(u32, Vec<Expr>)>, Diagnostic> {
+    ) -> Result<(u32, Vec<Expr>), Diagnostic> {
         let name = super::expr::ref_text(func);
         let def = std::rc::Rc::clone(&self.table.get(class).def);
         let inputs: Vec<String> = function_components(&def)
@@ -644,9 +644,7 @@ impl Flattener<'_, '_> {
             .iter()
             .map(|g| g.as_ref().map(|s| s.dims.clone()).unwrap_or_default())
             .collect();
-        let Some(id) = self.function_id(class, &dims, loc) else {
-            return Ok(None);
-        };
+        let id = self.function_id(class, &dims, loc)?;
         let Some(sig) = self.function_sigs.get(&id).cloned() else {
             return Err(Diagnostic::error(
                 codes::INVALID,
@@ -672,12 +670,15 @@ impl Flattener<'_, '_> {
                             format!("input `{}` of `{name}` has no value", sig.inputs[k]),
                         )
                         .with_primary(loc, "in this call")
-                        .with_hint(format!("pass it, by position or as `{} = ...`", sig.inputs[k])))
+                        .with_hint(format!(
+                            "pass it, by position or as `{} = ...`",
+                            sig.inputs[k]
+                        )))
                     }
                 },
             }
         }
-        Ok(Some((id, out)))
+        Ok((id, out))
     }
 }
 
@@ -689,7 +690,12 @@ pub(super) fn unknown_function(func: &ast::ComponentRef, loc: Loc) -> Diagnostic
     .with_primary(loc, "not a built-in or user-defined function")
 }
 
-pub(super) fn too_many_targets(func: &ast::ComponentRef, got: usize, n: usize, loc: Loc) -> Diagnostic {
+pub(super) fn too_many_targets(
+    func: &ast::ComponentRef,
+    got: usize,
+    n: usize,
+    loc: Loc,
+) -> Diagnostic {
     Diagnostic::error(
         codes::INVALID,
         format!(

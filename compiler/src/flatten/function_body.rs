@@ -67,7 +67,11 @@ impl Flattener<'_, '_> {
         Ok(())
     }
 
-    fn statements(&mut self, list: &[ast::Statement], b: &mut Body) -> Result<Vec<Stmt>, Diagnostic> {
+    fn statements(
+        &mut self,
+        list: &[ast::Statement],
+        b: &mut Body,
+    ) -> Result<Vec<Stmt>, Diagnostic> {
         let mut out = vec![];
         self.statements_into(list, b, &mut out)?;
         Ok(out)
@@ -160,10 +164,7 @@ impl Flattener<'_, '_> {
                     dynamic.push(v.elems.into_iter().next());
                 }
                 None => {
-                    return Err(b.unsupported(
-                        x.span,
-                        "arrays of subscripts known only at run time",
-                    ))
+                    return Err(b.unsupported(x.span, "arrays of subscripts known only at run time"))
                 }
             }
         }
@@ -224,8 +225,7 @@ impl Flattener<'_, '_> {
             .with_primary(loc, "sizes differ"));
         }
         let reads_target = slots.len() > 1
-            && v
-                .elems
+            && v.elems
                 .iter()
                 .any(|e| e.vars().iter().any(|k| slots.contains(k)));
         if reads_target {
@@ -331,17 +331,18 @@ impl Flattener<'_, '_> {
                 let Some(class) = self.user_function(func, b.class) else {
                     return Err(unknown_function(func, b.loc(func.span)));
                 };
-                let Some((id, args)) =
+                let (id, args) =
                     self.call_inputs(class, func, args, b.loc(value.span), &mut |me, a| {
                         me.function_shaped(a, b)
-                    })?
-                else {
-                    out.push(Stmt::Return);
-                    return Ok(());
-                };
+                    })?;
                 let outputs = self.function_sigs[&id].outputs.clone();
                 if targets.len() > outputs.len() {
-                    return Err(too_many_targets(func, targets.len(), outputs.len(), b.loc(s.span)));
+                    return Err(too_many_targets(
+                        func,
+                        targets.len(),
+                        outputs.len(),
+                        b.loc(s.span),
+                    ));
                 }
                 let mut slots = vec![];
                 for (k, (_, dims)) in outputs.iter().enumerate() {
@@ -407,14 +408,10 @@ impl Flattener<'_, '_> {
                         "call statements other than user functions and `assert` (`terminate`, ...)",
                     ));
                 };
-                let Some((id, args)) =
+                let (id, args) =
                     self.call_inputs(class, name, args, b.loc(s.span), &mut |me, a| {
                         me.function_shaped(a, b)
-                    })?
-                else {
-                    out.push(Stmt::Return);
-                    return Ok(());
-                };
+                    })?;
                 Stmt::Call {
                     targets: vec![],
                     func: FuncRef {
@@ -493,7 +490,8 @@ impl Flattener<'_, '_> {
         }
         // a short loop over a range known at translation is unrolled, so that subscripts
         // by its variable choose their elements at translation
-        if let (Some(a), Some(h), Some(z)) = (int_const(&start), int_const(&step), int_const(&stop)) {
+        if let (Some(a), Some(h), Some(z)) = (int_const(&start), int_const(&step), int_const(&stop))
+        {
             let n = ((z - a) / h + 1e-9).floor() + 1.0;
             if n <= MAX_UNROLLED as f64 && !has_break(body) {
                 let shadowed = b.names.remove(&it.name.name);
@@ -560,7 +558,10 @@ impl Flattener<'_, '_> {
         if !v.is_scalar() {
             return Err(Diagnostic::error(
                 codes::INVALID,
-                format!("expected a scalar, found an array of size {}", dims_text(&v.dims)),
+                format!(
+                    "expected a scalar, found an array of size {}",
+                    dims_text(&v.dims)
+                ),
             )
             .with_primary(b.loc(span), "array value"));
         }
@@ -568,7 +569,11 @@ impl Flattener<'_, '_> {
     }
 
     /// A scalar expression of a function body.
-    pub(super) fn function_expr(&mut self, e: &ast::Expr, b: &mut Body) -> Result<Expr, Diagnostic> {
+    pub(super) fn function_expr(
+        &mut self,
+        e: &ast::Expr,
+        b: &mut Body,
+    ) -> Result<Expr, Diagnostic> {
         let v = self.function_shaped(e, b)?;
         self.scalar_of(v, e.span, b)
     }
@@ -650,7 +655,9 @@ impl Flattener<'_, '_> {
                         parts.push(self.function_shaped(x, b)?);
                     }
                     if parts.iter().any(|p| !p.is_scalar()) {
-                        return Err(b.unsupported(e.span, "matrix literals of arrays (block matrices)"));
+                        return Err(
+                            b.unsupported(e.span, "matrix literals of arrays (block matrices)")
+                        );
                     }
                     out.push(self.stack(parts, b.loc(e.span))?);
                 }
@@ -667,7 +674,10 @@ impl Flattener<'_, '_> {
                 let mut bound = |me: &mut Self, x: &ast::Expr| -> Result<f64, Diagnostic> {
                     let v = me.function_expr(x, b)?;
                     int_const(&v).ok_or_else(|| {
-                        b.unsupported(x.span, "ranges with bounds known only at run time outside `for`")
+                        b.unsupported(
+                            x.span,
+                            "ranges with bounds known only at run time outside `for`",
+                        )
                     })
                 };
                 let a = bound(self, start)?;
@@ -677,16 +687,19 @@ impl Flattener<'_, '_> {
                 };
                 let z = bound(self, stop)?;
                 if h == 0.0 {
-                    return Err(Diagnostic::error(codes::INVALID, "the step of a range is 0")
-                        .with_primary(b.loc(e.span), "here"));
+                    return Err(
+                        Diagnostic::error(codes::INVALID, "the step of a range is 0")
+                            .with_primary(b.loc(e.span), "here"),
+                    );
                 }
                 let n = ((z - a) / h + 1e-9).floor().max(-1.0) + 1.0;
                 if n > 1e6 {
                     return Err(Diagnostic::error(codes::INVALID, "this range is too long")
                         .with_primary(b.loc(e.span), "here"));
                 }
-                let elems: Vec<Expr> =
-                    (0..n as usize).map(|k| Expr::Const(a + k as f64 * h)).collect();
+                let elems: Vec<Expr> = (0..n as usize)
+                    .map(|k| Expr::Const(a + k as f64 * h))
+                    .collect();
                 Ok(Shaped {
                     dims: vec![elems.len()],
                     elems,
@@ -802,8 +815,7 @@ impl Flattener<'_, '_> {
                 }
                 let x = self.function_shaped(&args[0].value, b)?;
                 if args.len() == 1 {
-                    let elems: Vec<Expr> =
-                        x.dims.iter().map(|&n| Expr::Const(n as f64)).collect();
+                    let elems: Vec<Expr> = x.dims.iter().map(|&n| Expr::Const(n as f64)).collect();
                     return Ok(Shaped {
                         dims: vec![elems.len()],
                         elems,
@@ -939,12 +951,9 @@ impl Flattener<'_, '_> {
                     let Some(class) = self.user_function(func, b.class) else {
                         return Err(unknown_function(func, b.loc(func.span)));
                     };
-                    match self.function_value(class, func, args, loc, &mut |me, a| {
+                    self.function_value(class, func, args, loc, &mut |me, a| {
                         me.function_shaped(a, b)
-                    })? {
-                        Some(v) => v,
-                        None => Shaped::scalar(Expr::Const(0.0)),
-                    }
+                    })?
                 }
             },
         })

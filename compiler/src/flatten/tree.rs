@@ -290,9 +290,9 @@ pub(super) struct Flattener<'t, 'l> {
     pending_array_bindings: Vec<(usize, Vec<usize>, Bound, String, Loc)>,
     /// The classes of the instances being built, from the model down to the current one.
     instantiating: Vec<ClassId>,
-    /// Index in `model.functions` of each function class per combination of input sizes
-    /// (`None`: its translation failed).
-    pub function_ids: HashMap<(ClassId, Vec<Vec<usize>>), Option<u32>>,
+    /// Index in `model.functions` of each function class per combination of input sizes,
+    /// or the error of its translation.
+    pub function_ids: HashMap<(ClassId, Vec<Vec<usize>>), Result<u32, Diagnostic>>,
     /// The call signature of each translated function.
     pub function_sigs: HashMap<u32, super::function::Signature>,
 }
@@ -342,8 +342,17 @@ impl<'t, 'l> Flattener<'t, 'l> {
         }
     }
 
+    /// Records an error; one that was recorded already (same code, message and place, as
+    /// a failed function gives at each of its calls) is dropped.
     pub fn error(&mut self, d: Diagnostic) {
-        self.diagnostics.push(d);
+        let place = |x: &Diagnostic| x.labels.first().map(|l| l.loc);
+        let seen = self
+            .diagnostics
+            .iter()
+            .any(|x| x.code == d.code && x.message == d.message && place(x) == place(&d));
+        if !seen {
+            self.diagnostics.push(d);
+        }
     }
 
     pub fn source_of(&self, class: ClassId) -> SourceId {
