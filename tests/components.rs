@@ -965,6 +965,31 @@ fn functions_over_arrays_match_closed_forms() {
 }
 
 #[test]
+fn functions_over_records_match_closed_forms() {
+    let r = simulate("tests/components/record_functions.hmc", &[], &[]);
+    for t in [0.0f64, 0.6, 1.1, 2.0] {
+        let close = |name: &str, want: f64, tol: f64| {
+            let got = r.at(name, t);
+            assert!(
+                (got - want).abs() <= tol,
+                "{name}({t}) = {got}, expected {want}"
+            );
+        };
+        close("g2.ratio", 2.0, 1e-12);
+        close("g2.eff", 0.98, 1e-12);
+        close("g12.ratio", 6.0, 1e-12);
+        close("g12.eff", 0.97 * 0.98, 1e-12);
+        close("st.x", (2.0 * t).cos(), 1e-9);
+        close("st.v", -2.0 * (2.0 * t).sin(), 1e-9);
+        close("e", 2.0, 1e-9);
+        close("vx", -2.0 * (2.0 * t).sin(), 1e-6);
+        close("tauOut", 10.0 * t * 3.0 * 0.97, 1e-9);
+        close("tauMade", 10.0 * 4.0 * 0.96, 1e-9);
+        close("tauCtor", t, 1e-9);
+    }
+}
+
+#[test]
 fn constrainedby_modifiers_apply_to_declarations_and_redeclarations() {
     let r = simulate("tests/components/constrainedby_modifier.hmc", &[], &[]);
     // J from the clause, from the declaration over the clause, from the redeclaration

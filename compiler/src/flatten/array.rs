@@ -673,9 +673,13 @@ impl Flattener<'_, '_> {
                     x.map(|a| Expr::Call(b, vec![a]))
                 }
                 _ => match self.user_function(func, scope.lexical) {
-                    Some(class) => self.function_value(class, func, args, here, &mut |me, a| {
-                        me.shaped(a, scope, iters)
-                    })?,
+                    Some(class) => self.function_value(
+                        class,
+                        func,
+                        args,
+                        (here, scope.lexical),
+                        &mut |me, a| me.shaped(a, scope, iters),
+                    )?,
                     None => Shaped::scalar(self.convert(e, scope, iters)?),
                 },
             },

@@ -456,9 +456,13 @@ impl Flattener<'_, '_> {
                 }
                 None => {
                     if let Some(class) = self.user_function(func, scope.lexical) {
-                        let v = self.function_value(class, func, args, loc, &mut |me, a| {
-                            me.shaped(a, scope, iters)
-                        })?;
+                        let v = self.function_value(
+                            class,
+                            func,
+                            args,
+                            (loc, scope.lexical),
+                            &mut |me, a| me.shaped(a, scope, iters),
+                        )?;
                         return match v {
                             v if v.is_scalar() => {
                                 Ok(v.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
@@ -672,6 +676,23 @@ impl Flattener<'_, '_> {
         let origin = EquationOrigin::Component(path.to_string());
         match &eq.kind {
             EquationKind::Simple { lhs, rhs } => {
+                // `r = f(x)` with a record output: one equation per field
+                let record =
+                    self.record_equation((lhs, rhs), (loc, scope.lexical), &mut |me, a| {
+                        me.shaped(a, scope, iters)
+                    });
+                if let Some(pairs) = record {
+                    match pairs {
+                        Ok(pairs) => out.extend(pairs.into_iter().map(|(l, r)| FlatEquation {
+                            lhs: l,
+                            rhs: r,
+                            origin: origin.clone(),
+                            loc,
+                        })),
+                        Err(d) => self.error(d),
+                    }
+                    return;
+                }
                 self.array_hit = false;
                 let l = self.convert(lhs, scope, iters);
                 let r = self.convert(rhs, scope, iters);

@@ -35,8 +35,19 @@ pub(super) struct Signature {
     inputs: Vec<String>,
     /// Default value of each input (scalar inputs only), over the input slots.
     defaults: Vec<Option<Expr>>,
-    /// Per output: its first scalar output index and its dimensions.
+    /// Per output: its first scalar output index and its dimensions (a record output: one
+    /// dimension, its number of fields).
     pub outputs: Vec<(usize, Vec<usize>)>,
+    /// Per output: its record class, for a record output.
+    pub record_outputs: Vec<Option<ClassId>>,
+}
+
+/// The type of a function variable.
+pub(super) enum VarType {
+    /// A scalar (or array) of a built-in type or an enumeration.
+    Scalar(ScalarType),
+    /// A record: its class and its scalar fields in order, with their dotted names.
+    Record(ClassId, Vec<(String, ScalarType)>),
 }
 
 /// A variable of a function body: its first slot and its dimensions (none for a scalar).
@@ -58,8 +69,11 @@ pub(super) struct Body {
     pub class: ClassId,
     pub source: SourceId,
     pub name: String,
-    /// Visible locals by name (loop variables shadow while their loop is read).
+    /// Visible locals by name (loop variables shadow while their loop is read); the fields
+    /// of a record variable by their dotted names (`g.ratio`).
     pub names: HashMap<String, Local>,
+    /// Record variables: their class and their fields (one dimension, the field count).
+    pub records: HashMap<String, (ClassId, Local)>,
     /// Variables of unrolled `for` loops and their values in the iteration being read.
     pub consts: HashMap<String, f64>,
     pub slots: Vec<Slot>,
@@ -69,6 +83,21 @@ pub(super) struct Body {
 }
 
 impl Body {
+    /// The state for translating function `class`.
+    pub fn new(class: ClassId, source: SourceId, name: String) -> Body {
+        Body {
+            class,
+            source,
+            name,
+            names: HashMap::new(),
+            records: HashMap::new(),
+            consts: HashMap::new(),
+            slots: vec![],
+            n_inputs: 0,
+            loops: 0,
+        }
+    }
+
     pub fn loc(&self, span: hmcc_lang::Span) -> Loc {
         Loc::new(self.source, span)
     }
@@ -271,16 +300,7 @@ impl Flattener<'_, '_> {
     ) -> Result<Function, Diagnostic> {
         let entry = self.table.get(class).clone();
         let def = &entry.def;
-        let mut b = Body {
-            class,
-            source: entry.source,
-            name: entry.full_name.clone(),
-            names: HashMap::new(),
-            consts: HashMap::new(),
-            slots: vec![],
-            n_inputs: 0,
-            loops: 0,
-        };
+        let mut b = Body::new(class, entry.source, entry.full_name.clone());
         let ClassBody::Parts {
             elements,
             equations,
@@ -309,21 +329,56 @@ impl Flattener<'_, '_> {
         let mut bindings = vec![];
         let mut input_slots = vec![];
         let mut outputs = vec![];
+        let mut record_outputs = vec![];
+        let mut output_slots = vec![];
         let mut n_outputs = 0;
         let mut real_input_dims = vec![];
         for (k, c) in comps.iter().enumerate() {
-            let ty = self.slot_type(&c.type_name, class, &b)?;
             let given = if rank(c) == 0 {
                 input_dims.get(k)
             } else {
                 None
             };
-            let dims = self.local_dims(c, given, &mut b, at)?;
+            let (ty, record) = match self.var_type(&c.type_name, class, &b)? {
+                VarType::Scalar(ty) => (ty, None),
+                VarType::Record(rc, fields) => {
+                    if !c.subscripts.is_empty() || !c.type_subscripts.is_empty() {
+                        return Err(b.unsupported(c.name.span, "arrays of records"));
+                    }
+                    if let Some(m) = &c.modification {
+                        return Err(
+                            b.unsupported(m.span, "modifiers and bindings of record variables")
+                        );
+                    }
+                    (ScalarType::Real, Some((rc, fields)))
+                }
+            };
+            let first = b.slots.len();
+            let dims = match &record {
+                None => self.local_dims(c, given, &mut b, at)?,
+                Some((_, fields)) => vec![fields.len()],
+            };
             let local = Local {
-                first: b.slots.len(),
+                first,
                 dims: dims.clone(),
             };
-            if b.names.insert(c.name.name.clone(), local.clone()).is_some() {
+            let twice = match &record {
+                None => b.names.insert(c.name.name.clone(), local.clone()).is_some(),
+                Some((rc, fields)) => {
+                    for (k, (f, _)) in fields.iter().enumerate() {
+                        let field = Local {
+                            first: first + k,
+                            dims: vec![],
+                        };
+                        b.names.insert(format!("{}.{f}", c.name.name), field);
+                    }
+                    b.names.contains_key(&c.name.name)
+                        || b.records
+                            .insert(c.name.name.clone(), (*rc, local.clone()))
+                            .is_some()
+                }
+            };
+            if twice {
                 return Err(Diagnostic::error(
                     codes::INVALID,
                     format!(
@@ -333,26 +388,40 @@ impl Flattener<'_, '_> {
                 )
                 .with_primary(b.loc(c.name.span), "second declaration"));
             }
-            for idx in super::tree::expand_indices(&dims) {
-                let name = if idx.is_empty() {
-                    c.name.name.clone()
-                } else {
-                    let idx: Vec<String> = idx.iter().map(|i| i.to_string()).collect();
-                    format!("{}[{}]", c.name.name, idx.join(","))
-                };
-                b.slots.push(Slot { name, ty });
+            match &record {
+                None => {
+                    for idx in super::tree::expand_indices(&dims) {
+                        let name = if idx.is_empty() {
+                            c.name.name.clone()
+                        } else {
+                            let idx: Vec<String> = idx.iter().map(|i| i.to_string()).collect();
+                            format!("{}[{}]", c.name.name, idx.join(","))
+                        };
+                        b.slots.push(Slot { name, ty });
+                    }
+                }
+                Some((_, fields)) => {
+                    for (f, ty) in fields {
+                        b.slots.push(Slot {
+                            name: format!("{}.{f}", c.name.name),
+                            ty: *ty,
+                        });
+                    }
+                }
             }
             match rank(c) {
                 0 => {
                     b.n_inputs = b.slots.len();
                     input_slots.push(local.first);
-                    if ty == ScalarType::Real {
+                    if ty == ScalarType::Real && record.is_none() {
                         real_input_dims.push(dims.clone());
                     }
                 }
                 1 => {
                     outputs.push((n_outputs, dims.clone()));
+                    record_outputs.push(record.as_ref().map(|(rc, _)| *rc));
                     n_outputs += local.len();
+                    output_slots.extend(first..first + local.len());
                 }
                 _ => {}
             }
@@ -365,14 +434,6 @@ impl Flattener<'_, '_> {
                 }
             }
         }
-        let output_slots: Vec<usize> = comps
-            .iter()
-            .filter(|c| rank(c) == 1)
-            .flat_map(|c| {
-                let l = &b.names[&c.name.name];
-                l.first..l.first + l.len()
-            })
-            .collect();
         // defaults of inputs are expressions over the earlier inputs, substituted at calls
         let mut defaults = vec![None; input_slots.len()];
         let mut body = vec![];
@@ -408,6 +469,7 @@ impl Flattener<'_, '_> {
                     .collect(),
                 defaults,
                 outputs: outputs.clone(),
+                record_outputs,
             },
         );
         for section in algorithms {
@@ -469,28 +531,38 @@ impl Flattener<'_, '_> {
         })
     }
 
-    /// The scalar type of a function variable declared with type `name`.
-    fn slot_type(
+    /// The type of a function variable declared with type `name`.
+    pub(super) fn var_type(
         &mut self,
         name: &ast::Name,
         from: ClassId,
         b: &Body,
-    ) -> Result<ScalarType, Diagnostic> {
+    ) -> Result<VarType, Diagnostic> {
+        self.var_type_within(name, from, b, 0)
+    }
+
+    fn var_type_within(
+        &mut self,
+        name: &ast::Name,
+        from: ClassId,
+        b: &Body,
+        depth: usize,
+    ) -> Result<VarType, Diagnostic> {
         let mut name = name.clone();
         let mut from = from;
         for _ in 0..32 {
             if name.parts.len() == 1 {
                 match name.parts[0].name.as_str() {
-                    "Real" => return Ok(ScalarType::Real),
-                    "Integer" => return Ok(ScalarType::Integer),
-                    "Boolean" => return Ok(ScalarType::Boolean),
+                    "Real" => return Ok(VarType::Scalar(ScalarType::Real)),
+                    "Integer" => return Ok(VarType::Scalar(ScalarType::Integer)),
+                    "Boolean" => return Ok(VarType::Scalar(ScalarType::Boolean)),
                     "String" => return Err(b.unsupported(name.span, "String variables")),
                     _ => {}
                 }
             }
             let c = self.table.lookup_name(&name, Some(from), false)?;
             match &self.table.get(c).def.body {
-                ClassBody::Enumeration { .. } => return Ok(ScalarType::Integer),
+                ClassBody::Enumeration { .. } => return Ok(VarType::Scalar(ScalarType::Integer)),
                 ClassBody::Short {
                     base, subscripts, ..
                 } if subscripts.is_empty() => {
@@ -502,7 +574,40 @@ impl Flattener<'_, '_> {
                         b.unsupported(name.span, "variables of array types (`type V = Real[3]`)")
                     )
                 }
-                _ => return Err(b.unsupported(name.span, "variables of records and models")),
+                ClassBody::Parts { elements, .. }
+                    if matches!(self.table.get(c).def.kind, ast::ClassKind::Record) =>
+                {
+                    if depth > 8 {
+                        return Err(b.unsupported(name.span, "records nested this deeply"));
+                    }
+                    let elements = elements.clone();
+                    let mut fields = vec![];
+                    for e in &elements {
+                        match &e.kind {
+                            ast::ElementKind::Extends(x) => {
+                                return Err(b.unsupported(x.base.span, "records with `extends`"))
+                            }
+                            ast::ElementKind::Component(f) => {
+                                if !f.subscripts.is_empty() || !f.type_subscripts.is_empty() {
+                                    return Err(b.unsupported(
+                                        name.span,
+                                        &format!("array fields of records (`{}`)", f.name.name),
+                                    ));
+                                }
+                                match self.var_type_within(&f.type_name, c, b, depth + 1)? {
+                                    VarType::Scalar(t) => fields.push((f.name.name.clone(), t)),
+                                    VarType::Record(_, sub) => fields.extend(
+                                        sub.into_iter()
+                                            .map(|(s, t)| (format!("{}.{s}", f.name.name), t)),
+                                    ),
+                                }
+                            }
+                            _ => {}
+                        }
+                    }
+                    return Ok(VarType::Record(c, fields));
+                }
+                _ => return Err(b.unsupported(name.span, "variables of models and connectors")),
             }
         }
         Err(b.unsupported(name.span, "deeply nested type definitions"))
@@ -529,16 +634,29 @@ impl Flattener<'_, '_> {
         }
     }
 
-    /// The value of the call of function `class` at `loc`: its first output.
+    /// The value of the call of function `class` at `loc` (written in class `lexical`): its
+    /// first output.
     pub(super) fn function_value(
         &mut self,
         class: ClassId,
         func: &ast::ComponentRef,
         args: &[ast::FunctionArg],
-        loc: Loc,
+        (loc, lexical): (Loc, ClassId),
         convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
     ) -> Result<Shaped, Diagnostic> {
-        let (id, xs) = self.call_inputs(class, func, args, loc, convert)?;
+        let (id, xs) = self.call_inputs(class, func, args, (loc, lexical), convert)?;
+        if let Some(Some(rc)) = self.function_sigs[&id].record_outputs.first() {
+            return Err(Diagnostic::error(
+                codes::UNSUPPORTED,
+                format!(
+                    "`{}` returns a record `{}`, which can only be equated whole to a record variable (`r = f(...)`), not used in an expression",
+                    super::expr::ref_text(func),
+                    self.table.get(*rc).full_name
+                ),
+            )
+            .with_primary(loc, "a record value")
+            .with_hint("write `r = f(...)` with a record variable `r`, and use its fields"));
+        }
         if self.function_sigs[&id].outputs.is_empty() {
             return Err(Diagnostic::error(
                 codes::INVALID,
@@ -571,14 +689,204 @@ impl Flattener<'_, '_> {
         let Some(class) = self.user_function(func, lexical) else {
             return Err(unknown_function(func, Loc::new(loc.source, func.span)));
         };
-        let (id, xs) = self.call_inputs(class, func, args, loc, convert)?;
+        let (id, xs) = self.call_inputs(class, func, args, (loc, lexical), convert)?;
         let n = self.function_sigs[&id].outputs.len();
         if targets > n {
             return Err(too_many_targets(func, targets, n, loc));
         }
+        if self.function_sigs[&id].record_outputs[..targets]
+            .iter()
+            .any(Option::is_some)
+        {
+            return Err(Diagnostic::error(
+                codes::UNSUPPORTED,
+                format!(
+                    "record outputs of `{}` as targets of `(a, b) = ...` in equations are not supported",
+                    super::expr::ref_text(func)
+                ),
+            )
+            .with_primary(loc, "a record output")
+            .with_hint("return the record as the first output and write `r = f(...)`"));
+        }
         Ok((0..targets)
             .map(|k| self.function_result(id, k, &xs))
             .collect())
+    }
+
+    /// The pairs `(lhs.f, value of f)` of the equation `lhs = rhs` when `rhs` calls a function
+    /// (from class `lexical`) whose first output is a record; `None` for other equations.
+    pub(super) fn record_equation(
+        &mut self,
+        (lhs, rhs): (&ast::Expr, &ast::Expr),
+        (loc, lexical): (Loc, ClassId),
+        convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
+    ) -> Option<Result<Vec<(Expr, Expr)>, Diagnostic>> {
+        let ExprKind::Call { func, .. } = &rhs.kind else {
+            return None;
+        };
+        if crate::expr::Builtin::from_name(&super::expr::ref_text(func)).is_some() {
+            return None;
+        }
+        let class = self.user_function(func, lexical)?;
+        let entry = self.table.get(class).clone();
+        let comps = function_components(&entry.def);
+        let first = comps.iter().find(|c| rank(c) == 1)?;
+        let probe = Body::new(class, entry.source, entry.full_name.clone());
+        let VarType::Record(rc, fields) = self.var_type(&first.type_name, class, &probe).ok()?
+        else {
+            return None;
+        };
+        let pairs = (|| {
+            let values = self.record_arg(rhs, (rc, &fields), (loc, lexical), convert)?;
+            if !matches!(lhs.kind, ExprKind::Ref(_)) {
+                return Err(Diagnostic::error(
+                    codes::UNSUPPORTED,
+                    "a record returned by a function can only be equated to a record variable",
+                )
+                .with_primary(Loc::new(loc.source, lhs.span), "not a record variable"));
+            }
+            let targets = self.record_arg(lhs, (rc, &fields), (loc, lexical), convert)?;
+            Ok(targets.into_iter().zip(values).collect())
+        })();
+        Some(pairs)
+    }
+
+    /// The fields of the record value `e` (a record variable, a record constructor
+    /// `Gear(ratio = 2)` or a call of a function whose first output is a record) for a
+    /// record of class `rc` with the scalar fields `fields`; `at` is where it is needed.
+    pub(super) fn record_arg(
+        &mut self,
+        e: &ast::Expr,
+        (rc, fields): (ClassId, &[(String, ScalarType)]),
+        (at, lexical): (Loc, ClassId),
+        convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
+    ) -> Result<Vec<Expr>, Diagnostic> {
+        let record = self.table.get(rc).full_name.clone();
+        let scalar = |me: &mut Self,
+                      x: &ast::Expr,
+                      convert: &mut dyn FnMut(
+            &mut Self,
+            &ast::Expr,
+        ) -> Result<Shaped, Diagnostic>| {
+            let v = convert(me, x)?;
+            if !v.is_scalar() {
+                return Err(Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "a field of record `{record}` needs a scalar, not an array of size {}",
+                        dims_text(&v.dims)
+                    ),
+                )
+                .with_primary(Loc::new(at.source, x.span), "array value"));
+            }
+            Ok(v.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
+        };
+        match &e.kind {
+            ExprKind::Ref(r) => {
+                let mut out = vec![];
+                for (f, _) in fields {
+                    let mut rf = r.clone();
+                    for part in f.split('.') {
+                        rf.parts.push(ast::RefPart {
+                            ident: ast::Ident {
+                                name: part.to_string(),
+                                span: r.span,
+                            },
+                            subscripts: vec![],
+                        });
+                    }
+                    let x = ast::Expr {
+                        kind: ExprKind::Ref(rf),
+                        span: e.span,
+                    };
+                    out.push(scalar(self, &x, convert)?);
+                }
+                Ok(out)
+            }
+            ExprKind::Call { func, args } => {
+                let called = ast::Name {
+                    parts: func.parts.iter().map(|p| p.ident.clone()).collect(),
+                    span: func.span,
+                };
+                let target = self.table.lookup_name(&called, Some(lexical), false).ok();
+                if target == Some(rc) {
+                    // the record constructor: one argument per field
+                    if fields.iter().any(|(f, _)| f.contains('.')) {
+                        return Err(Diagnostic::error(
+                            codes::UNSUPPORTED,
+                            format!("constructors of records with record fields (`{record}`) are not supported"),
+                        )
+                        .with_primary(at, "record constructor"));
+                    }
+                    let mut given: Vec<Option<Expr>> = vec![None; fields.len()];
+                    for (k, a) in args.iter().enumerate() {
+                        let slot = match &a.name {
+                            None if k < fields.len() => k,
+                            None => return Err(Diagnostic::error(
+                                codes::INVALID,
+                                format!(
+                                    "record `{record}` has {} fields, but more arguments are given",
+                                    fields.len()
+                                ),
+                            )
+                            .with_primary(Loc::new(at.source, a.value.span), "extra argument")),
+                            Some(n) => {
+                                fields
+                                    .iter()
+                                    .position(|(f, _)| *f == n.name)
+                                    .ok_or_else(|| {
+                                        Diagnostic::error(
+                                            codes::INVALID,
+                                            format!("record `{record}` has no field `{}`", n.name),
+                                        )
+                                        .with_primary(Loc::new(at.source, n.span), "unknown field")
+                                    })?
+                            }
+                        };
+                        given[slot] = Some(scalar(self, &a.value, convert)?);
+                    }
+                    given
+                        .into_iter()
+                        .zip(fields)
+                        .map(|(g, (f, _))| {
+                            g.ok_or_else(|| {
+                                Diagnostic::error(
+                                    codes::UNSUPPORTED,
+                                    format!("field `{f}` of `{record}` has no value in this constructor call"),
+                                )
+                                .with_primary(at, "record constructor")
+                                .with_hint("give every field: default values of record fields are not used here")
+                            })
+                        })
+                        .collect()
+                } else if let Some(class) = target
+                    .filter(|&c| matches!(self.table.get(c).def.kind, ast::ClassKind::Function))
+                {
+                    let (id, xs) = self.call_inputs(class, func, args, (at, lexical), convert)?;
+                    match self.function_sigs[&id].record_outputs.first() {
+                        Some(Some(out)) if *out == rc => Ok(self.function_result(id, 0, &xs).elems),
+                        _ => Err(Diagnostic::error(
+                            codes::INVALID,
+                            format!(
+                                "`{}` does not return a record `{record}`",
+                                super::expr::ref_text(func)
+                            ),
+                        )
+                        .with_primary(at, "expected a record")),
+                    }
+                } else {
+                    Err(unknown_function(func, Loc::new(at.source, func.span)))
+                }
+            }
+            _ => Err(Diagnostic::error(
+                codes::INVALID,
+                format!("expected a record `{record}` here"),
+            )
+            .with_primary(at, "not a record")
+            .with_hint(
+                "pass a record variable, a record constructor or a call returning the record",
+            )),
+        }
     }
 
     /// The translated function of a call of `class` and all its scalar inputs: the
@@ -588,16 +896,25 @@ impl Flattener<'_, '_> {
         class: ClassId,
         func: &ast::ComponentRef,
         args: &[ast::FunctionArg],
-        loc: Loc,
+        (loc, lexical): (Loc, ClassId),
         convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
     ) -> Result<(u32, Vec<Expr>), Diagnostic> {
         let name = super::expr::ref_text(func);
-        let def = std::rc::Rc::clone(&self.table.get(class).def);
-        let inputs: Vec<String> = function_components(&def)
+        let entry = self.table.get(class).clone();
+        let probe = Body::new(class, entry.source, entry.full_name.clone());
+        let mut inputs: Vec<String> = vec![];
+        let mut records = vec![];
+        for c in function_components(&entry.def)
             .iter()
             .filter(|c| rank(c) == 0)
-            .map(|c| c.name.name.clone())
-            .collect();
+        {
+            inputs.push(c.name.name.clone());
+            // the translation reports a type that is not supported
+            records.push(match self.var_type(&c.type_name, class, &probe) {
+                Ok(VarType::Record(rc, fields)) => Some((rc, fields)),
+                _ => None,
+            });
+        }
         let n = inputs.len();
         let mut given: Vec<Option<Shaped>> = vec![None; n];
         let mut positional = 0;
@@ -638,7 +955,18 @@ impl Flattener<'_, '_> {
                 )
                 .with_primary(Loc::new(loc.source, a.value.span), "second value"));
             }
-            given[k] = Some(convert(self, &a.value)?);
+            given[k] = Some(match &records[k] {
+                None => convert(self, &a.value)?,
+                Some((rc, fields)) => {
+                    let here = Loc::new(loc.source, a.value.span);
+                    let elems =
+                        self.record_arg(&a.value, (*rc, fields), (here, lexical), convert)?;
+                    Shaped {
+                        dims: vec![],
+                        elems,
+                    }
+                }
+            });
         }
         let dims: Vec<Vec<usize>> = given
             .iter()

@@ -49,6 +49,22 @@ fn has_break(list: &[ast::Statement]) -> bool {
     })
 }
 
+/// The name of a local that `r` denotes: its parts joined by dots (`g.ratio`), when only
+/// the last part has subscripts.
+fn dotted(r: &ast::ComponentRef) -> Option<String> {
+    let (last, front) = r.parts.split_last()?;
+    if front.iter().any(|p| !p.subscripts.is_empty()) {
+        return None;
+    }
+    let mut name = String::new();
+    for p in front {
+        name.push_str(&p.ident.name);
+        name.push('.');
+    }
+    name.push_str(&last.ident.name);
+    Some(name)
+}
+
 fn int_const(x: &Expr) -> Option<f64> {
     crate::expr::simplify(x.clone()).as_const()
 }
@@ -84,12 +100,14 @@ impl Flattener<'_, '_> {
         r: &'r ast::ComponentRef,
         b: &Body,
     ) -> Result<(Local, &'r [ast::Subscript]), Diagnostic> {
-        let local = match r.parts.as_slice() {
-            [p] => b.names.get(&p.ident.name).cloned(),
-            _ => None,
-        };
+        let local = dotted(r).and_then(|n| b.names.get(&n).cloned());
+        let subs = r
+            .parts
+            .last()
+            .map(|p| p.subscripts.as_slice())
+            .unwrap_or_default();
         match local {
-            Some(l) if l.first >= b.n_inputs => Ok((l, &r.parts[0].subscripts)),
+            Some(l) if l.first >= b.n_inputs => Ok((l, subs)),
             Some(_) => Err(Diagnostic::error(
                 codes::INVALID,
                 format!("input `{}` cannot be assigned", super::expr::ref_text(r)),
@@ -259,6 +277,30 @@ impl Flattener<'_, '_> {
         self.assign_slots((&local.dims, &slots), v, loc, b, out)
     }
 
+    /// The record variable that `r` names: its class, its slots and its fields.
+    fn record_local(
+        &self,
+        r: &ast::ComponentRef,
+        b: &Body,
+    ) -> Option<(crate::resolve::ClassId, Local, Vec<(String, ScalarType)>)> {
+        let name = dotted(r).filter(|_| r.parts.last().is_some_and(|p| p.subscripts.is_empty()))?;
+        let (rc, local) = b.records.get(&name)?.clone();
+        let prefix = format!("{name}.");
+        let fields = (local.first..local.first + local.len())
+            .map(|k| {
+                let slot = &b.slots[k];
+                (
+                    slot.name
+                        .strip_prefix(&prefix)
+                        .unwrap_or(&slot.name)
+                        .to_string(),
+                    slot.ty,
+                )
+            })
+            .collect();
+        Some((rc, local, fields))
+    }
+
     /// The slots that `r` as an assignment target denotes, when they are known at
     /// translation (a scalar, a whole array, or constant subscripts), with their dimensions.
     fn target_slots(
@@ -266,6 +308,19 @@ impl Flattener<'_, '_> {
         r: &ast::ComponentRef,
         b: &mut Body,
     ) -> Result<(Vec<usize>, Vec<usize>), Diagnostic> {
+        if let Some((_, local, _)) = self.record_local(r, b) {
+            if local.first < b.n_inputs {
+                return Err(Diagnostic::error(
+                    codes::INVALID,
+                    format!("input `{}` cannot be assigned", super::expr::ref_text(r)),
+                )
+                .with_primary(b.loc(r.span), "an input of the function"));
+            }
+            return Ok((
+                local.dims.clone(),
+                (local.first..local.first + local.len()).collect(),
+            ));
+        }
         let (local, subs) = self.assigned_local(r, b)?;
         match self.choose(&local, subs, r.span, b)? {
             Choice::Slots(dims, slots) => Ok((dims, slots)),
@@ -283,6 +338,30 @@ impl Flattener<'_, '_> {
         out: &mut Vec<Stmt>,
     ) -> Result<(), Diagnostic> {
         let stmt = match &s.kind {
+            StatementKind::Assign { target, value } if self.record_local(target, b).is_some() => {
+                let (rc, _, fields) = self
+                    .record_local(target, b)
+                    .unwrap_or_else(|| unreachable!());
+                let (dims, slots) = self.target_slots(target, b)?;
+                let loc = b.loc(s.span);
+                let lexical = b.class;
+                let elems = self.record_arg(
+                    value,
+                    (rc, &fields),
+                    (b.loc(value.span), lexical),
+                    &mut |me, a| me.function_shaped(a, b),
+                )?;
+                return self.assign_slots(
+                    (&dims, &slots),
+                    Shaped {
+                        dims: dims.clone(),
+                        elems,
+                    },
+                    loc,
+                    b,
+                    out,
+                );
+            }
             StatementKind::Assign { target, value } => {
                 let (local, subs) = self.assigned_local(target, b)?;
                 let v = self.function_shaped(value, b)?;
@@ -331,11 +410,15 @@ impl Flattener<'_, '_> {
                 let Some(class) = self.user_function(func, b.class) else {
                     return Err(unknown_function(func, b.loc(func.span)));
                 };
-                let (id, args) =
-                    self.call_inputs(class, func, args, b.loc(value.span), &mut |me, a| {
-                        me.function_shaped(a, b)
-                    })?;
+                let (id, args) = self.call_inputs(
+                    class,
+                    func,
+                    args,
+                    (b.loc(value.span), b.class),
+                    &mut |me, a| me.function_shaped(a, b),
+                )?;
                 let outputs = self.function_sigs[&id].outputs.clone();
+                let records = self.function_sigs[&id].record_outputs.clone();
                 if targets.len() > outputs.len() {
                     return Err(too_many_targets(
                         func,
@@ -350,7 +433,8 @@ impl Flattener<'_, '_> {
                     match targets.get(k).and_then(|t| t.as_ref()) {
                         Some(r) => {
                             let (tdims, ts) = self.target_slots(r, b)?;
-                            if &tdims != dims {
+                            let target_record = self.record_local(r, b).map(|(rc, _, _)| rc);
+                            if &tdims != dims || target_record != records[k] {
                                 return Err(Diagnostic::error(
                                     codes::INVALID,
                                     format!(
@@ -409,7 +493,7 @@ impl Flattener<'_, '_> {
                     ));
                 };
                 let (id, args) =
-                    self.call_inputs(class, name, args, b.loc(s.span), &mut |me, a| {
+                    self.call_inputs(class, name, args, (b.loc(s.span), b.class), &mut |me, a| {
                         me.function_shaped(a, b)
                     })?;
                 Stmt::Call {
@@ -732,31 +816,19 @@ impl Flattener<'_, '_> {
                 }
                 return Ok(Shaped::scalar(Expr::Const(v)));
             }
-            if let Some(local) = b.names.get(&p.ident.name).cloned() {
-                return match self.choose(&local, &p.subscripts, e.span, b)? {
-                    Choice::Slots(dims, slots) => Ok(Shaped {
-                        dims,
-                        elems: slots.into_iter().map(Expr::Var).collect(),
-                    }),
-                    Choice::Dynamic(local, lin) => {
-                        // the element whose index equals `lin`, NaN out of range
-                        let mut x = Expr::Const(f64::NAN);
-                        for k in (0..local.len()).rev() {
-                            let hit = Expr::Binary(
-                                BinOp::Eq,
-                                Box::new(lin.clone()),
-                                Box::new(Expr::Const(k as f64)),
-                            );
-                            x = Expr::If(
-                                Box::new(hit),
-                                Box::new(Expr::Var(local.first + k)),
-                                Box::new(x),
-                            );
-                        }
-                        Ok(Shaped::scalar(x))
-                    }
-                };
+        }
+        if let (Some(name), Some(p)) = (dotted(r), r.parts.last()) {
+            if b.records.contains_key(&name) && p.subscripts.is_empty() {
+                return Err(b.unsupported(
+                    e.span,
+                    &format!("whole records (`{name}`) as values, other than as call arguments and in assignments,"),
+                ));
             }
+            if let Some(local) = b.names.get(&name).cloned() {
+                return self.local_value(e, &local, &p.subscripts, b);
+            }
+        }
+        if let [p] = r.parts.as_slice() {
             if p.ident.name == "time" {
                 return Err(Diagnostic::error(
                     codes::INVALID,
@@ -786,6 +858,39 @@ impl Flattener<'_, '_> {
                 "a function sees only its inputs, outputs, protected variables and constants",
             )),
         }
+    }
+
+    /// The value of the local `local` under the subscripts `subs`.
+    fn local_value(
+        &mut self,
+        e: &ast::Expr,
+        local: &Local,
+        subs: &[ast::Subscript],
+        b: &mut Body,
+    ) -> Result<Shaped, Diagnostic> {
+        Ok(match self.choose(local, subs, e.span, b)? {
+            Choice::Slots(dims, slots) => Shaped {
+                dims,
+                elems: slots.into_iter().map(Expr::Var).collect(),
+            },
+            Choice::Dynamic(local, lin) => {
+                // the element whose index equals `lin`, NaN out of range
+                let mut x = Expr::Const(f64::NAN);
+                for k in (0..local.len()).rev() {
+                    let hit = Expr::Binary(
+                        BinOp::Eq,
+                        Box::new(lin.clone()),
+                        Box::new(Expr::Const(k as f64)),
+                    );
+                    x = Expr::If(
+                        Box::new(hit),
+                        Box::new(Expr::Var(local.first + k)),
+                        Box::new(x),
+                    );
+                }
+                Shaped::scalar(x)
+            }
+        })
     }
 
     /// A call in a function body.
@@ -951,7 +1056,8 @@ impl Flattener<'_, '_> {
                     let Some(class) = self.user_function(func, b.class) else {
                         return Err(unknown_function(func, b.loc(func.span)));
                     };
-                    self.function_value(class, func, args, loc, &mut |me, a| {
+                    let lexical = b.class;
+                    self.function_value(class, func, args, (loc, lexical), &mut |me, a| {
                         me.function_shaped(a, b)
                     })?
                 }
