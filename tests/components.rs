@@ -917,6 +917,10 @@ fn redeclared_components_and_classes_run_like_the_model_written_directly() {
 #[test]
 fn functions_over_arrays_match_closed_forms() {
     let r = simulate("tests/components/array_functions.hmc", &[], &[]);
+    // parameters bound by calls
+    assert_eq!(r.last("nrm"), 5.0);
+    assert_eq!(r.last("rot[1]"), 2.0);
+    assert_eq!(r.last("rot[2]"), -1.0);
     // the rotation through matVec equals the model written element by element, and cos/sin
     let (x1, x2, e1, e2) = (r.col("x[1]"), r.col("x[2]"), r.col("xe[1]"), r.col("xe[2]"));
     for row in &r.rows {

@@ -1453,10 +1453,13 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         self.model.variables[id].binding = Some(Expr::Const(x));
                         self.model.variables[id].value = Some(x);
                     }
-                } else if !matches!(kind, VarKind::Parameter | VarKind::Constant)
+                } else if (!matches!(kind, VarKind::Parameter | VarKind::Constant)
+                    || matches!(array_value, Some(None)))
                     && idx.iter().all(|i| *i == 1)
                 {
-                    // `Real y[3] = A*x`: equations for all elements, once all variables exist
+                    // `Real y[3] = A*x`: equations for all elements, once all variables exist;
+                    // a parameter array without a compile-time value (`p = f({1, 2})`): a
+                    // binding per element
                     self.pending_array_bindings.push((
                         id,
                         dims.clone(),
@@ -1657,6 +1660,16 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     .collect()),
             };
             match eqs {
+                Ok(eqs)
+                    if matches!(
+                        self.model.variables[first].kind,
+                        VarKind::Parameter | VarKind::Constant
+                    ) =>
+                {
+                    for (k, eq) in eqs.into_iter().enumerate() {
+                        self.model.variables[first + k].binding = Some(eq.rhs);
+                    }
+                }
                 Ok(eqs) => self.model.equations.extend(eqs),
                 Err(d) => self.error(d),
             }
