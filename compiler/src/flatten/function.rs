@@ -42,12 +42,18 @@ pub(super) struct Signature {
     pub record_outputs: Vec<Option<ClassId>>,
 }
 
+/// A translated function's key: its class and the sizes of its inputs.
+pub(super) type FunctionKey = (ClassId, Vec<Vec<usize>>);
+
+/// The scalar fields of a record, by dotted name (`g.ratio`), in order.
+pub(super) type Fields = Vec<(String, ScalarType)>;
+
 /// The type of a function variable.
 pub(super) enum VarType {
     /// A scalar (or array) of a built-in type or an enumeration.
     Scalar(ScalarType),
     /// A record: its class and its scalar fields in order, with their dotted names.
-    Record(ClassId, Vec<(String, ScalarType)>),
+    Record(ClassId, Fields),
 }
 
 /// A variable of a function body: its first slot and its dimensions (none for a scalar).
@@ -822,14 +828,16 @@ impl Flattener<'_, '_> {
                     for (k, a) in args.iter().enumerate() {
                         let slot = match &a.name {
                             None if k < fields.len() => k,
-                            None => return Err(Diagnostic::error(
-                                codes::INVALID,
-                                format!(
+                            None => {
+                                return Err(Diagnostic::error(
+                                    codes::INVALID,
+                                    format!(
                                     "record `{record}` has {} fields, but more arguments are given",
                                     fields.len()
                                 ),
-                            )
-                            .with_primary(Loc::new(at.source, a.value.span), "extra argument")),
+                                )
+                                .with_primary(Loc::new(at.source, a.value.span), "extra argument"))
+                            }
                             Some(n) => {
                                 fields
                                     .iter()

@@ -16,7 +16,7 @@
 
 use super::array::{add_all, binary, concatenate, dims_text, transposed, Shaped};
 use super::eval::Val;
-use super::function::{too_many_targets, unknown_function, Body, Local};
+use super::function::{too_many_targets, unknown_function, Body, Fields, Local};
 use super::tree::{expand_indices, Flattener, Scope};
 use crate::expr::{BinOp, Builtin, Expr};
 use crate::flat::ScalarType;
@@ -282,7 +282,7 @@ impl Flattener<'_, '_> {
         &self,
         r: &ast::ComponentRef,
         b: &Body,
-    ) -> Option<(crate::resolve::ClassId, Local, Vec<(String, ScalarType)>)> {
+    ) -> Option<(crate::resolve::ClassId, Local, Fields)> {
         let name = dotted(r).filter(|_| r.parts.last().is_some_and(|p| p.subscripts.is_empty()))?;
         let (rc, local) = b.records.get(&name)?.clone();
         let prefix = format!("{name}.");

@@ -292,7 +292,7 @@ pub(super) struct Flattener<'t, 'l> {
     instantiating: Vec<ClassId>,
     /// Index in `model.functions` of each function class per combination of input sizes,
     /// or the error of its translation.
-    pub function_ids: HashMap<(ClassId, Vec<Vec<usize>>), Result<u32, Diagnostic>>,
+    pub function_ids: HashMap<super::function::FunctionKey, Result<u32, Diagnostic>>,
     /// The call signature of each translated function.
     pub function_sigs: HashMap<u32, super::function::Signature>,
 }
