@@ -224,6 +224,55 @@ fn flatten_json_lists_the_functions_the_model_calls() {
 }
 
 #[test]
+fn flatten_json_lists_array_and_record_functions_element_by_element() {
+    let json = |file: &str| -> Value {
+        let out = hmcc(root(), &["flatten", file, "--format", "json"]);
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        serde_json::from_str(&stdout(&out)).expect("JSON")
+    };
+    let slots = |f: &Value, part: &str| -> Vec<String> {
+        f[part]
+            .as_array()
+            .expect("array")
+            .iter()
+            .map(|s| s["name"].as_str().unwrap_or("?").to_string())
+            .collect()
+    };
+    let find = |j: &Value, name: &str| -> Value {
+        j["functions"]
+            .as_array()
+            .expect("functions")
+            .iter()
+            .find(|f| f["name"] == name)
+            .unwrap_or_else(|| panic!("no function {name}"))
+            .clone()
+    };
+    let arrays = json("tests/components/array_functions.hmc");
+    let mat_vec = find(&arrays, "ArrayFunctions.matVec");
+    assert_eq!(
+        slots(&mat_vec, "inputs"),
+        ["A[1,1]", "A[1,2]", "A[2,1]", "A[2,2]", "x[1]", "x[2]"]
+    );
+    assert_eq!(slots(&mat_vec, "outputs"), ["y[1]", "y[2]"]);
+    // the derivative of an array function is translated for the sizes of its call
+    assert_eq!(
+        find(&arrays, "ArrayFunctions.sqNorm")["derivative"],
+        "ArrayFunctions.sqNormDer"
+    );
+    assert_eq!(
+        slots(&find(&arrays, "ArrayFunctions.sqNormDer"), "inputs"),
+        ["x[1]", "x[2]", "dx[1]", "dx[2]"]
+    );
+    let records = json("tests/components/record_functions.hmc");
+    let compose = find(&records, "RecordFunctions.compose");
+    assert_eq!(
+        slots(&compose, "inputs"),
+        ["a.ratio", "a.eff", "b.ratio", "b.eff"]
+    );
+    assert_eq!(slots(&compose, "outputs"), ["g.ratio", "g.eff"]);
+}
+
+#[test]
 fn flatten_json_has_names_equations_and_origins() {
     let j = flat_json("Drive.TwoInertias");
     assert_eq!(j["model"], "Drive.TwoInertias");
