@@ -281,3 +281,38 @@ fn repository_models_and_library_parse() {
         }
     }
 }
+
+#[test]
+fn constraining_clauses_keep_their_modifiers_and_local_classes_their_replaceable_prefix() {
+    let text = "model M\n  replaceable Inertia load constrainedby Inertia(J = 4) \"Load\";\n  replaceable model Shaft = Spring;\n  model Fixed = Spring;\nend M;\n";
+    let file = parse(hmcc_lang::SourceId(0), text).expect("parses");
+    let hmcc_lang::ast::ClassBody::Parts { elements, .. } = &file.classes[0].body else {
+        panic!("a long class");
+    };
+    let mut replaceable_classes = vec![];
+    let mut constraint_args = vec![];
+    for e in elements {
+        match &e.kind {
+            hmcc_lang::ast::ElementKind::Component(c) => {
+                assert_eq!(
+                    c.constraint.as_ref().map(|n| n.parts[0].name.as_str()),
+                    Some("Inertia")
+                );
+                let m = c
+                    .constraint_modification
+                    .as_ref()
+                    .expect("constrainedby modifier");
+                constraint_args.extend(m.args.iter().map(|a| a.name.parts[0].name.clone()));
+            }
+            hmcc_lang::ast::ElementKind::Class(d) => {
+                replaceable_classes.push((d.name.name.clone(), d.replaceable))
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(constraint_args, ["J"]);
+    assert_eq!(
+        replaceable_classes,
+        [("Shaft".to_string(), true), ("Fixed".to_string(), false)]
+    );
+}
