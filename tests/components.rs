@@ -965,6 +965,8 @@ fn functions_over_arrays_match_closed_forms() {
             close(&format!("cs[{}]", i + 1), k * t, 1e-9);
         }
         close("fs", 6.0 * t, 1e-9);
+        close("dsp", 3.0 * t, 1e-9);
+        close("msp", 7.0 * t / 3.0, 1e-9);
     }
 }
 

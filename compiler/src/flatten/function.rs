@@ -81,7 +81,9 @@ pub(super) struct Body {
     /// Record variables: their class and their fields (one dimension, the field count).
     pub records: HashMap<String, (ClassId, Local)>,
     /// Variables of unrolled `for` loops and their values in the iteration being read.
-    pub consts: HashMap<String, f64>,
+    pub unrolled: HashMap<String, Expr>,
+    /// The size of the dimension whose subscript is being read (the value of `end`).
+    pub end: Option<usize>,
     pub slots: Vec<Slot>,
     /// Number of input slots (the inputs are slots `0..n_inputs`).
     pub n_inputs: usize,
@@ -97,7 +99,8 @@ impl Body {
             name,
             names: HashMap::new(),
             records: HashMap::new(),
-            consts: HashMap::new(),
+            unrolled: HashMap::new(),
+            end: None,
             slots: vec![],
             n_inputs: 0,
             loops: 0,
@@ -805,7 +808,18 @@ impl Flattener<'_, '_> {
                         kind: ExprKind::Ref(rf),
                         span: e.span,
                     };
-                    out.push(scalar(self, &x, convert)?);
+                    let v = scalar(self, &x, convert).map_err(|d| {
+                        Diagnostic::error(
+                            d.code,
+                            format!(
+                                "`{}` is not a record `{record}` with a field `{f}`: {}",
+                                super::expr::ref_text(r),
+                                d.message
+                            ),
+                        )
+                        .with_primary(at, format!("expected a record `{record}`"))
+                    })?;
+                    out.push(v);
                 }
                 Ok(out)
             }
@@ -912,11 +926,15 @@ impl Flattener<'_, '_> {
         let probe = Body::new(class, entry.source, entry.full_name.clone());
         let mut inputs: Vec<String> = vec![];
         let mut records = vec![];
+        let mut array_defaults = vec![];
         for c in function_components(&entry.def)
             .iter()
             .filter(|c| rank(c) == 0)
         {
             inputs.push(c.name.name.clone());
+            let is_array = !c.subscripts.is_empty() || !c.type_subscripts.is_empty();
+            let default = c.modification.as_ref().and_then(|m| m.binding.as_ref());
+            array_defaults.push(default.filter(|_| is_array).map(|d| d.span));
             // the translation reports a type that is not supported
             records.push(match self.var_type(&c.type_name, class, &probe) {
                 Ok(VarType::Record(rc, fields)) => Some((rc, fields)),
@@ -975,6 +993,20 @@ impl Flattener<'_, '_> {
                     }
                 }
             });
+        }
+        for (k, g) in given.iter().enumerate() {
+            if let (None, Some(span)) = (g, array_defaults[k]) {
+                return Err(Diagnostic::error(
+                    codes::UNSUPPORTED,
+                    format!(
+                        "input `{}` of `{name}` is an array, and default values of array inputs are not supported",
+                        inputs[k]
+                    ),
+                )
+                .with_primary(loc, "the array input is left out here")
+                .with_secondary(Loc::new(entry.source, span), "its default")
+                .with_hint(format!("pass `{}` in the call", inputs[k])));
+            }
         }
         let dims: Vec<Vec<usize>> = given
             .iter()

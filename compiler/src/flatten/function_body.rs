@@ -10,9 +10,10 @@
 //! operations of equations (`+`, `-`, scalar multiples, matrix products, array literals and
 //! matrices, ranges with constant bounds, `size`, `sum`, `product`, `min`, `max`, `fill`,
 //! `zeros`, `ones`, `identity`, `transpose`, `cat`, `scalar`, `vector`, element-wise
-//! built-ins) and calls of other functions with array arguments and results. Reductions
-//! with iterators, `end` and subscripts that choose several elements at run time are
-//! refused with a located E0212.
+//! built-ins) and calls of other functions with array arguments and results; `end` in
+//! subscripts. `for` loops over short ranges known at translation and over the elements of
+//! arrays are unrolled. Reductions with iterators and subscripts that choose several
+//! elements at run time are refused with a located E0212.
 
 use super::array::{add_all, binary, concatenate, dims_text, transposed, Shaped};
 use super::eval::Val;
@@ -159,7 +160,10 @@ impl Flattener<'_, '_> {
                 }
                 Some(ast::Subscript::Expr(x)) => x,
             };
-            let v = self.function_shaped(x, b)?;
+            let outer_end = b.end.replace(n);
+            let v = self.function_shaped(x, b);
+            b.end = outer_end;
+            let v = v?;
             let consts: Option<Vec<f64>> = v.elems.iter().map(int_const).collect();
             match consts {
                 Some(list) => {
@@ -550,6 +554,8 @@ impl Flattener<'_, '_> {
         let Some((it, rest)) = iterators.split_first() else {
             return Err(b.unsupported(Span::new(0, 0), "empty `for` loops"));
         };
+        // a short loop over a range known at translation, and a loop over the elements of
+        // an array, is unrolled, so that subscripts by its variable are known at translation
         let (start, step, stop) = match &it.range.kind {
             ExprKind::Range { start, step, stop } => (
                 self.function_expr(start, b)?,
@@ -560,10 +566,24 @@ impl Flattener<'_, '_> {
                 self.function_expr(stop, b)?,
             ),
             _ => {
-                return Err(b.unsupported(
-                    it.range.span,
-                    "`for` ranges other than `a:b` and `a:step:b`",
-                ))
+                let v = self.function_shaped(&it.range, b)?;
+                if v.dims.len() != 1 {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        format!(
+                            "a `for` loop runs over a range or a vector, not an array of size {}",
+                            dims_text(&v.dims)
+                        ),
+                    )
+                    .with_primary(b.loc(it.range.span), "not a vector"));
+                }
+                if has_break(body) {
+                    return Err(b.unsupported(
+                        it.range.span,
+                        "`break` in `for` loops over the elements of an array",
+                    ));
+                }
+                return self.unrolled(it, v.elems, (rest, body), b, out);
             }
         };
         if step.as_const() == Some(0.0) {
@@ -572,33 +592,17 @@ impl Flattener<'_, '_> {
                     .with_primary(b.loc(it.range.span), "here"),
             );
         }
-        // a short loop over a range known at translation is unrolled, so that subscripts
-        // by its variable choose their elements at translation
         if let (Some(a), Some(h), Some(z)) = (int_const(&start), int_const(&step), int_const(&stop))
         {
             let n = ((z - a) / h + 1e-9).floor() + 1.0;
             if n <= MAX_UNROLLED as f64 && !has_break(body) {
-                let shadowed = b.names.remove(&it.name.name);
-                for k in 0..n.max(0.0) as usize {
-                    let old = b.consts.insert(it.name.name.clone(), a + k as f64 * h);
-                    let inner = if rest.is_empty() {
-                        self.statements_into(body, b, out)
-                    } else {
-                        self.for_statement(rest, body, b, out)
-                    };
-                    match old {
-                        Some(v) => b.consts.insert(it.name.name.clone(), v),
-                        None => b.consts.remove(&it.name.name),
-                    };
-                    inner?;
-                }
-                if let Some(l) = shadowed {
-                    b.names.insert(it.name.name.clone(), l);
-                }
-                return Ok(());
+                let values = (0..n.max(0.0) as usize)
+                    .map(|k| Expr::Const(a + k as f64 * h))
+                    .collect();
+                return self.unrolled(it, values, (rest, body), b, out);
             }
         }
-        let shadowed_const = b.consts.remove(&it.name.name);
+        let shadowed_value = b.unrolled.remove(&it.name.name);
         let var = b.slots.len();
         b.slots.push(crate::function::Slot {
             name: it.name.name.clone(),
@@ -623,8 +627,8 @@ impl Flattener<'_, '_> {
             Some(k) => b.names.insert(it.name.name.clone(), k),
             None => b.names.remove(&it.name.name),
         };
-        if let Some(v) = shadowed_const {
-            b.consts.insert(it.name.name.clone(), v);
+        if let Some(v) = shadowed_value {
+            b.unrolled.insert(it.name.name.clone(), v);
         }
         done?;
         out.push(Stmt::For {
@@ -635,6 +639,39 @@ impl Flattener<'_, '_> {
             body: inner,
         });
         Ok(())
+    }
+
+    /// The loop `for it in values` (with the inner iterators `rest`) unrolled onto `out`:
+    /// the body once per value, with the loop variable standing for that value.
+    fn unrolled(
+        &mut self,
+        it: &ast::ForIterator,
+        values: Vec<Expr>,
+        (rest, body): (&[ast::ForIterator], &[ast::Statement]),
+        b: &mut Body,
+        out: &mut Vec<Stmt>,
+    ) -> Result<(), Diagnostic> {
+        let shadowed = b.names.remove(&it.name.name);
+        let mut result = Ok(());
+        for v in values {
+            let old = b.unrolled.insert(it.name.name.clone(), v);
+            result = if rest.is_empty() {
+                self.statements_into(body, b, out)
+            } else {
+                self.for_statement(rest, body, b, out)
+            };
+            match old {
+                Some(v) => b.unrolled.insert(it.name.name.clone(), v),
+                None => b.unrolled.remove(&it.name.name),
+            };
+            if result.is_err() {
+                break;
+            }
+        }
+        if let Some(l) = shadowed {
+            b.names.insert(it.name.name.clone(), l);
+        }
+        result
     }
 
     /// The scalar that `v` must be.
@@ -790,7 +827,13 @@ impl Flattener<'_, '_> {
                 })
             }
             ExprKind::Call { func, args } => self.function_call(e, func, args, b),
-            ExprKind::End => Err(b.unsupported(e.span, "`end` in subscripts")),
+            ExprKind::End => match b.end {
+                Some(n) => scalar(Expr::Const(n as f64)),
+                None => Err(
+                    Diagnostic::error(codes::INVALID, "`end` outside a subscript")
+                        .with_primary(b.loc(e.span), "here"),
+                ),
+            },
             ExprKind::Reduction { .. } => Err(b.unsupported(
                 e.span,
                 "reductions and array constructors with iterators (`sum(f(i) for i in 1:n)`)",
@@ -806,7 +849,7 @@ impl Flattener<'_, '_> {
         b: &mut Body,
     ) -> Result<Shaped, Diagnostic> {
         if let [p] = r.parts.as_slice() {
-            if let Some(&v) = b.consts.get(&p.ident.name) {
+            if let Some(v) = b.unrolled.get(&p.ident.name).cloned() {
                 if !p.subscripts.is_empty() {
                     return Err(Diagnostic::error(
                         codes::INVALID,
@@ -814,7 +857,7 @@ impl Flattener<'_, '_> {
                     )
                     .with_primary(b.loc(e.span), "subscripted"));
                 }
-                return Ok(Shaped::scalar(Expr::Const(v)));
+                return Ok(Shaped::scalar(v));
             }
         }
         if let (Some(name), Some(p)) = (dotted(r), r.parts.last()) {
