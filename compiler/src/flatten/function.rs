@@ -84,6 +84,8 @@ pub(super) struct Body {
     pub unrolled: HashMap<String, Expr>,
     /// The size of the dimension whose subscript is being read (the value of `end`).
     pub end: Option<usize>,
+    /// How many copies of the statements being read the enclosing unrolled loops make.
+    pub unrolled_copies: usize,
     pub slots: Vec<Slot>,
     /// Number of input slots (the inputs are slots `0..n_inputs`).
     pub n_inputs: usize,
@@ -101,6 +103,7 @@ impl Body {
             records: HashMap::new(),
             unrolled: HashMap::new(),
             end: None,
+            unrolled_copies: 1,
             slots: vec![],
             n_inputs: 0,
             loops: 0,
@@ -256,6 +259,15 @@ impl Flattener<'_, '_> {
         let mut dims = vec![];
         for d in declared {
             match d {
+                ast::Subscript::Colon(span) if rank(c) == 0 => return Err(Diagnostic::error(
+                    codes::INVALID,
+                    format!(
+                        "input `{}` of function `{}` gets no argument, so its size `:` is unknown",
+                        c.name.name, b.name
+                    ),
+                )
+                .with_primary(at, "in this call")
+                .with_secondary(b.loc(*span), "size taken from the argument")),
                 ast::Subscript::Colon(span) => {
                     return Err(Diagnostic::error(
                         codes::INVALID,

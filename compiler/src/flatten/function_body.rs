@@ -30,12 +30,20 @@ use hmcc_lang::{Diagnostic, Loc, Span};
 enum Choice {
     /// Slots known at translation, with the dimensions that stay.
     Slots(Vec<usize>, Vec<usize>),
-    /// One element of `local` whose 0-based row-major index is known only at run time.
-    Dynamic(Local, Expr),
+    /// One element of `local` whose 0-based row-major index `lin` is known only at run
+    /// time: one of `candidates` (those that the constant subscripts allow).
+    Dynamic {
+        local: Local,
+        lin: Expr,
+        candidates: Vec<usize>,
+    },
 }
 
-/// Most iterations of a `for` loop that translation unrolls.
+/// Most iterations of a `for` loop over a range that translation unrolls.
 const MAX_UNROLLED: usize = 64;
+
+/// Most copies of a loop body that unrolling nested loops over ranges may make.
+const MAX_UNROLLED_COPIES: usize = 4096;
 
 /// True when a `break` occurs in `list` (then its loop is not unrolled).
 fn has_break(list: &[ast::Statement]) -> bool {
@@ -206,7 +214,29 @@ impl Flattener<'_, '_> {
                 };
                 lin = Expr::add(Expr::mul(lin, Expr::Const(n as f64)), i);
             }
-            return Ok(Choice::Dynamic(local.clone(), crate::expr::simplify(lin)));
+            let sizes: Vec<usize> = dims
+                .iter()
+                .zip(&dynamic)
+                .map(|(&n, d)| if d.is_some() { n } else { 1 })
+                .collect();
+            let candidates = expand_indices(&sizes)
+                .into_iter()
+                .map(|pick| {
+                    pick.iter().enumerate().fold(0, |lin, (k, &p)| {
+                        let i = if dynamic[k].is_some() {
+                            p
+                        } else {
+                            fixed[k].0[0]
+                        };
+                        lin * dims[k] + i - 1
+                    })
+                })
+                .collect();
+            return Ok(Choice::Dynamic {
+                local: local.clone(),
+                lin: crate::expr::simplify(lin),
+                candidates,
+            });
         }
         let out_dims: Vec<usize> = fixed
             .iter()
@@ -328,7 +358,7 @@ impl Flattener<'_, '_> {
         let (local, subs) = self.assigned_local(r, b)?;
         match self.choose(&local, subs, r.span, b)? {
             Choice::Slots(dims, slots) => Ok((dims, slots)),
-            Choice::Dynamic(..) => Err(b.unsupported(
+            Choice::Dynamic { .. } => Err(b.unsupported(
                 r.span,
                 "targets of `(a, b) := f(x)` with subscripts known only at run time",
             )),
@@ -374,9 +404,14 @@ impl Flattener<'_, '_> {
                     Choice::Slots(dims, slots) => {
                         return self.assign_slots((&dims, &slots), v, loc, b, out)
                     }
-                    Choice::Dynamic(local, lin) => {
+                    Choice::Dynamic {
+                        local,
+                        lin,
+                        candidates,
+                    } => {
                         let e = self.scalar_of(v, value.span, b)?;
-                        let branches = (0..local.len())
+                        let branches = candidates
+                            .into_iter()
                             .map(|k| {
                                 (
                                     Expr::Binary(
@@ -595,7 +630,9 @@ impl Flattener<'_, '_> {
         if let (Some(a), Some(h), Some(z)) = (int_const(&start), int_const(&step), int_const(&stop))
         {
             let n = ((z - a) / h + 1e-9).floor() + 1.0;
-            if n <= MAX_UNROLLED as f64 && !has_break(body) {
+            let copies = n * b.unrolled_copies as f64;
+            if n <= MAX_UNROLLED as f64 && copies <= MAX_UNROLLED_COPIES as f64 && !has_break(body)
+            {
                 let values = (0..n.max(0.0) as usize)
                     .map(|k| Expr::Const(a + k as f64 * h))
                     .collect();
@@ -653,6 +690,8 @@ impl Flattener<'_, '_> {
     ) -> Result<(), Diagnostic> {
         let shadowed = b.names.remove(&it.name.name);
         let mut result = Ok(());
+        let outer_copies = b.unrolled_copies;
+        b.unrolled_copies = outer_copies.saturating_mul(values.len().max(1));
         for v in values {
             let old = b.unrolled.insert(it.name.name.clone(), v);
             result = if rest.is_empty() {
@@ -668,6 +707,7 @@ impl Flattener<'_, '_> {
                 break;
             }
         }
+        b.unrolled_copies = outer_copies;
         if let Some(l) = shadowed {
             b.names.insert(it.name.name.clone(), l);
         }
@@ -916,10 +956,14 @@ impl Flattener<'_, '_> {
                 dims,
                 elems: slots.into_iter().map(Expr::Var).collect(),
             },
-            Choice::Dynamic(local, lin) => {
+            Choice::Dynamic {
+                local,
+                lin,
+                candidates,
+            } => {
                 // the element whose index equals `lin`, NaN out of range
                 let mut x = Expr::Const(f64::NAN);
-                for k in (0..local.len()).rev() {
+                for &k in candidates.iter().rev() {
                     let hit = Expr::Binary(
                         BinOp::Eq,
                         Box::new(lin.clone()),
