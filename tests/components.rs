@@ -967,6 +967,12 @@ fn functions_over_arrays_match_closed_forms() {
         close("fs", 6.0 * t, 1e-9);
         close("dsp", 3.0 * t, 1e-9);
         close("msp", 7.0 * t / 3.0, 1e-9);
+        close("tr", 5.0 * t, 1e-9);
+        close("col", 6.0 * t, 1e-9);
+        close("Dg[1,1]", t, 1e-9);
+        close("Dg[1,2]", 0.0, 1e-12);
+        close("Dg[2,1]", 0.0, 1e-12);
+        close("Dg[2,2]", 2.0 * t, 1e-9);
     }
 }
 
