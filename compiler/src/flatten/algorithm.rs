@@ -540,7 +540,7 @@ impl Flattener<'_, '_> {
             if self.array_hit {
                 unsupported(
                     self.loc_in(scope, e.span),
-                    "array values in algorithm sections of models",
+                    "array values",
                     "assign the elements one by one in a `for` loop",
                 )
             } else {
