@@ -998,6 +998,9 @@ fn functions_over_records_match_closed_forms() {
         close("tauOut", 10.0 * t * 3.0 * 0.97, 1e-9);
         close("tauMade", 10.0 * 4.0 * 0.96, 1e-9);
         close("tauCtor", t, 1e-9);
+        close("e2", 2.0, 1e-9);
+        close("st2.x", (2.0 * t).cos(), 1e-9);
+        close("st2.v", -2.0 * (2.0 * t).sin(), 1e-9);
     }
 }
 

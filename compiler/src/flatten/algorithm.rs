@@ -247,11 +247,11 @@ impl Flattener<'_, '_> {
                     &mut |me, a| me.alg_expr(a, scope, iters).map(Shaped::scalar),
                 )?;
                 let mut scalars = vec![];
-                for r in results {
+                for (r, _) in results {
                     if !r.is_scalar() {
                         return Err(Diagnostic::error(
                             codes::UNSUPPORTED,
-                            "array outputs of `(a, b) := f(x)` in a model's algorithm are not supported",
+                            "array and record outputs of `(a, b) := f(x)` in a model's algorithm are not supported",
                         )
                         .with_primary(loc, "array output")
                         .with_hint("call the function in an equation: `(a, b) = f(x)`"));

@@ -723,12 +723,35 @@ impl Flattener<'_, '_> {
                     Ok(v) => v,
                     Err(d) => return self.error(d),
                 };
-                for (t, value) in targets.iter().zip(values) {
+                for (t, (value, record)) in targets.iter().zip(values) {
                     let Some(t) = t else { continue };
                     let e = ast::Expr {
                         kind: ExprKind::Ref(t.clone()),
                         span: t.span,
                     };
+                    if let Some((rc, fields)) = record {
+                        // a record output: one equation per field of the target
+                        let at = self.loc_in(scope, t.span);
+                        match self.record_arg(
+                            &e,
+                            (rc, &fields),
+                            (at, scope.lexical),
+                            &mut |me, a| me.shaped(a, scope, iters),
+                        ) {
+                            Ok(lhs) => {
+                                out.extend(lhs.into_iter().zip(value.elems).map(|(l, r)| {
+                                    FlatEquation {
+                                        lhs: l,
+                                        rhs: r,
+                                        origin: origin.clone(),
+                                        loc,
+                                    }
+                                }))
+                            }
+                            Err(d) => self.error(d),
+                        }
+                        continue;
+                    }
                     let lhs = match self.shaped(&e, scope, iters) {
                         Ok(l) => l,
                         Err(d) => {

@@ -38,8 +38,8 @@ pub(super) struct Signature {
     /// Per output: its first scalar output index and its dimensions (a record output: one
     /// dimension, its number of fields).
     pub outputs: Vec<(usize, Vec<usize>)>,
-    /// Per output: its record class, for a record output.
-    pub record_outputs: Vec<Option<ClassId>>,
+    /// Per output: its record class and fields, for a record output.
+    pub record_outputs: Vec<Option<(ClassId, Fields)>>,
 }
 
 /// A translated function's key: its class and the sizes of its inputs.
@@ -259,15 +259,17 @@ impl Flattener<'_, '_> {
         let mut dims = vec![];
         for d in declared {
             match d {
-                ast::Subscript::Colon(span) if rank(c) == 0 => return Err(Diagnostic::error(
-                    codes::INVALID,
-                    format!(
+                ast::Subscript::Colon(span) if rank(c) == 0 => {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        format!(
                         "input `{}` of function `{}` gets no argument, so its size `:` is unknown",
                         c.name.name, b.name
                     ),
-                )
-                .with_primary(at, "in this call")
-                .with_secondary(b.loc(*span), "size taken from the argument")),
+                    )
+                    .with_primary(at, "in this call")
+                    .with_secondary(b.loc(*span), "size taken from the argument"))
+                }
                 ast::Subscript::Colon(span) => {
                     return Err(Diagnostic::error(
                         codes::INVALID,
@@ -440,7 +442,7 @@ impl Flattener<'_, '_> {
                 }
                 1 => {
                     outputs.push((n_outputs, dims.clone()));
-                    record_outputs.push(record.as_ref().map(|(rc, _)| *rc));
+                    record_outputs.push(record.clone());
                     n_outputs += local.len();
                     output_slots.extend(first..first + local.len());
                 }
@@ -666,7 +668,7 @@ impl Flattener<'_, '_> {
         convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
     ) -> Result<Shaped, Diagnostic> {
         let (id, xs) = self.call_inputs(class, func, args, (loc, lexical), convert)?;
-        if let Some(Some(rc)) = self.function_sigs[&id].record_outputs.first() {
+        if let Some(Some((rc, _))) = self.function_sigs[&id].record_outputs.first() {
             return Err(Diagnostic::error(
                 codes::UNSUPPORTED,
                 format!(
@@ -691,7 +693,8 @@ impl Flattener<'_, '_> {
         Ok(self.function_result(id, 0, &xs))
     }
 
-    /// The outputs of `(a, b) = f(x)` in an equation: one value per target.
+    /// The outputs of `(a, b) = f(x)` in an equation: one value per target, with the class
+    /// and fields of a record output (whose value is one element per field).
     pub(super) fn function_outputs(
         &mut self,
         rhs: &ast::Expr,
@@ -699,7 +702,7 @@ impl Flattener<'_, '_> {
         loc: Loc,
         lexical: ClassId,
         convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
-    ) -> Result<Vec<Shaped>, Diagnostic> {
+    ) -> Result<Vec<(Shaped, Option<(ClassId, Fields)>)>, Diagnostic> {
         let ExprKind::Call { func, args } = &rhs.kind else {
             return Err(Diagnostic::error(
                 codes::INVALID,
@@ -715,22 +718,11 @@ impl Flattener<'_, '_> {
         if targets > n {
             return Err(too_many_targets(func, targets, n, loc));
         }
-        if self.function_sigs[&id].record_outputs[..targets]
-            .iter()
-            .any(Option::is_some)
-        {
-            return Err(Diagnostic::error(
-                codes::UNSUPPORTED,
-                format!(
-                    "record outputs of `{}` as targets of `(a, b) = ...` in equations are not supported",
-                    super::expr::ref_text(func)
-                ),
-            )
-            .with_primary(loc, "a record output")
-            .with_hint("return the record as the first output and write `r = f(...)`"));
-        }
         Ok((0..targets)
-            .map(|k| self.function_result(id, k, &xs))
+            .map(|k| {
+                let record = self.function_sigs[&id].record_outputs[k].clone();
+                (self.function_result(id, k, &xs), record)
+            })
             .collect())
     }
 
@@ -898,7 +890,9 @@ impl Flattener<'_, '_> {
                 {
                     let (id, xs) = self.call_inputs(class, func, args, (at, lexical), convert)?;
                     match self.function_sigs[&id].record_outputs.first() {
-                        Some(Some(out)) if *out == rc => Ok(self.function_result(id, 0, &xs).elems),
+                        Some(Some((out, _))) if *out == rc => {
+                            Ok(self.function_result(id, 0, &xs).elems)
+                        }
                         _ => Err(Diagnostic::error(
                             codes::INVALID,
                             format!(

@@ -473,7 +473,9 @@ impl Flattener<'_, '_> {
                         Some(r) => {
                             let (tdims, ts) = self.target_slots(r, b)?;
                             let target_record = self.record_local(r, b).map(|(rc, _, _)| rc);
-                            if &tdims != dims || target_record != records[k] {
+                            if &tdims != dims
+                                || target_record != records[k].as_ref().map(|(rc, _)| *rc)
+                            {
                                 return Err(Diagnostic::error(
                                     codes::INVALID,
                                     format!(
