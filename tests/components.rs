@@ -973,6 +973,8 @@ fn functions_over_arrays_match_closed_forms() {
         close("Dg[1,2]", 0.0, 1e-12);
         close("Dg[2,1]", 0.0, 1e-12);
         close("Dg[2,2]", 2.0 * t, 1e-9);
+        close("r2[1]", -t, 1e-9);
+        close("r2[2]", -1.0, 1e-9);
     }
 }
 

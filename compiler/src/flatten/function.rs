@@ -39,7 +39,7 @@ pub(super) struct Signature {
     /// dimension, its number of fields).
     pub outputs: Vec<(usize, Vec<usize>)>,
     /// Per output: its record class and fields, for a record output.
-    pub record_outputs: Vec<Option<(ClassId, Fields)>>,
+    pub record_outputs: Vec<Option<RecordType>>,
 }
 
 /// A translated function's key: its class and the sizes of its inputs.
@@ -47,6 +47,9 @@ pub(super) type FunctionKey = (ClassId, Vec<Vec<usize>>);
 
 /// The scalar fields of a record, by dotted name (`g.ratio`), in order.
 pub(super) type Fields = Vec<(String, ScalarType)>;
+
+/// A record type: its class and its fields.
+pub(super) type RecordType = (ClassId, Fields);
 
 /// The type of a function variable.
 pub(super) enum VarType {
@@ -702,7 +705,7 @@ impl Flattener<'_, '_> {
         loc: Loc,
         lexical: ClassId,
         convert: &mut dyn FnMut(&mut Self, &ast::Expr) -> Result<Shaped, Diagnostic>,
-    ) -> Result<Vec<(Shaped, Option<(ClassId, Fields)>)>, Diagnostic> {
+    ) -> Result<Vec<(Shaped, Option<RecordType>)>, Diagnostic> {
         let ExprKind::Call { func, args } = &rhs.kind else {
             return Err(Diagnostic::error(
                 codes::INVALID,

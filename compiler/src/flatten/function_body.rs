@@ -335,6 +335,23 @@ impl Flattener<'_, '_> {
         Some((rc, local, fields))
     }
 
+    /// True when `target := value` assigns a whole array or record variable (of more than
+    /// one element) from a call of a user function.
+    fn whole_call(&mut self, target: &ast::ComponentRef, value: &ast::Expr, b: &Body) -> bool {
+        let ExprKind::Call { func, .. } = &value.kind else {
+            return false;
+        };
+        let Some(name) = dotted(target) else {
+            return false;
+        };
+        let whole = target.parts.last().is_some_and(|p| p.subscripts.is_empty());
+        let len = match (b.records.get(&name), b.names.get(&name)) {
+            (Some((_, l)), _) | (None, Some(l)) => l.len(),
+            _ => 0,
+        };
+        whole && len > 1 && self.user_function(func, b.class).is_some()
+    }
+
     /// The slots that `r` as an assignment target denotes, when they are known at
     /// translation (a scalar, a whole array, or constant subscripts), with their dimensions.
     fn target_slots(
@@ -372,6 +389,57 @@ impl Flattener<'_, '_> {
         out: &mut Vec<Stmt>,
     ) -> Result<(), Diagnostic> {
         let stmt = match &s.kind {
+            StatementKind::Assign { target, value } if self.whole_call(target, value, b) => {
+                // `y := f(x)` for a whole array or record: one call fills every element
+                let ExprKind::Call { func, args } = &value.kind else {
+                    unreachable!()
+                };
+                let class = self
+                    .user_function(func, b.class)
+                    .unwrap_or_else(|| unreachable!());
+                let (dims, slots) = self.target_slots(target, b)?;
+                let (id, args) = self.call_inputs(
+                    class,
+                    func,
+                    args,
+                    (b.loc(value.span), b.class),
+                    &mut |me, a| me.function_shaped(a, b),
+                )?;
+                let sig = &self.function_sigs[&id];
+                let record = self.record_local(target, b).map(|(rc, _, _)| rc);
+                match sig.outputs.first() {
+                    Some((_, d))
+                        if *d == dims
+                            && sig.record_outputs[0].as_ref().map(|(rc, _)| *rc) == record => {}
+                    _ => {
+                        return Err(Diagnostic::error(
+                            codes::INVALID,
+                            format!(
+                                "the first output of `{}` does not fit `{}` (size {})",
+                                super::expr::ref_text(func),
+                                super::expr::ref_text(target),
+                                dims_text(&dims)
+                            ),
+                        )
+                        .with_primary(b.loc(s.span), "sizes or types differ"))
+                    }
+                }
+                let rest: usize = sig.outputs[1..]
+                    .iter()
+                    .map(|(_, d)| d.iter().product::<usize>())
+                    .sum();
+                let mut targets: Vec<Option<usize>> = slots.into_iter().map(Some).collect();
+                targets.extend(std::iter::repeat_n(None, rest));
+                Stmt::Call {
+                    targets,
+                    func: FuncRef {
+                        id,
+                        order: 0,
+                        output: 0,
+                    },
+                    args,
+                }
+            }
             StatementKind::Assign { target, value } if self.record_local(target, b).is_some() => {
                 let (rc, _, fields) = self
                     .record_local(target, b)
