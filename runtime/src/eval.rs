@@ -555,6 +555,9 @@ impl Program {
     /// Runs the program on `regs`.
     #[inline]
     pub fn run(&self, regs: &mut [f64], tables: &[Table]) {
+        // the last calls of this run: the other outputs of a call (the elements of an array
+        // or record result) are read from here instead of running the function again
+        let mut calls = RecentCalls::default();
         for op in &self.ops {
             match *op {
                 Op::Copy { d, a } => regs[d as usize] = regs[a as usize],
@@ -638,10 +641,10 @@ impl Program {
                     for (a, &(_, x)) in args.iter_mut().zip(&self.terms[start..start + len]) {
                         *a = regs[x as usize];
                     }
-                    regs[d as usize] = self
-                        .functions
-                        .as_ref()
-                        .map_or(f64::NAN, |fs| fs.call(f, args));
+                    regs[d as usize] = match &self.functions {
+                        Some(fs) => calls.output(fs, f, args),
+                        None => f64::NAN,
+                    };
                 }
                 Op::Sample { d, start, interval } => {
                     regs[d as usize] = sample(
@@ -653,6 +656,53 @@ impl Program {
                 }
             }
         }
+    }
+}
+
+/// The inputs and all outputs of the last few function calls of one program run.
+#[derive(Default)]
+struct RecentCalls {
+    /// The function (its output field 0), the inputs and the outputs of each call.
+    entries: Vec<(FuncRef, Vec<f64>, Vec<f64>)>,
+    /// The entry the next new call replaces, once all are in use.
+    next: usize,
+}
+
+impl RecentCalls {
+    /// Most calls remembered.
+    const SIZE: usize = 4;
+
+    /// Output `f.output` of the call of `f` on `args`, from a remembered call with the same
+    /// inputs (bit for bit; functions are pure) or else by running it.
+    fn output(&mut self, fs: &Functions, f: FuncRef, args: &[f64]) -> f64 {
+        let base = FuncRef { output: 0, ..f };
+        let same = |xs: &[f64]| {
+            xs.len() == args.len() && xs.iter().zip(args).all(|(a, b)| a.to_bits() == b.to_bits())
+        };
+        let k = match self
+            .entries
+            .iter()
+            .position(|(g, xs, _)| *g == base && same(xs))
+        {
+            Some(k) => k,
+            None => {
+                let entry = (base, args.to_vec(), fs.call_all(f, args));
+                if self.entries.len() < Self::SIZE {
+                    self.entries.push(entry);
+                    self.entries.len() - 1
+                } else {
+                    let k = self.next;
+                    self.entries[k] = entry;
+                    self.next = (k + 1) % Self::SIZE;
+                    k
+                }
+            }
+        };
+        self.entries[k]
+            .2
+            .get(f.output as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
     }
 }
 
