@@ -353,7 +353,7 @@ impl Flattener<'_, '_> {
         }
         let comps = function_components(def);
         let mut bindings = vec![];
-        let mut input_slots = vec![];
+        let mut n_inputs = 0;
         let mut outputs = vec![];
         let mut record_outputs = vec![];
         let mut output_slots = vec![];
@@ -438,7 +438,7 @@ impl Flattener<'_, '_> {
             match rank(c) {
                 0 => {
                     b.n_inputs = b.slots.len();
-                    input_slots.push(local.first);
+                    n_inputs += 1;
                     if ty == ScalarType::Real && record.is_none() {
                         real_input_dims.push(dims.clone());
                     }
@@ -456,12 +456,12 @@ impl Flattener<'_, '_> {
                     return Err(b.unsupported(a.span, "modifiers of function variables"));
                 }
                 if let Some(e) = &m.binding {
-                    bindings.push((local, e.clone(), rank(c) == 0, input_slots.len()));
+                    bindings.push((local, e.clone(), rank(c) == 0, n_inputs));
                 }
             }
         }
         // defaults of inputs are expressions over the earlier inputs, substituted at calls
-        let mut defaults = vec![None; input_slots.len()];
+        let mut defaults = vec![None; n_inputs];
         let mut body = vec![];
         for (local, e, input, n) in bindings {
             if input {

@@ -809,11 +809,6 @@ impl Flattener<'_, '_> {
         self.scalar_of(v, e.span, b)
     }
 
-    /// A size argument (`fill(x, n)`, `zeros(n)`, `cat(k, ...)`).
-    fn count(&mut self, e: &ast::Expr, b: &mut Body) -> Result<usize, Diagnostic> {
-        self.function_size(e, b)
-    }
-
     /// An expression of a function body, scalar or array.
     pub(super) fn function_shaped(
         &mut self,
@@ -1083,7 +1078,7 @@ impl Flattener<'_, '_> {
                         elems,
                     });
                 }
-                let k = self.count(&args[1].value, b)?;
+                let k = self.function_size(&args[1].value, b)?;
                 match x.dims.get(k.wrapping_sub(1)) {
                     Some(&n) => Shaped::scalar(Expr::Const(n as f64)),
                     None => {
@@ -1123,7 +1118,7 @@ impl Flattener<'_, '_> {
                 let v = self.function_shaped(&args[0].value, b)?;
                 let mut dims = vec![];
                 for a in &args[1..] {
-                    dims.push(self.count(&a.value, b)?);
+                    dims.push(self.function_size(&a.value, b)?);
                 }
                 let n: usize = dims.iter().product();
                 let mut elems = Vec::with_capacity(n * v.elems.len());
@@ -1136,7 +1131,7 @@ impl Flattener<'_, '_> {
             "zeros" | "ones" => {
                 let mut dims = vec![];
                 for a in args {
-                    dims.push(self.count(&a.value, b)?);
+                    dims.push(self.function_size(&a.value, b)?);
                 }
                 let n: usize = dims.iter().product();
                 let x = if name == "zeros" { 0.0 } else { 1.0 };
@@ -1147,7 +1142,7 @@ impl Flattener<'_, '_> {
             }
             "identity" => {
                 arity(1)?;
-                let n = self.count(&args[0].value, b)?;
+                let n = self.function_size(&args[0].value, b)?;
                 Shaped {
                     dims: vec![n, n],
                     elems: (0..n * n)
@@ -1164,7 +1159,7 @@ impl Flattener<'_, '_> {
                 if args.len() < 2 {
                     arity(2)?;
                 }
-                let k = self.count(&args[0].value, b)?;
+                let k = self.function_size(&args[0].value, b)?;
                 let mut parts = vec![];
                 for a in &args[1..] {
                     parts.push(self.function_shaped(&a.value, b)?);
