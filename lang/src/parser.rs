@@ -1092,6 +1092,17 @@ impl Builder<'_> {
                     for x in c.into_inner() {
                         match x.as_rule() {
                             Rule::name => n = Some(self.name(x)),
+                            Rule::class_modification
+                                if out[first..]
+                                    .iter()
+                                    .any(|e| matches!(e.kind, ElementKind::Class(_))) =>
+                            {
+                                return Err(ParseError::new(
+                                    "E0105",
+                                    "modifiers of the `constrainedby` clause of a local class are not supported; modify the components of the class instead",
+                                    span_of(&x),
+                                ));
+                            }
                             Rule::class_modification => {
                                 let span = span_of(&x);
                                 modification = Some(Modification {
