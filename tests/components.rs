@@ -1001,6 +1001,10 @@ fn functions_over_records_match_closed_forms() {
         close("tauMade", 10.0 * 4.0 * 0.96, 1e-9);
         close("tauCtor", t, 1e-9);
         close("e2", 2.0, 1e-9);
+        close("g3.ratio", 5.0, 1e-12);
+        close("g3.eff", 0.95, 1e-12);
+        close("g4.ratio", 1.5, 1e-12);
+        close("g4.eff", 0.9, 1e-12);
         close("st2.x", (2.0 * t).cos(), 1e-9);
         close("st2.v", -2.0 * (2.0 * t).sin(), 1e-9);
     }

@@ -22,7 +22,7 @@ use std::collections::HashMap;
 use super::array::{dims_text, Shaped};
 use super::tree::Flattener;
 use crate::expr::Expr;
-use crate::flat::ScalarType;
+use crate::flat::{EquationOrigin, FlatEquation, ScalarType, VarKind};
 use crate::function::{FuncRef, Function, Slot};
 use crate::resolve::{codes, ClassId};
 use hmcc_lang::ast::{self, ClassBody, ExprKind};
@@ -600,43 +600,51 @@ impl Flattener<'_, '_> {
                         b.unsupported(name.span, "variables of array types (`type V = Real[3]`)")
                     )
                 }
-                ClassBody::Parts { elements, .. }
+                ClassBody::Parts { .. }
                     if matches!(self.table.get(c).def.kind, ast::ClassKind::Record) =>
                 {
                     if depth > 8 {
                         return Err(b.unsupported(name.span, "records nested this deeply"));
                     }
-                    let elements = elements.clone();
-                    let mut fields = vec![];
-                    for e in &elements {
-                        match &e.kind {
-                            ast::ElementKind::Extends(x) => {
-                                return Err(b.unsupported(x.base.span, "records with `extends`"))
-                            }
-                            ast::ElementKind::Component(f) => {
-                                if !f.subscripts.is_empty() || !f.type_subscripts.is_empty() {
-                                    return Err(b.unsupported(
-                                        name.span,
-                                        &format!("array fields of records (`{}`)", f.name.name),
-                                    ));
-                                }
-                                match self.var_type_within(&f.type_name, c, b, depth + 1)? {
-                                    VarType::Scalar(t) => fields.push((f.name.name.clone(), t)),
-                                    VarType::Record(_, sub) => fields.extend(
-                                        sub.into_iter()
-                                            .map(|(s, t)| (format!("{}.{s}", f.name.name), t)),
-                                    ),
-                                }
-                            }
-                            _ => {}
-                        }
-                    }
-                    return Ok(VarType::Record(c, fields));
+                    return Ok(VarType::Record(c, self.record_fields(c, b, depth)?));
                 }
                 _ => return Err(b.unsupported(name.span, "variables of models and connectors")),
             }
         }
         Err(b.unsupported(name.span, "deeply nested type definitions"))
+    }
+
+    /// The scalar fields of record class `c`, nested records expanded (`depth` records deep).
+    fn record_fields(&mut self, c: ClassId, b: &Body, depth: usize) -> Result<Fields, Diagnostic> {
+        let entry = self.table.get(c).clone();
+        let ClassBody::Parts { elements, .. } = &entry.def.body else {
+            return Err(b.unsupported(entry.def.name.span, "short record definitions"));
+        };
+        let mut fields = vec![];
+        for e in elements {
+            match &e.kind {
+                ast::ElementKind::Extends(x) => {
+                    return Err(b.unsupported(x.base.span, "records with `extends`"))
+                }
+                ast::ElementKind::Component(f) => {
+                    if !f.subscripts.is_empty() || !f.type_subscripts.is_empty() {
+                        return Err(b.unsupported(
+                            f.name.span,
+                            &format!("array fields of records (`{}`)", f.name.name),
+                        ));
+                    }
+                    match self.var_type_within(&f.type_name, c, b, depth + 1)? {
+                        VarType::Scalar(t) => fields.push((f.name.name.clone(), t)),
+                        VarType::Record(_, sub) => fields.extend(
+                            sub.into_iter()
+                                .map(|(s, t)| (format!("{}.{s}", f.name.name), t)),
+                        ),
+                    }
+                }
+                _ => {}
+            }
+        }
+        Ok(fields)
     }
 
     /// Output `k` of function `id` called with the scalar inputs `args`, as an array value.
@@ -727,6 +735,46 @@ impl Flattener<'_, '_> {
                 (self.function_result(id, k, &xs), record)
             })
             .collect())
+    }
+
+    /// The binding `b` of the record component at `path` of class `rc`: a binding per field
+    /// of a parameter, else an equation per field.
+    pub(super) fn record_binding(&mut self, path: &str, rc: ClassId, b: &super::tree::Bound) {
+        let super::tree::Bound::Ast(e, scope) = b else {
+            return;
+        };
+        let entry = self.table.get(rc).clone();
+        let loc = Loc::new(self.source_of(scope.lexical), e.span);
+        let probe = Body::new(rc, entry.source, entry.full_name.clone());
+        let result = self.record_fields(rc, &probe, 0).and_then(|fields| {
+            let scope = *scope;
+            let values =
+                self.record_arg(e, (rc, &fields), (loc, scope.lexical), &mut |me, a| {
+                    me.shaped(a, scope, &vec![])
+                })?;
+            Ok((fields, values))
+        });
+        let (fields, values) = match result {
+            Ok(r) => r,
+            Err(d) => return self.error(d),
+        };
+        for ((f, _), value) in fields.iter().zip(values) {
+            let name = format!("{path}.{f}");
+            let Some(id) = self.model.variables.get_index_of(&name) else {
+                continue;
+            };
+            let v = &mut self.model.variables[id];
+            if matches!(v.kind, VarKind::Parameter | VarKind::Constant) {
+                v.binding = Some(value);
+            } else {
+                self.model.equations.push(FlatEquation {
+                    lhs: Expr::Var(id),
+                    rhs: value,
+                    origin: EquationOrigin::Binding(path.to_string()),
+                    loc,
+                });
+            }
+        }
     }
 
     /// The pairs `(lhs.f, value of f)` of the equation `lhs = rhs` when `rhs` calls a function

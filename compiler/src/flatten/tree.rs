@@ -288,6 +288,9 @@ pub(super) struct Flattener<'t, 'l> {
     /// Bindings of arrays of variables (`Real y[3] = A*x`): first variable, dimensions,
     /// value, flat name and declaration.
     pending_array_bindings: Vec<(usize, Vec<usize>, Bound, String, Loc)>,
+    /// Bindings of record components (`Gear g = makeGear(2)`): the component's path, its
+    /// record class and the binding.
+    pending_record_bindings: Vec<(String, ClassId, Bound)>,
     /// The classes of the instances being built, from the model down to the current one.
     instantiating: Vec<ClassId>,
     /// Index in `model.functions` of each function class per combination of input sizes,
@@ -336,6 +339,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             array_vars: HashMap::default(),
             array_hit: false,
             pending_array_bindings: vec![],
+            pending_record_bindings: vec![],
             instantiating: vec![],
             function_ids: HashMap::default(),
             function_sigs: HashMap::default(),
@@ -655,6 +659,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
                 let mut outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
                 Self::fix_scopes(&mut outer, id);
+                if let (Some(b), true, true) = (
+                    &outer.binding,
+                    elem.dims.is_empty(),
+                    matches!(self.table.get(class).def.kind, ast::ClassKind::Record),
+                ) {
+                    self.pending_record_bindings
+                        .push((child_path.clone(), class, b.clone()));
+                }
                 if !elem.dims.is_empty() {
                     self.expand_array(id, k, class, &child_path, &outer, depth, stack);
                     return;
@@ -1673,6 +1685,9 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 Ok(eqs) => self.model.equations.extend(eqs),
                 Err(d) => self.error(d),
             }
+        }
+        for (path, class, b) in std::mem::take(&mut self.pending_record_bindings) {
+            self.record_binding(&path, class, &b);
         }
         // parameter values
         for id in 0..self.model.variables.len() {
