@@ -456,13 +456,30 @@ impl Flattener<'_, '_> {
                 }
                 None => {
                     if let Some(class) = self.user_function(func, scope.lexical) {
-                        let Some(id) = self.function_id(class) else {
-                            return Ok(Expr::Const(0.0));
+                        let v = self.function_value(
+                            class,
+                            func,
+                            args,
+                            (loc, scope.lexical),
+                            &mut |me, a| me.shaped(a, scope, iters),
+                        )?;
+                        return match v {
+                            v if v.is_scalar() => {
+                                Ok(v.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
+                            }
+                            v => {
+                                // an array-valued call: the array path converts the equation
+                                self.array_hit = true;
+                                Err(Diagnostic::error(
+                                    codes::INVALID,
+                                    format!(
+                                        "`{name}` returns an array of size {}, where a scalar is needed",
+                                        super::array::dims_text(&v.dims)
+                                    ),
+                                )
+                                .with_primary(loc, "array value"))
+                            }
                         };
-                        let xs = self.call_inputs(id, func, args, loc, &mut |me, a| {
-                            me.convert(a, scope, iters)
-                        })?;
-                        return self.function_value(id, func, xs, loc);
                     }
                     let known = [
                         "der",
@@ -659,6 +676,23 @@ impl Flattener<'_, '_> {
         let origin = EquationOrigin::Component(path.to_string());
         match &eq.kind {
             EquationKind::Simple { lhs, rhs } => {
+                // `r = f(x)` with a record output: one equation per field
+                let record =
+                    self.record_equation((lhs, rhs), (loc, scope.lexical), &mut |me, a| {
+                        me.shaped(a, scope, iters)
+                    });
+                if let Some(pairs) = record {
+                    match pairs {
+                        Ok(pairs) => out.extend(pairs.into_iter().map(|(l, r)| FlatEquation {
+                            lhs: l,
+                            rhs: r,
+                            origin: origin.clone(),
+                            loc,
+                        })),
+                        Err(d) => self.error(d),
+                    }
+                    return;
+                }
                 self.array_hit = false;
                 let l = self.convert(lhs, scope, iters);
                 let r = self.convert(rhs, scope, iters);
@@ -683,26 +717,70 @@ impl Flattener<'_, '_> {
             EquationKind::Tuple { targets, rhs } => {
                 let values =
                     self.function_outputs(rhs, targets.len(), loc, scope.lexical, &mut |me, a| {
-                        me.convert(a, scope, iters)
+                        me.shaped(a, scope, iters)
                     });
                 let values = match values {
                     Ok(v) => v,
                     Err(d) => return self.error(d),
                 };
-                for (t, value) in targets.iter().zip(values) {
+                for (t, (value, record)) in targets.iter().zip(values) {
                     let Some(t) = t else { continue };
                     let e = ast::Expr {
                         kind: ExprKind::Ref(t.clone()),
                         span: t.span,
                     };
-                    match self.convert(&e, scope, iters) {
-                        Ok(lhs) => out.push(FlatEquation {
-                            lhs,
-                            rhs: value,
+                    if let Some((rc, fields)) = record {
+                        // a record output: one equation per field of the target
+                        let at = self.loc_in(scope, t.span);
+                        match self.record_arg(
+                            &e,
+                            (rc, &fields),
+                            (at, scope.lexical),
+                            &mut |me, a| me.shaped(a, scope, iters),
+                        ) {
+                            Ok(lhs) => {
+                                out.extend(lhs.into_iter().zip(value.elems).map(|(l, r)| {
+                                    FlatEquation {
+                                        lhs: l,
+                                        rhs: r,
+                                        origin: origin.clone(),
+                                        loc,
+                                    }
+                                }))
+                            }
+                            Err(d) => self.error(d),
+                        }
+                        continue;
+                    }
+                    let lhs = match self.shaped(&e, scope, iters) {
+                        Ok(l) => l,
+                        Err(d) => {
+                            self.error(d);
+                            continue;
+                        }
+                    };
+                    if lhs.dims != value.dims {
+                        self.error(
+                            Diagnostic::error(
+                                codes::INVALID,
+                                format!(
+                                    "the target `{}` has size {}, but its output has size {}",
+                                    ref_text(t),
+                                    super::array::dims_text(&lhs.dims),
+                                    super::array::dims_text(&value.dims)
+                                ),
+                            )
+                            .with_primary(self.loc_in(scope, t.span), "sizes differ"),
+                        );
+                        continue;
+                    }
+                    for (l, r) in lhs.elems.into_iter().zip(value.elems) {
+                        out.push(FlatEquation {
+                            lhs: l,
+                            rhs: r,
                             origin: origin.clone(),
                             loc,
-                        }),
-                        Err(d) => self.error(d),
+                        });
                     }
                 }
             }

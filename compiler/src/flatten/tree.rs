@@ -148,6 +148,9 @@ pub(super) struct Elem {
     /// For a replaceable element: the kind its `constrainedby` class (or else its declared
     /// type) gives, which a redeclaration must fit, and where the constraint is written.
     pub constraint: Option<Rc<(ElemKind, Loc)>>,
+    /// For a replaceable element: the modifier of its `constrainedby` clause, which applies
+    /// under the modifiers of the element and of every redeclaration of it.
+    pub constraint_modifier: Option<Rc<Modifier>>,
     pub loc: Loc,
     /// The declared type when it is a single name (`Gear`), which a class redeclaration
     /// of the enclosing instance may replace.
@@ -285,10 +288,14 @@ pub(super) struct Flattener<'t, 'l> {
     /// Bindings of arrays of variables (`Real y[3] = A*x`): first variable, dimensions,
     /// value, flat name and declaration.
     pending_array_bindings: Vec<(usize, Vec<usize>, Bound, String, Loc)>,
+    /// Bindings of record components (`Gear g = makeGear(2)`): the component's path, its
+    /// record class and the binding.
+    pending_record_bindings: Vec<(String, ClassId, Bound)>,
     /// The classes of the instances being built, from the model down to the current one.
     instantiating: Vec<ClassId>,
-    /// Index of each function class in `model.functions` (`None`: its translation failed).
-    pub function_ids: HashMap<ClassId, Option<u32>>,
+    /// Index in `model.functions` of each function class per combination of input sizes,
+    /// or the error of its translation.
+    pub function_ids: HashMap<super::function::FunctionKey, Result<u32, Diagnostic>>,
     /// The call signature of each translated function.
     pub function_sigs: HashMap<u32, super::function::Signature>,
 }
@@ -332,14 +339,24 @@ impl<'t, 'l> Flattener<'t, 'l> {
             array_vars: HashMap::default(),
             array_hit: false,
             pending_array_bindings: vec![],
+            pending_record_bindings: vec![],
             instantiating: vec![],
             function_ids: HashMap::default(),
             function_sigs: HashMap::default(),
         }
     }
 
+    /// Records an error; one that was recorded already (same code, message and place, as
+    /// a failed function gives at each of its calls) is dropped.
     pub fn error(&mut self, d: Diagnostic) {
-        self.diagnostics.push(d);
+        let place = |x: &Diagnostic| x.labels.first().map(|l| l.loc);
+        let seen = self
+            .diagnostics
+            .iter()
+            .any(|x| x.code == d.code && x.message == d.message && place(x) == place(&d));
+        if !seen {
+            self.diagnostics.push(d);
+        }
     }
 
     pub fn source_of(&self, class: ClassId) -> SourceId {
@@ -519,10 +536,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         self.declared_elem(decl, *scope, old.loc, old.protected, Some(sub), &m)
                     {
                         let at = sub.loc.unwrap_or(old.loc);
-                        self.check_constraint(&e, old.constraint.as_deref(), at);
-                        if e.constraint.is_none() {
-                            e.constraint = old.constraint.clone();
-                        }
+                        self.replace_elem(&mut e, &old, at);
                         *elements.at_mut(k) = Rc::new(e);
                     }
                 }
@@ -645,6 +659,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
                 let mut outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
                 Self::fix_scopes(&mut outer, id);
+                if let (Some(b), true, true) = (
+                    &outer.binding,
+                    elem.dims.is_empty(),
+                    matches!(self.table.get(class).def.kind, ast::ClassKind::Record),
+                ) {
+                    self.pending_record_bindings
+                        .push((child_path.clone(), class, b.clone()));
+                }
                 if !elem.dims.is_empty() {
                     self.expand_array(id, k, class, &child_path, &outer, depth, stack);
                     return;
@@ -931,10 +953,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                                     .flatten()
                                     .map(|k| Rc::clone(elements.at(k)));
                                 if let Some(old) = old {
-                                    self.check_constraint(&e, old.constraint.as_deref(), loc);
-                                    if e.constraint.is_none() {
-                                        e.constraint = old.constraint.clone();
-                                    }
+                                    self.replace_elem(&mut e, &old, loc);
                                 }
                                 elements.insert(Rc::new(e));
                             }
@@ -1438,10 +1457,13 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         self.model.variables[id].binding = Some(Expr::Const(x));
                         self.model.variables[id].value = Some(x);
                     }
-                } else if !matches!(kind, VarKind::Parameter | VarKind::Constant)
+                } else if (!matches!(kind, VarKind::Parameter | VarKind::Constant)
+                    || matches!(array_value, Some(None)))
                     && idx.iter().all(|i| *i == 1)
                 {
-                    // `Real y[3] = A*x`: equations for all elements, once all variables exist
+                    // `Real y[3] = A*x`: equations for all elements, once all variables exist;
+                    // a parameter array without a compile-time value (`p = f({1, 2})`): a
+                    // binding per element
                     self.pending_array_bindings.push((
                         id,
                         dims.clone(),
@@ -1642,9 +1664,22 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     .collect()),
             };
             match eqs {
+                Ok(eqs)
+                    if matches!(
+                        self.model.variables[first].kind,
+                        VarKind::Parameter | VarKind::Constant
+                    ) =>
+                {
+                    for (k, eq) in eqs.into_iter().enumerate() {
+                        self.model.variables[first + k].binding = Some(eq.rhs);
+                    }
+                }
                 Ok(eqs) => self.model.equations.extend(eqs),
                 Err(d) => self.error(d),
             }
+        }
+        for (path, class, b) in std::mem::take(&mut self.pending_record_bindings) {
+            self.record_binding(&path, class, &b);
         }
         // parameter values
         for id in 0..self.model.variables.len() {
