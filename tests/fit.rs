@@ -160,6 +160,17 @@ fn nelder_mead_recovers_the_coupling_from_an_exact_trajectory() {
 }
 
 #[test]
+fn a_start_value_given_by_a_parameter_follows_the_fitted_parameter() {
+    // `w(start = w0, fixed = true)`: the candidates set w0 at run time, on one compiled model,
+    // and the initial condition must move with it (it stayed at the compiled w0 = 1 before)
+    let (j, out) = fit("decay.toml");
+    let _rm = Remove(out.clone());
+    assert_within(&j, "w0", 3.0, 0.01);
+    assert_within(&j, "b", 0.8, 0.01);
+    check_outputs(&j, &out, 200);
+}
+
+#[test]
 fn metric_targets_run_with_their_own_settings() {
     let (j, out) = fit("load_metric.toml");
     let _rm = Remove(out.clone());

@@ -73,19 +73,15 @@ pub(super) fn initial_equations(
     }
     for (w, v) in wvars.iter().enumerate().take(flat.variables.len()) {
         if v.kind == VarKind::Continuous && v.fixed {
-            let start = v.start.unwrap_or(0.0);
             let x = subst(Expr::Var(w), aliases);
-            let expr = simplify(remap(Expr::sub(x, Expr::Const(start)), new_id, wvars));
+            let start = start_expr(flat, w, v.start.unwrap_or(0.0));
+            let expr = simplify(remap(Expr::sub(x, start.clone()), new_id, wvars));
             if expr.as_const().is_some() {
                 continue; // an alias of a constant: nothing to initialise
             }
             dae.initial_equations.push(Residual {
                 expr,
-                text: format!(
-                    "{} = {} (fixed start)",
-                    v.name,
-                    crate::expr::fmt_number(start)
-                ),
+                text: format!("{} = {} (fixed start)", v.name, start_text(flat, &start)),
                 loc: v.loc,
             });
         }
@@ -96,9 +92,11 @@ pub(super) fn initial_equations(
     // the initial system: start values for missing initial conditions, surplus ones named
     let init = init_structure::analyse(dae);
     let mut decl = vec![Loc::default(); dae.variables.len()];
+    let mut flat_id = vec![None; dae.variables.len()];
     for (w, v) in wvars.iter().enumerate().take(flat.variables.len()) {
         if let Some(i) = new_id.get(w) {
             decl[i] = v.loc;
+            flat_id[i] = Some(w);
         }
     }
     for &i in &init.surplus {
@@ -111,15 +109,68 @@ pub(super) fn initial_equations(
         report
             .defaulted_starts
             .push((v.name.clone(), v.start, decl[var]));
+        let start = match flat_id[var] {
+            Some(w) => start_expr(flat, w, v.start),
+            None => Expr::Const(v.start),
+        };
+        let text = format!(
+            "{} = {} (start value, not fixed)",
+            v.name,
+            start_text(flat, &start)
+        );
         dae.initial_equations.push(Residual {
-            expr: Expr::sub(Expr::Var(var), Expr::Const(v.start)),
-            text: format!(
-                "{} = {} (start value, not fixed)",
-                v.name,
-                crate::expr::fmt_number(v.start)
-            ),
+            expr: simplify(remap(Expr::sub(Expr::Var(var), start), new_id, wvars)),
+            text,
             loc: decl[var],
         });
     }
     Ok(())
+}
+
+/// The start value of flat variable `w` as an expression of run-time parameters, so that a
+/// parameter set after compilation (by `hmcc fit`, `hmcc doe` or an FMU importer) moves the
+/// initial condition its start attribute names; `compiled` (the value at compile time) where
+/// the attribute reads anything but parameters and constants.
+fn start_expr(flat: &FlatModel, w: usize, compiled: f64) -> Expr {
+    let Some(e) = flat.var(w).start.as_ref() else {
+        return Expr::Const(compiled);
+    };
+    let e = fold(flat, e.clone());
+    let mut parametric = true;
+    e.walk(&mut |n| match n {
+        Expr::Var(v) => {
+            parametric &= matches!(flat.var(*v).kind, VarKind::Parameter | VarKind::Constant)
+        }
+        Expr::Time
+        | Expr::Der(_)
+        | Expr::Pre(_)
+        | Expr::Initial
+        | Expr::Terminal
+        | Expr::Sample(..)
+        | Expr::Cond(_) => parametric = false,
+        _ => {}
+    });
+    if parametric && e.as_const().is_none() {
+        e
+    } else {
+        Expr::Const(compiled)
+    }
+}
+
+/// The display text of a start expression: the number for a constant, else the expression
+/// with flat variable names.
+fn start_text(flat: &FlatModel, start: &Expr) -> String {
+    match start.as_const() {
+        Some(c) => crate::expr::fmt_number(c),
+        None => {
+            let names = |v: usize| super::working::flat_name(flat, v);
+            crate::expr::ExprDisplay {
+                expr: start,
+                names: &names,
+                tables: &flat.tables,
+                functions: &flat.functions.base,
+            }
+            .to_string()
+        }
+    }
 }

@@ -79,7 +79,7 @@ pub(super) fn flat_text(flat: &FlatModel, e: &crate::flat::FlatEquation) -> Stri
 }
 
 /// The name of flat variable `v` (`v7` for an index out of range).
-fn flat_name(flat: &FlatModel, v: VarId) -> Cow<'_, str> {
+pub(super) fn flat_name(flat: &FlatModel, v: VarId) -> Cow<'_, str> {
     flat.variables.get_index(v).map_or_else(
         || Cow::Owned(format!("v{v}")),
         |(k, _)| Cow::Borrowed(k.as_str()),
