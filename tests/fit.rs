@@ -161,8 +161,9 @@ fn nelder_mead_recovers_the_coupling_from_an_exact_trajectory() {
 
 #[test]
 fn a_start_value_given_by_a_parameter_follows_the_fitted_parameter() {
-    // `w(start = w0, fixed = true)`: the candidates set w0 at run time, on one compiled model,
-    // and the initial condition must move with it (it stayed at the compiled w0 = 1 before)
+    // `w(start = w0, fixed = true)` and `v(start = w0)` without fixed: the candidates set w0 at
+    // run time, on one compiled model, and both initial conditions must move with it (they
+    // stayed at the compiled w0 = 1 before)
     let (j, out) = fit("decay.toml");
     let _rm = Remove(out.clone());
     assert_within(&j, "w0", 3.0, 0.01);

@@ -1410,6 +1410,14 @@ impl Builder<'_> {
                         arg.redeclare = Some(Box::new(Redeclaration::Component(*comp)));
                     }
                 }
+                Rule::constraining_clause => {
+                    return Err(ParseError::new(
+                        "E0105",
+                        "a `constrainedby` clause in a modifier's redeclaration is not supported; \
+                         put the constraint on the replaceable declaration instead",
+                        span_of(&c),
+                    ));
+                }
                 _ => {}
             }
         }

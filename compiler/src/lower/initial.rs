@@ -119,7 +119,7 @@ pub(super) fn initial_equations(
             start_text(flat, &start)
         );
         dae.initial_equations.push(Residual {
-            expr: simplify(remap(Expr::sub(Expr::Var(var), start), new_id, wvars)),
+            expr: simplify(Expr::sub(Expr::Var(var), remap(start, new_id, wvars))),
             text,
             loc: decl[var],
         });
