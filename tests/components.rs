@@ -984,6 +984,17 @@ fn msl_si_types_and_constants() {
 }
 
 #[test]
+fn msl_component_paths_name_the_hmcc_packages() {
+    // Modelica.Mechanics.Rotational.* and Modelica.Blocks.* mixed with Rotational.* and Blocks.*
+    let r = simulate("tests/components/msl_paths.hmc", &[], &[]);
+    for t in [0.25, 0.75, 1.0, 2.0] {
+        let w = if t < 0.5 { 0.0 } else { 2.0 * (t - 0.5) };
+        assert!((r.at("J2.w", t) - w).abs() < 1e-6, "J2.w({t})");
+        assert!((r.at("readout.y", t) - w).abs() < 1e-6, "readout.y({t})");
+    }
+}
+
+#[test]
 fn vector_equation_der_x_equals_a_x_matches_the_matrix_exponential() {
     let r = simulate("tests/components/linear_system.hmc", &[], &[]);
     for t in [0.3f64, 1.0, 2.0] {

@@ -67,6 +67,7 @@ pub fn flatten_file(
                 })
                 .collect();
             let n = hmcc_lang::ast::Name {
+                global: false,
                 parts,
                 span: Default::default(),
             };

@@ -284,8 +284,8 @@ impl<'l> ClassTable<'l> {
     ) -> Result<ClassId, Diagnostic> {
         let first = &name.parts[0].name;
         let mut found = None;
-        // the class itself and its enclosing scopes
-        let mut cur = from;
+        // the class itself and its enclosing scopes (none for a name written `.A.B`)
+        let mut cur = if name.global { None } else { from };
         let mut first_scope = true;
         while let Some(c) = cur {
             if !(first_scope && skip_from_members) {
@@ -309,6 +309,11 @@ impl<'l> ClassTable<'l> {
             found = self.top_level(first);
         }
         let source = from.map(|f| self.classes[f].source).unwrap_or_default();
+        if found.is_none() && !name.global {
+            if let Some(d) = self.broken_import(from, first) {
+                return Err(d);
+            }
+        }
         let mut id = found.ok_or_else(|| self.unknown_class(source, name, 0, from))?;
         for (i, part) in name.parts.iter().enumerate().skip(1) {
             id = match self.member_class(id, &part.name, 0) {
@@ -317,6 +322,48 @@ impl<'l> ClassTable<'l> {
             };
         }
         Ok(id)
+    }
+
+    /// The error of an import in `from` or its enclosing scopes that would define `first` but
+    /// names no class (`import Rotational.Componentz;` and then `Componentz.Inertia`).
+    fn broken_import(&mut self, from: Option<ClassId>, first: &str) -> Option<Diagnostic> {
+        let mut cur = from;
+        while let Some(c) = cur {
+            let imports = self.classes[c].imports.clone();
+            for imp in &imports {
+                let n = match imp {
+                    Import::Qualified(n)
+                        if n.parts.last().map(|p| p.name.as_str()) == Some(first) =>
+                    {
+                        n
+                    }
+                    Import::Renamed(alias, n) if alias.name == first => n,
+                    _ => continue,
+                };
+                if self.absolute(n).is_some() {
+                    continue;
+                }
+                let source = self.classes[c].source;
+                let mut id = None;
+                for (i, part) in n.parts.iter().enumerate() {
+                    let next = match id {
+                        None => self.top_level(&part.name),
+                        Some(p) => self.member_class(p, &part.name, 0),
+                    };
+                    match next {
+                        Some(x) => id = Some(x),
+                        None => {
+                            let d = self.unknown_class(source, n, i, id);
+                            return Some(d.with_hint(format!(
+                                "`{first}` comes from this import, which names no class; correct the import"
+                            )));
+                        }
+                    }
+                }
+            }
+            cur = self.classes[c].parent;
+        }
+        None
     }
 
     fn import_lookup(&mut self, c: ClassId, first: &str) -> Option<ClassId> {
@@ -386,17 +433,48 @@ impl<'l> ClassTable<'l> {
         if let Some(s) = closest(&part.name, candidates.iter().map(String::as_str)) {
             d = d.with_hint(format!("did you mean `{s}`?"));
         }
+        if let Some(w) = within.filter(|_| at > 0) {
+            if let Some(base) = self.self_extends(w) {
+                d = d.with_hint(format!(
+                    "`{}` extends `{base}`, which is the class itself or a class around it; \
+                     write `extends .{base}` to extend the top-level class of that name",
+                    self.classes[w].def.name.name
+                ));
+            }
+        }
         d
+    }
+
+    /// The base name of an `extends` of `id` that resolves to `id` itself or to a class
+    /// enclosing it (and so adds nothing).
+    fn self_extends(&mut self, id: ClassId) -> Option<String> {
+        for (x, base) in self.extends_of(id) {
+            let Ok(b) = base else { continue };
+            let mut cur = Some(id);
+            while let Some(c) = cur {
+                if c == b {
+                    return Some(name_text(&x.base));
+                }
+                cur = self.classes[c].parent;
+            }
+        }
+        None
     }
 }
 
-/// The dotted text of a name.
+/// The dotted text of a name (with its leading `.` when it is global).
 pub fn name_text(n: &ast::Name) -> String {
-    n.parts
+    let parts = n
+        .parts
         .iter()
         .map(|p| p.name.as_str())
         .collect::<Vec<_>>()
-        .join(".")
+        .join(".");
+    if n.global {
+        format!(".{parts}")
+    } else {
+        parts
+    }
 }
 
 /// Names longer than this (in characters) get no "did you mean" hint: a typo hint is for

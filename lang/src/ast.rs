@@ -14,6 +14,8 @@ pub struct Ident {
 /// A dotted class name such as `Rotational.Components.Inertia`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Name {
+    /// Written with a leading `.`: looked up in the global scope only.
+    pub global: bool,
     /// The parts, left to right.
     pub parts: Vec<Ident>,
     /// Whole name.

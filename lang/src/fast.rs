@@ -675,6 +675,7 @@ impl<'t> Fast<'t> {
         let component = Component {
             prefixes,
             type_name: Name {
+                global: false,
                 parts: Vec::new(),
                 span: Span::new(0, 0),
             },
@@ -761,6 +762,9 @@ impl<'t> Fast<'t> {
         let final_ = self.kw(b"final");
         self.skip();
         let name = self.name()?;
+        if name.global {
+            return None; // an error on the pest path
+        }
         self.skip();
         let modification = self.attempt(Self::modification);
         self.skip();
@@ -826,10 +830,17 @@ impl<'t> Fast<'t> {
         })
     }
 
-    /// `name = IDENT ~ ("." ~ IDENT)*`.
+    /// `name = global_dot? ~ IDENT ~ ("." ~ IDENT)*`.
     fn name(&mut self) -> R<Name> {
         let start = self.pos;
-        let first = self.ident()?;
+        let global = self.lit(b'.').is_some();
+        if global {
+            self.skip();
+        }
+        let Some(first) = self.ident() else {
+            self.pos = start;
+            return None;
+        };
         self.skip();
         let mut parts = self.parts_vec(first);
         while let Some(id) = self.attempt(|p| {
@@ -841,6 +852,7 @@ impl<'t> Fast<'t> {
             parts.push(id);
         }
         Some(Name {
+            global,
             parts,
             span: self.span_from(start),
         })

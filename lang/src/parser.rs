@@ -885,8 +885,17 @@ impl Builder<'_> {
 
     fn name(&self, p: Pair<Rule>) -> Name {
         let span = span_of(&p);
+        let mut global = false;
+        let mut parts = vec![];
+        for i in p.into_inner() {
+            match i.as_rule() {
+                Rule::global_dot => global = true,
+                _ => parts.push(ident(&i)),
+            }
+        }
         Name {
-            parts: p.into_inner().map(|i| ident(&i)).collect(),
+            global,
+            parts,
             span,
         }
     }
@@ -1196,6 +1205,7 @@ impl Builder<'_> {
 
     fn import(&self, p: Pair<Rule>) -> Import {
         let mut result = Import::Qualified(Name {
+            global: false,
             parts: vec![],
             span: span_of(&p),
         });
@@ -1359,6 +1369,7 @@ impl Builder<'_> {
                 each: false,
                 final_: false,
                 name: Name {
+                    global: false,
                     parts: vec![],
                     span,
                 },
@@ -1372,7 +1383,16 @@ impl Builder<'_> {
                     Rule::element_redeclaration => self.redeclaration(c, &mut arg)?,
                     Rule::K_EACH => arg.each = true,
                     Rule::K_FINAL => arg.final_ = true,
-                    Rule::name => arg.name = self.name(c),
+                    Rule::name => {
+                        arg.name = self.name(c);
+                        if arg.name.global {
+                            return Err(ParseError::new(
+                                "E0101",
+                                "a modifier names an element of the class; remove the leading `.`",
+                                arg.name.span,
+                            ));
+                        }
+                    }
                     Rule::modification => arg.modification = Some(self.modification(c)?),
                     Rule::string_comment => arg.description = self.string_comment(c)?,
                     _ => {}
@@ -1392,6 +1412,7 @@ impl Builder<'_> {
                 Rule::class_definition => {
                     let def = self.class_definition(c)?;
                     arg.name = Name {
+                        global: false,
                         parts: vec![def.name.clone()],
                         span: def.name.span,
                     };
@@ -1404,6 +1425,7 @@ impl Builder<'_> {
                         out.into_iter().next().map(|e| e.kind)
                     {
                         arg.name = Name {
+                            global: false,
                             parts: vec![comp.name.clone()],
                             span: comp.name.span,
                         };

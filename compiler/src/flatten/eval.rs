@@ -370,6 +370,7 @@ impl Flattener<'_, '_> {
             found?
         } else {
             let n = ast::Name {
+                global: false,
                 parts: r.parts[..r.parts.len() - 1]
                     .iter()
                     .map(|p| p.ident.clone())

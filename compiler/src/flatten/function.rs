@@ -166,6 +166,7 @@ impl Flattener<'_, '_> {
         lexical: ClassId,
     ) -> Option<ClassId> {
         let name = ast::Name {
+            global: false,
             parts: func.parts.iter().map(|p| p.ident.clone()).collect(),
             span: func.span,
         };
@@ -880,6 +881,7 @@ impl Flattener<'_, '_> {
             }
             ExprKind::Call { func, args } => {
                 let called = ast::Name {
+                    global: false,
                     parts: func.parts.iter().map(|p| p.ident.clone()).collect(),
                     span: func.span,
                 };
@@ -1140,6 +1142,7 @@ fn derivative_name(a: &ast::Annotation) -> Option<ast::Name> {
         .find(|m| m.name.parts.len() == 1 && m.name.parts[0].name == "derivative")?;
     match &arg.modification.as_ref()?.binding.as_ref()?.kind {
         ExprKind::Ref(r) => Some(ast::Name {
+            global: false,
             parts: r.parts.iter().map(|p| p.ident.clone()).collect(),
             span: r.span,
         }),

@@ -249,6 +249,7 @@ impl Flattener<'_, '_> {
                 continue;
             };
             let local = ast::Name {
+                global: false,
                 parts: vec![ast::Ident {
                     name: name.clone(),
                     span: hmcc_lang::Span::new(0, 0),
@@ -320,6 +321,7 @@ impl Flattener<'_, '_> {
             let decl = ast::Component {
                 prefixes: ast::Prefixes::default(),
                 type_name: ast::Name {
+                    global: false,
                     parts: vec![ast::Ident {
                         name: t.to_string(),
                         span: e.loc.span,

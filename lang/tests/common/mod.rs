@@ -31,11 +31,17 @@ fn sp(s: hmcc_lang::Span) -> String {
 }
 
 fn name(n: &Name) -> String {
-    n.parts
+    let dotted = n
+        .parts
         .iter()
         .map(|p| p.name.as_str())
         .collect::<Vec<_>>()
-        .join(".")
+        .join(".");
+    if n.global {
+        format!(".{dotted}")
+    } else {
+        dotted
+    }
 }
 
 fn desc(d: &Option<StringLit>) -> String {
