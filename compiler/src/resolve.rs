@@ -448,17 +448,24 @@ impl<'l> ClassTable<'l> {
     /// The base name of an `extends` of `id` that resolves to `id` itself or to a class
     /// enclosing it (and so adds nothing).
     fn self_extends(&mut self, id: ClassId) -> Option<String> {
-        for (x, base) in self.extends_of(id) {
+        // resolving the bases may fail again inside `id` and ask for this hint again
+        if !self.searching_bases.insert(id) {
+            return None;
+        }
+        let mut found = None;
+        'bases: for (x, base) in self.extends_of(id) {
             let Ok(b) = base else { continue };
             let mut cur = Some(id);
             while let Some(c) = cur {
                 if c == b {
-                    return Some(name_text(&x.base));
+                    found = Some(name_text(&x.base));
+                    break 'bases;
                 }
                 cur = self.classes[c].parent;
             }
         }
-        None
+        self.searching_bases.remove(&id);
+        found
     }
 }
 
