@@ -324,8 +324,9 @@ impl<'l> ClassTable<'l> {
         Ok(id)
     }
 
-    /// The error of an import in `from` or its enclosing scopes that would define `first` but
-    /// names no class (`import Rotational.Componentz;` and then `Componentz.Inertia`).
+    /// The error of an import in `from` or its enclosing scopes that would define `first` (or,
+    /// for `import P.*`, might) but names no class (`import Rotational.Componentz;` and then
+    /// `Componentz.Inertia`).
     fn broken_import(&mut self, from: Option<ClassId>, first: &str) -> Option<Diagnostic> {
         let mut cur = from;
         while let Some(c) = cur {
@@ -338,6 +339,8 @@ impl<'l> ClassTable<'l> {
                         n
                     }
                     Import::Renamed(alias, n) if alias.name == first => n,
+                    // `first` may be meant to come from an `import P.*` whose P is missing
+                    Import::Unqualified(n) => n,
                     _ => continue,
                 };
                 if self.absolute(n).is_some() {
@@ -354,9 +357,15 @@ impl<'l> ClassTable<'l> {
                         Some(x) => id = Some(x),
                         None => {
                             let d = self.unknown_class(source, n, i, id);
-                            return Some(d.with_hint(format!(
-                                "`{first}` comes from this import, which names no class; correct the import"
-                            )));
+                            let hint = match imp {
+                                Import::Unqualified(_) => format!(
+                                    "`{first}` is not found, and this import, which may be meant to provide it, names no class; correct the import"
+                                ),
+                                _ => format!(
+                                    "`{first}` comes from this import, which names no class; correct the import"
+                                ),
+                            };
+                            return Some(d.with_hint(hint));
                         }
                     }
                 }
