@@ -515,17 +515,10 @@ impl Flattener<'_, '_> {
         let name = super::expr::ref_text(func);
         let here = self.loc_in(scope, e.span);
         let arity = |n: usize| super::expr::check_arity(&name, args.len(), n, here);
-        let count = |me: &mut Self, a: &ast::Expr| -> Result<usize, Diagnostic> {
-            match me.eval(a, scope, iters) {
-                Ok(Val::Num(n)) if n >= 0.0 && n.fract() == 0.0 && n <= 1e6 => Ok(n as usize),
-                Err(EvalError::Error(d)) => Err(d),
-                _ => Err(Diagnostic::error(
-                    codes::NOT_CONSTANT,
-                    "array sizes must be non-negative integers known at compile time",
-                )
-                .with_primary(me.loc_in(scope, a.span), "not a size")),
-            }
-        };
+        let mut operands = EquationOperands { scope, iters };
+        if let Some(x) = self.array_builtin(&name, args, here, &mut operands)? {
+            return Ok(x);
+        }
         Ok(match name.as_str() {
             "der" | "noEvent" => {
                 arity(1)?;
@@ -536,115 +529,11 @@ impl Flattener<'_, '_> {
                     x.map(|a| Expr::NoEvent(Box::new(a)))
                 }
             }
-            "sum" | "product" => {
-                arity(1)?;
-                let x = self.shaped(&args[0].value, scope, iters)?;
-                Shaped::scalar(if name == "sum" {
-                    add_all(x.elems.into_iter(), BinOp::Add, 0.0)
-                } else {
-                    add_all(x.elems.into_iter(), BinOp::Mul, 1.0)
-                })
-            }
-            "min" | "max" if args.len() == 1 => {
-                let x = self.shaped(&args[0].value, scope, iters)?;
-                if x.elems.is_empty() {
-                    return Err(Diagnostic::error(
-                        codes::INVALID,
-                        format!("`{name}` of an empty array"),
-                    )
-                    .with_primary(here, "empty"));
-                }
-                let b = if name == "min" {
-                    Builtin::Min
-                } else {
-                    Builtin::Max
-                };
-                let mut it = x.elems.into_iter();
-                let first = it.next().unwrap_or(Expr::Const(0.0));
-                Shaped::scalar(it.fold(first, |a, x| Expr::Call(b, vec![a, x])))
-            }
-            "fill" => {
-                if args.is_empty() {
-                    arity(2)?;
-                }
-                let v = self.shaped(&args[0].value, scope, iters)?;
-                let mut dims = vec![];
-                for a in &args[1..] {
-                    dims.push(count(self, &a.value)?);
-                }
-                let n: usize = dims.iter().product();
-                let mut elems = Vec::with_capacity(n * v.elems.len());
-                for _ in 0..n {
-                    elems.extend(v.elems.iter().cloned());
-                }
-                dims.extend(v.dims);
-                Shaped { dims, elems }
-            }
-            "zeros" | "ones" => {
-                let mut dims = vec![];
-                for a in args {
-                    dims.push(count(self, &a.value)?);
-                }
-                let n: usize = dims.iter().product();
-                let x = if name == "zeros" { 0.0 } else { 1.0 };
-                Shaped {
-                    dims,
-                    elems: vec![Expr::Const(x); n],
-                }
-            }
-            "identity" => {
-                arity(1)?;
-                let n = count(self, &args[0].value)?;
-                Shaped {
-                    dims: vec![n, n],
-                    elems: (0..n * n)
-                        .map(|k| Expr::Const(if k / n == k % n { 1.0 } else { 0.0 }))
-                        .collect(),
-                }
-            }
-            "transpose" => {
-                arity(1)?;
-                let x = self.shaped(&args[0].value, scope, iters)?;
-                transposed(x)
-                    .map_err(|m| Diagnostic::error(codes::INVALID, m).with_primary(here, "here"))?
-            }
-            "cat" => {
-                if args.len() < 2 {
-                    arity(2)?;
-                }
-                let k = count(self, &args[0].value)?;
-                let mut parts = vec![];
-                for a in &args[1..] {
-                    parts.push(self.shaped(&a.value, scope, iters)?);
-                }
-                concatenate(k, parts)
-                    .map_err(|m| Diagnostic::error(codes::INVALID, m).with_primary(here, "cat"))?
-            }
-            "scalar" => {
-                arity(1)?;
-                let x = self.shaped(&args[0].value, scope, iters)?;
-                if x.elems.len() != 1 {
-                    return Err(Diagnostic::error(
-                        codes::INVALID,
-                        format!("`scalar` of an array of size {}", dims_text(&x.dims)),
-                    )
-                    .with_primary(here, "not one element"));
-                }
-                Shaped::scalar(x.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
-            }
-            "vector" => {
-                arity(1)?;
-                let x = self.shaped(&args[0].value, scope, iters)?;
-                Shaped {
-                    dims: vec![x.elems.len()],
-                    elems: x.elems,
-                }
-            }
             "linspace" => {
                 arity(3)?;
                 let a = self.shaped(&args[0].value, scope, iters)?;
                 let b = self.shaped(&args[1].value, scope, iters)?;
-                let n = count(self, &args[2].value)?;
+                let n = operands.size(self, &args[2].value)?;
                 if !a.is_scalar() || !b.is_scalar() || n < 2 {
                     return Err(Diagnostic::error(
                         codes::INVALID,
@@ -684,6 +573,156 @@ impl Flattener<'_, '_> {
                 },
             },
         })
+    }
+}
+
+/// Where the array built-ins read their arguments: equations evaluate a size as a parameter
+/// expression, function bodies from the sizes of the inputs.
+pub(super) trait ArrayOperands {
+    /// The argument as an array (a scalar has no dimensions).
+    fn shaped(&mut self, f: &mut Flattener, e: &ast::Expr) -> Result<Shaped, Diagnostic>;
+    /// The argument as an array size known at compile time.
+    fn size(&mut self, f: &mut Flattener, e: &ast::Expr) -> Result<usize, Diagnostic>;
+}
+
+/// The operands of an array built-in in an equation or binding.
+struct EquationOperands<'a> {
+    scope: Scope,
+    iters: &'a Iters,
+}
+
+impl ArrayOperands for EquationOperands<'_> {
+    fn shaped(&mut self, f: &mut Flattener, e: &ast::Expr) -> Result<Shaped, Diagnostic> {
+        f.shaped(e, self.scope, self.iters)
+    }
+
+    fn size(&mut self, f: &mut Flattener, e: &ast::Expr) -> Result<usize, Diagnostic> {
+        match f.eval(e, self.scope, self.iters) {
+            Ok(Val::Num(n)) if n >= 0.0 && n.fract() == 0.0 && n <= 1e6 => Ok(n as usize),
+            Err(EvalError::Error(d)) => Err(d),
+            _ => Err(Diagnostic::error(
+                codes::NOT_CONSTANT,
+                "array sizes must be non-negative integers known at compile time",
+            )
+            .with_primary(f.loc_in(self.scope, e.span), "not a size")),
+        }
+    }
+}
+
+impl Flattener<'_, '_> {
+    /// The array built-ins that equations and function bodies share: `sum`, `product`, `min`
+    /// and `max` of one array, `fill`, `zeros`, `ones`, `identity`, `transpose`, `cat`,
+    /// `scalar` and `vector`; `None` for any other call.
+    pub(super) fn array_builtin(
+        &mut self,
+        name: &str,
+        args: &[ast::FunctionArg],
+        here: Loc,
+        ops: &mut dyn ArrayOperands,
+    ) -> Result<Option<Shaped>, Diagnostic> {
+        let arity = |n: usize| super::expr::check_arity(name, args.len(), n, here);
+        let invalid = |m: String, label: &str| {
+            Diagnostic::error(codes::INVALID, m).with_primary(here, label.to_string())
+        };
+        Ok(Some(match name {
+            "sum" | "product" => {
+                arity(1)?;
+                let x = ops.shaped(self, &args[0].value)?;
+                Shaped::scalar(if name == "sum" {
+                    add_all(x.elems.into_iter(), BinOp::Add, 0.0)
+                } else {
+                    add_all(x.elems.into_iter(), BinOp::Mul, 1.0)
+                })
+            }
+            "min" | "max" if args.len() == 1 => {
+                let x = ops.shaped(self, &args[0].value)?;
+                let b = if name == "min" {
+                    Builtin::Min
+                } else {
+                    Builtin::Max
+                };
+                let mut it = x.elems.into_iter();
+                let Some(first) = it.next() else {
+                    return Err(invalid(format!("`{name}` of an empty array"), "empty"));
+                };
+                Shaped::scalar(it.fold(first, |a, x| Expr::Call(b, vec![a, x])))
+            }
+            "fill" => {
+                if args.len() < 2 {
+                    arity(2)?;
+                }
+                let v = ops.shaped(self, &args[0].value)?;
+                let mut dims = vec![];
+                for a in &args[1..] {
+                    dims.push(ops.size(self, &a.value)?);
+                }
+                let n: usize = dims.iter().product();
+                let mut elems = Vec::with_capacity(n * v.elems.len());
+                for _ in 0..n {
+                    elems.extend(v.elems.iter().cloned());
+                }
+                dims.extend(v.dims);
+                Shaped { dims, elems }
+            }
+            "zeros" | "ones" => {
+                let mut dims = vec![];
+                for a in args {
+                    dims.push(ops.size(self, &a.value)?);
+                }
+                let n: usize = dims.iter().product();
+                let x = if name == "zeros" { 0.0 } else { 1.0 };
+                Shaped {
+                    dims,
+                    elems: vec![Expr::Const(x); n],
+                }
+            }
+            "identity" => {
+                arity(1)?;
+                let n = ops.size(self, &args[0].value)?;
+                Shaped {
+                    dims: vec![n, n],
+                    elems: (0..n * n)
+                        .map(|k| Expr::Const(if k / n == k % n { 1.0 } else { 0.0 }))
+                        .collect(),
+                }
+            }
+            "transpose" => {
+                arity(1)?;
+                let x = ops.shaped(self, &args[0].value)?;
+                transposed(x).map_err(|m| invalid(m, "here"))?
+            }
+            "cat" => {
+                if args.len() < 2 {
+                    arity(2)?;
+                }
+                let k = ops.size(self, &args[0].value)?;
+                let mut parts = vec![];
+                for a in &args[1..] {
+                    parts.push(ops.shaped(self, &a.value)?);
+                }
+                concatenate(k, parts).map_err(|m| invalid(m, "cat"))?
+            }
+            "scalar" => {
+                arity(1)?;
+                let x = ops.shaped(self, &args[0].value)?;
+                if x.elems.len() != 1 {
+                    return Err(invalid(
+                        format!("`scalar` of an array of size {}", dims_text(&x.dims)),
+                        "not one element",
+                    ));
+                }
+                Shaped::scalar(x.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
+            }
+            "vector" => {
+                arity(1)?;
+                let x = ops.shaped(self, &args[0].value)?;
+                Shaped {
+                    dims: vec![x.elems.len()],
+                    elems: x.elems,
+                }
+            }
+            _ => return Ok(None),
+        }))
     }
 }
 

@@ -15,7 +15,7 @@
 //! arrays are unrolled. Reductions with iterators and subscripts that choose several
 //! elements at run time are refused with a located E0212.
 
-use super::array::{add_all, binary, concatenate, dims_text, transposed, Shaped};
+use super::array::{binary, dims_text, ArrayOperands, Shaped};
 use super::eval::Val;
 use super::function::{too_many_targets, unknown_function, Body, Fields, Local};
 use super::tree::{expand_indices, Flattener, Scope};
@@ -1057,6 +1057,9 @@ impl Flattener<'_, '_> {
         let loc = b.loc(e.span);
         let arity = |n: usize| super::expr::check_arity(&name, args.len(), n, loc);
         let here = |m: String| Diagnostic::error(codes::INVALID, m).with_primary(loc, "here");
+        if let Some(x) = self.array_builtin(&name, args, loc, b)? {
+            return Ok(x);
+        }
         Ok(match name.as_str() {
             "noEvent" | "Integer" | "homotopy" if !args.is_empty() => {
                 self.function_shaped(&args[0].value, b)?
@@ -1089,102 +1092,6 @@ impl Flattener<'_, '_> {
                     }
                 }
             }
-            "sum" | "product" => {
-                arity(1)?;
-                let x = self.function_shaped(&args[0].value, b)?;
-                Shaped::scalar(if name == "sum" {
-                    add_all(x.elems.into_iter(), BinOp::Add, 0.0)
-                } else {
-                    add_all(x.elems.into_iter(), BinOp::Mul, 1.0)
-                })
-            }
-            "min" | "max" if args.len() == 1 => {
-                let x = self.function_shaped(&args[0].value, b)?;
-                let f = if name == "min" {
-                    Builtin::Min
-                } else {
-                    Builtin::Max
-                };
-                let mut it = x.elems.into_iter();
-                let Some(first) = it.next() else {
-                    return Err(here(format!("`{name}` of an empty array")));
-                };
-                Shaped::scalar(it.fold(first, |a, x| Expr::Call(f, vec![a, x])))
-            }
-            "fill" => {
-                if args.len() < 2 {
-                    arity(2)?;
-                }
-                let v = self.function_shaped(&args[0].value, b)?;
-                let mut dims = vec![];
-                for a in &args[1..] {
-                    dims.push(self.function_size(&a.value, b)?);
-                }
-                let n: usize = dims.iter().product();
-                let mut elems = Vec::with_capacity(n * v.elems.len());
-                for _ in 0..n {
-                    elems.extend(v.elems.iter().cloned());
-                }
-                dims.extend(v.dims);
-                Shaped { dims, elems }
-            }
-            "zeros" | "ones" => {
-                let mut dims = vec![];
-                for a in args {
-                    dims.push(self.function_size(&a.value, b)?);
-                }
-                let n: usize = dims.iter().product();
-                let x = if name == "zeros" { 0.0 } else { 1.0 };
-                Shaped {
-                    dims,
-                    elems: vec![Expr::Const(x); n],
-                }
-            }
-            "identity" => {
-                arity(1)?;
-                let n = self.function_size(&args[0].value, b)?;
-                Shaped {
-                    dims: vec![n, n],
-                    elems: (0..n * n)
-                        .map(|k| Expr::Const(if k / n == k % n { 1.0 } else { 0.0 }))
-                        .collect(),
-                }
-            }
-            "transpose" => {
-                arity(1)?;
-                let x = self.function_shaped(&args[0].value, b)?;
-                transposed(x).map_err(here)?
-            }
-            "cat" => {
-                if args.len() < 2 {
-                    arity(2)?;
-                }
-                let k = self.function_size(&args[0].value, b)?;
-                let mut parts = vec![];
-                for a in &args[1..] {
-                    parts.push(self.function_shaped(&a.value, b)?);
-                }
-                concatenate(k, parts).map_err(here)?
-            }
-            "scalar" => {
-                arity(1)?;
-                let x = self.function_shaped(&args[0].value, b)?;
-                if x.elems.len() != 1 {
-                    return Err(here(format!(
-                        "`scalar` of an array of size {}",
-                        dims_text(&x.dims)
-                    )));
-                }
-                Shaped::scalar(x.elems.into_iter().next().unwrap_or(Expr::Const(0.0)))
-            }
-            "vector" => {
-                arity(1)?;
-                let x = self.function_shaped(&args[0].value, b)?;
-                Shaped {
-                    dims: vec![x.elems.len()],
-                    elems: x.elems,
-                }
-            }
             _ => match Builtin::from_name(&name) {
                 Some(f) => {
                     super::expr::check_arity(&name, args.len(), f.arity(), loc)?;
@@ -1215,5 +1122,15 @@ impl Flattener<'_, '_> {
                 }
             },
         })
+    }
+}
+
+impl ArrayOperands for Body {
+    fn shaped(&mut self, f: &mut Flattener, e: &ast::Expr) -> Result<Shaped, Diagnostic> {
+        f.function_shaped(e, self)
+    }
+
+    fn size(&mut self, f: &mut Flattener, e: &ast::Expr) -> Result<usize, Diagnostic> {
+        f.function_size(e, self)
     }
 }
