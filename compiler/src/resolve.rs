@@ -343,9 +343,7 @@ impl<'l> ClassTable<'l> {
                     Import::Unqualified(n) => n,
                     _ => continue,
                 };
-                if self.absolute(n).is_some() {
-                    continue;
-                }
+                // the walk of `absolute`, stopping with an error where a part is missing
                 let source = self.classes[c].source;
                 let mut id = None;
                 for (i, part) in n.parts.iter().enumerate() {
