@@ -1486,3 +1486,188 @@ fn mat_text_columns(bytes: &[u8], name: &str) -> Vec<String> {
     }
     panic!("no matrix `{name}`");
 }
+
+#[test]
+fn msl_signal_blocks_match_closed_forms() {
+    let r = simulate("tests/components/msl_blocks.hmc", &[], &[]);
+    let pi = std::f64::consts::PI;
+    let trapezoid = |t: f64| {
+        if !(0.1..2.1).contains(&t) {
+            return 0.5;
+        }
+        let s = (t - 0.1) % 1.0;
+        0.5 + if s < 0.2 {
+            2.0 * s / 0.2
+        } else if s < 0.5 {
+            2.0
+        } else if s < 0.6 {
+            2.0 * (0.6 - s) / 0.1
+        } else {
+            0.0
+        }
+    };
+    let exp_sine = |t: f64| {
+        -1.0 + if t < 0.2 {
+            0.0
+        } else {
+            3.0 * (-1.5 * (t - 0.2)).exp() * (4.0 * pi * (t - 0.2) + 0.4).sin()
+        }
+    };
+    let exponentials = |t: f64| {
+        let s = t - 0.3;
+        if s < 0.0 {
+            0.0
+        } else if s < 0.6 {
+            2.0 * (1.0 - (-s / 0.2).exp())
+        } else {
+            2.0 * (1.0 - (-3.0f64).exp()) * (-(s - 0.6) / 0.5).exp()
+        }
+    };
+    let ramp = |t: f64| 2.0 * t + 1.0;
+    let wd = 10.0 * 0.91f64.sqrt();
+    for t in [
+        0.05, 0.2, 0.37, 0.42, 0.65, 0.75, 0.95, 1.2, 1.45, 1.63, 2.05, 2.3, 2.9,
+    ] {
+        assert_close(
+            &format!("trapezoid.y({t})"),
+            r.at("trapezoid.y", t),
+            trapezoid(t),
+            1e-7,
+        );
+        assert_close(
+            &format!("expSine.y({t})"),
+            r.at("expSine.y", t),
+            exp_sine(t),
+            1e-7,
+        );
+        assert_close(
+            &format!("exponentials.y({t})"),
+            r.at("exponentials.y", t),
+            exponentials(t),
+            1e-7,
+        );
+        assert_close(&format!("ramp.y({t})"), r.at("ramp.y", t), ramp(t), 1e-7);
+        let second = 2.0
+            * (1.0 - (-3.0 * t).exp() * ((wd * t).cos() + 0.3 / 0.91f64.sqrt() * (wd * t).sin()));
+        assert_close(
+            &format!("secondOrder.y({t})"),
+            r.at("secondOrder.y", t),
+            second,
+            1e-5,
+        );
+        let pid = 2.0 * (1.0 + 2.0 * t + 10.0 * (-100.0 * t).exp());
+        assert_close(&format!("pid.y({t})"), r.at("pid.y", t), pid, 1e-5);
+        let derivative = 6.0 + 54.0 * (-20.0 * t).exp();
+        assert_close(
+            &format!("derivative.y({t})"),
+            r.at("derivative.y", t),
+            derivative,
+            1e-5,
+        );
+        let (u, e, tr) = (ramp(t), exp_sine(t), trapezoid(t));
+        assert_close(
+            &format!("sum.y({t})"),
+            r.at("sum.y", t),
+            u - 2.0 * e + 0.5 * tr,
+            1e-7,
+        );
+        assert_close(
+            &format!("add3.y({t})"),
+            r.at("add3.y", t),
+            u + 2.0 * exponentials(t) - 1.0,
+            1e-7,
+        );
+        assert_close(
+            &format!("division.y({t})"),
+            r.at("division.y", t),
+            u / tr,
+            1e-7,
+        );
+        assert_close(
+            &format!("absolute.y({t})"),
+            r.at("absolute.y", t),
+            e.abs(),
+            1e-7,
+        );
+        assert_close(
+            &format!("sign1.y({t})"),
+            r.at("sign1.y", t),
+            e.signum(),
+            0.0,
+        );
+        assert_close(&format!("root.y({t})"), r.at("root.y", t), u.sqrt(), 1e-7);
+        assert_close(
+            &format!("limiter.y({t})"),
+            r.at("limiter.y", t),
+            e.clamp(-0.5, 1.5),
+            1e-7,
+        );
+        let dead = if e > 0.5 {
+            e - 0.5
+        } else if e < -1.0 {
+            e + 1.0
+        } else {
+            0.0
+        };
+        assert_close(
+            &format!("deadZone.y({t})"),
+            r.at("deadZone.y", t),
+            dead,
+            1e-7,
+        );
+        assert_close(
+            &format!("oldLimiter.y({t})"),
+            r.at("oldLimiter.y", t),
+            e.clamp(-0.8, 0.8),
+            1e-7,
+        );
+    }
+}
+
+#[test]
+fn msl_rotational_sources_match_closed_forms() {
+    let r = simulate("tests/components/msl_rotational_sources.hmc", &[], &[]);
+    for t in [0.3, 0.9, 1.5, 2.4, 3.0] {
+        // J dw/dt = tau_nominal*w/w_nominal: -0.4 w on J = 2; -0.5 |w| on J = 1
+        assert_close(
+            &format!("J1.w({t})"),
+            r.at("J1.w", t),
+            10.0 * (-0.2 * t).exp(),
+            1e-6,
+        );
+        assert_close(
+            &format!("J3.w({t})"),
+            r.at("J3.w", t),
+            4.0 * (-0.5 * t).exp(),
+            1e-6,
+        );
+        // -1 N.m on J = 0.5 until 1 s, then +2 N.m
+        let w2 = if t < 1.0 {
+            -2.0 * t
+        } else {
+            -2.0 + 4.0 * (t - 1.0)
+        };
+        assert_close(&format!("J2.w({t})"), r.at("J2.w", t), w2, 1e-6);
+        // 5 rad/s against a 0.7 N.m.s/rad damper
+        assert_close(
+            &format!("drive.phi({t})"),
+            r.at("drive.phi", t),
+            5.0 * t,
+            1e-6,
+        );
+        assert_close(&format!("drive.tau({t})"), r.at("drive.tau", t), 3.5, 1e-9);
+    }
+}
+
+#[test]
+fn connectors_with_array_members_and_arrays_of_signal_connectors_connect_element_by_element() {
+    let r = simulate("tests/components/connector_arrays.hmc", &[], &[]);
+    // potentials {1, 2} through 2 + 3 ohms in series to ground
+    assert_close("r1.p.i[1]", r.at("r1.p.i[1]", 0.1), 0.2, 1e-9);
+    assert_close("r1.p.i[2]", r.at("r1.p.i[2]", 0.1), 0.4, 1e-9);
+    assert_close("r1.n.v[2]", r.at("r1.n.v[2]", 0.1), 2.0 - 2.0 * 0.4, 1e-9);
+    assert_close("r2.n.i[1]", r.at("r2.n.i[1]", 0.1), -0.2, 1e-9);
+    // sum.u[1] and sum.u[2] connected to one constant 3, sum2.u connected to sum.u whole
+    assert_close("sum.y", r.at("sum.y", 0.1), 6.0, 1e-12);
+    assert_close("sum2.y", r.at("sum2.y", 0.1), 9.0, 1e-12);
+}

@@ -416,7 +416,7 @@ impl Flattener<'_, '_> {
     /// The elements of the array of variables starting at `first` with dimensions `dims`
     /// that the subscripts `subs` choose (`:` or a missing trailing subscript: all; an index:
     /// that one, dropping the dimension; an array of indices: those).
-    fn subscripted(
+    pub(super) fn subscripted(
         &mut self,
         (first, dims): (usize, &[usize]),
         subs: &[ast::Subscript],

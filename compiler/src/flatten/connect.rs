@@ -1,5 +1,6 @@
 //! Connection sets: equal potentials, zero flow sums, unconnected flows set to zero.
 
+use super::array::Shaped;
 use super::eval::{EvalError, Resolved};
 use super::expr::ref_text;
 use super::tree::{ElemKind, Flattener, Scope};
@@ -75,13 +76,41 @@ impl Flattener<'_, '_> {
         }
     }
 
-    /// Appends the leaf of the scalar element `elem` of node `node`, if it is a declared variable.
+    /// Appends the leaf of the scalar element `elem` of node `node` (one leaf per element,
+    /// `rel[i]`, if it is an array), if it is a declared variable.
     fn scalar_leaf(&self, node: usize, elem: usize, out: &mut Vec<Leaf>, rel: String) {
         if let Some(id) = self.scalar_var(node, elem) {
             out.push(Leaf {
                 rel,
                 var: id,
                 flow: self.model.var(id).flow,
+            });
+        } else if let Some((first, dims)) = self.array_vars.get(&self.flat_name(node, elem)) {
+            let all = Shaped {
+                elems: (0..dims.iter().product())
+                    .map(|k| Expr::Var(first + k))
+                    .collect(),
+                dims: dims.clone(),
+            };
+            self.element_leaves(&all, &rel, out);
+        }
+    }
+
+    /// Appends one leaf per element of `chosen` (variables of one array), named `rel[i, j]`,
+    /// or `rel` itself for a single element.
+    fn element_leaves(&self, chosen: &Shaped, rel: &str, out: &mut Vec<Leaf>) {
+        let names = super::tree::expand_indices(&chosen.dims);
+        for (k, e) in chosen.elems.iter().enumerate() {
+            let Expr::Var(var) = e else { continue };
+            let rel = if chosen.dims.is_empty() {
+                rel.to_string()
+            } else {
+                format!("{rel}[{}]", super::tree::index_text(&names[k]))
+            };
+            out.push(Leaf {
+                rel,
+                var: *var,
+                flow: self.model.var(*var).flow,
             });
         }
     }
@@ -112,7 +141,15 @@ impl Flattener<'_, '_> {
             }
             Ok(Resolved::Scalar { node, elem }) => {
                 let mut out = vec![];
-                self.scalar_leaf(node, elem, &mut out, String::new());
+                match self.array_vars.get(&self.flat_name(node, elem)).cloned() {
+                    // an array of signal connectors (`u[nin]` of a MISO block), indexed or whole
+                    Some((first, dims)) => {
+                        let subs = r.parts.last().map_or(&[][..], |p| p.subscripts.as_slice());
+                        let chosen = self.subscripted((first, &dims), subs, c.scope, &c.iters)?;
+                        self.element_leaves(&chosen, "", &mut out);
+                    }
+                    None => self.scalar_leaf(node, elem, &mut out, String::new()),
+                }
                 Ok(Some((out, outside)))
             }
             Ok(_) => Err(Diagnostic::error(
