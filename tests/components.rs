@@ -1671,3 +1671,39 @@ fn connectors_with_array_members_and_arrays_of_signal_connectors_connect_element
     assert_close("sum.y", r.at("sum.y", 0.1), 6.0, 1e-12);
     assert_close("sum2.y", r.at("sum2.y", 0.1), 9.0, 1e-12);
 }
+
+#[test]
+fn modelica_math_functions_are_the_built_ins() {
+    let r = simulate("tests/components/msl_math.hmc", &[], &[]);
+    for t in [0.0, 0.4, 1.3, 2.5f64] {
+        let a = t.sin() + (2.0 * t).cos() + (0.5 * t).tan();
+        let b = (t / 6.0).asin() + 0.2f64.acos() + t.atan() + (-1.0f64).atan2(-t - 1.0);
+        let c = (0.3 * t).sinh() + (0.2 * t).cosh() + t.tanh();
+        let d = (-t).exp() + (1.0 + t).ln() + (10.0 + t).log10();
+        assert_close(&format!("a({t})"), r.at("a", t), a, 1e-12);
+        assert_close(&format!("b({t})"), r.at("b", t), b, 1e-12);
+        assert_close(&format!("c({t})"), r.at("c", t), c, 1e-12);
+        assert_close(&format!("d({t})"), r.at("d", t), d, 1e-12);
+        assert_close(&format!("x({t})"), r.at("x", t), t.sin(), 1e-6);
+        assert_close(&format!("q({t})"), r.at("q", t), (-t).exp(), 1e-12);
+        assert_close(&format!("v({t})"), r.at("v", t), -(-t).exp(), 1e-9);
+    }
+}
+
+#[test]
+fn msl_unit_conversions_and_attributes_of_function_variables() {
+    let r = simulate("tests/components/msl_conversions.hmc", &[], &[]);
+    let pi = std::f64::consts::PI;
+    for t in [0.5, 1.0] {
+        assert_close("w", r.at("w", t), 3000.0 * t * pi / 30.0, 1e-9);
+        assert_close("n", r.at("n", t), 100.0 * t * 30.0 / pi, 1e-9);
+        assert_close("deg", r.at("deg", t), 30.0 * t, 1e-9);
+        assert_close("bar", r.at("bar", t), 2.0 * t, 1e-12);
+        assert_close("degC", r.at("degC", t), 20.0 + t, 1e-9);
+        assert_close("kmh", r.at("kmh", t), 36.0 * t, 1e-9);
+        assert_close("hour", r.at("hour", t), t, 1e-12);
+        assert_close("litre", r.at("litre", t), 5.0 * t, 1e-12);
+        let w = 3000.0 * t * pi / 30.0;
+        assert_close("E", r.at("E", t), 0.5 * 2.0 * w * w, 1e-6);
+    }
+}

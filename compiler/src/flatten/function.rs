@@ -453,7 +453,9 @@ impl Flattener<'_, '_> {
                 _ => {}
             }
             if let Some(m) = &c.modification {
-                if let Some(a) = m.args.first() {
+                // attributes (`output Real y(unit = "rad")`) do not change what a function
+                // computes and are ignored; any other modifier is refused
+                if let Some(a) = m.args.iter().find(|a| !is_attribute_modifier(a)) {
                     return Err(b.unsupported(a.span, "modifiers of function variables"));
                 }
                 if let Some(e) = &m.binding {
@@ -1148,4 +1150,18 @@ fn derivative_name(a: &ast::Annotation) -> Option<ast::Name> {
         }),
         _ => None,
     }
+}
+
+/// Whether a modifier of a function variable only sets a declaration attribute (`unit`,
+/// `quantity`, `displayUnit`, `min`, `max`, `nominal`, `start`), which a function ignores.
+fn is_attribute_modifier(a: &ast::ModArg) -> bool {
+    a.redeclare.is_none()
+        && a.modification.as_ref().is_none_or(|m| m.args.is_empty())
+        && matches!(
+            a.name.parts.as_slice(),
+            [only] if matches!(
+                only.name.as_str(),
+                "unit" | "quantity" | "displayUnit" | "min" | "max" | "nominal" | "start"
+            )
+        )
 }
