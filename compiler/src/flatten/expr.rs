@@ -320,7 +320,23 @@ impl Flattener<'_, '_> {
             // the position of an enumeration literal: enumeration values already are
             "Integer" => {
                 arity(1)?;
-                self.convert(&args[0].value, scope, iters)?
+                let x = self.convert(&args[0].value, scope, iters)?;
+                let real = match &x {
+                    Expr::Var(v) => (self.model.var(*v).ty == ScalarType::Real)
+                        .then(|| format!("`{}`", self.model.var(*v).name)),
+                    Expr::Const(c) => (c.fract() != 0.0).then(|| crate::expr::fmt_number(*c)),
+                    Expr::Time => Some("`time`".to_string()),
+                    _ => None,
+                };
+                if let Some(what) = real {
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        format!("`Integer` converts an enumeration value, and {what} is a Real"),
+                    )
+                    .with_primary(loc, "not an enumeration value")
+                    .with_hint("`integer(x)` gives the largest Integer not above a Real x"));
+                }
+                x
             }
             "initial" => Expr::Initial,
             "terminal" => Expr::Terminal,
