@@ -1707,3 +1707,58 @@ fn msl_unit_conversions_and_attributes_of_function_variables() {
         assert_close("E", r.at("E", t), 0.5 * 2.0 * w * w, 1e-6);
     }
 }
+
+#[test]
+fn continuous_blocks_follow_their_init_type() {
+    let r = simulate("tests/components/init_types.hmc", &[], &[]);
+    let wd = 10.0 * 0.91f64.sqrt();
+    for t in [0.0, 0.1, 0.35, 1.0f64] {
+        // k/(T s + 1) with k = 2, T = 0.5, u = 1: steady 2; from 0.5; from the guess 1
+        assert_close(&format!("steady.y({t})"), r.at("steady.y", t), 2.0, 1e-7);
+        let from = |y0: f64| 2.0 - (2.0 - y0) * (-t / 0.5).exp();
+        assert_close(
+            &format!("state.y({t})"),
+            r.at("state.y", t),
+            from(0.5),
+            1e-6,
+        );
+        assert_close(
+            &format!("guess.y({t})"),
+            r.at("guess.y", t),
+            from(1.0),
+            1e-6,
+        );
+        assert_close(
+            &format!("integrator.y({t})"),
+            r.at("integrator.y", t),
+            3.0 + 3.0 * t,
+            1e-6,
+        );
+        // y = k (x + u) = 4 at t = 0, so x(0) = 1 and x = 1 + t/T
+        assert_close(&format!("pi.y({t})"), r.at("pi.y", t), 4.0 + 4.0 * t, 1e-6);
+        assert_close(&format!("second.y({t})"), r.at("second.y", t), 2.0, 1e-7);
+        // from y = 1 with der(y) = 0
+        let s = 2.0 - (-3.0 * t).exp() * ((wd * t).cos() + 0.3 / 0.91f64.sqrt() * (wd * t).sin());
+        assert_close(
+            &format!("secondOut.y({t})"),
+            r.at("secondOut.y", t),
+            s,
+            1e-6,
+        );
+        // y = 5 with the derivative filter in steady state: xi(0) = 5/2 - 1, xi' = 1/Ti
+        assert_close(
+            &format!("pid.y({t})"),
+            r.at("pid.y", t),
+            5.0 + 4.0 * t,
+            1e-6,
+        );
+        // x(0) = u(0) = 1, then y = (k/T)(u - x) = 2 k (1 - exp(-t/T))
+        let d = 6.0 * (1.0 - (-20.0 * t).exp());
+        assert_close(
+            &format!("derivative.y({t})"),
+            r.at("derivative.y", t),
+            d,
+            1e-6,
+        );
+    }
+}
