@@ -1762,3 +1762,59 @@ fn continuous_blocks_follow_their_init_type() {
         );
     }
 }
+
+#[test]
+fn msl_translational_components_match_closed_forms() {
+    let r = simulate("tests/components/msl_translational.hmc", &[], &[]);
+    let wd = 20.0 * 0.96f64.sqrt();
+    let c = 0.5 * (5.0f64 / 3.0).ln(); // coth(c) = 4
+    for t in [0.1, 0.45, 1.0, 2.0f64] {
+        // x'' = -400 x - 8 x' about the rest position 1 m, from 0.1 m at rest
+        let x = 0.1 * (-4.0 * t).exp() * ((wd * t).cos() + 4.0 / wd * (wd * t).sin());
+        assert_close(&format!("body.s({t})"), r.at("body.s", t), 1.0 + x, 1e-6);
+        assert_close(
+            &format!("bodyPosition.s({t})"),
+            r.at("bodyPosition.s", t),
+            1.0 + x,
+            1e-6,
+        );
+        // 2 v' = 2 - 2 v^2 from v = 4: v = coth(t + c)
+        let v = 1.0 / (t + c).tanh();
+        assert_close(&format!("sled.v({t})"), r.at("sled.v", t), v, 1e-6);
+        assert_close(
+            &format!("sledSpeed.v({t})"),
+            r.at("sledSpeed.v", t),
+            v,
+            1e-6,
+        );
+        assert_close(
+            &format!("dragForce.f({t})"),
+            r.at("dragForce.f", t),
+            2.0 * v * v,
+            1e-5,
+        );
+        // 30 N.m on J + m r^2 = 0.5 + 100*0.25
+        let w = 30.0 / 25.5 * t;
+        assert_close(&format!("axle.w({t})"), r.at("axle.w", t), w, 1e-6);
+        assert_close(
+            &format!("vehicle.v({t})"),
+            r.at("vehicle.v", t),
+            0.5 * w,
+            1e-6,
+        );
+        assert_close(
+            &format!("vehicle.s({t})"),
+            r.at("vehicle.s", t),
+            0.25 * w * t,
+            1e-6,
+        );
+        // 0.1 m/s through 50 rad/m
+        assert_close(
+            &format!("pinionSpeed.w({t})"),
+            r.at("pinionSpeed.w", t),
+            5.0,
+            1e-9,
+        );
+        assert_close(&format!("feed.f({t})"), r.at("feed.f", t), 0.0, 1e-9);
+    }
+}
