@@ -1818,3 +1818,63 @@ fn msl_translational_components_match_closed_forms() {
         assert_close(&format!("feed.f({t})"), r.at("feed.f", t), 0.0, 1e-9);
     }
 }
+
+#[test]
+fn elasto_backlash_bounces_elastically_and_its_damper_never_pulls() {
+    let r = simulate("tests/components/elasto_backlash.hmc", &[], &[]);
+    // undamped: coast 0.1 rad at 1 rad/s, half an oscillation at 100 rad/s on the spring,
+    // coast back 0.2 rad at -1 rad/s, half an oscillation, coast forward again
+    let half = std::f64::consts::PI / 100.0;
+    let (t1, t2) = (0.1 + half, 0.3 + half);
+    let t3 = t2 + half;
+    let exact = |t: f64| -> (f64, f64) {
+        if t < 0.1 {
+            (t, 1.0)
+        } else if t < t1 {
+            (
+                0.1 + (100.0 * (t - 0.1)).sin() / 100.0,
+                (100.0 * (t - 0.1)).cos(),
+            )
+        } else if t < t2 {
+            (0.1 - (t - t1), -1.0)
+        } else if t < t3 {
+            (
+                -0.1 - (100.0 * (t - t2)).sin() / 100.0,
+                -(100.0 * (t - t2)).cos(),
+            )
+        } else {
+            (-0.1 + (t - t3), 1.0)
+        }
+    };
+    for t in [0.05, 0.112, 0.125, 0.2, 0.34, 0.345, 0.4, 0.5] {
+        let (phi, w) = exact(t);
+        assert_close(&format!("J.phi({t})"), r.at("J.phi", t), phi, 1e-6);
+        assert_close(&format!("J.w({t})"), r.at("J.w", t), w, 1e-4);
+    }
+    // damped: the torque has the sign of the deflection in contact and is zero in the gap
+    let (pd, tau) = (r.col("gapDamped.phi_diff"), r.col("gapDamped.tau"));
+    for row in &r.rows {
+        let (x, m) = (row[pd], row[tau]);
+        if x > 0.1 + 1e-9 {
+            assert!(
+                m >= -1e-9,
+                "pulling torque {m} at deflection {x} (t = {})",
+                row[0]
+            );
+        } else if x < -0.1 - 1e-9 {
+            assert!(
+                m <= 1e-9,
+                "pulling torque {m} at deflection {x} (t = {})",
+                row[0]
+            );
+        } else if x.abs() < 0.1 - 1e-9 {
+            assert_close(&format!("torque in the gap at t = {}", row[0]), m, 0.0, 0.0);
+        }
+    }
+    // and it leaves the first contact slower than it came
+    let w_back = r.at("Jd.w", 0.2);
+    assert!(
+        w_back < -0.2 && w_back > -0.9,
+        "speed after the damped contact: {w_back}"
+    );
+}
