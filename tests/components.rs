@@ -1878,3 +1878,33 @@ fn elasto_backlash_bounces_elastically_and_its_damper_never_pulls() {
         "speed after the damped contact: {w_back}"
     );
 }
+
+#[test]
+fn msl_logical_blocks_follow_their_inputs() {
+    let r = simulate("tests/components/msl_logical.hmc", &[], &[]);
+    let b = |x: bool| if x { 1.0 } else { 0.0 };
+    for t in [0.05, 0.2, 0.35, 0.5, 0.7, 0.9, 1.2, 1.5, 1.7, 1.95f64] {
+        let sine = 2.0 * (2.0 * std::f64::consts::PI * t).sin();
+        let step = t >= 0.3;
+        // on above 1, off below -1: on over (1/12, 7/12) and (13/12, 19/12)
+        let on = (1.0 / 12.0..7.0 / 12.0).contains(&t) || (13.0 / 12.0..19.0 / 12.0).contains(&t);
+        let want = [
+            ("step.y", b(step)),
+            ("yes.y", 1.0),
+            ("late.y", b(t > 0.8)),
+            ("positive.y", b(sine > 0.5)),
+            ("low.y", b(sine <= -1.0)),
+            ("hysteresis.y", b(on)),
+            ("both.y", b(sine > 0.5 && step)),
+            ("either.y", b(sine <= -1.0 || t > 0.8)),
+            ("notStep.y", b(!step)),
+            ("switch1.y", if on { 10.0 } else { sine }),
+            ("toReal.y", 3.0),
+            ("toBoolean.y", b(sine >= 1.5)),
+            ("greater.y", 0.0),
+        ];
+        for (name, value) in want {
+            assert_close(&format!("{name}({t})"), r.at(name, t), value, 1e-7);
+        }
+    }
+}

@@ -23,6 +23,50 @@ pub(super) struct Equations {
     pub diags: Vec<Diagnostic>,
 }
 
+/// Orients the equations `a = b` between two discrete variables (connections of Boolean or
+/// Integer signals): in each set of variables joined by such equations, the variable that
+/// another equation or a `when` clause determines is the source, and every alias equation
+/// determines the variable farther from it. Returns equation index -> (determined, source);
+/// sets without such a variable are left to the general rule (the left side is determined).
+fn orient_discrete_aliases(
+    flat: &FlatModel,
+    when_assigned: &rustc_hash::FxHashMap<VarId, Loc>,
+) -> rustc_hash::FxHashMap<usize, (VarId, VarId)> {
+    let discrete = |e: &Expr| match e {
+        Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete => Some(*v),
+        _ => None,
+    };
+    let mut edges: rustc_hash::FxHashMap<VarId, Vec<(usize, VarId)>> = Default::default();
+    let mut sources: Vec<VarId> = when_assigned.keys().copied().collect();
+    for (i, e) in flat.equations.iter().enumerate() {
+        match (discrete(&e.lhs), discrete(&e.rhs)) {
+            (Some(a), Some(b)) => {
+                edges.entry(a).or_default().push((i, b));
+                edges.entry(b).or_default().push((i, a));
+            }
+            (Some(a), None) => sources.push(a),
+            _ => {}
+        }
+    }
+    sources.sort_unstable();
+    sources.dedup();
+    let mut oriented: rustc_hash::FxHashMap<usize, (VarId, VarId)> = Default::default();
+    let mut reached: rustc_hash::FxHashSet<VarId> = sources.iter().copied().collect();
+    let mut queue: std::collections::VecDeque<VarId> = sources.into_iter().collect();
+    while let Some(u) = queue.pop_front() {
+        for &(i, v) in edges.get(&u).map_or(&[][..], |x| x.as_slice()) {
+            if oriented.contains_key(&i) {
+                continue;
+            }
+            oriented.insert(i, (v, u));
+            if reached.insert(v) {
+                queue.push_back(v);
+            }
+        }
+    }
+    oriented
+}
+
 /// Collects the equations of `flat` over the working table `wvars`; records the `flat` stage.
 pub(super) fn collect(
     flat: &FlatModel,
@@ -60,7 +104,28 @@ pub(super) fn collect(
         matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete
             && !when_assigned.contains_key(v))
     };
+    let aliases = orient_discrete_aliases(flat, &when_assigned);
     for (i, e) in flat.equations.iter().enumerate() {
+        if let Some(&(to, from)) = aliases.get(&i) {
+            // `a = b` between discrete variables (a connection of Boolean signals): it
+            // determines the side away from the variable that has its own equation
+            if let Some(first) = defined.insert(to, e.loc) {
+                diags.push(
+                    Diagnostic::error(
+                        codes::OVER_DETERMINED,
+                        format!(
+                            "the discrete variable `{}` has two equations",
+                            flat.var(to).name
+                        ),
+                    )
+                    .with_primary(e.loc, "a second equation")
+                    .with_secondary(first, "the first equation")
+                    .with_hint("remove one of them"),
+                );
+            }
+            discrete.push((to, Expr::Var(from), e.loc));
+            continue;
+        }
         let (lhs, rhs) = (fold(flat, e.lhs.clone()), fold(flat, e.rhs.clone()));
         if let Expr::Var(v) = lhs {
             if let Some(at) = when_assigned.get(&v) {
