@@ -1908,3 +1908,65 @@ fn msl_logical_blocks_follow_their_inputs() {
         }
     }
 }
+
+#[test]
+fn combi_time_table_columns_offsets_and_extrapolation() {
+    let r = simulate("tests/components/combi_time_table.hmc", &[], &[]);
+    // table rows (t, col2, col3): (0, 0, 1), (1, 2, 3), (2, 2, 0); linear, extended by the
+    // first or last segment
+    let col = |k: usize, t: f64| -> f64 {
+        let (p0, p1, p2) = if k == 2 {
+            (0.0, 2.0, 2.0)
+        } else {
+            (1.0, 3.0, 0.0)
+        };
+        if t < 1.0 {
+            p0 + (p1 - p0) * t
+        } else {
+            p1 + (p2 - p1) * (t - 1.0)
+        }
+    };
+    for t in [0.25, 0.75, 1.25, 1.75, 2.25, 2.75f64] {
+        let started = t >= 0.5;
+        let two = |k: usize| 1.0 + if started { col(k, t) } else { 0.0 };
+        assert_close(
+            &format!("twoPoints.y[1]({t})"),
+            r.at("twoPoints.y[1]", t),
+            two(3),
+            1e-9,
+        );
+        assert_close(
+            &format!("twoPoints.y[2]({t})"),
+            r.at("twoPoints.y[2]", t),
+            two(2),
+            1e-9,
+        );
+        let held = 0.5 + col(3, t.clamp(0.0, 2.0));
+        assert_close(&format!("hold.y[1]({t})"), r.at("hold.y[1]", t), held, 1e-9);
+        let tau = (t / 0.5) % 2.0;
+        assert_close(
+            &format!("periodic.y[1]({t})"),
+            r.at("periodic.y[1]", t),
+            col(2, tau),
+            1e-9,
+        );
+        assert_close(
+            &format!("periodic.y[2]({t})"),
+            r.at("periodic.y[2]", t),
+            col(3, tau),
+            1e-9,
+        );
+        assert_close(
+            &format!("plain.y[2]({t})"),
+            r.at("plain.y[2]", t),
+            col(3, t),
+            1e-9,
+        );
+        assert_close(
+            &format!("sum.y({t})"),
+            r.at("sum.y", t),
+            col(2, t) + two(2),
+            1e-9,
+        );
+    }
+}

@@ -76,13 +76,21 @@ fn chain(e: &Expr, leaf: &mut Leaf<'_>) -> Result<Expr, DiffError> {
                     Expr::mul(a.clone(), chain(b, leaf)?),
                 ),
                 BinOp::Div => {
-                    let da = chain(a, leaf)?;
-                    let db = chain(b, leaf)?;
-                    // (da*b - a*db) / b^2, written as da/b - a*db/b^2
-                    Expr::sub(
-                        Expr::div(da, b.clone()),
-                        Expr::div(Expr::mul(a.clone(), db), Expr::pow(b.clone(), c(2.0))),
-                    )
+                    let da = simplify(chain(a, leaf)?);
+                    let db = simplify(chain(b, leaf)?);
+                    // (da*b - a*db) / b^2, written as da/b - a*db/b^2; a vanishing term is
+                    // left out, so that `0/b` does not stand where the derivative is 0
+                    let first = if da.as_const() == Some(0.0) {
+                        c(0.0)
+                    } else {
+                        Expr::div(da, b.clone())
+                    };
+                    let second = if db.as_const() == Some(0.0) {
+                        c(0.0)
+                    } else {
+                        Expr::div(Expr::mul(a.clone(), db), Expr::pow(b.clone(), c(2.0)))
+                    };
+                    Expr::sub(first, second)
                 }
                 BinOp::Pow => {
                     let da = chain(a, leaf)?;

@@ -507,7 +507,17 @@ impl Flattener<'_, '_> {
 
     /// Evaluates a structural expression that must be a number.
     pub fn eval_num(&mut self, e: &ast::Expr, scope: Scope) -> Option<f64> {
-        match self.eval(e, scope, &[]) {
+        self.eval_num_in(e, scope, &[])
+    }
+
+    /// [`Self::eval_num`] inside `for` loops: the iterators `iters` have their values.
+    pub fn eval_num_in(
+        &mut self,
+        e: &ast::Expr,
+        scope: Scope,
+        iters: &[(String, f64)],
+    ) -> Option<f64> {
+        match self.eval(e, scope, iters) {
             Ok(Val::Num(x)) => Some(x),
             Ok(Val::Arr(_)) => {
                 let d = Diagnostic::error(codes::INVALID, "expected a scalar, found an array")

@@ -346,7 +346,9 @@ impl Flattener<'_, '_> {
             }
             "smooth" => {
                 arity(2)?;
-                let n = self.eval_num(&args[0].value, scope).unwrap_or(0.0);
+                let n = self
+                    .eval_num_in(&args[0].value, scope, iters)
+                    .unwrap_or(0.0);
                 Expr::Smooth(
                     n as u32,
                     Box::new(self.convert(&args[1].value, scope, iters)?),
@@ -405,7 +407,7 @@ impl Flattener<'_, '_> {
                 if name == "interpolate1D" {
                     let at = self.loc_in(scope, args[2].value.span);
                     let width = rows.first().map(|r| r.len()).unwrap_or(0);
-                    let Some(col) = self.eval_num(&args[2].value, scope) else {
+                    let Some(col) = self.eval_num_in(&args[2].value, scope, iters) else {
                         return Err(Diagnostic::error(
                             codes::NOT_CONSTANT,
                             format!(
