@@ -1970,3 +1970,70 @@ fn combi_time_table_columns_offsets_and_extrapolation() {
         );
     }
 }
+
+#[test]
+fn transfer_function_step_responses_match_partial_fractions() {
+    let r = simulate("tests/components/transfer_function.hmc", &[], &[]);
+    for t in [0.1, 0.5, 1.2, 2.9f64] {
+        let s = t - 0.2;
+        let (second, lag, lead) = if s < 0.0 {
+            (0.0, 0.0, 0.0)
+        } else {
+            (
+                // (2s + 1)/((s + 1)(s + 2)) / s = 1/2/s + 1/(s + 1) - 3/2/(s + 2)
+                0.5 + (-s).exp() - 1.5 * (-2.0 * s).exp(),
+                1.0 - (-s / 0.5).exp(),
+                // (s + 2)/(0.25 s + 1): 4 at the step, then to 2
+                2.0 + 2.0 * (-s / 0.25).exp(),
+            )
+        };
+        assert_close(&format!("second.y({t})"), r.at("second.y", t), second, 1e-6);
+        assert_close(&format!("lag.y({t})"), r.at("lag.y", t), lag, 1e-6);
+        assert_close(&format!("lead.y({t})"), r.at("lead.y", t), lead, 1e-6);
+        // steady state from the start: b(0)/a(0) = 1/2
+        assert_close(&format!("steady.y({t})"), r.at("steady.y", t), 0.5, 1e-7);
+    }
+}
+
+#[test]
+fn elementwise_operators_act_element_by_element() {
+    let r = simulate("tests/components/elementwise_ops.hmc", &[], &[]);
+    let want = [
+        ("p[1]", 3.0),
+        ("p[2]", 8.0),
+        ("q[1]", 2.0),
+        ("q[2]", 2.0),
+        ("y[1]", 4.0 + 0.25),
+        ("y[2]", 16.0 + 0.25),
+        ("z[1]", 0.5),
+        ("z[2]", 0.25),
+        ("m[1,1]", 1.0),
+        ("m[1,2]", 0.0),
+        ("m[2,1]", 0.0),
+        ("m[2,2]", 4.0),
+    ];
+    for (name, value) in want {
+        assert_close(name, r.at(name, 1.0), value, 1e-12);
+    }
+}
+
+#[test]
+fn array_built_ins_have_compile_time_values() {
+    let r = simulate("tests/components/compile_time_arrays.hmc", &[], &[]);
+    for (k, v) in [0.0, 1.0, 3.0, 2.0].iter().enumerate() {
+        assert_close(
+            &format!("padded[{}]", k + 1),
+            r.at(&format!("padded[{}]", k + 1), 0.0),
+            *v,
+            0.0,
+        );
+    }
+    assert_close("n", r.at("n", 0.0), 6.0, 0.0);
+    assert_close("p", r.at("p", 0.0), 10.0, 1e-12);
+    for t in [0.0, 0.5, 1.0f64] {
+        let x = 0.5 * (-t).exp();
+        assert_close(&format!("x[2]({t})"), r.at("x[2]", t), x, 1e-6);
+        assert_close(&format!("y({t})"), r.at("y", t), 5.0 * x, 1e-6);
+        assert_close(&format!("z[6]({t})"), r.at("z[6]", t), 3.0, 1e-12);
+    }
+}

@@ -522,6 +522,10 @@ pub enum BinaryOp {
     Mul,
     /// `/`
     Div,
+    /// `.*`: element-wise product (the same as `*` on scalars)
+    ElemMul,
+    /// `./`: element-wise quotient (the same as `/` on scalars)
+    ElemDiv,
     /// `^`
     Pow,
     /// `and`
@@ -550,6 +554,8 @@ impl BinaryOp {
             BinaryOp::Sub => "-",
             BinaryOp::Mul => "*",
             BinaryOp::Div => "/",
+            BinaryOp::ElemMul => ".*",
+            BinaryOp::ElemDiv => "./",
             BinaryOp::Pow => "^",
             BinaryOp::And => "and",
             BinaryOp::Or => "or",

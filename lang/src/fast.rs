@@ -1204,8 +1204,8 @@ impl<'t> Fast<'t> {
             (b"+", BinaryOp::Add),
             (b"-", BinaryOp::Sub),
             // mul_op
-            (b".*", BinaryOp::Mul),
-            (b"./", BinaryOp::Div),
+            (b".*", BinaryOp::ElemMul),
+            (b"./", BinaryOp::ElemDiv),
             (b"*", BinaryOp::Mul),
             (b"/", BinaryOp::Div),
         ];

@@ -2290,7 +2290,7 @@ fn binary_prec(op: BinaryOp) -> u8 {
             4
         }
         BinaryOp::Add | BinaryOp::Sub => ADD_PREC,
-        BinaryOp::Mul | BinaryOp::Div => 6,
+        BinaryOp::Mul | BinaryOp::Div | BinaryOp::ElemMul | BinaryOp::ElemDiv => 6,
         BinaryOp::Pow => 7,
     }
 }
@@ -2305,8 +2305,10 @@ fn binary_op(rule: Rule, op: &str) -> BinaryOp {
         (Rule::K_OR, _) => BinaryOp::Or,
         (_, "+" | ".+") => BinaryOp::Add,
         (_, "-" | ".-") => BinaryOp::Sub,
-        (_, "*" | ".*") => BinaryOp::Mul,
-        (_, "/" | "./") => BinaryOp::Div,
+        (_, "*") => BinaryOp::Mul,
+        (_, "/") => BinaryOp::Div,
+        (_, ".*") => BinaryOp::ElemMul,
+        (_, "./") => BinaryOp::ElemDiv,
         (_, "<") => BinaryOp::Lt,
         (_, "<=") => BinaryOp::Le,
         (_, ">") => BinaryOp::Gt,

@@ -755,11 +755,33 @@ pub(super) fn binary(op: BinaryOp, a: Shaped, b: Shaped) -> Result<Shaped, Strin
                     .collect(),
             })
         }
-        BinaryOp::Mul if a.is_scalar() => {
+        BinaryOp::Mul | BinaryOp::ElemMul if a.is_scalar() => {
             let k = a.elems[0].clone();
             Ok(b.map(|y| bin(BinOp::Mul, k.clone(), y)))
         }
-        BinaryOp::Mul | BinaryOp::Div if b.is_scalar() => {
+        BinaryOp::ElemDiv if a.is_scalar() => {
+            let k = a.elems[0].clone();
+            Ok(b.map(|y| bin(BinOp::Div, k.clone(), y)))
+        }
+        BinaryOp::ElemMul | BinaryOp::ElemDiv if !b.is_scalar() => {
+            if a.dims != b.dims {
+                return Err(format!(
+                    "`{}` needs arrays of the same size, not {}",
+                    op.text(),
+                    sizes()
+                ));
+            }
+            Ok(Shaped {
+                dims: a.dims,
+                elems: a
+                    .elems
+                    .into_iter()
+                    .zip(b.elems)
+                    .map(|(x, y)| bin(o, x, y))
+                    .collect(),
+            })
+        }
+        BinaryOp::Mul | BinaryOp::Div | BinaryOp::ElemMul | BinaryOp::ElemDiv if b.is_scalar() => {
             let k = b.elems[0].clone();
             Ok(a.map(|x| bin(o, x, k.clone())))
         }

@@ -760,6 +760,9 @@ impl Flattener<'_, '_> {
                     // an enumeration value is the position of its literal already
                     return self.eval(&args[0].value, scope, iters);
                 }
+                if let Some(v) = self.eval_array_call(&fname, args, scope, iters)? {
+                    return Ok(v);
+                }
                 let Some(b) = Builtin::from_name(&fname) else {
                     return Err(EvalError::NotConstant(format!("{fname}()")));
                 };
@@ -773,6 +776,79 @@ impl Flattener<'_, '_> {
                 Val::Num(crate::expr::eval_builtin(b, &xs).unwrap_or(f64::NAN))
             }
         })
+    }
+
+    /// The array built-ins a compile-time value may use (`zeros(n)`, `ones(n, m)`,
+    /// `fill(v, n)`, `cat(1, a, b)`, `sum`, `product`, and `min`/`max` of one array), or
+    /// `None` for any other function.
+    fn eval_array_call(
+        &mut self,
+        fname: &str,
+        args: &[ast::FunctionArg],
+        scope: Scope,
+        iters: &[(String, f64)],
+    ) -> Result<Option<Val>, EvalError> {
+        fn filled(x: f64, dims: &[usize]) -> Val {
+            match dims.split_first() {
+                None => Val::Num(x),
+                Some((n, rest)) => Val::Arr((0..*n).map(|_| filled(x, rest)).collect()),
+            }
+        }
+        fn leaves(v: &Val, out: &mut Vec<f64>) {
+            match v {
+                Val::Num(x) => out.push(*x),
+                Val::Arr(items) => items.iter().for_each(|i| leaves(i, out)),
+            }
+        }
+        let mut values = vec![];
+        match fname {
+            "zeros" | "ones" | "fill" | "cat" | "sum" | "product" => {}
+            "min" | "max" if args.len() == 1 => {}
+            _ => return Ok(None),
+        }
+        for a in args {
+            values.push(self.eval(&a.value, scope, iters)?);
+        }
+        let sizes = |vals: &[Val]| -> Result<Vec<usize>, EvalError> {
+            vals.iter()
+                .map(|v| match v {
+                    Val::Num(n) if n.fract() == 0.0 && *n >= 0.0 => Ok(*n as usize),
+                    _ => Err(EvalError::NotConstant(format!("{fname}()"))),
+                })
+                .collect()
+        };
+        Ok(Some(match fname {
+            "zeros" => filled(0.0, &sizes(&values)?),
+            "ones" => filled(1.0, &sizes(&values)?),
+            "fill" => match values.split_first() {
+                Some((Val::Num(x), rest)) => filled(*x, &sizes(rest)?),
+                _ => return Err(EvalError::NotConstant("fill()".into())),
+            },
+            "cat" => match values.split_first() {
+                // along the first dimension: the parts' elements one after the other
+                Some((Val::Num(k), rest)) if *k == 1.0 => {
+                    let mut items = vec![];
+                    for part in rest {
+                        match part {
+                            Val::Arr(xs) => items.extend(xs.iter().cloned()),
+                            Val::Num(_) => return Err(EvalError::NotConstant("cat()".into())),
+                        }
+                    }
+                    Val::Arr(items)
+                }
+                _ => return Err(EvalError::NotConstant("cat()".into())),
+            },
+            _ => {
+                let mut xs = vec![];
+                values.iter().for_each(|v| leaves(v, &mut xs));
+                Val::Num(match fname {
+                    "sum" => xs.iter().sum(),
+                    "product" => xs.iter().product(),
+                    "min" => xs.iter().copied().fold(f64::INFINITY, f64::min),
+                    _ => xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                })
+            }
+        }))
     }
 
     fn ref_value(
@@ -888,7 +964,13 @@ pub(super) fn boolean_syntax(e: &ast::Expr) -> bool {
         ExprKind::Unary { op, .. } => *op == UnaryOp::Not,
         ExprKind::Binary { op, .. } => !matches!(
             op,
-            BinaryOp::Add | BinaryOp::Sub | BinaryOp::Mul | BinaryOp::Div | BinaryOp::Pow
+            BinaryOp::Add
+                | BinaryOp::Sub
+                | BinaryOp::Mul
+                | BinaryOp::Div
+                | BinaryOp::ElemMul
+                | BinaryOp::ElemDiv
+                | BinaryOp::Pow
         ),
         _ => false,
     }
@@ -904,7 +986,13 @@ pub(super) fn boolean_arithmetic<'e>(
 ) -> Option<&'e ast::Expr> {
     let arithmetic = matches!(
         op,
-        BinaryOp::Add | BinaryOp::Sub | BinaryOp::Mul | BinaryOp::Div | BinaryOp::Pow
+        BinaryOp::Add
+            | BinaryOp::Sub
+            | BinaryOp::Mul
+            | BinaryOp::Div
+            | BinaryOp::ElemMul
+            | BinaryOp::ElemDiv
+            | BinaryOp::Pow
     );
     if !arithmetic {
         return None;
@@ -932,8 +1020,8 @@ pub(super) fn map_op(op: BinaryOp) -> crate::expr::BinOp {
     match op {
         BinaryOp::Add => B::Add,
         BinaryOp::Sub => B::Sub,
-        BinaryOp::Mul => B::Mul,
-        BinaryOp::Div => B::Div,
+        BinaryOp::Mul | BinaryOp::ElemMul => B::Mul,
+        BinaryOp::Div | BinaryOp::ElemDiv => B::Div,
         BinaryOp::Pow => B::Pow,
         BinaryOp::And => B::And,
         BinaryOp::Or => B::Or,

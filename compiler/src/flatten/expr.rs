@@ -93,7 +93,16 @@ impl Flattener<'_, '_> {
                 match s {
                     ast::Subscript::Expr(x) => match self.eval(x, scope, iters) {
                         Ok(Val::Num(v)) => idx.push((v as i64).to_string()),
-                        Ok(_) | Err(EvalError::NotConstant(_)) => {
+                        Ok(Val::Arr(_)) => {
+                            // a slice (`a[2:n]`): the array path converts the equation
+                            self.array_hit = true;
+                            return Err(Diagnostic::error(
+                                codes::INVALID,
+                                "a slice is an array, where a scalar is needed",
+                            )
+                            .with_primary(self.loc_in(scope, x.span), "slice"));
+                        }
+                        Err(EvalError::NotConstant(_)) => {
                             return Err(Diagnostic::error(
                                 codes::NOT_CONSTANT,
                                 "subscripts must be known at compile time",
@@ -106,11 +115,12 @@ impl Flattener<'_, '_> {
                         Err(EvalError::Error(d)) => return Err(d),
                     },
                     ast::Subscript::Colon(span) => {
+                        self.array_hit = true;
                         return Err(Diagnostic::error(
-                            codes::UNSUPPORTED,
-                            "array slices are not supported in equations",
+                            codes::INVALID,
+                            "a slice is an array, where a scalar is needed",
                         )
-                        .with_primary(self.loc_in(scope, *span), "slice"))
+                        .with_primary(self.loc_in(scope, *span), "slice"));
                     }
                 }
             }
