@@ -2011,6 +2011,12 @@ fn elementwise_operators_act_element_by_element() {
         ("m[1,2]", 0.0),
         ("m[2,1]", 0.0),
         ("m[2,2]", 4.0),
+        ("e[1]", 4.0),
+        ("e[2]", 9.0),
+        ("g[1]", 2.0),
+        ("g[2]", 8.0),
+        ("h[1]", 8.0),
+        ("h[2]", 9.0),
     ];
     for (name, value) in want {
         assert_close(name, r.at(name, 1.0), value, 1e-12);
@@ -2035,5 +2041,23 @@ fn array_built_ins_have_compile_time_values() {
         assert_close(&format!("x[2]({t})"), r.at("x[2]", t), x, 1e-6);
         assert_close(&format!("y({t})"), r.at("y", t), 5.0 * x, 1e-6);
         assert_close(&format!("z[6]({t})"), r.at("z[6]", t), 3.0, 1e-12);
+    }
+}
+
+#[test]
+fn end_and_size_of_variable_arrays_in_equations() {
+    let r = simulate("tests/components/subscript_end.hmc", &[], &[]);
+    for t in [0.0, 0.5, 1.0f64] {
+        let x = [(-t).exp(), (-2.0 * t).exp(), (-3.0 * t).exp()];
+        assert_close(&format!("last({t})"), r.at("last", t), x[2], 1e-6);
+        assert_close(&format!("before({t})"), r.at("before", t), x[1] + 4.0, 1e-6);
+        assert_close(&format!("tail({t})"), r.at("tail", t), x[1] + x[2], 1e-6);
+        assert_close(&format!("corner({t})"), r.at("corner", t), 7.0 * t, 1e-9);
+        assert_close(
+            &format!("mean({t})"),
+            r.at("mean", t),
+            x.iter().sum::<f64>() / 3.0,
+            1e-6,
+        );
     }
 }

@@ -526,6 +526,8 @@ pub enum BinaryOp {
     ElemMul,
     /// `./`: element-wise quotient (the same as `/` on scalars)
     ElemDiv,
+    /// `.^`: element-wise power (the same as `^` on scalars)
+    ElemPow,
     /// `^`
     Pow,
     /// `and`
@@ -556,6 +558,7 @@ impl BinaryOp {
             BinaryOp::Div => "/",
             BinaryOp::ElemMul => ".*",
             BinaryOp::ElemDiv => "./",
+            BinaryOp::ElemPow => ".^",
             BinaryOp::Pow => "^",
             BinaryOp::And => "and",
             BinaryOp::Or => "or",

@@ -101,8 +101,8 @@ struct Operand<'t> {
     sign: Option<(&'t str, Span)>,
     /// The primary.
     base: Deep,
-    /// The exponent of `^`, if present.
-    exponent: Option<Deep>,
+    /// The exponent of `^` (or of `.^`, with `true`), if present.
+    exponent: Option<(Deep, bool)>,
 }
 
 impl<'t> Fast<'t> {
@@ -1255,11 +1255,12 @@ impl<'t> Fast<'t> {
         let base = self.primary()?;
         self.skip();
         let exponent = self.attempt(|p| {
-            if !(p.lit_str(b".^") || p.lit_str(b"^")) {
+            let elementwise = p.lit_str(b".^");
+            if !(elementwise || p.lit_str(b"^")) {
                 return None;
             }
             p.skip();
-            p.primary()
+            Some((p.primary()?, elementwise))
         });
         Some(Operand {
             not,

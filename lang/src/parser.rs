@@ -2129,11 +2129,13 @@ impl Builder<'_> {
     fn operand(&mut self, c: Pair<Rule>, folder: &mut Folder) -> Result<()> {
         let operand_span = span_of(&c);
         let mut primaries = Vec::new();
+        let mut elementwise = false;
         for x in c.into_inner() {
             match x.as_rule() {
                 Rule::K_NOT => folder.not(span_of(&x))?,
                 Rule::add_op => folder.sign(x.as_str(), span_of(&x))?,
                 Rule::primary => primaries.push(x),
+                Rule::pow_op => elementwise = x.as_str() == ".^",
                 _ => {}
             }
         }
@@ -2143,7 +2145,7 @@ impl Builder<'_> {
         };
         let base = self.expr(base)?;
         let exponent = match it.next() {
-            Some(e) => Some(self.expr(e)?),
+            Some(e) => Some((self.expr(e)?, elementwise)),
             None => None,
         };
         folder.operand(base, exponent)
@@ -2291,7 +2293,7 @@ fn binary_prec(op: BinaryOp) -> u8 {
         }
         BinaryOp::Add | BinaryOp::Sub => ADD_PREC,
         BinaryOp::Mul | BinaryOp::Div | BinaryOp::ElemMul | BinaryOp::ElemDiv => 6,
-        BinaryOp::Pow => 7,
+        BinaryOp::Pow | BinaryOp::ElemPow => 7,
     }
 }
 
@@ -2463,17 +2465,21 @@ impl Folder {
         Ok(())
     }
 
-    /// The value of an operand: its primary and, for `a ^ b`, the exponent.
-    pub(crate) fn operand(&mut self, base: Deep, exponent: Option<Deep>) -> Result<()> {
+    /// The value of an operand: its primary and, for `a ^ b` (`a .^ b`: `true`), the exponent.
+    pub(crate) fn operand(&mut self, base: Deep, exponent: Option<(Deep, bool)>) -> Result<()> {
         let (base, db) = base;
         match exponent {
             None => self.out.push((base, db)),
-            Some((exponent, de)) => {
+            Some(((exponent, de), elementwise)) => {
                 let span = base.span.to(exponent.span);
                 let d = db.max(de) + 1;
                 check_depth(d, span.start as usize)?;
                 let kind = ExprKind::Binary {
-                    op: BinaryOp::Pow,
+                    op: if elementwise {
+                        BinaryOp::ElemPow
+                    } else {
+                        BinaryOp::Pow
+                    },
                     lhs: Box::new(base),
                     rhs: Box::new(exponent),
                 };

@@ -444,7 +444,7 @@ impl Flattener<'_, '_> {
             match subs.get(k) {
                 None | Some(ast::Subscript::Colon(_)) => chosen.push(((1..=n).collect(), true)),
                 Some(ast::Subscript::Expr(x)) => {
-                    let v = match self.eval(x, scope, iters) {
+                    let v = match self.eval(x, scope, &super::eval::with_end(iters, n)) {
                         Ok(v) => v,
                         Err(EvalError::Error(d)) => return Err(d),
                         Err(EvalError::NotConstant(_)) => {
@@ -759,11 +759,15 @@ pub(super) fn binary(op: BinaryOp, a: Shaped, b: Shaped) -> Result<Shaped, Strin
             let k = a.elems[0].clone();
             Ok(b.map(|y| bin(BinOp::Mul, k.clone(), y)))
         }
-        BinaryOp::ElemDiv if a.is_scalar() => {
+        BinaryOp::ElemDiv | BinaryOp::ElemPow if a.is_scalar() => {
             let k = a.elems[0].clone();
-            Ok(b.map(|y| bin(BinOp::Div, k.clone(), y)))
+            Ok(b.map(|y| bin(o, k.clone(), y)))
         }
-        BinaryOp::ElemMul | BinaryOp::ElemDiv if !b.is_scalar() => {
+        BinaryOp::ElemPow if b.is_scalar() => {
+            let k = b.elems[0].clone();
+            Ok(a.map(|x| bin(o, x, k.clone())))
+        }
+        BinaryOp::ElemMul | BinaryOp::ElemDiv | BinaryOp::ElemPow if !b.is_scalar() => {
             if a.dims != b.dims {
                 return Err(format!(
                     "`{}` needs arrays of the same size, not {}",

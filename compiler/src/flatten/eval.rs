@@ -562,7 +562,11 @@ impl Flattener<'_, '_> {
             ExprKind::Real(r) => Val::Num(*r),
             ExprKind::Bool(b) => Val::Num(if *b { 1.0 } else { 0.0 }),
             ExprKind::String(_) => return Err(EvalError::NotConstant("a string".into())),
-            ExprKind::End => return Err(EvalError::NotConstant("end".into())),
+            // `end` in a subscript: the size of the dimension it indexes (see `with_end`)
+            ExprKind::End => match iters.iter().rev().find(|(n, _)| n == END) {
+                Some((_, n)) => Val::Num(*n),
+                None => return Err(EvalError::NotConstant("end".into())),
+            },
             ExprKind::Reduction {
                 func,
                 body,
@@ -579,10 +583,12 @@ impl Flattener<'_, '_> {
                     v
                 } else {
                     let mut idx = vec![];
-                    for s in subs {
+                    let shape = v.shape();
+                    for (k, s) in subs.iter().enumerate() {
                         match s {
                             ast::Subscript::Expr(x) => {
-                                idx.push(num(self.eval(x, scope, iters)?)? as usize)
+                                let inner = with_end(iters, shape.get(k).copied().unwrap_or(0));
+                                idx.push(num(self.eval(x, scope, &inner)?)? as usize)
                             }
                             ast::Subscript::Colon(_) => {
                                 return Err(EvalError::NotConstant("a slice".into()))
@@ -721,6 +727,15 @@ impl Flattener<'_, '_> {
                     let shape = match &first.value.kind {
                         ExprKind::Ref(r) => match self.resolve_ref(r, scope, iters)? {
                             Resolved::CompositeArray { dims } => dims,
+                            // an array of variables: its declared size
+                            Resolved::Scalar { node, elem }
+                                if r.parts.last().is_some_and(|p| p.subscripts.is_empty()) =>
+                            {
+                                match self.array_vars.get(&self.flat_name(node, elem)) {
+                                    Some((_, dims)) => dims.clone(),
+                                    None => self.eval(&first.value, scope, iters)?.shape(),
+                                }
+                            }
                             _ => self.eval(&first.value, scope, iters)?.shape(),
                         },
                         _ => self.eval(&first.value, scope, iters)?.shape(),
@@ -956,6 +971,16 @@ impl Flattener<'_, '_> {
 
 use crate::resolve::ClassId;
 
+/// The name under which `end` finds its value among the iterators (not an identifier).
+const END: &str = "end";
+
+/// `iters` with `end` standing for `n`, for the subscript of a dimension of size `n`.
+pub(super) fn with_end(iters: &[(String, f64)], n: usize) -> Vec<(String, f64)> {
+    let mut inner = iters.to_vec();
+    inner.push((END.to_string(), n as f64));
+    inner
+}
+
 /// The IR operator for an AST operator.
 /// Whether `e` is written as a Boolean: a literal, a relation or a logical operation.
 pub(super) fn boolean_syntax(e: &ast::Expr) -> bool {
@@ -971,6 +996,7 @@ pub(super) fn boolean_syntax(e: &ast::Expr) -> bool {
                 | BinaryOp::ElemMul
                 | BinaryOp::ElemDiv
                 | BinaryOp::Pow
+                | BinaryOp::ElemPow
         ),
         _ => false,
     }
@@ -993,6 +1019,7 @@ pub(super) fn boolean_arithmetic<'e>(
             | BinaryOp::ElemMul
             | BinaryOp::ElemDiv
             | BinaryOp::Pow
+            | BinaryOp::ElemPow
     );
     if !arithmetic {
         return None;
@@ -1022,7 +1049,7 @@ pub(super) fn map_op(op: BinaryOp) -> crate::expr::BinOp {
         BinaryOp::Sub => B::Sub,
         BinaryOp::Mul | BinaryOp::ElemMul => B::Mul,
         BinaryOp::Div | BinaryOp::ElemDiv => B::Div,
-        BinaryOp::Pow => B::Pow,
+        BinaryOp::Pow | BinaryOp::ElemPow => B::Pow,
         BinaryOp::And => B::And,
         BinaryOp::Or => B::Or,
         BinaryOp::Lt => B::Lt,

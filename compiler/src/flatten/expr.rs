@@ -89,9 +89,15 @@ impl Flattener<'_, '_> {
             flat.clone()
         } else {
             let mut idx = vec![];
-            for s in &subs {
+            let dims = self
+                .array_vars
+                .get(&flat)
+                .map(|(_, d)| d.clone())
+                .unwrap_or_default();
+            for (k, s) in subs.iter().enumerate() {
+                let inner = super::eval::with_end(iters, dims.get(k).copied().unwrap_or(0));
                 match s {
-                    ast::Subscript::Expr(x) => match self.eval(x, scope, iters) {
+                    ast::Subscript::Expr(x) => match self.eval(x, scope, &inner) {
                         Ok(Val::Num(v)) => idx.push((v as i64).to_string()),
                         Ok(Val::Arr(_)) => {
                             // a slice (`a[2:n]`): the array path converts the equation
