@@ -2061,3 +2061,24 @@ fn end_and_size_of_variable_arrays_in_equations() {
         );
     }
 }
+
+#[test]
+fn vector_when_conditions_and_parameters_computed_at_initialization() {
+    let r = simulate("tests/components/vector_when_free_parameter.hmc", &[], &[]);
+    for t in [0.0, 0.3, 0.7, 1.1, 1.4, 1.7, 2.4, 2.9f64] {
+        // k = target/2 = 1 from the initial equation (its start 5 is only a guess): x = 1 + t
+        assert_close(&format!("k({t})"), r.at("k", t), 1.0, 1e-12);
+        assert_close(&format!("x({t})"), r.at("x", t), 1.0 + t, 1e-6);
+        // x > 1.5 at 0.5 s, x > 2.5 at 1.5 s, time > 2.25
+        let count = [0.5, 1.5, 2.25].iter().filter(|&&s| t > s).count() as f64;
+        assert_close(&format!("count({t})"), r.at("count", t), count, 0.0);
+        let count2 = 10.0 * [0.2, 1.2].iter().filter(|&&s| t > s).count() as f64;
+        assert_close(&format!("count2({t})"), r.at("count2", t), count2, 0.0);
+        assert_close(
+            &format!("hit({t})"),
+            r.at("hit", t),
+            if t > 1.0 { 1.0 } else { 0.0 },
+            0.0,
+        );
+    }
+}

@@ -299,7 +299,10 @@ impl Flattener<'_, '_> {
                     loc,
                 };
                 for (c, body) in branches {
-                    let condition = values.current(self.alg_expr(c, scope, iters)?);
+                    let mut conditions = vec![];
+                    for c in super::expr::when_conditions(c) {
+                        conditions.push(values.current(self.alg_expr(c, scope, iters)?));
+                    }
                     let mut local = Values::default();
                     let mut statements = vec![];
                     for st in body {
@@ -335,10 +338,12 @@ impl Flattener<'_, '_> {
                             WhenStatement::Terminate { .. } => {}
                         }
                     }
-                    clause.branches.push(WhenBranch {
-                        condition,
-                        statements,
-                    });
+                    for condition in conditions {
+                        clause.branches.push(WhenBranch {
+                            condition,
+                            statements: statements.clone(),
+                        });
+                    }
                 }
                 out.when_clauses.push(clause);
             }

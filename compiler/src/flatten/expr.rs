@@ -955,21 +955,28 @@ impl Flattener<'_, '_> {
                     loc,
                 };
                 for (c, body) in branches {
-                    let condition = match self.convert(c, scope, iters) {
-                        Ok(x) => x,
-                        Err(d) => {
-                            self.error(d);
-                            return;
+                    // `when {c1, c2}` fires when any of them becomes true: one branch each,
+                    // with the same body (the first rising one fires, once)
+                    let mut conditions = vec![];
+                    for c in when_conditions(c) {
+                        match self.convert(c, scope, iters) {
+                            Ok(x) => conditions.push(x),
+                            Err(d) => {
+                                self.error(d);
+                                return;
+                            }
                         }
-                    };
+                    }
                     let mut statements = vec![];
                     for e in body {
                         self.when_statement(e, scope, iters, &mut statements);
                     }
-                    clause.branches.push(WhenBranch {
-                        condition,
-                        statements,
-                    });
+                    for condition in conditions {
+                        clause.branches.push(WhenBranch {
+                            condition,
+                            statements: statements.clone(),
+                        });
+                    }
                 }
                 self.model.when_clauses.push(clause);
             }
@@ -1188,4 +1195,12 @@ pub(super) fn reinit_target_error(loc: Loc) -> Diagnostic {
         "the first argument of `reinit` must be a state variable",
     )
     .with_primary(loc, "here")
+}
+
+/// The conditions of a `when` branch: the elements of `{c1, c2, ...}`, or the one condition.
+pub(super) fn when_conditions(c: &ast::Expr) -> Vec<&ast::Expr> {
+    match &c.kind {
+        ExprKind::Array(items) => items.iter().collect(),
+        _ => vec![c],
+    }
 }

@@ -1370,6 +1370,27 @@ impl<'t, 'l> Flattener<'t, 'l> {
             .get("fixed")
             .and_then(|f| f.binding.as_ref())
             .and_then(|b| self.eval_bound_bool(&b.at(node)));
+        // `parameter Real p(fixed = false)`: computed by the initial equations, constant
+        // afterwards; it becomes an unknown with der(p) = 0 and its start value as the guess
+        let free_parameter =
+            kind == VarKind::Parameter && ty == ScalarType::Real && fixed == Some(false);
+        let kind = if free_parameter {
+            if binding.is_some() {
+                let at = m.loc.unwrap_or(elem.loc);
+                self.error(
+                    Diagnostic::error(
+                        codes::UNSUPPORTED,
+                        format!("`{full}` has `fixed = false` and a binding"),
+                    )
+                    .with_primary(at, "binding of a parameter computed at initialization")
+                    .with_hint("give its value by an `initial equation` and its guess by `start`"),
+                );
+                return;
+            }
+            VarKind::Continuous
+        } else {
+            kind
+        };
         if !self.check_element_keys(m, &dims, elem) {
             return;
         }
@@ -1418,6 +1439,14 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 self.model.component_inputs.push((id, decl));
             }
             self.model.variables.insert(v.name.clone(), v);
+            if free_parameter {
+                self.model.equations.push(FlatEquation {
+                    lhs: Expr::Der(Box::new(Expr::Var(id))),
+                    rhs: Expr::Const(0.0),
+                    origin: EquationOrigin::Binding(self.model.var(id).name.clone()),
+                    loc: elem.loc,
+                });
+            }
             if idx.is_empty() {
                 self.nodes[node].scalar_vars[pos] = Some(id);
             } else if idx.iter().all(|i| *i == 1) {
