@@ -2082,3 +2082,19 @@ fn vector_when_conditions_and_parameters_computed_at_initialization() {
         );
     }
 }
+
+#[test]
+fn msl3_siunits_names_are_the_units_packages() {
+    let r = simulate("tests/components/msl3_siunits.hmc", &[], &[]);
+    for t in [0.0, 0.5, 1.0f64] {
+        // -4 N.m on 2 kg.m2 from 3000 r/min
+        let w = 3000.0 * std::f64::consts::PI / 30.0 - 2.0 * t;
+        assert_close(&format!("w({t})"), r.at("w", t), w, 1e-9);
+        assert_close(
+            &format!("n({t})"),
+            r.at("n", t),
+            w * 30.0 / std::f64::consts::PI,
+            1e-8,
+        );
+    }
+}
