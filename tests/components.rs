@@ -2098,3 +2098,24 @@ fn msl3_siunits_names_are_the_units_packages() {
         );
     }
 }
+
+#[test]
+fn lim_pid_limits_its_output_and_winds_up_no_further() {
+    let r = simulate("tests/components/lim_pid.hmc", &[], &[]);
+    for t in [0.1, 0.2, 0.3, 0.5, 1.0, 1.5f64] {
+        // PI, k = 2, Ti = 0.5, error 1: y = 2 (1 + 2 t) up to yMax = 3 at t = 0.25; then
+        // der(xi) = (1 + (3 - 2 (1 + xi))/(2*0.9))/0.5, so xi -> 1.4 with tau = 0.45 s
+        let (y, xi) = if t < 0.25 {
+            (2.0 * (1.0 + 2.0 * t), 2.0 * t)
+        } else {
+            (3.0, 1.4 - 0.9 * (-(t - 0.25) / 0.45).exp())
+        };
+        assert_close(&format!("pi.y({t})"), r.at("pi.y", t), y, 1e-6);
+        assert_close(&format!("pi.xi({t})"), r.at("pi.xi", t), xi, 1e-6);
+        // PID with wp = 0.5, wd = 1: 2 (0.5 + 2 t + (Td/T_D) e^(-t/T_D)), T_D = Td/Nd = 0.01
+        let pid = 2.0 * (0.5 + 2.0 * t + 10.0 * (-100.0 * t).exp());
+        assert_close(&format!("pid.y({t})"), r.at("pid.y", t), pid, 1e-6);
+        // P, k = 4, error -1: -4 limited to yMin = -2
+        assert_close(&format!("p.y({t})"), r.at("p.y", t), -2.0, 1e-12);
+    }
+}
