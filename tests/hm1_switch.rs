@@ -74,11 +74,11 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
 // Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
 // with `hmcc simulate models/hm1_switch.hmc --metrics-json`; they equal the simulated values of
 // the fit's report (`hmcc fit studies/hm1_switch_fit.toml`).
-const BASELINE: [f64; 4] = [0.1633411, 1.568035, 10.26398, 1.546424];
-const OPTIMUM: [f64; 4] = [0.06984406, 1.213259, 7.167628, 1.735796];
+const BASELINE: [f64; 4] = [0.1604234, 2.551691, 11.57095, 1.651885];
+const OPTIMUM: [f64; 4] = [0.06562913, 1.501353, 7.094282, 1.848006];
 
 /// The comparison summary of the shipped study with the calibrated defaults.
-const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 9 of 29 compared items: 8 of 25 simulation items (section 3.3, Tables 3–7) and 1 of 4 MIL-significance items (Tables 8–11).";
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 10 of 29 compared items: 9 of 25 simulation items (section 3.3, Tables 3–7) and 1 of 4 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {
@@ -162,7 +162,7 @@ fn shipped_study_comparison_tally_is_pinned() {
 /// An engaged clutch starts at the stroke where the main pressure balances spring and pack,
 /// x = (p_main·A − F_0 + k_pack·s_clear)/(k_s + k_pack), which depends on `k_pack` and
 /// `s_clear`: set at run time far from their defaults, the start must follow them (a start
-/// value fixed at compile time kept the defaults' stroke, 7.6 mm instead of 3.1 mm here). The
+/// value fixed at compile time kept the defaults' stroke, 10.1 mm instead of 3.1 mm here). The
 /// fit's bounds pin `k_pack` to within 0.03 % of 3e8, the run sets `s_clear` = 3 mm, and the
 /// largest stroke of C1 (engaged from the start until 20 s) must be that closed form.
 #[test]
