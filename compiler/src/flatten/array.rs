@@ -737,24 +737,6 @@ pub(super) fn binary(op: BinaryOp, a: Shaped, b: Shaped) -> Result<Shaped, Strin
     }
     let sizes = || format!("{} and {}", dims_text(&a.dims), dims_text(&b.dims));
     match op {
-        BinaryOp::Add | BinaryOp::Sub => {
-            if a.dims != b.dims {
-                return Err(format!(
-                    "`{}` needs arrays of the same size, not {}",
-                    op.text(),
-                    sizes()
-                ));
-            }
-            Ok(Shaped {
-                dims: a.dims,
-                elems: a
-                    .elems
-                    .into_iter()
-                    .zip(b.elems)
-                    .map(|(x, y)| bin(o, x, y))
-                    .collect(),
-            })
-        }
         BinaryOp::Mul | BinaryOp::ElemMul if a.is_scalar() => {
             let k = a.elems[0].clone();
             Ok(b.map(|y| bin(BinOp::Mul, k.clone(), y)))
@@ -763,11 +745,22 @@ pub(super) fn binary(op: BinaryOp, a: Shaped, b: Shaped) -> Result<Shaped, Strin
             let k = a.elems[0].clone();
             Ok(b.map(|y| bin(o, k.clone(), y)))
         }
-        BinaryOp::ElemPow if b.is_scalar() => {
+        BinaryOp::Mul
+        | BinaryOp::Div
+        | BinaryOp::ElemMul
+        | BinaryOp::ElemDiv
+        | BinaryOp::ElemPow
+            if b.is_scalar() =>
+        {
             let k = b.elems[0].clone();
             Ok(a.map(|x| bin(o, x, k.clone())))
         }
-        BinaryOp::ElemMul | BinaryOp::ElemDiv | BinaryOp::ElemPow if !b.is_scalar() => {
+        // element by element, on arrays of one size (`+` and `-` take no scalar operand)
+        BinaryOp::Add
+        | BinaryOp::Sub
+        | BinaryOp::ElemMul
+        | BinaryOp::ElemDiv
+        | BinaryOp::ElemPow => {
             if a.dims != b.dims {
                 return Err(format!(
                     "`{}` needs arrays of the same size, not {}",
@@ -784,10 +777,6 @@ pub(super) fn binary(op: BinaryOp, a: Shaped, b: Shaped) -> Result<Shaped, Strin
                     .map(|(x, y)| bin(o, x, y))
                     .collect(),
             })
-        }
-        BinaryOp::Mul | BinaryOp::Div | BinaryOp::ElemMul | BinaryOp::ElemDiv if b.is_scalar() => {
-            let k = b.elems[0].clone();
-            Ok(a.map(|x| bin(o, x, k.clone())))
         }
         BinaryOp::Mul => {
             // (n) x (n): dot; (n, m) x (m): matrix-vector; (n) x (n, m); (n, m) x (m, p)

@@ -987,19 +987,24 @@ pub(super) fn boolean_syntax(e: &ast::Expr) -> bool {
     match &e.kind {
         ExprKind::Bool(_) => true,
         ExprKind::Unary { op, .. } => *op == UnaryOp::Not,
-        ExprKind::Binary { op, .. } => !matches!(
-            op,
-            BinaryOp::Add
-                | BinaryOp::Sub
-                | BinaryOp::Mul
-                | BinaryOp::Div
-                | BinaryOp::ElemMul
-                | BinaryOp::ElemDiv
-                | BinaryOp::Pow
-                | BinaryOp::ElemPow
-        ),
+        ExprKind::Binary { op, .. } => !is_arithmetic(*op),
         _ => false,
     }
+}
+
+/// Whether `op` is an arithmetic operator (numbers in, a number out).
+fn is_arithmetic(op: BinaryOp) -> bool {
+    matches!(
+        op,
+        BinaryOp::Add
+            | BinaryOp::Sub
+            | BinaryOp::Mul
+            | BinaryOp::Div
+            | BinaryOp::ElemMul
+            | BinaryOp::ElemDiv
+            | BinaryOp::Pow
+            | BinaryOp::ElemPow
+    )
 }
 
 /// The operand of the arithmetic `op` that is a Boolean (by its syntax, or by `typed`, which
@@ -1010,18 +1015,7 @@ pub(super) fn boolean_arithmetic<'e>(
     rhs: &'e ast::Expr,
     typed: impl Fn(&ast::Expr) -> bool,
 ) -> Option<&'e ast::Expr> {
-    let arithmetic = matches!(
-        op,
-        BinaryOp::Add
-            | BinaryOp::Sub
-            | BinaryOp::Mul
-            | BinaryOp::Div
-            | BinaryOp::ElemMul
-            | BinaryOp::ElemDiv
-            | BinaryOp::Pow
-            | BinaryOp::ElemPow
-    );
-    if !arithmetic {
+    if !is_arithmetic(op) {
         return None;
     }
     [lhs, rhs]

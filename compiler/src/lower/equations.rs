@@ -23,6 +23,38 @@ pub(super) struct Equations {
     pub diags: Vec<Diagnostic>,
 }
 
+/// The discrete equations so far: the variables they determine (with where), the errors,
+/// and the equations.
+type DiscreteSink<'a> = (
+    &'a mut rustc_hash::FxHashMap<VarId, Loc>,
+    &'a mut Vec<Diagnostic>,
+    &'a mut Vec<DiscreteEquation>,
+);
+
+/// Records `var = value` (at `loc`) as the discrete equation of `var`; a second one for the
+/// same variable is an error.
+fn take_discrete(
+    flat: &FlatModel,
+    (defined, diags, discrete): DiscreteSink<'_>,
+    (v, value, loc): DiscreteEquation,
+) {
+    if let Some(first) = defined.insert(v, loc) {
+        diags.push(
+            Diagnostic::error(
+                codes::OVER_DETERMINED,
+                format!(
+                    "the discrete variable `{}` has two equations",
+                    flat.var(v).name
+                ),
+            )
+            .with_primary(loc, "a second equation")
+            .with_secondary(first, "the first equation")
+            .with_hint("remove one of them"),
+        );
+    }
+    discrete.push((v, value, loc));
+}
+
 /// Orients the equations `a = b` between two discrete variables (connections of Boolean or
 /// Integer signals): in each set of variables joined by such equations, the variable that
 /// another equation or a `when` clause determines is the source, and every alias equation
@@ -109,21 +141,11 @@ pub(super) fn collect(
         if let Some(&(to, from)) = aliases.get(&i) {
             // `a = b` between discrete variables (a connection of Boolean signals): it
             // determines the side away from the variable that has its own equation
-            if let Some(first) = defined.insert(to, e.loc) {
-                diags.push(
-                    Diagnostic::error(
-                        codes::OVER_DETERMINED,
-                        format!(
-                            "the discrete variable `{}` has two equations",
-                            flat.var(to).name
-                        ),
-                    )
-                    .with_primary(e.loc, "a second equation")
-                    .with_secondary(first, "the first equation")
-                    .with_hint("remove one of them"),
-                );
-            }
-            discrete.push((to, Expr::Var(from), e.loc));
+            take_discrete(
+                flat,
+                (&mut defined, &mut diags, &mut discrete),
+                (to, Expr::Var(from), e.loc),
+            );
             continue;
         }
         let (lhs, rhs) = (fold(flat, e.lhs.clone()), fold(flat, e.rhs.clone()));
@@ -146,26 +168,13 @@ pub(super) fn collect(
                 }
             }
         }
-        let mut take_discrete = |v: VarId, value: Expr, loc: Loc| {
-            if let Some(first) = defined.insert(v, loc) {
-                diags.push(
-                    Diagnostic::error(
-                        codes::OVER_DETERMINED,
-                        format!(
-                            "the discrete variable `{}` has two equations",
-                            flat.var(v).name
-                        ),
-                    )
-                    .with_primary(loc, "a second equation")
-                    .with_secondary(first, "the first equation")
-                    .with_hint("remove one of them"),
-                );
-            }
-            discrete.push((v, value, loc));
-        };
         if is_discrete(&lhs) {
             if let Expr::Var(v) = lhs {
-                take_discrete(v, rhs, e.loc);
+                take_discrete(
+                    flat,
+                    (&mut defined, &mut diags, &mut discrete),
+                    (v, rhs, e.loc),
+                );
                 continue;
             }
         }
@@ -180,7 +189,11 @@ pub(super) fn collect(
                     });
                     continue;
                 }
-                take_discrete(v, lhs, e.loc);
+                take_discrete(
+                    flat,
+                    (&mut defined, &mut diags, &mut discrete),
+                    (v, lhs, e.loc),
+                );
                 continue;
             }
         }
