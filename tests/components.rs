@@ -2119,3 +2119,46 @@ fn lim_pid_limits_its_output_and_winds_up_no_further() {
         assert_close(&format!("p.y({t})"), r.at("p.y", t), -2.0, 1e-12);
     }
 }
+
+#[test]
+fn a_sample_at_the_start_time_fires_at_every_later_instant() {
+    let r = simulate("tests/components/sample_from_start.hmc", &[], &[]);
+    for t in [0.05, 0.12, 0.3, 0.4, 0.62, 0.8, 0.95f64] {
+        let k = (t / 0.25).floor();
+        assert_close(&format!("n({t})"), r.at("n", t), k, 0.0);
+    }
+}
+
+#[test]
+fn msl_discrete_and_routing_blocks() {
+    let r = simulate("tests/components/msl_discrete_routing.hmc", &[], &[]);
+    for t in [0.05, 0.2, 0.3, 0.6, 0.9, 1.1, 1.4, 1.9f64] {
+        let u = |s: f64| s.min(2.0);
+        let sampled = u(0.25 * (t / 0.25).floor());
+        let held = if t < 0.1 {
+            -1.0
+        } else {
+            u(0.1 + 0.25 * ((t - 0.1) / 0.25).floor())
+        };
+        let delayed = if t < 0.25 {
+            5.0
+        } else {
+            u(0.25 * ((t / 0.25).floor() - 1.0))
+        };
+        let want = [
+            ("sampler.y", sampled),
+            ("hold.y", held),
+            ("delay.y", delayed),
+            ("pass.y", u(t)),
+            ("copies.y[2]", u(t)),
+            ("mux.y[1]", u(t)),
+            ("mux.y[3]", sampled),
+            ("demux.y1[1]", u(t)),
+            ("demux.y2[2]", sampled),
+            ("pick.y", if t < 1.0 { u(t) } else { sampled }),
+        ];
+        for (name, value) in want {
+            assert_close(&format!("{name}({t})"), r.at(name, t), value, 1e-9);
+        }
+    }
+}

@@ -71,6 +71,12 @@ impl DiscreteState {
         self.pre_when = m.when_out.iter().map(|&r| ev.reg(r) != 0.0).collect();
     }
 
+    /// The current when-conditions become their `pre` values (after [`end_samples`] at the
+    /// end of the initialization: a `sample` due at the start time is over).
+    pub fn commit_when(&mut self, ev: &Evaluator) {
+        self.pre_when = ev.m.when_out.iter().map(|&r| ev.reg(r) != 0.0).collect();
+    }
+
     /// `pre := current` for every variable (the left limits of the next event).
     pub fn commit_all(&mut self, ev: &mut Evaluator) {
         let m = ev.m;
@@ -347,17 +353,7 @@ pub fn handle_event(
         .at(t));
     }
     ev.set_event(false);
-    let mut reset = false;
-    for (k, kind) in m.cond_kind.iter().enumerate() {
-        if matches!(kind, CondKind::Sample(..)) && ev.reg(m.cond_reg[k]) != 0.0 {
-            ev.regs[m.cond_reg[k] as usize] = 0.0;
-            reset = true;
-        }
-    }
-    if reset {
-        ev.run_main();
-        ev.run(&m.when_conditions);
-    }
+    end_samples(ev);
     let reinitialized: Vec<VarId> = (0..m.n)
         .filter(|&i| m.differential[i])
         .zip(&states_before)
@@ -447,5 +443,23 @@ impl ZenoWatch {
             names.join(", "),
             shown.join(", ")
         ))
+    }
+}
+
+/// Ends the sampled conditions that were true during the event just handled (they are true
+/// only during their event) and re-evaluates what reads them, so that the `pre` values
+/// committed next hold them false and the next sample instant is a rising edge again.
+pub fn end_samples(ev: &mut Evaluator) {
+    let m = ev.m;
+    let mut reset = false;
+    for (k, kind) in m.cond_kind.iter().enumerate() {
+        if matches!(kind, CondKind::Sample(..)) && ev.reg(m.cond_reg[k]) != 0.0 {
+            ev.regs[m.cond_reg[k] as usize] = 0.0;
+            reset = true;
+        }
+    }
+    if reset {
+        ev.run_main();
+        ev.run(&m.when_conditions);
     }
 }

@@ -118,6 +118,10 @@ pub fn initialize(ev: &mut Evaluator, ds: &mut DiscreteState, t0: f64) -> Result
     ev.set_initial(false);
     ev.set_event(false);
     result?;
+    // a `sample` due at the start is true during the initialization only: the first
+    // sample instant after it must find its `when` condition false
+    crate::events::end_samples(ev);
+    ds.commit_when(ev);
     ds.commit_all(ev);
     // Algebraic unknowns carry no derivative.
     for i in 0..m.n {
