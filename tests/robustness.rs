@@ -1007,7 +1007,7 @@ fn vars_selects_an_array_element() {
 
 #[test]
 fn a_table_column_is_named_as_written() {
-    let dir = scratch("column");
+    let dir = scratch("table-column");
     for (k, col) in ["-1", "0", "1", "3", "2.5"].iter().enumerate() {
         let text = format!(
             "model R\n  Blocks.Tables.CombiTable1Ds t(table = [0, 1; 1, 2], icol = {col});\nequation\n  t.u = time;\nend R;\n"

@@ -201,12 +201,12 @@ fn too_many_events_is_e0409() {
     let e = m.simulate(&o).unwrap_err();
     assert_eq!(e.code(), "E0409", "{e}");
     assert!(e.message.contains("more than 20 events"), "{e}");
-    // with room for them all, the counter counts every sample instant inside the run,
-    // 0.01 … 0.99 (the one at the start time precedes the first step, the one at the stop
-    // time ends the run)
+    // with room for them all, the counter counts every sample instant after the start,
+    // 0.01 … 1.00 (the one at the start time falls in the initialization, where a `when` is
+    // not active; the one at the stop time is handled before the run ends)
     o.max_events = 1000;
     let r = m.simulate(&o).unwrap();
-    assert_eq!(last(&r, "n"), 99.0);
+    assert_eq!(last(&r, "n"), 100.0);
 }
 
 #[test]
