@@ -210,3 +210,65 @@ fn run_time_parameters_move_the_engaged_clutch_start() {
         "engaged stroke at the start: {got} m from hmcc fit, {want} m for k_pack = {k_pack}"
     );
 }
+
+/// A parameter set at run time on one compilation (as `hmcc doe` and `hmcc fit` do) gives the
+/// metrics that `hmcc simulate --set` (the value compiled in) gives, to round-off: `k_pack`
+/// and `s_clear` move the engaged pistons' start stroke, whose guess comes from the compiled
+/// defaults. Before the initialization converged past its tolerance, γ differed by 4e-6.
+#[test]
+fn run_time_and_compiled_in_parameters_give_the_same_metrics() {
+    let dir = scratch("runtime-vs-compiled");
+    let study = dir.join("one.toml");
+    std::fs::write(
+        &study,
+        format!(
+            "name = \"one\"\nmodel = {:?}\narray = \"L4\"\n\
+             [[factor]]\nname = \"A\"\nparameter = \"k_pack\"\nlevels = [6e6, 6e6]\n\
+             [[factor]]\nname = \"B\"\nparameter = \"s_clear\"\nlevels = [0.003, 0.003]\n\
+             [[factor]]\nname = \"C\"\nparameter = \"tC1\"\nlevels = [20, 20]\n\
+             [[response]]\nname = \"gamma\"\nmetric = \"dynamic_load_coefficient\"\ngoal = \"smaller\"\n\
+             [[response]]\nname = \"delta\"\nmetric = \"velocity_drop\"\ngoal = \"smaller\"\n",
+            root().join("models/hm1_switch.hmc").display().to_string()
+        ),
+    )
+    .expect("write the study");
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .args(["doe", "-j", "1", "--out"])
+        .arg(dir.join("out"))
+        .arg(&study)
+        .output()
+        .expect("run hmcc doe");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let runs = std::fs::read_to_string(dir.join("out/runs.csv")).expect("runs.csv");
+    let header: Vec<&str> = runs.lines().next().unwrap_or_default().split(',').collect();
+    let row: Vec<&str> = runs.lines().nth(1).unwrap_or_default().split(',').collect();
+    let column = |name: &str| -> f64 {
+        let k = header
+            .iter()
+            .position(|h| *h == name)
+            .expect("a column of runs.csv");
+        row[k].parse().expect("a number")
+    };
+    let compiled = metrics(
+        "runtime-vs-compiled-set",
+        &[("k_pack", 6e6), ("s_clear", 0.003)],
+    );
+    for (column_name, key) in [
+        ("gamma", "dynamic_load_coefficient"),
+        ("delta", "velocity_drop"),
+    ] {
+        let (a, b) = (
+            column(column_name),
+            compiled[key].as_f64().unwrap_or(f64::NAN),
+        );
+        assert!(
+            (a - b).abs() <= 1e-9 * b.abs(),
+            "{key}: run time {a}, compiled in {b}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -290,6 +290,52 @@ fn fail(reason: &str, f: &[f64], key: &[f64]) -> NewtonFailure {
     }
 }
 
+/// After convergence, further full Newton steps while each is smaller than the one before:
+/// the consistent point then depends on the initial guess only through round-off, so a run
+/// whose guesses come from other parameter values (a model compiled with other defaults,
+/// then given these at run time) starts from the same point. A step that makes a row
+/// inconsistent (a discontinuity crossed) is not taken.
+fn polish(
+    ev: &mut Evaluator,
+    cols: &[Col],
+    with_init: bool,
+    w: &[f64],
+    mut last: f64,
+    mut f: Vec<f64>,
+) {
+    let nrows = f.len();
+    let mut f_try = Vec::with_capacity(nrows);
+    for _ in 0..POLISH_STEPS {
+        let trip = jacobian(ev, cols, with_init);
+        let Some(delta) =
+            Factor::new(&trip, nrows, cols.len()).and_then(|lu| lu.step(&f, cols.len()))
+        else {
+            return;
+        };
+        let norm = wrms(&delta, w);
+        if !(norm.is_finite() && norm < last) || norm == 0.0 {
+            return;
+        }
+        let x0: Vec<f64> = cols.iter().map(|&c| get(ev, c)).collect();
+        for (k, &c) in cols.iter().enumerate() {
+            set(ev, c, x0[k] + delta[k]);
+        }
+        eval_rows(ev, with_init, &mut f_try);
+        if !scaled_residuals(&trip, w, &f_try).iter().all(|&s| s <= 1.0) {
+            for (k, &c) in cols.iter().enumerate() {
+                set(ev, c, x0[k]);
+            }
+            eval_rows(ev, with_init, &mut f_try);
+            return;
+        }
+        std::mem::swap(&mut f, &mut f_try);
+        last = norm;
+    }
+}
+
+/// Most Newton steps [`polish`] takes after convergence.
+const POLISH_STEPS: usize = 3;
+
 /// Newton with a line search on `cols`, every measure weighted by `tol` (see the module
 /// documentation). On failure the columns are left at the best point found.
 pub fn newton(
@@ -334,6 +380,7 @@ pub fn newton(
             eval_rows(ev, with_init, &mut f_try);
             let after = scaled_residuals(&trip, &w, &f_try);
             if after.iter().all(|&s| s <= 1.0) {
+                polish(ev, cols, with_init, &w, norm0, f_try);
                 return Ok(());
             }
             if before.iter().all(|&s| s <= 1.0) {
