@@ -2162,3 +2162,15 @@ fn msl_discrete_and_routing_blocks() {
         }
     }
 }
+
+#[test]
+fn semi_linear_has_one_slope_each_side_of_zero() {
+    let r = simulate("tests/components/semi_linear.hmc", &[], &[]);
+    for t in [0.1, 0.3, 0.6, 0.9f64] {
+        let x = (2.0 * std::f64::consts::PI * t).sin();
+        let y = if x >= 0.0 { 2.0 * x } else { 0.5 * x };
+        assert_close(&format!("y({t})"), r.at("y", t), y, 1e-9);
+    }
+    // 2/pi over the positive half period, -0.5/pi over the negative one
+    assert_close("e(1)", r.at("e", 1.0), 1.5 / std::f64::consts::PI, 1e-6);
+}

@@ -16,13 +16,12 @@ type Iters = Vec<(String, f64)>;
 
 /// Modelica built-in operators and functions that hmcc does not provide: a call gets an
 /// "unsupported" error rather than "unknown function".
-const UNSUPPORTED_BUILTINS: [&str; 13] = [
+const UNSUPPORTED_BUILTINS: [&str; 12] = [
     "delay",
     "spatialDistribution",
     "cardinality",
     "inStream",
     "actualStream",
-    "semiLinear",
     "getInstanceName",
     "ndims",
     "cross",
@@ -359,6 +358,23 @@ impl Flattener<'_, '_> {
             "noEvent" => {
                 arity(1)?;
                 Expr::NoEvent(Box::new(self.convert(&args[0].value, scope, iters)?))
+            }
+            // semiLinear(x, k_pos, k_neg) = if x >= 0 then k_pos*x else k_neg*x, continuous in
+            // x, so without an event at x = 0
+            "semiLinear" => {
+                arity(3)?;
+                let x = self.convert(&args[0].value, scope, iters)?;
+                let pos = self.convert(&args[1].value, scope, iters)?;
+                let neg = self.convert(&args[2].value, scope, iters)?;
+                Expr::NoEvent(Box::new(Expr::If(
+                    Box::new(Expr::Binary(
+                        BinOp::Ge,
+                        Box::new(x.clone()),
+                        Box::new(Expr::Const(0.0)),
+                    )),
+                    Box::new(Expr::mul(pos, x.clone())),
+                    Box::new(Expr::mul(neg, x)),
+                )))
             }
             "smooth" => {
                 arity(2)?;
