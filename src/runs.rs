@@ -72,6 +72,10 @@ impl ModelRuns<'_> {
             if let Some(f) = settings.low_filter_hz {
                 spec.low_filter_hz = f;
             }
+            if let Some(t) = settings.time_origin {
+                spec.time_origin = Some(t);
+                spec.time_origin_from = None;
+            }
             spec.validate()?;
             Ok(spec)
         })

@@ -631,6 +631,101 @@ stop_time = 1.0
     let _ = std::fs::remove_dir_all(dir);
 }
 
+#[test]
+fn study_time_origin_counts_every_run_from_one_instant() {
+    // a speed that holds 80 until tS, then approaches 100 with time constant tau: counted
+    // from tS the switching time is tau ln(20 / (0.01 w_f)); `time_origin = 0.5` in the
+    // study's [shift_quality] adds tS - 0.5 to every run, and the model's settings (no
+    // origin) count from tS
+    let dir = scratch("doe-origin");
+    let model = r#"
+model Approach
+  parameter Real tS = 1;
+  parameter Real tau = 0.1;
+  Real w(start = 80, fixed = true);
+  Real tq;
+equation
+  der(w) = if time < tS then 0 else (100 - w) / tau;
+  tq = 10 + w / 10;
+  annotation(experiment(StopTime = 4, Interval = 1e-3),
+    __hmc(shiftQuality(speed = "w", torque = "tq", switchTime = "tS", wheelRadius = 1,
+      axleRatio = 1)));
+end Approach;
+"#;
+    std::fs::write(dir.join("Approach.hmc"), model).expect("write model");
+    let study = |origin: &str| {
+        format!(
+            r#"
+model = "Approach.hmc"
+array = "L4"
+[[factor]]
+name = "A"
+parameter = "tS"
+levels = [1.0, 1.5]
+[[factor]]
+name = "B"
+parameter = "tau"
+levels = [0.1, 0.2]
+[[response]]
+name = "t"
+metric = "switching_time"
+{origin}
+"#
+        )
+    };
+    let mut tables = vec![];
+    for (name, origin) in [
+        ("own", ""),
+        ("origin", "[shift_quality]\ntime_origin = 0.5"),
+    ] {
+        std::fs::write(dir.join(format!("{name}.toml")), study(origin)).expect("write study");
+        let out = hmcc(
+            &dir,
+            &["doe", &format!("{name}.toml"), "--out", name, "-j", "2"],
+        );
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        let runs = std::fs::read_to_string(dir.join(name).join("runs.csv")).expect("runs.csv");
+        let (h, lines) = read_csv_text(&runs);
+        let (ts, tau, t) = (column(&h, "tS"), column(&h, "tau"), column(&h, "t"));
+        let rows: Vec<[f64; 3]> = lines
+            .iter()
+            .map(|l| {
+                let r: Vec<f64> = l
+                    .split(',')
+                    .map(|x| x.parse().unwrap_or(f64::NAN))
+                    .collect();
+                [r[ts], r[tau], r[t]]
+            })
+            .collect();
+        assert_eq!(rows.len(), 4);
+        tables.push(rows);
+    }
+    for (own, origin) in tables[0].iter().zip(&tables[1]) {
+        let [ts, tau, t] = *own;
+        // w_f: the final mean is 100 to within e^-(2.5/0.2) of 20
+        let analytic = tau * (20.0_f64 / (0.01 * 100.0)).ln();
+        assert!(
+            (t - analytic).abs() < 2e-3,
+            "tS {ts}, tau {tau}: {t} vs {analytic}"
+        );
+        assert!(
+            (origin[2] - (t + ts - 0.5)).abs() < 1e-9,
+            "tS {ts}: {} vs {}",
+            origin[2],
+            t + ts - 0.5
+        );
+    }
+    std::fs::write(
+        dir.join("bad.toml"),
+        study("[shift_quality]\ntime_origin = nan"),
+    )
+    .expect("write study");
+    let bad = hmcc(&dir, &["doe", "bad.toml"]);
+    assert_ne!(bad.status.code(), Some(0));
+    assert!(stderr(&bad).contains("time_origin"), "{}", stderr(&bad));
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 /// Header names of a CSV text (quotes removed) and the raw lines after it.
 fn read_csv_text(text: &str) -> (Vec<String>, Vec<String>) {
     let mut lines = text.lines();

@@ -15,7 +15,8 @@
 //! difference), also at a second, lower cut-off (`impact_strength_low`); switching time = the
 //! time, minus t_s, at which ω comes back to `settle_fraction`·ω_final after it first fell
 //! short ([`SettleRule::First`], the paper's wording) or after which it stays there
-//! ([`SettleRule::Stay`]), linearly interpolated between samples. The speed metrics read the
+//! ([`SettleRule::Stay`]), linearly interpolated between samples, counted from t_s or from an
+//! earlier fixed origin (`time_origin`, a study's common window start). The speed metrics read the
 //! output-shaft or the vehicle-body speed ([`SpeedSignal`]); the wheel radius and axle ratio
 //! may name result columns (parameters). Bad input gives `Err`, never a panic. The full
 //! description is in docs/metrics.md.
@@ -127,6 +128,11 @@ pub struct ShiftQualitySpec {
     /// A result column (usually a parameter such as `tSwitch = min(tC1, tC2, ...)`) whose
     /// value at the start replaces `switch_time`, so the windows follow parameter changes.
     pub switch_time_from: Option<String>,
+    /// Instant the switching time is counted from, s; `None`: the switch time t_s. The
+    /// earlier of the two is used, so a command before the origin is still counted.
+    pub time_origin: Option<f64>,
+    /// A result column (a parameter) whose start value replaces `time_origin`.
+    pub time_origin_from: Option<String>,
     /// Steady output torque T̄_o; `None`: the mean torque of the pre-switch window.
     pub nominal_torque: Option<f64>,
     /// Driving-wheel radius r_q, m.
@@ -162,6 +168,7 @@ impl ShiftQualitySpec {
         let mut c = vec![self.speed.as_str(), self.torque.as_str()];
         c.extend(self.body_speed.as_deref());
         c.extend(self.switch_time_from.as_deref());
+        c.extend(self.time_origin_from.as_deref());
         c.extend(self.wheel_radius_from.as_deref());
         c.extend(self.axle_ratio_from.as_deref());
         c
@@ -190,6 +197,8 @@ impl ShiftQualitySpec {
             torque: torque.to_string(),
             switch_time,
             switch_time_from: None,
+            time_origin: None,
+            time_origin_from: None,
             nominal_torque: None,
             wheel_radius,
             wheel_radius_from: None,
@@ -210,15 +219,17 @@ impl ShiftQualitySpec {
     /// (strings), `switchTime`, `wheelRadius`, `axleRatio` (numbers, or strings naming a
     /// column); optional: `nominalTorque`, `preWindow`, `filterHz`, `lowFilterHz`,
     /// `settleFraction` (numbers), `speedUnit` (`"rad/s"` or `"rpm"`), `bodySpeed` (a column),
-    /// `speedSignal` (`"shaft"` or `"body"`), `settleRule` (`"first"` or `"stay"`).
+    /// `speedSignal` (`"shaft"` or `"body"`), `settleRule` (`"first"` or `"stay"`),
+    /// `timeOrigin` (a number or a column).
     /// Unknown keys, wrong value types and out-of-range values are errors.
     pub fn from_annotation(
         record: &IndexMap<String, AnnotationValue>,
     ) -> Result<ShiftQualitySpec, String> {
-        const KEYS: [&str; 14] = [
+        const KEYS: [&str; 15] = [
             "speed",
             "torque",
             "switchTime",
+            "timeOrigin",
             "nominalTorque",
             "wheelRadius",
             "axleRatio",
@@ -262,6 +273,10 @@ impl ShiftQualitySpec {
         let mut spec =
             ShiftQualitySpec::new(&speed, &torque, switch_time, wheel_radius, axle_ratio);
         spec.switch_time_from = switch_time_from;
+        match record.get("timeOrigin") {
+            Some(AnnotationValue::String(s)) => spec.time_origin_from = Some(s.clone()),
+            _ => spec.time_origin = number("timeOrigin")?,
+        }
         spec.wheel_radius_from = wheel_radius_from;
         spec.axle_ratio_from = axle_ratio_from;
         spec.body_speed = string("bodySpeed")?;
@@ -317,6 +332,9 @@ impl ShiftQualitySpec {
         if !self.switch_time.is_finite() {
             return Err("shiftQuality: `switchTime` must be finite".to_string());
         }
+        if self.time_origin.is_some_and(|t| !t.is_finite()) {
+            return Err("shiftQuality: `timeOrigin` must be finite".to_string());
+        }
         if !(self.settle_fraction > 0.0 && self.settle_fraction <= 1.0) {
             return Err(format!(
                 "shiftQuality: `settleFraction` must be in (0, 1], got {}",
@@ -345,9 +363,11 @@ pub struct ShiftQuality {
     pub impact_strength: f64,
     /// The same at the lower cut-off `low_filter_hz`, m/s³.
     pub impact_strength_low: f64,
-    /// Time from the switch until the speed reaches settle_fraction of its new steady value
-    /// by the settle rule, s.
+    /// Time from the switch (or the earlier time origin) until the speed reaches
+    /// settle_fraction of its new steady value by the settle rule, s.
     pub switching_time: f64,
+    /// Instant the switching time is counted from (t_s or the earlier `time_origin`), s.
+    pub time_origin: f64,
     /// Cut-off of `impact_strength`, Hz.
     pub filter_hz: f64,
     /// Cut-off of `impact_strength_low`, Hz.
@@ -383,6 +403,7 @@ impl ShiftQuality {
     pub fn table(&self) -> String {
         let j_high = format!("impact strength J ({} Hz filter)", self.filter_hz);
         let j_low = format!("impact strength J ({} Hz filter)", self.low_filter_hz);
+        let switching = format!("switching time (from t = {} s)", self.time_origin);
         let rows = [
             (
                 "velocity drop δ",
@@ -408,7 +429,11 @@ impl ShiftQuality {
                 format!("{:.4}", self.impact_strength_low),
                 "m/s³",
             ),
-            ("switching time", format!("{:.4}", self.switching_time), "s"),
+            (
+                switching.as_str(),
+                format!("{:.4}", self.switching_time),
+                "s",
+            ),
             (
                 "mean speed before switch n̄_o",
                 format!("{:.4}", self.mean_speed_before),
@@ -464,6 +489,13 @@ pub fn shift_quality(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Shif
         }
     };
     let ts = start_value(&spec.switch_time_from, spec.switch_time)?;
+    let origin = match (&spec.time_origin_from, spec.time_origin) {
+        (None, None) => ts,
+        (from, value) => start_value(from, value.unwrap_or(f64::NAN))?.min(ts),
+    };
+    if !origin.is_finite() {
+        return Err("shift quality: the switching time's origin `timeOrigin` is not finite".into());
+    }
     let wheel_radius = start_value(&spec.wheel_radius_from, spec.wheel_radius)?;
     let axle_ratio = start_value(&spec.axle_ratio_from, spec.axle_ratio)?;
     if !(wheel_radius.is_finite()
@@ -512,7 +544,7 @@ pub fn shift_quality(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Shif
     let switching_time = match spec.settle_rule {
         SettleRule::Stay => settle_time(t, &w, ts, threshold)?,
         SettleRule::First => first_reach_time(t, &w, ts, threshold)?,
-    } - ts;
+    } - origin;
 
     Ok(ShiftQuality {
         velocity_drop,
@@ -520,6 +552,7 @@ pub fn shift_quality(result: &SimResult, spec: &ShiftQualitySpec) -> Result<Shif
         impact_strength,
         impact_strength_low,
         switching_time,
+        time_origin: origin,
         filter_hz: spec.filter_hz,
         low_filter_hz: spec.low_filter_hz,
         mean_speed_before,

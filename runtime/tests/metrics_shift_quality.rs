@@ -473,3 +473,70 @@ fn body_signal_and_low_filter_read_their_own_inputs() {
     s.body_speed = None;
     assert!(shift_quality(&r, &s).is_err());
 }
+
+#[test]
+fn time_origin_counts_the_switching_time_from_an_earlier_common_instant() {
+    // first-order approach after the switch at TS; the origin 0.5 s earlier adds 0.5 s, an
+    // origin after TS is ignored (the earlier of the two counts), the other metrics stay
+    let (target, delta, tau) = (100.0, 20.0, 0.3);
+    let speed = |t: f64| {
+        if t < TS {
+            target - delta
+        } else {
+            target - delta * (-(t - TS) / tau).exp()
+        }
+    };
+    let mut r = result(speed, |_| 100.0, None);
+    let analytic = tau * (delta / ((1.0 - 0.99) * target)).ln();
+    let plain = shift_quality(&r, &spec()).unwrap();
+    let mut s = spec();
+    s.time_origin = Some(TS - 0.5);
+    let q = shift_quality(&r, &s).unwrap();
+    assert!(
+        (q.switching_time - (analytic + 0.5)).abs() < 1e-4,
+        "switching time {} vs {}",
+        q.switching_time,
+        analytic + 0.5
+    );
+    assert_eq!(q.time_origin, TS - 0.5);
+    assert!(q.table().contains("from t = 4.5 s"), "{}", q.table());
+    assert_eq!(q.velocity_drop, plain.velocity_drop);
+    assert_eq!(q.impact_strength, plain.impact_strength);
+    s.time_origin = Some(TS + 1.0);
+    let late = shift_quality(&r, &s).unwrap();
+    assert_eq!(late.switching_time, plain.switching_time);
+    // from the annotation, as a number or as a parameter column
+    r.columns.push(Column {
+        name: "tOrigin".to_string(),
+        unit: Some("s".to_string()),
+        description: None,
+        kind: ColumnKind::Parameter,
+        repeats: None,
+    });
+    for row in &mut r.data {
+        row.push(TS - 0.25);
+    }
+    let mut rec = IndexMap::new();
+    rec.insert("speed".to_string(), AnnotationValue::String("out.w".into()));
+    rec.insert(
+        "torque".to_string(),
+        AnnotationValue::String("out.tau".into()),
+    );
+    rec.insert("switchTime".to_string(), AnnotationValue::Number(TS));
+    rec.insert("wheelRadius".to_string(), AnnotationValue::Number(0.8));
+    rec.insert("axleRatio".to_string(), AnnotationValue::Number(20.0));
+    rec.insert(
+        "timeOrigin".to_string(),
+        AnnotationValue::String("tOrigin".into()),
+    );
+    let spec_col = ShiftQualitySpec::from_annotation(&rec).unwrap();
+    let q = shift_quality(&r, &spec_col).unwrap();
+    assert!((q.switching_time - (analytic + 0.25)).abs() < 1e-4);
+    rec.insert("timeOrigin".to_string(), AnnotationValue::Number(TS - 1.0));
+    let q = shift_quality(&r, &ShiftQualitySpec::from_annotation(&rec).unwrap()).unwrap();
+    assert!((q.switching_time - (analytic + 1.0)).abs() < 1e-4);
+    rec.insert("timeOrigin".to_string(), AnnotationValue::Bool(true));
+    assert!(ShiftQualitySpec::from_annotation(&rec)
+        .unwrap_err()
+        .contains("timeOrigin"));
+}

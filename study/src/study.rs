@@ -68,6 +68,10 @@ pub struct ShiftQualitySettings {
     /// Cut-off of the second jerk filter for `impact_strength_low`, Hz.
     #[serde(default)]
     pub low_filter_hz: Option<f64>,
+    /// Instant the switching time is counted from, s (`timeOrigin`), e.g. the earliest level
+    /// of the study's command times, so that every run is timed from the same instant.
+    #[serde(default)]
+    pub time_origin: Option<f64>,
 }
 
 impl ShiftQualitySettings {
@@ -97,6 +101,13 @@ impl ShiftQualitySettings {
                         "shift_quality.{k} = {v} must be a positive number of Hz"
                     )));
                 }
+            }
+        }
+        if let Some(t) = self.time_origin {
+            if !t.is_finite() {
+                return Err(StudyError::Spec(format!(
+                    "shift_quality.time_origin = {t} must be a finite time in s"
+                )));
             }
         }
         Ok(())
