@@ -2174,3 +2174,29 @@ fn semi_linear_has_one_slope_each_side_of_zero() {
     // 2/pi over the positive half period, -0.5/pi over the negative one
     assert_close("e(1)", r.at("e", 1.0), 1.5 / std::f64::consts::PI, 1e-6);
 }
+
+#[test]
+fn short_classes_and_class_redeclarations_keep_their_modifiers() {
+    let r = simulate("tests/components/short_classes.hmc", &[], &[]);
+    let linear = |w0: f64, d: f64, j: f64, t: f64| w0 * (-d * t / j).exp();
+    let quadratic = |w0: f64, k: f64, j: f64, t: f64| w0 / (1.0 + w0 * k * t / j);
+    for t in [0.25, 0.5, 1.0] {
+        let cases = [
+            ("plain.J.w", linear(10.0, 3.0, 2.0, t)),
+            ("heavy.J.w", linear(10.0, 3.0, 4.0, t)),
+            ("heavier.J.w", linear(10.0, 3.0, 8.0, t)),
+            ("pair[1].J.w", linear(5.0, 3.0, 4.0, t)),
+            ("pair[2].J.w", linear(5.0, 3.0, 4.0, t)),
+            ("dragged.J.w", quadratic(10.0, 0.2, 2.0, t)),
+            ("extended.J.w", quadratic(10.0, 0.4, 2.0, t)),
+            ("modified.J.w", quadratic(10.0, 0.3, 2.0, t)),
+        ];
+        for (name, want) in cases {
+            let got = r.at(name, t);
+            assert!(
+                (got - want).abs() < 1e-4 * want,
+                "{name} at t = {t}: {got}, closed form {want}"
+            );
+        }
+    }
+}

@@ -190,6 +190,14 @@ impl<'l> ClassTable<'l> {
         id
     }
 
+    /// Registers `def`, a short class written inside a modifier
+    /// (`redeclare model L = A(k = 2)`), as an unnamed member of `parent`: names in it are
+    /// looked up from `parent`, but no lookup in `parent` finds it.
+    pub fn add_local(&mut self, def: Rc<ClassDef>, parent: ClassId) -> ClassId {
+        let source = self.classes[parent].source;
+        self.register(def, Some(parent), source, None)
+    }
+
     /// A top-level class, loading it from the library roots if needed.
     pub fn top_level(&mut self, name: &str) -> Option<ClassId> {
         if let Some(id) = self.top.get(name) {

@@ -59,6 +59,20 @@ impl Flattener<'_, '_> {
                         }
                     }
                 }
+                // `redeclare model L = A(k = 2)`: the short class itself replaces `L`, so
+                // its modifiers apply to every component declared with `L`
+                ClassBody::Short { subscripts, .. } if subscripts.is_empty() => {
+                    let key = (def as *const ast::ClassDef as usize, scope.lexical);
+                    let id = match self.redeclared_classes.get(&key) {
+                        Some(id) => *id,
+                        None => {
+                            let id = self.table.add_local(Rc::new(def.clone()), scope.lexical);
+                            self.redeclared_classes.insert(key, id);
+                            id
+                        }
+                    };
+                    Some(Rc::new(Redeclared::Class(id)))
+                }
                 _ => {
                     self.error(
                         Diagnostic::error(
@@ -70,7 +84,7 @@ impl Flattener<'_, '_> {
                         )
                         .with_primary(loc, "redeclaration")
                         .with_hint(
-                            "write `redeclare model Name = OtherClass` (without modifiers) and modify the components instead",
+                            "write `redeclare model Name = OtherClass` or `= OtherClass(modifiers)`, without array dimensions",
                         ),
                     );
                     None
@@ -140,7 +154,7 @@ impl Flattener<'_, '_> {
             _ => None,
         };
         let subst = single.and_then(|n| class_redeclaration(context, n));
-        let (kind, var, caus) = self.element_type(decl, scope.lexical, subst)?;
+        let (kind, var, caus, type_mods) = self.element_type(decl, scope.lexical, subst)?;
         if let (Some(_), Some((required, written_at))) = (&redeclared, &written) {
             if let Some(why) = self.kind_mismatch(&kind, required) {
                 let at = outer.and_then(|o| o.loc).unwrap_or(loc);
@@ -181,6 +195,7 @@ impl Flattener<'_, '_> {
             description: decl.description.as_ref().map(|d| d.value.as_str().into()),
             lexical: scope.lexical,
             modifier: Rc::new(modifier),
+            type_modifier: Rc::new(type_mods),
             kind,
             variability: decl.prefixes.variability.or(var),
             causality: decl.prefixes.causality.or(caus),
@@ -201,7 +216,7 @@ impl Flattener<'_, '_> {
         let mut probe = c.clone();
         probe.type_name = name.clone();
         probe.modification = None;
-        let (kind, _, _) = self.element_type(&probe, lexical, None)?;
+        let (kind, _, _, _) = self.element_type(&probe, lexical, None)?;
         let loc = self.table.get(lexical).loc(name.span);
         Some((kind, loc))
     }
@@ -341,11 +356,15 @@ impl Flattener<'_, '_> {
                 constraint: None,
                 constraint_modification: None,
             };
-            if let Some((kind, _, _)) = self.element_type(&decl, e.lexical, Some(class)) {
-                match &mut Rc::make_mut(e).kind {
+            if let Some((kind, _, _, type_mods)) = self.element_type(&decl, e.lexical, Some(class))
+            {
+                let e = Rc::make_mut(e);
+                match &mut e.kind {
                     ElemKind::Outer { declared } => **declared = kind,
                     k => *k = kind,
                 }
+                // the modifiers of the new class (`= A(k = 2)`), not those of the old one
+                e.type_modifier = Rc::new(type_mods);
             }
         }
     }

@@ -92,6 +92,15 @@ impl Modifier {
     }
 }
 
+/// What a declared type gives a component: its kind, the variability and causality
+/// prefixes of its short class definitions, and their modifiers for a composite.
+pub(super) type ElementType = (
+    ElemKind,
+    Option<ast::Variability>,
+    Option<ast::Causality>,
+    Modifier,
+);
+
 /// The built-in scalar types.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Base {
@@ -137,6 +146,9 @@ pub(super) struct Elem {
     pub description: Option<Rc<str>>,
     pub lexical: ClassId,
     pub modifier: Rc<Modifier>,
+    /// For a composite whose type is a short class definition (`model B = A(k = 2)`), its
+    /// modifiers: they apply under `modifier`, and a class redeclaration replaces them.
+    pub type_modifier: Rc<Modifier>,
     pub kind: ElemKind,
     pub variability: Option<ast::Variability>,
     pub causality: Option<ast::Causality>,
@@ -298,6 +310,9 @@ pub(super) struct Flattener<'t, 'l> {
     pub function_ids: HashMap<super::function::FunctionKey, Result<u32, Diagnostic>>,
     /// The call signature of each translated function.
     pub function_sigs: HashMap<u32, super::function::Signature>,
+    /// The class registered for each class redeclaration with modifiers, by the address of
+    /// its definition and the class it is written in.
+    pub redeclared_classes: HashMap<(usize, ClassId), ClassId>,
 }
 
 fn builtin_base(name: &ast::Name) -> Option<Base> {
@@ -343,6 +358,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
             instantiating: vec![],
             function_ids: HashMap::default(),
             function_sigs: HashMap::default(),
+            redeclared_classes: HashMap::default(),
         }
     }
 
@@ -657,7 +673,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                     );
                     return;
                 }
-                let mut outer = Rc::unwrap_or_clone(Rc::clone(&elem.modifier));
+                let mut outer = Modifier::clone(&elem.type_modifier).merged(&elem.modifier);
                 Self::fix_scopes(&mut outer, id);
                 if let (Some(b), true, true) = (
                     &outer.binding,
@@ -985,25 +1001,44 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 }
             }
             ClassBody::Short { base, .. } if builtin_base(base).is_some() => {}
-            ClassBody::Short { base, .. } => {
-                match self.table.lookup_name(base, Some(class), true) {
-                    Ok(b) => self.collect(b, ext_mod, elements, equations, stack),
-                    Err(d) => self.error(d),
+            // `model B = A(mods)` is collected as `extends A(mods)`: its modifiers (and class
+            // redeclarations) apply under the ones from outside
+            ClassBody::Short {
+                base, modification, ..
+            } => match self.table.lookup_name(base, Some(class), true) {
+                Ok(b) => {
+                    let m = modification
+                        .as_ref()
+                        .map(|m| {
+                            self.modifier_from_ast(
+                                m,
+                                Scope {
+                                    node: usize::MAX,
+                                    lexical: class,
+                                },
+                            )
+                        })
+                        .unwrap_or_default();
+                    let m = m.merged(ext_mod);
+                    self.collect(b, &m, elements, equations, stack);
                 }
-            }
+                Err(d) => self.error(d),
+            },
             ClassBody::Enumeration { .. } => {}
         }
         stack.pop();
     }
 
-    /// The kind of a declared component and the prefixes its type contributes.
-    /// `subst` is the class that replaces the declared type (a class redeclaration).
+    /// The kind of a declared component, the prefixes its type contributes and, for a
+    /// composite reached through short class definitions (`model B = A(k = 2)`), their
+    /// modifiers (to apply under the component's own). `subst` is the class that replaces
+    /// the declared type (a class redeclaration).
     pub(super) fn element_type(
         &mut self,
         c: &ast::Component,
         lexical: ClassId,
         subst: Option<ClassId>,
-    ) -> Option<(ElemKind, Option<ast::Variability>, Option<ast::Causality>)> {
+    ) -> Option<ElementType> {
         if let (Some(b), None) = (builtin_base(&c.type_name), subst) {
             return Some((
                 ElemKind::Scalar {
@@ -1013,6 +1048,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 },
                 None,
                 None,
+                Modifier::default(),
             ));
         }
         let found = match subst {
@@ -1089,6 +1125,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             },
                             var,
                             caus,
+                            Modifier::default(),
                         ));
                     }
                     match self.table.lookup_name(base, Some(class), true) {
@@ -1109,9 +1146,10 @@ impl<'t, 'l> Flattener<'t, 'l> {
                             },
                             var,
                             caus,
+                            Modifier::default(),
                         ));
                     }
-                    return Some((ElemKind::Composite { class, node: None }, var, caus));
+                    return Some((ElemKind::Composite { class, node: None }, var, caus, mods));
                 }
                 // an enumeration value is the Integer position of its literal (1, 2, ...)
                 ClassBody::Enumeration { .. } => {
@@ -1123,6 +1161,7 @@ impl<'t, 'l> Flattener<'t, 'l> {
                         },
                         var,
                         caus,
+                        Modifier::default(),
                     ));
                 }
             }
