@@ -471,10 +471,17 @@ pub fn command(session: &Session, req: &SimulateRequest) -> Result<(), CliError>
     };
     written.map_err(|e| CliError::Model(format!("cannot write {}: {e}", output.display())))?;
     let s = &result.stats;
+    let end = result
+        .terminated
+        .as_ref()
+        .map_or(opts.stop_time, |(t, _)| *t);
     eprintln!(
         "{}: simulated {} s to {} s: {} steps, {} residual evaluations, {} Jacobian evaluations, {} events",
-        c.dae.name, opts.start_time, opts.stop_time, s.steps, s.residual_evals, s.jacobian_evals, s.events
+        c.dae.name, opts.start_time, end, s.steps, s.residual_evals, s.jacobian_evals, s.events
     );
+    if let Some((t, message)) = &result.terminated {
+        eprintln!("  terminated by terminate() at t = {t} s: {message}");
+    }
     eprintln!(
         "  initialization {}, integration {}; {} rows written to {}",
         seconds(s.init_seconds),

@@ -726,6 +726,55 @@ metric = "switching_time"
     let _ = std::fs::remove_dir_all(dir);
 }
 
+#[test]
+fn terminate_is_reported_with_its_time_and_message() {
+    // a ball dropped from 1 m with restitution 0.8 stops at its third bounce:
+    // t3 = t1 (1 + 2·0.8 + 2·0.8²), t1 = sqrt(2 h / g)
+    let dir = scratch("terminate");
+    let model = r#"
+model Ball
+  parameter Real e = 0.8;
+  Real h(start = 1, fixed = true);
+  Real v(start = 0, fixed = true);
+  Integer bounces(start = 0, fixed = true);
+equation
+  der(h) = v;
+  der(v) = -Modelica.Constants.g_n;
+  when h <= 0 and v < 0 then
+    reinit(v, -e * pre(v));
+    bounces = pre(bounces) + 1;
+  end when;
+  when bounces >= 3 then
+    terminate("three bounces");
+  end when;
+  annotation(experiment(StopTime = 5));
+end Ball;
+"#;
+    std::fs::write(dir.join("Ball.hmc"), model).expect("write model");
+    let out = hmcc(&dir, &["simulate", "Ball.hmc", "-o", "b.csv"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let t1 = (2.0_f64 / 9.80665).sqrt();
+    let t3 = t1 * (1.0 + 2.0 * 0.8 + 2.0 * 0.64);
+    let err = stderr(&out);
+    let line = err
+        .lines()
+        .find(|l| l.contains("terminated by terminate() at t = "))
+        .unwrap_or_else(|| panic!("no termination line in:\n{err}"));
+    assert!(line.ends_with(": three bounces"), "{line}");
+    let t: f64 = line
+        .split("at t = ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|x| x.parse().ok())
+        .expect("a time");
+    assert!((t - t3).abs() < 1e-6, "terminated at {t}, closed form {t3}");
+    assert!(
+        err.contains(&format!("simulated 0 s to {t} s")),
+        "the summary names the end of the run:\n{err}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 /// Header names of a CSV text (quotes removed) and the raw lines after it.
 fn read_csv_text(text: &str) -> (Vec<String>, Vec<String>) {
     let mut lines = text.lines();

@@ -200,6 +200,7 @@ impl Table {
             event_times: Vec::new(),
             stats: SimStats::default(),
             bound_violations: Vec::new(),
+            terminated: None,
         }
     }
 }

@@ -129,6 +129,8 @@ pub struct SimResult {
     pub stats: SimStats,
     /// Variables seen outside their `min`/`max` (warnings).
     pub bound_violations: Vec<BoundViolation>,
+    /// Set when a `terminate(message)` ended the run: the time and the message.
+    pub terminated: Option<(f64, String)>,
 }
 
 impl SimResult {

@@ -627,6 +627,7 @@ impl CompiledModel {
             event_times,
             stats,
             bound_violations: bounds.violations,
+            terminated: run.ds.terminate.clone().map(|m| (t, m)),
         })
     }
 }

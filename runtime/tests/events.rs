@@ -164,6 +164,18 @@ fn terminate_ends_the_run_at_its_event() {
     let t_end = *r.time.last().unwrap();
     assert!((t_end - 0.35).abs() < 1e-7, "the run ends at {t_end}");
     assert!((last(&r, "x") - 0.7).abs() < 1e-6);
+    let (t, message) = r
+        .terminated
+        .clone()
+        .expect("the result says it was terminated");
+    assert_eq!(t, t_end);
+    assert_eq!(message, "x passed 0.7");
+    let full = ok(
+        "model F Real x(start = 0, fixed = true); equation der(x) = 2; end F;",
+        1.0,
+        0.01,
+    );
+    assert_eq!(full.terminated, None);
 }
 
 #[test]
