@@ -2200,3 +2200,23 @@ fn short_classes_and_class_redeclarations_keep_their_modifiers() {
         }
     }
 }
+
+#[test]
+fn arrays_inside_homotopy_smooth_and_no_event_are_taken_element_by_element() {
+    let r = simulate("tests/components/arrays_in_wrappers.hmc", &[], &[]);
+    for t in [0.5_f64, 1.0] {
+        let (x1, x2) = ((-t).exp(), (-2.0 * t).exp());
+        for (name, want) in [
+            ("x[1]", x1),
+            ("x[2]", x2),
+            ("y", 14.0 * x1),
+            ("s", 6.0 * x2),
+        ] {
+            let got = r.at(name, t);
+            assert!(
+                (got - want).abs() < 1e-4 * want,
+                "{name} at t = {t}: {got}, closed form {want}"
+            );
+        }
+    }
+}

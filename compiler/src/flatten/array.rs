@@ -529,6 +529,16 @@ impl Flattener<'_, '_> {
                     x.map(|a| Expr::NoEvent(Box::new(a)))
                 }
             }
+            // homotopy(actual, simplified) is its actual expression (see the scalar path)
+            "homotopy" if !args.is_empty() => self.shaped(&args[0].value, scope, iters)?,
+            "smooth" => {
+                arity(2)?;
+                let n = self
+                    .eval_num_in(&args[0].value, scope, iters)
+                    .unwrap_or(0.0);
+                let x = self.shaped(&args[1].value, scope, iters)?;
+                x.map(|a| Expr::Smooth(n as u32, Box::new(a)))
+            }
             "linspace" => {
                 arity(3)?;
                 let a = self.shaped(&args[0].value, scope, iters)?;
