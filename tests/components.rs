@@ -2220,3 +2220,55 @@ fn arrays_inside_homotopy_smooth_and_no_event_are_taken_element_by_element() {
         }
     }
 }
+
+#[test]
+fn more_blocks_follow_their_closed_forms() {
+    let r = simulate("tests/components/more_blocks.hmc", &[], &[]);
+    let pi = std::f64::consts::PI;
+    let on = |t: f64, t0: f64, v: f64| if t < t0 { 0.0 } else { v };
+    for t in [0.05_f64, 0.35, 0.65, 0.95, 1.3] {
+        let ramp = 0.5 + t;
+        let clock = 5.0 + on(t, 0.2, t - 0.2);
+        let saw = if t < 0.2 || t >= 1.2 {
+            0.0
+        } else {
+            2.0 * ((t - 0.2) % 0.5) / 0.5
+        };
+        let wave = 3.0 * (2.0 * pi * 0.25 * t).sin();
+        let slew = (2.0 * (t - 0.1)).clamp(0.0, 1.0);
+        let wd = 2.0 * pi * on(t, 0.1, t - 0.1);
+        let cases = [
+            (
+                "cosine.y",
+                1.0 + on(t, 0.1, 2.0 * (pi * (t - 0.1) + 0.3).cos()),
+            ),
+            ("clock.y", clock),
+            ("saw.y", saw),
+            ("sin1.y", ramp.sin()),
+            ("cos1.y", ramp.cos()),
+            ("tan1.y", ramp.tan()),
+            ("atan1.y", ramp.atan()),
+            ("atan21.y", ramp.atan2(-1.0)),
+            ("exp1.y", ramp.exp()),
+            ("log1.y", ramp.ln()),
+            ("log101.y", ramp.log10()),
+            ("msum.y", ramp + 2.0 * clock - 3.0),
+            ("mprod.y", -ramp * clock),
+            ("toReal.y", if t < 0.5 { 1.0 } else { 4.0 }),
+            ("toInt.y", wave.round()),
+            ("slew.y", slew),
+            ("slewStrict.y", slew),
+            ("vlim.y", ramp.clamp(0.8, 1.5)),
+            ("damp.y", 1.0 - (-wd).exp() * (1.0 + wd)),
+        ];
+        for (name, want) in cases {
+            let got = r.at(name, t);
+            // the slew rate limiter is within Rising*Td = 0.002 of its input near the top
+            let tol = if name.starts_with("slew") { 3e-3 } else { 1e-4 };
+            assert!(
+                (got - want).abs() <= tol * (1.0 + want.abs()),
+                "{name} at t = {t}: {got}, closed form {want}"
+            );
+        }
+    }
+}

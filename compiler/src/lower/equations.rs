@@ -122,8 +122,9 @@ pub(super) fn collect(
         }
     }
     let mut defined: rustc_hash::FxHashMap<VarId, Loc> = Default::default();
-    // discrete variables that an equation has alone on its left side: `y = m` with such an
-    // `m` on the right determines `y`, not `m`
+    let aliases = orient_discrete_aliases(flat, &when_assigned);
+    // discrete variables that an equation has alone on its left side, or that an oriented
+    // connection determines: `y = m` with such an `m` on the right determines `y`, not `m`
     let left_defined: rustc_hash::FxHashSet<VarId> = flat
         .equations
         .iter()
@@ -131,12 +132,12 @@ pub(super) fn collect(
             Expr::Var(v) if flat.var(v).kind == VarKind::Discrete => Some(v),
             _ => None,
         })
+        .chain(aliases.values().map(|&(to, _)| to))
         .collect();
     let is_discrete = |e: &Expr| {
         matches!(e, Expr::Var(v) if flat.var(*v).kind == VarKind::Discrete
             && !when_assigned.contains_key(v))
     };
-    let aliases = orient_discrete_aliases(flat, &when_assigned);
     for (i, e) in flat.equations.iter().enumerate() {
         if let Some(&(to, from)) = aliases.get(&i) {
             // `a = b` between discrete variables (a connection of Boolean signals): it
