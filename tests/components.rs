@@ -2229,7 +2229,7 @@ fn more_blocks_follow_their_closed_forms() {
     for t in [0.05_f64, 0.35, 0.65, 0.95, 1.3] {
         let ramp = 0.5 + t;
         let clock = 5.0 + on(t, 0.2, t - 0.2);
-        let saw = if t < 0.2 || t >= 1.2 {
+        let saw = if !(0.2..1.2).contains(&t) {
             0.0
         } else {
             2.0 * ((t - 0.2) % 0.5) / 0.5
