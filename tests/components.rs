@@ -2272,3 +2272,50 @@ fn more_blocks_follow_their_closed_forms() {
         }
     }
 }
+
+#[test]
+fn kinematic_ptp_moves_follow_their_closed_forms() {
+    let r = simulate("tests/components/kinematic_ptp.hmc", &[], &[]);
+    // a trapezoidal speed profile from 0: accelerate at a to ta, cruise to tv, brake to te
+    let trapezoid = |t: f64, a: f64, ta: f64, tv: f64, te: f64| -> (f64, f64) {
+        if t <= 0.0 {
+            (0.0, 0.0)
+        } else if t < ta {
+            (a * t, a * t * t / 2.0)
+        } else if t < tv {
+            (a * ta, a * ta * ta / 2.0 + a * ta * (t - ta))
+        } else {
+            let u = (t.min(te)) - tv;
+            let v_top = a * ta;
+            (
+                v_top - a * u,
+                a * ta * ta / 2.0 + v_top * (tv - ta) + v_top * u - a * u * u / 2.0,
+            )
+        }
+    };
+    let half_pi = std::f64::consts::FRAC_PI_2;
+    for t in [0.3_f64, 1.0, 1.8, 2.5, 3.5, 4.0] {
+        let one = trapezoid(t - 0.5, 1.0, 1.0, half_pi, half_pi + 1.0);
+        // the second axis (2 rad) sets the pace: path rates 1/2, both arrive at 3 s
+        let a2 = trapezoid(t, 1.0, 1.0, 2.0, 3.0);
+        let a1 = (a2.0 / 2.0, a2.1 / 2.0);
+        // 0.25 with rate limits 1: no cruise, accelerate 0.5 s at 1, brake 0.5 s
+        let short = trapezoid(t, 1.0, 0.5, 0.5, 1.0);
+        for (name, want) in [
+            ("v1", one.0),
+            ("q1", one.1),
+            ("v2[1]", a1.0),
+            ("q2[1]", a1.1),
+            ("v2[2]", a2.0),
+            ("q2[2]", a2.1),
+            ("vs", short.0),
+            ("qs", short.1),
+        ] {
+            let got = r.at(name, t);
+            assert!(
+                (got - want).abs() < 1e-6,
+                "{name} at t = {t}: {got}, closed form {want}"
+            );
+        }
+    }
+}
