@@ -2174,3 +2174,69 @@ fn semi_linear_has_one_slope_each_side_of_zero() {
     // 2/pi over the positive half period, -0.5/pi over the negative one
     assert_close("e(1)", r.at("e", 1.0), 1.5 / std::f64::consts::PI, 1e-6);
 }
+
+#[test]
+fn msl_rotational_sensors_and_sources_match_closed_forms() {
+    let r = simulate("tests/components/msl_rotational_more.hmc", &[], &[]);
+    for t in [0.5, 1.0, 2.0, 3.0f64] {
+        // 4 N.m on 2 kg.m2 from rest
+        assert_close("acc1.a", r.at("acc1.a", t), 2.0, 1e-6);
+        assert_close("angleDisc.phi", r.at("angleDisc.phi", t), t * t + 0.5, 1e-6);
+        // Accelerate, a_ref = 1, through the MultiSensor into 3 kg.m2
+        assert_close("J2.phi", r.at("J2.phi", t), 0.5 * t * t, 1e-6);
+        assert_close("multi.w", r.at("multi.w", t), t, 1e-6);
+        assert_close("multi.tau", r.at("multi.tau", t), 3.0, 1e-6);
+        assert_close("multi.power", r.at("multi.power", t), 3.0 * t, 1e-6);
+        // from J1 (t^2) to J2 (t^2/2)
+        assert_close("relAngle.phi_rel", r.at("relAngle.phi_rel", t), -0.5 * t * t, 1e-6);
+        assert_close("relAcc.a_rel", r.at("relAcc.a_rel", t), -1.0, 1e-6);
+        // eddy current brake: ln x + x^2/2 falls at 20/11 per second, x = w/11
+        let x = r.at("J5.w", t) / 11.0;
+        let x0 = 20.0f64 / 11.0;
+        assert_close(
+            "eddy invariant",
+            x.ln() + 0.5 * x * x,
+            x0.ln() + 0.5 * x0 * x0 - 20.0 / 11.0 * t,
+            1e-5,
+        );
+        assert_close("eddy.w_normalized", r.at("eddy.w_normalized", t), x, 1e-9);
+    }
+    // SignTorque: constant -2 N.m down to |w| = w0, then the linear (or exponential) part
+    for t in [0.5, 1.0, 2.0, 2.4f64] {
+        assert_close("J4.w", r.at("J4.w", t), 5.0 - 2.0 * t, 1e-6);
+        assert_close("J6.w", r.at("J6.w", t), 5.0 - 2.0 * t, 1e-6);
+    }
+    for t in [2.5, 2.6, 3.0f64] {
+        let w = 0.1 * (-20.0 * (t - 2.45)).exp();
+        assert_close("J4.w", r.at("J4.w", t), w, 1e-6 + 1e-4 * w);
+        // the exponential regularization holds the speed within a few 1e-4 of zero
+        assert!(r.at("J6.w", t).abs() < 2e-4, "J6.w({t}) = {}", r.at("J6.w", t));
+    }
+}
+
+#[test]
+fn bearing_friction_stops_holds_and_breaks_loose() {
+    let r = simulate("tests/components/bearing_friction.hmc", &[], &[]);
+    let t_stop = 10.0 * 1.5f64.ln();
+    for t in [1.0, 3.0, 4.0f64] {
+        let w = 30.0 * (-0.1 * t).exp() - 20.0;
+        assert_close("inertia.w", r.at("inertia.w", t), w, 1e-6);
+        assert_close("bearing.tau", r.at("bearing.tau", t), 4.0 + 0.2 * w, 1e-6);
+    }
+    let stuck = r
+        .first_time("bearing.mode", |m| m == 0.0)
+        .expect("the bearing sticks");
+    assert_close("stop time", stuck, t_stop, 1.5e-3);
+    // held against 0 N.m, then against 3 N.m (below the breakaway torque 4.8 N.m)
+    for t in [5.0, 6.5, 7.9f64] {
+        assert_close("inertia.w", r.at("inertia.w", t), 0.0, 1e-9);
+        assert_close("bearing.mode", r.at("bearing.mode", t), 0.0, 0.0);
+    }
+    assert_close("bearing.tau(7)", r.at("bearing.tau", 7.0), 3.0, 1e-6);
+    // 5 N.m from t = 8 s breaks it loose
+    for t in [8.5, 10.0, 12.0f64] {
+        let w = 5.0 * (1.0 - (-0.1 * (t - 8.0)).exp());
+        assert_close("inertia.w", r.at("inertia.w", t), w, 1e-6);
+        assert_close("bearing.mode", r.at("bearing.mode", t), 1.0, 0.0);
+    }
+}
