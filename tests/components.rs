@@ -2188,7 +2188,12 @@ fn msl_rotational_sensors_and_sources_match_closed_forms() {
         assert_close("multi.tau", r.at("multi.tau", t), 3.0, 1e-6);
         assert_close("multi.power", r.at("multi.power", t), 3.0 * t, 1e-6);
         // from J1 (t^2) to J2 (t^2/2)
-        assert_close("relAngle.phi_rel", r.at("relAngle.phi_rel", t), -0.5 * t * t, 1e-6);
+        assert_close(
+            "relAngle.phi_rel",
+            r.at("relAngle.phi_rel", t),
+            -0.5 * t * t,
+            1e-6,
+        );
         assert_close("relAcc.a_rel", r.at("relAcc.a_rel", t), -1.0, 1e-6);
         // eddy current brake: ln x + x^2/2 falls at 20/11 per second, x = w/11
         let x = r.at("J5.w", t) / 11.0;
@@ -2210,7 +2215,11 @@ fn msl_rotational_sensors_and_sources_match_closed_forms() {
         let w = 0.1 * (-20.0 * (t - 2.45)).exp();
         assert_close("J4.w", r.at("J4.w", t), w, 1e-6 + 1e-4 * w);
         // the exponential regularization holds the speed within a few 1e-4 of zero
-        assert!(r.at("J6.w", t).abs() < 2e-4, "J6.w({t}) = {}", r.at("J6.w", t));
+        assert!(
+            r.at("J6.w", t).abs() < 2e-4,
+            "J6.w({t}) = {}",
+            r.at("J6.w", t)
+        );
     }
 }
 
@@ -2239,4 +2248,106 @@ fn bearing_friction_stops_holds_and_breaks_loose() {
         assert_close("inertia.w", r.at("inertia.w", t), w, 1e-6);
         assert_close("bearing.mode", r.at("bearing.mode", t), 1.0, 0.0);
     }
+}
+
+#[test]
+fn msl_translational_sensors_and_sources_match_closed_forms() {
+    let r = simulate("tests/components/msl_translational_more.hmc", &[], &[]);
+    // the Position filter: s'' + 2 sigma s' + wn^2 s = wn^2 s_ref, underdamped
+    let wc = 4.0 * PI;
+    let (af, bf) = (1.3617, 0.618);
+    let sigma = 0.5 * af * wc / bf;
+    let wn2 = wc * wc / bf;
+    let wd = (wn2 - sigma * sigma).sqrt();
+    for t in [0.25, 0.5, 0.6, 0.7, 1.0, 2.0f64] {
+        // 4 N on 2 kg from rest
+        assert_close("acc1.a", r.at("acc1.a", t), 2.0, 1e-6);
+        assert_close("m1.s", r.at("m1.s", t), t * t, 1e-6);
+        // Accelerate, a_ref = 1, through the power and multi sensors into 3 kg
+        assert_close("m2.s", r.at("m2.s", t), 0.5 * t * t, 1e-6);
+        assert_close("multi.v", r.at("multi.v", t), t, 1e-6);
+        assert_close("multi.f", r.at("multi.f", t), 3.0, 1e-6);
+        assert_close("multi.power", r.at("multi.power", t), 3.0 * t, 1e-6);
+        assert_close("power.power", r.at("power.power", t), 3.0 * t, 1e-6);
+        // from m1 (t^2) to m2 (t^2/2)
+        assert_close(
+            "relPosition.s_rel",
+            r.at("relPosition.s_rel", t),
+            -0.5 * t * t,
+            1e-6,
+        );
+        assert_close("relSpeed.v_rel", r.at("relSpeed.v_rel", t), -t, 1e-6);
+        assert_close("relAcc.a_rel", r.at("relAcc.a_rel", t), -1.0, 1e-6);
+        // Speed(exact = true) with a sine reference on 2 kg
+        let w = 2.0 * PI;
+        assert_close("m3.s", r.at("m3.s", t), (1.0 - (w * t).cos()) / w, 1e-6);
+        assert_close(
+            "force3.f",
+            r.at("force3.f", t),
+            2.0 * w * (w * t).cos(),
+            1e-5,
+        );
+        // Speed(f_crit = 2) step response
+        let v5 = if t < 0.5 {
+            0.0
+        } else {
+            3.0 * (1.0 - (-wc * (t - 0.5)).exp())
+        };
+        assert_close("m5.v", r.at("m5.v", t), v5, 1e-6);
+        // Position(exact = true), s_ref = t^2/2 on 1 kg
+        assert_close("force4.f", r.at("force4.f", t), 1.0, 1e-6);
+        // Position(f_crit = 2) step response
+        let tau = t - 0.5;
+        let s6 = if tau < 0.0 {
+            0.0
+        } else {
+            1.0 - (-sigma * tau).exp() * ((wd * tau).cos() + sigma / wd * (wd * tau).sin())
+        };
+        assert_close("m6.s", r.at("m6.s", t), s6, 1e-6);
+    }
+}
+
+#[test]
+fn translational_brake_and_support_friction_stop_hold_and_release() {
+    let r = simulate("tests/components/translational_friction.hmc", &[], &[]);
+    for t in [0.5, 1.0, 1.9f64] {
+        // 20 N on 10 kg, both directions
+        assert_close("mass.v", r.at("mass.v", t), 4.0 - 2.0 * t, 1e-6);
+        assert_close("brake.f", r.at("brake.f", t), 20.0, 1e-6);
+        assert_close("mass2.v", r.at("mass2.v", t), -4.0 + 2.0 * t, 1e-6);
+        assert_close("brake2.f", r.at("brake2.f", t), -20.0, 1e-6);
+    }
+    let stuck = r
+        .first_time("brake.mode", |m| m == 0.0)
+        .expect("the brake sticks");
+    assert_close("brake stop time", stuck, 2.0, 1.5e-3);
+    let stuck2 = r
+        .first_time("brake2.mode", |m| m == 0.0)
+        .expect("brake2 sticks");
+    assert_close("brake2 stop time", stuck2, 2.0, 1.5e-3);
+    // held against 15 N (below 20 N) from t = 3 s
+    for t in [2.5, 4.0, 4.9f64] {
+        assert_close("mass.s", r.at("mass.s", t), 4.0, 1e-6);
+        assert_close("mass.v", r.at("mass.v", t), 0.0, 1e-9);
+        assert_close("mass2.s", r.at("mass2.s", t), -4.0, 1e-6);
+    }
+    assert_close("brake.f(4)", r.at("brake.f", 4.0), 15.0, 1e-6);
+    // half the normal force from t = 5 s: 15 N against 10 N
+    for t in [5.5, 6.0, 7.0f64] {
+        assert_close("mass.v", r.at("mass.v", t), 0.5 * (t - 5.0), 1e-6);
+        assert_close("brake.f", r.at("brake.f", t), 10.0, 1e-6);
+        assert_close("brake.mode", r.at("brake.mode", t), 1.0, 0.0);
+        assert_close("mass2.v", r.at("mass2.v", t), 0.0, 1e-9);
+    }
+    // SupportFriction with f = 2 + 0.2 v on 1 kg
+    for t in [0.5, 1.0, 1.3f64] {
+        let v = 13.0 * (-0.2 * t).exp() - 10.0;
+        assert_close("mass3.v", r.at("mass3.v", t), v, 1e-6);
+        assert_close("friction.f", r.at("friction.f", t), 2.0 + 0.2 * v, 1e-6);
+    }
+    let stuck3 = r
+        .first_time("friction.mode", |m| m == 0.0)
+        .expect("the support friction sticks");
+    assert_close("friction stop time", stuck3, 5.0 * 1.3f64.ln(), 1.5e-3);
+    assert_close("mass3.v(7)", r.last("mass3.v"), 0.0, 1e-9);
 }
