@@ -2210,10 +2210,17 @@ fn msl_rotational_sensors_and_sources_match_closed_forms() {
     for t in [0.5, 1.0, 2.0, 2.4f64] {
         assert_close("J4.w", r.at("J4.w", t), 5.0 - 2.0 * t, 1e-6);
         assert_close("J6.w", r.at("J6.w", t), 5.0 - 2.0 * t, 1e-6);
+        assert_close("J7.w", r.at("J7.w", t), 5.0 - 2.0 * t, 1e-6);
+        assert_close("J8.w", r.at("J8.w", t), 5.0 - 2.0 * t, 1e-6);
     }
+    let k = 5.0 * PI;
     for t in [2.5, 2.6, 3.0f64] {
         let w = 0.1 * (-20.0 * (t - 2.45)).exp();
         assert_close("J4.w", r.at("J4.w", t), w, 1e-6 + 1e-4 * w);
+        let w7 = 2.0 / k * (-2.0 * k * (t - 2.45)).exp().atan();
+        assert_close("J7.w", r.at("J7.w", t), w7, 1e-6 + 1e-4 * w7);
+        let w8 = 2.0 / k * (1.0 / (1.0 + 2.0 * k * (t - 2.45))).atan();
+        assert_close("J8.w", r.at("J8.w", t), w8, 1e-6);
         // the exponential regularization holds the speed within a few 1e-4 of zero
         assert!(
             r.at("J6.w", t).abs() < 2e-4,
