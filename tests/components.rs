@@ -2358,3 +2358,18 @@ fn translational_brake_and_support_friction_stop_hold_and_release() {
     assert_close("friction stop time", stuck3, 5.0 * 1.3f64.ln(), 1.5e-3);
     assert_close("mass3.v(7)", r.last("mass3.v"), 0.0, 1e-9);
 }
+
+#[test]
+fn move_sources_follow_their_signals() {
+    let r = simulate("tests/components/move_sources.hmc", &[], &[]);
+    for t in [0.25, 0.5, 1.0, 1.5, 2.0f64] {
+        let (s, c) = (PI * t).sin_cos();
+        assert_close("J.phi", r.at("J.phi", t), s, 1e-6);
+        assert_close("J.w", r.at("J.w", t), PI * c, 1e-6);
+        // the torque needs the second derivative: u[3], through the derivative annotations
+        assert_close("torque.tau", r.at("torque.tau", t), -2.0 * PI * PI * s, 1e-6);
+        assert_close("m.s", r.at("m.s", t), 1.0 + 0.5 * t * t, 1e-6);
+        assert_close("m.v", r.at("m.v", t), t, 1e-6);
+        assert_close("force.f", r.at("force.f", t), 3.0, 1e-6);
+    }
+}
