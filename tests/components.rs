@@ -2373,3 +2373,23 @@ fn move_sources_follow_their_signals() {
         assert_close("force.f", r.at("force.f", t), 3.0, 1e-6);
     }
 }
+
+#[test]
+fn rotational_adaptors_match_closed_forms() {
+    let r = simulate("tests/components/rotational_adaptors.hmc", &[], &[]);
+    for t in [0.25, 0.5, 1.0, 1.5, 2.0f64] {
+        // tau = 4 N.m into the adaptor's flange, -4 N.m on the 2 kg.m2 inertia
+        assert_close("toAngle.phi", r.at("toAngle.phi", t), t - t * t, 1e-6);
+        assert_close("toAngle.w", r.at("toAngle.w", t), 1.0 - 2.0 * t, 1e-6);
+        assert_close("toAngle.a", r.at("toAngle.a", t), -2.0, 1e-6);
+        assert_close("J3.w", r.at("J3.w", t), 1.0 - 2.0 * t, 1e-6);
+        // phi = sin(pi t) on 3 kg.m2, three ways
+        let s = (PI * t).sin();
+        for a in ["toTorque", "toTorque4", "toTorque5"] {
+            let tau = format!("{a}.tau");
+            assert_close(&tau, r.at(&tau, t), -3.0 * PI * PI * s, 1e-6);
+        }
+        assert_close("J2.phi", r.at("J2.phi", t), s, 1e-6);
+        assert_close("J5.phi", r.at("J5.phi", t), s, 1e-6);
+    }
+}
