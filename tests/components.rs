@@ -2367,7 +2367,12 @@ fn move_sources_follow_their_signals() {
         assert_close("J.phi", r.at("J.phi", t), s, 1e-6);
         assert_close("J.w", r.at("J.w", t), PI * c, 1e-6);
         // the torque needs the second derivative: u[3], through the derivative annotations
-        assert_close("torque.tau", r.at("torque.tau", t), -2.0 * PI * PI * s, 1e-6);
+        assert_close(
+            "torque.tau",
+            r.at("torque.tau", t),
+            -2.0 * PI * PI * s,
+            1e-6,
+        );
         assert_close("m.s", r.at("m.s", t), 1.0 + 0.5 * t * t, 1e-6);
         assert_close("m.v", r.at("m.v", t), t, 1e-6);
         assert_close("force.f", r.at("force.f", t), 3.0, 1e-6);
