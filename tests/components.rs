@@ -2398,3 +2398,64 @@ fn rotational_adaptors_match_closed_forms() {
         assert_close("J5.phi", r.at("J5.phi", t), s, 1e-6);
     }
 }
+
+#[test]
+fn mass_with_stop_and_friction_hits_its_stops_and_sticks() {
+    let r = simulate("tests/components/mass_stop_friction.hmc", &[], &[]);
+    let t1 = (2.0f64 / 3.0).sqrt();
+    let t2 = 2.0 + (4.0f64 / 3.0).sqrt();
+    for t in [0.3, 0.6, 0.8f64] {
+        assert_close("mass.s", r.at("mass.s", t), 1.5 * t * t, 1e-6);
+        assert_close("mass.f", r.at("mass.f", t), 2.0, 1e-9);
+    }
+    let hit = r
+        .first_time("mass.stopped", |x| x == 1.0)
+        .expect("reaches the right stop");
+    assert_close("right stop time", hit, t1, 1.5e-3);
+    for t in [1.0, 1.5, 1.99f64] {
+        // held at the stop with v = 0 against the 5 N push (the stop takes it, friction 5 N)
+        assert_close("mass.s", r.at("mass.s", t), 1.0, 1e-9);
+        assert_close("mass.v", r.at("mass.v", t), 0.0, 1e-9);
+        assert_close("mass.mode", r.at("mass.mode", t), 0.0, 0.0);
+    }
+    for t in [2.5, 3.0, 3.15f64] {
+        let s = 1.0 - 1.5 * (t - 2.0) * (t - 2.0);
+        assert_close("mass.s", r.at("mass.s", t), s, 1e-6);
+        assert_close("mass.v", r.at("mass.v", t), -3.0 * (t - 2.0), 1e-6);
+    }
+    let hit = r
+        .first_time("mass.stopped", |x| x == -1.0)
+        .expect("reaches the left stop");
+    assert_close("left stop time", hit, t2, 1.5e-3);
+    assert_close("mass.s(4)", r.last("mass.s"), -1.0, 1e-9);
+    assert_close("mass.v(4)", r.last("mass.v"), 0.0, 1e-9);
+
+    // Stribeck friction: v' = -(v + 1 + 2 exp(-2 v)), RK4 with h = 1e-4 until v < 0
+    let accel = |v: f64| -(v + 1.0 + 2.0 * (-2.0 * v).exp());
+    let h = 1e-4;
+    let (mut t, mut s, mut v) = (0.0f64, 0.0f64, 3.0f64);
+    let mut checked = 0;
+    while v > 0.0 {
+        for check in [0.2, 0.5, 1.0] {
+            if (t - check).abs() < 0.5 * h {
+                assert_close("slider.v", r.at("slider.v", t), v, 1e-5);
+                assert_close("slider.s", r.at("slider.s", t), s, 1e-5);
+                checked += 1;
+            }
+        }
+        let (k1s, k1v) = (v, accel(v));
+        let (k2s, k2v) = (v + 0.5 * h * k1v, accel(v + 0.5 * h * k1v));
+        let (k3s, k3v) = (v + 0.5 * h * k2v, accel(v + 0.5 * h * k2v));
+        let (k4s, k4v) = (v + h * k3v, accel(v + h * k3v));
+        s += h / 6.0 * (k1s + 2.0 * k2s + 2.0 * k3s + k4s);
+        v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+        t += h;
+    }
+    assert_eq!(checked, 3, "the reference passed every check time");
+    let stuck = r
+        .first_time("slider.mode", |m| m == 0.0)
+        .expect("the slider sticks");
+    assert_close("slider stop time", stuck, t, 2e-3);
+    assert_close("slider.s at rest", r.last("slider.s"), s, 1e-4);
+    assert_close("slider.v(4)", r.last("slider.v"), 0.0, 1e-9);
+}
