@@ -2459,3 +2459,47 @@ fn mass_with_stop_and_friction_hits_its_stops_and_sticks() {
     assert_close("slider.s at rest", r.last("slider.s"), s, 1e-4);
     assert_close("slider.v(4)", r.last("slider.v"), 0.0, 1e-9);
 }
+
+#[test]
+fn lossy_gear_modes_match_closed_forms() {
+    let r = simulate("tests/components/lossy_gear.hmc", &[], &[]);
+    for t in [0.5, 2.0, 4.0f64] {
+        // mesh efficiency 0.8 with flange_a driving, both directions
+        assert_close("J1.a", r.at("J1.a", t), 40.0 / 9.0, 1e-6);
+        assert_close("J2.a", r.at("J2.a", t), 20.0 / 9.0, 1e-6);
+        assert_close(
+            "gear1.tauLoss",
+            r.at("gear1.tauLoss", t),
+            0.2 * 10.0 / 9.0 * 5.0,
+            1e-6,
+        );
+        assert_close("J11.a", r.at("J11.a", t), -40.0 / 9.0, 1e-6);
+        assert_close("gear6.mode", r.at("gear6.mode", t), -1.0, 0.0);
+        // efficiency 0.5 with flange_b driving
+        assert_close("J3.a", r.at("J3.a", t), 5.0 / 3.0, 1e-6);
+        assert_close("J4.a", r.at("J4.a", t), 5.0 / 6.0, 1e-6);
+        assert_close("gear2.tauLoss", r.at("gear2.tauLoss", t), 5.0 / 3.0, 1e-6);
+        // no losses
+        assert_close("J7.a", r.at("J7.a", t), 5.0, 1e-6);
+        assert_close("gear4.mode", r.at("gear4.mode", t), 2.0, 0.0);
+    }
+    // bearing friction 2 N.m: stuck under 1 N.m, rolling under 3 N.m
+    for t in [0.3, 0.9f64] {
+        assert_close("J5.w", r.at("J5.w", t), 0.0, 1e-9);
+        assert_close("gear3.mode", r.at("gear3.mode", t), 0.0, 0.0);
+    }
+    for t in [1.5, 3.0, 5.0f64] {
+        assert_close("J5.w", r.at("J5.w", t), 0.5 * (t - 1.0), 1e-6);
+        assert_close("gear3.tauLoss", r.at("gear3.tauLoss", t), 2.0, 1e-6);
+    }
+    // a spinning input shaft drives the load until it sticks at t = 3.6 s
+    for t in [0.5, 2.0, 3.5f64] {
+        assert_close("J9.w", r.at("J9.w", t), 2.0 - t / 1.8, 1e-6);
+    }
+    let stuck = r
+        .first_time("gear5.mode", |m| m == 0.0)
+        .expect("gear5 sticks");
+    assert_close("gear5 stop time", stuck, 3.6, 1.5e-3);
+    assert_close("J9.w(5)", r.last("J9.w"), 0.0, 1e-9);
+    assert_close("J10.w(5)", r.last("J10.w"), 0.0, 1e-9);
+}
