@@ -2323,6 +2323,8 @@ fn translational_brake_and_support_friction_stop_hold_and_release() {
         assert_close("brake.f", r.at("brake.f", t), 20.0, 1e-6);
         assert_close("mass2.v", r.at("mass2.v", t), -4.0 + 2.0 * t, 1e-6);
         assert_close("brake2.f", r.at("brake2.f", t), -20.0, 1e-6);
+        assert_close("mass4.v", r.at("mass4.v", t), 4.0 - 2.0 * t, 1e-6);
+        assert_close("housingForce.f", r.at("housingForce.f", t), -20.0, 1e-6);
     }
     let stuck = r
         .first_time("brake.mode", |m| m == 0.0)
@@ -2474,6 +2476,13 @@ fn lossy_gear_modes_match_closed_forms() {
             1e-6,
         );
         assert_close("J11.a", r.at("J11.a", t), -40.0 / 9.0, 1e-6);
+        assert_close("J13.a", r.at("J13.a", t), 40.0 / 9.0, 1e-6);
+        assert_close(
+            "housingTorque.tau",
+            r.at("housingTorque.tau", t),
+            10.0 / 3.0,
+            1e-6,
+        );
         assert_close("gear6.mode", r.at("gear6.mode", t), -1.0, 0.0);
         // efficiency 0.5 with flange_b driving
         assert_close("J3.a", r.at("J3.a", t), 5.0 / 3.0, 1e-6);
