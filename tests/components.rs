@@ -2512,3 +2512,23 @@ fn lossy_gear_modes_match_closed_forms() {
     assert_close("J9.w(5)", r.last("J9.w"), 0.0, 1e-9);
     assert_close("J10.w(5)", r.last("J10.w"), 0.0, 1e-9);
 }
+
+#[test]
+fn translational_adaptors_match_closed_forms() {
+    let r = simulate("tests/components/translational_adaptors.hmc", &[], &[]);
+    for t in [0.25, 0.5, 1.0, 1.5, 2.0f64] {
+        // f = 4 N into the adaptor's flange, -4 N on the 2 kg mass
+        assert_close("toPosition.s", r.at("toPosition.s", t), t - t * t, 1e-6);
+        assert_close("toPosition.v", r.at("toPosition.v", t), 1.0 - 2.0 * t, 1e-6);
+        assert_close("toPosition.a", r.at("toPosition.a", t), -2.0, 1e-6);
+        assert_close("m3.v", r.at("m3.v", t), 1.0 - 2.0 * t, 1e-6);
+        // s = sin(pi t) on 3 kg, three ways
+        let s = (PI * t).sin();
+        for a in ["toForce", "toForce4", "toForce5"] {
+            let f = format!("{a}.f");
+            assert_close(&f, r.at(&f, t), -3.0 * PI * PI * s, 1e-6);
+        }
+        assert_close("m2.s", r.at("m2.s", t), s, 1e-6);
+        assert_close("m5.s", r.at("m5.s", t), s, 1e-6);
+    }
+}
