@@ -2205,6 +2205,13 @@ fn msl_rotational_sensors_and_sources_match_closed_forms() {
             1e-5,
         );
         assert_close("eddy.w_normalized", r.at("eddy.w_normalized", t), x, 1e-9);
+        assert_close(
+            "eddy.tau",
+            r.at("eddy.tau", t),
+            20.0 * x / (1.0 + x * x),
+            1e-6,
+        );
+        assert_close("J9.w", r.at("J9.w", t), 11.0 * x, 1e-6);
     }
     // SignTorque: constant -2 N.m down to |w| = w0, then the linear (or exponential) part
     for t in [0.5, 1.0, 2.0, 2.4f64] {
