@@ -2539,3 +2539,32 @@ fn translational_adaptors_match_closed_forms() {
         assert_close("m5.s", r.at("m5.s", t), s, 1e-6);
     }
 }
+
+#[test]
+fn mass_with_stop_and_friction_rejects_a_start_beyond_a_stop() {
+    // the model of mass_stop_friction.hmc, with the mass starting at s = 1.5 > smax = 1
+    let text = std::fs::read_to_string(package_file("tests/components/mass_stop_friction.hmc"))
+        .expect("read the model");
+    let bad = text.replace(
+        "F_Stribeck = 0, s(fixed = true)",
+        "F_Stribeck = 0, s(start = 1.5, fixed = true)",
+    );
+    assert_ne!(bad, text, "the start value was replaced");
+    let dir = scratch_dir("mass_stop_beyond");
+    let model = dir.join("beyond.hmc");
+    std::fs::write(&model, bad).expect("write the model");
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .arg("simulate")
+        .arg(&model)
+        .arg("-o")
+        .arg(dir.join("result.csv"))
+        .output()
+        .expect("run hmcc");
+    let _ = std::fs::remove_dir_all(&dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "exit code; stderr:\n{stderr}");
+    assert!(
+        stderr.contains("starts beyond its right stop"),
+        "the message names the stop:\n{stderr}"
+    );
+}
