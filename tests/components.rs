@@ -2568,3 +2568,33 @@ fn mass_with_stop_and_friction_rejects_a_start_beyond_a_stop() {
         "the message names the stop:\n{stderr}"
     );
 }
+
+#[test]
+fn lossy_gear_coulomb_oscillation_decays_linearly_and_sticks() {
+    let r = simulate("tests/components/lossy_gear_oscillation.hmc", &[], &[]);
+    let half = PI * (2.0f64 / 25.0).sqrt();
+    // between turning points: phi_a = F/k*s + (A - F/k*s) cos(w (t - t_k)) about the shifted
+    // rest point +-F/k (s = the sign of the Coulomb torque's push), w = sqrt(k/J)
+    let w = (25.0f64 / 2.0).sqrt();
+    let shift = 2.0 / 25.0;
+    let mut amplitude = 1.0f64;
+    for k in 0..6 {
+        let t_k = k as f64 * half;
+        // moving backward from a positive turning point, the friction pushes forward
+        let centre = if amplitude > 0.0 { shift } else { -shift };
+        for frac in [0.25, 0.5, 0.75] {
+            let t = t_k + frac * half;
+            let phi = centre + (amplitude - centre) * (w * (t - t_k)).cos();
+            assert_close(&format!("Ja.phi({t:.3})"), r.at("Ja.phi", t), phi, 1e-5);
+        }
+        amplitude = -(amplitude - 2.0 * centre);
+    }
+    assert_close("final amplitude", amplitude, 0.04, 1e-12);
+    // (mode is 0 in the first row, before the start event picks the backward swing)
+    let stuck = r
+        .first_time_after("gear.mode", 0.1, |m| m == 0.0)
+        .expect("the gear sticks");
+    assert_close("stick time", stuck, 6.0 * half, 1.5e-3);
+    assert_close("Ja.phi(8)", r.last("Ja.phi"), 0.04, 1e-5);
+    assert_close("Ja.w(8)", r.last("Ja.w"), 0.0, 1e-9);
+}
