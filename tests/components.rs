@@ -2598,3 +2598,31 @@ fn lossy_gear_coulomb_oscillation_decays_linearly_and_sticks() {
     assert_close("Ja.phi(8)", r.last("Ja.phi"), 0.04, 1e-5);
     assert_close("Ja.w(8)", r.last("Ja.w"), 0.0, 1e-9);
 }
+
+#[test]
+fn two_flange_sources_force_step_sign_force_and_rod_match_closed_forms() {
+    let r = simulate("tests/components/msl_two_flange_sources.hmc", &[], &[]);
+    for t in [0.5, 1.0, 2.0, 3.0f64] {
+        // +-6 between 2 and 3 (kg.m2 or kg)
+        assert_close("J1.a", r.at("J1.a", t), -3.0, 1e-6);
+        assert_close("J2.a", r.at("J2.a", t), 2.0, 1e-6);
+        assert_close("m1.a", r.at("m1.a", t), -3.0, 1e-6);
+        assert_close("m2.a", r.at("m2.a", t), 2.0, 1e-6);
+        // 1 N, then 3 N, on 4 kg through the rod
+        let v = if t < 1.0 {
+            t / 4.0
+        } else {
+            0.25 + 0.75 * (t - 1.0)
+        };
+        assert_close("m3.v", r.at("m3.v", t), v, 1e-6);
+        assert_close("m4.v", r.at("m4.v", t), v, 1e-6);
+        assert_close("rod length", r.at("m4.s", t) - r.at("m3.s", t), 0.5, 1e-9);
+        // sign force -1 N with a linear zone below 0.1 m/s
+        let v5 = if t < 1.9 {
+            2.0 - t
+        } else {
+            0.1 * (-10.0 * (t - 1.9)).exp()
+        };
+        assert_close("m5.v", r.at("m5.v", t), v5, 1e-6);
+    }
+}
