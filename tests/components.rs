@@ -2176,6 +2176,458 @@ fn semi_linear_has_one_slope_each_side_of_zero() {
 }
 
 #[test]
+fn msl_rotational_sensors_and_sources_match_closed_forms() {
+    let r = simulate("tests/components/msl_rotational_more.hmc", &[], &[]);
+    for t in [0.5, 1.0, 2.0, 3.0f64] {
+        // 4 N.m on 2 kg.m2 from rest
+        assert_close("acc1.a", r.at("acc1.a", t), 2.0, 1e-6);
+        assert_close("angleDisc.phi", r.at("angleDisc.phi", t), t * t + 0.5, 1e-6);
+        // Accelerate, a_ref = 1, through the MultiSensor into 3 kg.m2
+        assert_close("J2.phi", r.at("J2.phi", t), 0.5 * t * t, 1e-6);
+        assert_close("multi.w", r.at("multi.w", t), t, 1e-6);
+        assert_close("multi.tau", r.at("multi.tau", t), 3.0, 1e-6);
+        assert_close("multi.power", r.at("multi.power", t), 3.0 * t, 1e-6);
+        // from J1 (t^2) to J2 (t^2/2)
+        assert_close(
+            "relAngle.phi_rel",
+            r.at("relAngle.phi_rel", t),
+            -0.5 * t * t,
+            1e-6,
+        );
+        assert_close("relAcc.a_rel", r.at("relAcc.a_rel", t), -1.0, 1e-6);
+        // eddy current brake: ln x + x^2/2 falls at 20/11 per second, x = w/11
+        let x = r.at("J5.w", t) / 11.0;
+        let x0 = 20.0f64 / 11.0;
+        assert_close(
+            "eddy invariant",
+            x.ln() + 0.5 * x * x,
+            x0.ln() + 0.5 * x0 * x0 - 20.0 / 11.0 * t,
+            1e-5,
+        );
+        assert_close("eddy.w_normalized", r.at("eddy.w_normalized", t), x, 1e-9);
+        assert_close(
+            "eddy.tau",
+            r.at("eddy.tau", t),
+            20.0 * x / (1.0 + x * x),
+            1e-6,
+        );
+        assert_close("J9.w", r.at("J9.w", t), 11.0 * x, 1e-6);
+    }
+    // SignTorque: constant -2 N.m down to |w| = w0, then the linear (or exponential) part
+    for t in [0.5, 1.0, 2.0, 2.4f64] {
+        assert_close("J4.w", r.at("J4.w", t), 5.0 - 2.0 * t, 1e-6);
+        assert_close("J6.w", r.at("J6.w", t), 5.0 - 2.0 * t, 1e-6);
+        assert_close("J7.w", r.at("J7.w", t), 5.0 - 2.0 * t, 1e-6);
+        assert_close("J8.w", r.at("J8.w", t), 5.0 - 2.0 * t, 1e-6);
+    }
+    let k = 5.0 * PI;
+    for t in [2.5, 2.6, 3.0f64] {
+        let w = 0.1 * (-20.0 * (t - 2.45)).exp();
+        assert_close("J4.w", r.at("J4.w", t), w, 1e-6 + 1e-4 * w);
+        let w7 = 2.0 / k * (-2.0 * k * (t - 2.45)).exp().atan();
+        assert_close("J7.w", r.at("J7.w", t), w7, 1e-6 + 1e-4 * w7);
+        let w8 = 2.0 / k * (1.0 / (1.0 + 2.0 * k * (t - 2.45))).atan();
+        assert_close("J8.w", r.at("J8.w", t), w8, 1e-6);
+        // the exponential regularization holds the speed within a few 1e-4 of zero
+        assert!(
+            r.at("J6.w", t).abs() < 2e-4,
+            "J6.w({t}) = {}",
+            r.at("J6.w", t)
+        );
+    }
+}
+
+#[test]
+fn bearing_friction_stops_holds_and_breaks_loose() {
+    let r = simulate("tests/components/bearing_friction.hmc", &[], &[]);
+    let t_stop = 10.0 * 1.5f64.ln();
+    for t in [1.0, 3.0, 4.0f64] {
+        let w = 30.0 * (-0.1 * t).exp() - 20.0;
+        assert_close("inertia.w", r.at("inertia.w", t), w, 1e-6);
+        assert_close("bearing.tau", r.at("bearing.tau", t), 4.0 + 0.2 * w, 1e-6);
+    }
+    let stuck = r
+        .first_time("bearing.mode", |m| m == 0.0)
+        .expect("the bearing sticks");
+    assert_close("stop time", stuck, t_stop, 1.5e-3);
+    // held against 0 N.m, then against 3 N.m (below the breakaway torque 4.8 N.m)
+    for t in [5.0, 6.5, 7.9f64] {
+        assert_close("inertia.w", r.at("inertia.w", t), 0.0, 1e-9);
+        assert_close("bearing.mode", r.at("bearing.mode", t), 0.0, 0.0);
+    }
+    assert_close("bearing.tau(7)", r.at("bearing.tau", 7.0), 3.0, 1e-6);
+    // 5 N.m from t = 8 s breaks it loose
+    for t in [8.5, 10.0, 12.0f64] {
+        let w = 5.0 * (1.0 - (-0.1 * (t - 8.0)).exp());
+        assert_close("inertia.w", r.at("inertia.w", t), w, 1e-6);
+        assert_close("bearing.mode", r.at("bearing.mode", t), 1.0, 0.0);
+    }
+}
+
+#[test]
+fn msl_translational_sensors_and_sources_match_closed_forms() {
+    let r = simulate("tests/components/msl_translational_more.hmc", &[], &[]);
+    // the Position filter: s'' + 2 sigma s' + wn^2 s = wn^2 s_ref, underdamped
+    let wc = 4.0 * PI;
+    let (af, bf) = (1.3617, 0.618);
+    let sigma = 0.5 * af * wc / bf;
+    let wn2 = wc * wc / bf;
+    let wd = (wn2 - sigma * sigma).sqrt();
+    for t in [0.25, 0.5, 0.6, 0.7, 1.0, 2.0f64] {
+        // 4 N on 2 kg from rest
+        assert_close("acc1.a", r.at("acc1.a", t), 2.0, 1e-6);
+        assert_close("m1.s", r.at("m1.s", t), t * t, 1e-6);
+        // Accelerate, a_ref = 1, through the power and multi sensors into 3 kg
+        assert_close("m2.s", r.at("m2.s", t), 0.5 * t * t, 1e-6);
+        assert_close("multi.v", r.at("multi.v", t), t, 1e-6);
+        assert_close("multi.f", r.at("multi.f", t), 3.0, 1e-6);
+        assert_close("multi.power", r.at("multi.power", t), 3.0 * t, 1e-6);
+        assert_close("power.power", r.at("power.power", t), 3.0 * t, 1e-6);
+        // from m1 (t^2) to m2 (t^2/2)
+        assert_close(
+            "relPosition.s_rel",
+            r.at("relPosition.s_rel", t),
+            -0.5 * t * t,
+            1e-6,
+        );
+        assert_close("relSpeed.v_rel", r.at("relSpeed.v_rel", t), -t, 1e-6);
+        assert_close("relAcc.a_rel", r.at("relAcc.a_rel", t), -1.0, 1e-6);
+        // Speed(exact = true) with a sine reference on 2 kg
+        let w = 2.0 * PI;
+        assert_close("m3.s", r.at("m3.s", t), (1.0 - (w * t).cos()) / w, 1e-6);
+        assert_close(
+            "force3.f",
+            r.at("force3.f", t),
+            2.0 * w * (w * t).cos(),
+            1e-5,
+        );
+        // Speed(f_crit = 2) step response
+        let v5 = if t < 0.5 {
+            0.0
+        } else {
+            3.0 * (1.0 - (-wc * (t - 0.5)).exp())
+        };
+        assert_close("m5.v", r.at("m5.v", t), v5, 1e-6);
+        // Position(exact = true), s_ref = t^2/2 on 1 kg
+        assert_close("force4.f", r.at("force4.f", t), 1.0, 1e-6);
+        // Position(f_crit = 2) step response
+        let tau = t - 0.5;
+        let s6 = if tau < 0.0 {
+            0.0
+        } else {
+            1.0 - (-sigma * tau).exp() * ((wd * tau).cos() + sigma / wd * (wd * tau).sin())
+        };
+        assert_close("m6.s", r.at("m6.s", t), s6, 1e-6);
+    }
+}
+
+#[test]
+fn translational_brake_and_support_friction_stop_hold_and_release() {
+    let r = simulate("tests/components/translational_friction.hmc", &[], &[]);
+    for t in [0.5, 1.0, 1.9f64] {
+        // 20 N on 10 kg, both directions
+        assert_close("mass.v", r.at("mass.v", t), 4.0 - 2.0 * t, 1e-6);
+        assert_close("brake.f", r.at("brake.f", t), 20.0, 1e-6);
+        assert_close("mass2.v", r.at("mass2.v", t), -4.0 + 2.0 * t, 1e-6);
+        assert_close("brake2.f", r.at("brake2.f", t), -20.0, 1e-6);
+        assert_close("mass4.v", r.at("mass4.v", t), 4.0 - 2.0 * t, 1e-6);
+        assert_close("housingForce.f", r.at("housingForce.f", t), -20.0, 1e-6);
+    }
+    let stuck = r
+        .first_time("brake.mode", |m| m == 0.0)
+        .expect("the brake sticks");
+    assert_close("brake stop time", stuck, 2.0, 1.5e-3);
+    let stuck2 = r
+        .first_time("brake2.mode", |m| m == 0.0)
+        .expect("brake2 sticks");
+    assert_close("brake2 stop time", stuck2, 2.0, 1.5e-3);
+    // held against 15 N (below 20 N) from t = 3 s
+    for t in [2.5, 4.0, 4.9f64] {
+        assert_close("mass.s", r.at("mass.s", t), 4.0, 1e-6);
+        assert_close("mass.v", r.at("mass.v", t), 0.0, 1e-9);
+        assert_close("mass2.s", r.at("mass2.s", t), -4.0, 1e-6);
+    }
+    assert_close("brake.f(4)", r.at("brake.f", 4.0), 15.0, 1e-6);
+    // half the normal force from t = 5 s: 15 N against 10 N
+    for t in [5.5, 6.0, 7.0f64] {
+        assert_close("mass.v", r.at("mass.v", t), 0.5 * (t - 5.0), 1e-6);
+        assert_close("brake.f", r.at("brake.f", t), 10.0, 1e-6);
+        assert_close("brake.mode", r.at("brake.mode", t), 1.0, 0.0);
+        assert_close("mass2.v", r.at("mass2.v", t), 0.0, 1e-9);
+    }
+    // SupportFriction with f = 2 + 0.2 v on 1 kg
+    for t in [0.5, 1.0, 1.3f64] {
+        let v = 13.0 * (-0.2 * t).exp() - 10.0;
+        assert_close("mass3.v", r.at("mass3.v", t), v, 1e-6);
+        assert_close("friction.f", r.at("friction.f", t), 2.0 + 0.2 * v, 1e-6);
+    }
+    let stuck3 = r
+        .first_time("friction.mode", |m| m == 0.0)
+        .expect("the support friction sticks");
+    assert_close("friction stop time", stuck3, 5.0 * 1.3f64.ln(), 1.5e-3);
+    assert_close("mass3.v(7)", r.last("mass3.v"), 0.0, 1e-9);
+}
+
+#[test]
+fn move_sources_follow_their_signals() {
+    let r = simulate("tests/components/move_sources.hmc", &[], &[]);
+    for t in [0.25, 0.5, 1.0, 1.5, 2.0f64] {
+        let (s, c) = (PI * t).sin_cos();
+        assert_close("J.phi", r.at("J.phi", t), s, 1e-6);
+        assert_close("J.w", r.at("J.w", t), PI * c, 1e-6);
+        // the torque needs the second derivative: u[3], through the derivative annotations
+        assert_close(
+            "torque.tau",
+            r.at("torque.tau", t),
+            -2.0 * PI * PI * s,
+            1e-6,
+        );
+        assert_close("m.s", r.at("m.s", t), 1.0 + 0.5 * t * t, 1e-6);
+        assert_close("m.v", r.at("m.v", t), t, 1e-6);
+        assert_close("force.f", r.at("force.f", t), 3.0, 1e-6);
+    }
+}
+
+#[test]
+fn rotational_adaptors_match_closed_forms() {
+    let r = simulate("tests/components/rotational_adaptors.hmc", &[], &[]);
+    for t in [0.25, 0.5, 1.0, 1.5, 2.0f64] {
+        // tau = 4 N.m into the adaptor's flange, -4 N.m on the 2 kg.m2 inertia
+        assert_close("toAngle.phi", r.at("toAngle.phi", t), t - t * t, 1e-6);
+        assert_close("toAngle.w", r.at("toAngle.w", t), 1.0 - 2.0 * t, 1e-6);
+        assert_close("toAngle.a", r.at("toAngle.a", t), -2.0, 1e-6);
+        assert_close("J3.w", r.at("J3.w", t), 1.0 - 2.0 * t, 1e-6);
+        // phi = sin(pi t) on 3 kg.m2, three ways
+        let s = (PI * t).sin();
+        for a in ["toTorque", "toTorque4", "toTorque5"] {
+            let tau = format!("{a}.tau");
+            assert_close(&tau, r.at(&tau, t), -3.0 * PI * PI * s, 1e-6);
+        }
+        assert_close("J2.phi", r.at("J2.phi", t), s, 1e-6);
+        assert_close("J5.phi", r.at("J5.phi", t), s, 1e-6);
+    }
+}
+
+#[test]
+fn mass_with_stop_and_friction_hits_its_stops_and_sticks() {
+    let r = simulate("tests/components/mass_stop_friction.hmc", &[], &[]);
+    let t1 = (2.0f64 / 3.0).sqrt();
+    let t2 = 2.0 + (4.0f64 / 3.0).sqrt();
+    for t in [0.3, 0.6, 0.8f64] {
+        assert_close("mass.s", r.at("mass.s", t), 1.5 * t * t, 1e-6);
+        assert_close("mass.f", r.at("mass.f", t), 2.0, 1e-9);
+    }
+    let hit = r
+        .first_time("mass.stopped", |x| x == 1.0)
+        .expect("reaches the right stop");
+    assert_close("right stop time", hit, t1, 1.5e-3);
+    for t in [1.0, 1.5, 1.99f64] {
+        // held at the stop with v = 0 against the 5 N push (the stop takes it, friction 5 N)
+        assert_close("mass.s", r.at("mass.s", t), 1.0, 1e-9);
+        assert_close("mass.v", r.at("mass.v", t), 0.0, 1e-9);
+        assert_close("mass.mode", r.at("mass.mode", t), 0.0, 0.0);
+    }
+    for t in [2.5, 3.0, 3.15f64] {
+        let s = 1.0 - 1.5 * (t - 2.0) * (t - 2.0);
+        assert_close("mass.s", r.at("mass.s", t), s, 1e-6);
+        assert_close("mass.v", r.at("mass.v", t), -3.0 * (t - 2.0), 1e-6);
+    }
+    let hit = r
+        .first_time("mass.stopped", |x| x == -1.0)
+        .expect("reaches the left stop");
+    assert_close("left stop time", hit, t2, 1.5e-3);
+    assert_close("mass.s(4)", r.last("mass.s"), -1.0, 1e-9);
+    assert_close("mass.v(4)", r.last("mass.v"), 0.0, 1e-9);
+
+    // Stribeck friction: v' = -(v + 1 + 2 exp(-2 v)), RK4 with h = 1e-4 until v < 0
+    let accel = |v: f64| -(v + 1.0 + 2.0 * (-2.0 * v).exp());
+    let h = 1e-4;
+    let (mut t, mut s, mut v) = (0.0f64, 0.0f64, 3.0f64);
+    let mut checked = 0;
+    while v > 0.0 {
+        for check in [0.2, 0.5, 1.0] {
+            if (t - check).abs() < 0.5 * h {
+                assert_close("slider.v", r.at("slider.v", t), v, 1e-5);
+                assert_close("slider.s", r.at("slider.s", t), s, 1e-5);
+                checked += 1;
+            }
+        }
+        let (k1s, k1v) = (v, accel(v));
+        let (k2s, k2v) = (v + 0.5 * h * k1v, accel(v + 0.5 * h * k1v));
+        let (k3s, k3v) = (v + 0.5 * h * k2v, accel(v + 0.5 * h * k2v));
+        let (k4s, k4v) = (v + h * k3v, accel(v + h * k3v));
+        s += h / 6.0 * (k1s + 2.0 * k2s + 2.0 * k3s + k4s);
+        v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+        t += h;
+    }
+    assert_eq!(checked, 3, "the reference passed every check time");
+    let stuck = r
+        .first_time("slider.mode", |m| m == 0.0)
+        .expect("the slider sticks");
+    assert_close("slider stop time", stuck, t, 2e-3);
+    assert_close("slider.s at rest", r.last("slider.s"), s, 1e-4);
+    assert_close("slider.v(4)", r.last("slider.v"), 0.0, 1e-9);
+}
+
+#[test]
+fn lossy_gear_modes_match_closed_forms() {
+    let r = simulate("tests/components/lossy_gear.hmc", &[], &[]);
+    for t in [0.5, 2.0, 4.0f64] {
+        // mesh efficiency 0.8 with flange_a driving, both directions
+        assert_close("J1.a", r.at("J1.a", t), 40.0 / 9.0, 1e-6);
+        assert_close("J2.a", r.at("J2.a", t), 20.0 / 9.0, 1e-6);
+        assert_close(
+            "gear1.tauLoss",
+            r.at("gear1.tauLoss", t),
+            0.2 * 10.0 / 9.0 * 5.0,
+            1e-6,
+        );
+        assert_close("J11.a", r.at("J11.a", t), -40.0 / 9.0, 1e-6);
+        assert_close("J13.a", r.at("J13.a", t), 40.0 / 9.0, 1e-6);
+        assert_close(
+            "housingTorque.tau",
+            r.at("housingTorque.tau", t),
+            10.0 / 3.0,
+            1e-6,
+        );
+        assert_close("gear6.mode", r.at("gear6.mode", t), -1.0, 0.0);
+        // efficiency 0.5 with flange_b driving
+        assert_close("J3.a", r.at("J3.a", t), 5.0 / 3.0, 1e-6);
+        assert_close("J4.a", r.at("J4.a", t), 5.0 / 6.0, 1e-6);
+        assert_close("gear2.tauLoss", r.at("gear2.tauLoss", t), 5.0 / 3.0, 1e-6);
+        // no losses
+        assert_close("J7.a", r.at("J7.a", t), 5.0, 1e-6);
+        assert_close("gear4.mode", r.at("gear4.mode", t), 2.0, 0.0);
+    }
+    // bearing friction 2 N.m: stuck under 1 N.m, rolling under 3 N.m
+    for t in [0.3, 0.9f64] {
+        assert_close("J5.w", r.at("J5.w", t), 0.0, 1e-9);
+        assert_close("gear3.mode", r.at("gear3.mode", t), 0.0, 0.0);
+    }
+    for t in [1.5, 3.0, 5.0f64] {
+        assert_close("J5.w", r.at("J5.w", t), 0.5 * (t - 1.0), 1e-6);
+        assert_close("gear3.tauLoss", r.at("gear3.tauLoss", t), 2.0, 1e-6);
+    }
+    // a spinning input shaft drives the load until it sticks at t = 3.6 s
+    for t in [0.5, 2.0, 3.5f64] {
+        assert_close("J9.w", r.at("J9.w", t), 2.0 - t / 1.8, 1e-6);
+    }
+    let stuck = r
+        .first_time("gear5.mode", |m| m == 0.0)
+        .expect("gear5 sticks");
+    assert_close("gear5 stop time", stuck, 3.6, 1.5e-3);
+    assert_close("J9.w(5)", r.last("J9.w"), 0.0, 1e-9);
+    assert_close("J10.w(5)", r.last("J10.w"), 0.0, 1e-9);
+}
+
+#[test]
+fn translational_adaptors_match_closed_forms() {
+    let r = simulate("tests/components/translational_adaptors.hmc", &[], &[]);
+    for t in [0.25, 0.5, 1.0, 1.5, 2.0f64] {
+        // f = 4 N into the adaptor's flange, -4 N on the 2 kg mass
+        assert_close("toPosition.s", r.at("toPosition.s", t), t - t * t, 1e-6);
+        assert_close("toPosition.v", r.at("toPosition.v", t), 1.0 - 2.0 * t, 1e-6);
+        assert_close("toPosition.a", r.at("toPosition.a", t), -2.0, 1e-6);
+        assert_close("m3.v", r.at("m3.v", t), 1.0 - 2.0 * t, 1e-6);
+        // s = sin(pi t) on 3 kg, three ways
+        let s = (PI * t).sin();
+        for a in ["toForce", "toForce4", "toForce5"] {
+            let f = format!("{a}.f");
+            assert_close(&f, r.at(&f, t), -3.0 * PI * PI * s, 1e-6);
+        }
+        assert_close("m2.s", r.at("m2.s", t), s, 1e-6);
+        assert_close("m5.s", r.at("m5.s", t), s, 1e-6);
+    }
+}
+
+#[test]
+fn mass_with_stop_and_friction_rejects_a_start_beyond_a_stop() {
+    // the model of mass_stop_friction.hmc, with the mass starting at s = 1.5 > smax = 1
+    let text = std::fs::read_to_string(package_file("tests/components/mass_stop_friction.hmc"))
+        .expect("read the model");
+    let bad = text.replace(
+        "F_Stribeck = 0, s(fixed = true)",
+        "F_Stribeck = 0, s(start = 1.5, fixed = true)",
+    );
+    assert_ne!(bad, text, "the start value was replaced");
+    let dir = scratch_dir("mass_stop_beyond");
+    let model = dir.join("beyond.hmc");
+    std::fs::write(&model, bad).expect("write the model");
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .arg("simulate")
+        .arg(&model)
+        .arg("-o")
+        .arg(dir.join("result.csv"))
+        .output()
+        .expect("run hmcc");
+    let _ = std::fs::remove_dir_all(&dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "exit code; stderr:\n{stderr}");
+    assert!(
+        stderr.contains("starts beyond its right stop"),
+        "the message names the stop:\n{stderr}"
+    );
+}
+
+#[test]
+fn lossy_gear_coulomb_oscillation_decays_linearly_and_sticks() {
+    let r = simulate("tests/components/lossy_gear_oscillation.hmc", &[], &[]);
+    let half = PI * (2.0f64 / 25.0).sqrt();
+    // between turning points: phi_a = F/k*s + (A - F/k*s) cos(w (t - t_k)) about the shifted
+    // rest point +-F/k (s = the sign of the Coulomb torque's push), w = sqrt(k/J)
+    let w = (25.0f64 / 2.0).sqrt();
+    let shift = 2.0 / 25.0;
+    let mut amplitude = 1.0f64;
+    for k in 0..6 {
+        let t_k = k as f64 * half;
+        // moving backward from a positive turning point, the friction pushes forward
+        let centre = if amplitude > 0.0 { shift } else { -shift };
+        for frac in [0.25, 0.5, 0.75] {
+            let t = t_k + frac * half;
+            let phi = centre + (amplitude - centre) * (w * (t - t_k)).cos();
+            assert_close(&format!("Ja.phi({t:.3})"), r.at("Ja.phi", t), phi, 1e-5);
+        }
+        amplitude = -(amplitude - 2.0 * centre);
+    }
+    assert_close("final amplitude", amplitude, 0.04, 1e-12);
+    // (mode is 0 in the first row, before the start event picks the backward swing)
+    let stuck = r
+        .first_time_after("gear.mode", 0.1, |m| m == 0.0)
+        .expect("the gear sticks");
+    assert_close("stick time", stuck, 6.0 * half, 1.5e-3);
+    assert_close("Ja.phi(8)", r.last("Ja.phi"), 0.04, 1e-5);
+    assert_close("Ja.w(8)", r.last("Ja.w"), 0.0, 1e-9);
+}
+
+#[test]
+fn two_flange_sources_force_step_sign_force_and_rod_match_closed_forms() {
+    let r = simulate("tests/components/msl_two_flange_sources.hmc", &[], &[]);
+    for t in [0.5, 1.0, 2.0, 3.0f64] {
+        // +-6 between 2 and 3 (kg.m2 or kg)
+        assert_close("J1.a", r.at("J1.a", t), -3.0, 1e-6);
+        assert_close("J2.a", r.at("J2.a", t), 2.0, 1e-6);
+        assert_close("m1.a", r.at("m1.a", t), -3.0, 1e-6);
+        assert_close("m2.a", r.at("m2.a", t), 2.0, 1e-6);
+        // 1 N, then 3 N, on 4 kg through the rod
+        let v = if t < 1.0 {
+            t / 4.0
+        } else {
+            0.25 + 0.75 * (t - 1.0)
+        };
+        assert_close("m3.v", r.at("m3.v", t), v, 1e-6);
+        assert_close("m4.v", r.at("m4.v", t), v, 1e-6);
+        assert_close("rod length", r.at("m4.s", t) - r.at("m3.s", t), 0.5, 1e-9);
+        // sign force -1 N with a linear zone below 0.1 m/s
+        let v5 = if t < 1.9 {
+            2.0 - t
+        } else {
+            0.1 * (-10.0 * (t - 1.9)).exp()
+        };
+        assert_close("m5.v", r.at("m5.v", t), v5, 1e-6);
+    }
+}
+
+#[test]
 fn short_classes_and_class_redeclarations_keep_their_modifiers() {
     let r = simulate("tests/components/short_classes.hmc", &[], &[]);
     let linear = |w0: f64, d: f64, j: f64, t: f64| w0 * (-d * t / j).exp();
