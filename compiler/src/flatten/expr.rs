@@ -432,6 +432,19 @@ impl Flattener<'_, '_> {
             },
             "interpolate1D" | "interpolate2D" => {
                 arity(3)?;
+                if let Some(named) = args.iter().find_map(|a| a.name.as_ref()) {
+                    let form = if name == "interpolate1D" {
+                        "interpolate1D(table, u, column)"
+                    } else {
+                        "interpolate2D(table, u1, u2)"
+                    };
+                    return Err(Diagnostic::error(
+                        codes::INVALID,
+                        format!("`{name}` has no argument named `{}`", named.name),
+                    )
+                    .with_primary(self.loc_in(scope, named.span), "named argument")
+                    .with_hint(format!("give the arguments by position: `{form}`")));
+                }
                 let two_d = name == "interpolate2D";
                 let (table_name, rows) = self.table_arg(&args[0].value, scope, iters, two_d)?;
                 let t = self.table_for(&table_name, rows.clone());
