@@ -928,27 +928,8 @@ impl<'t, 'l> Flattener<'t, 'l> {
                 for el in elems {
                     match &el.kind {
                         ElementKind::Extends(x) => {
-                            let base = self.table.lookup_name(&x.base, Some(class), true);
-                            match base {
-                                Ok(b) => {
-                                    let m = x
-                                        .modification
-                                        .as_ref()
-                                        .map(|m| {
-                                            self.modifier_from_ast(
-                                                m,
-                                                Scope {
-                                                    node: usize::MAX,
-                                                    lexical: class,
-                                                },
-                                            )
-                                        })
-                                        .unwrap_or_default();
-                                    let m = m.merged(ext_mod);
-                                    self.collect(b, &m, elements, equations, stack);
-                                }
-                                Err(d) => self.error(d),
-                            }
+                            let base = (&x.base, x.modification.as_ref());
+                            self.collect_base(class, base, ext_mod, elements, equations, stack);
                         }
                         ElementKind::Component(c) => {
                             let loc = entry.loc(el.span);
@@ -1005,28 +986,40 @@ impl<'t, 'l> Flattener<'t, 'l> {
             // redeclarations) apply under the ones from outside
             ClassBody::Short {
                 base, modification, ..
-            } => match self.table.lookup_name(base, Some(class), true) {
-                Ok(b) => {
-                    let m = modification
-                        .as_ref()
-                        .map(|m| {
-                            self.modifier_from_ast(
-                                m,
-                                Scope {
-                                    node: usize::MAX,
-                                    lexical: class,
-                                },
-                            )
-                        })
-                        .unwrap_or_default();
-                    let m = m.merged(ext_mod);
-                    self.collect(b, &m, elements, equations, stack);
-                }
-                Err(d) => self.error(d),
-            },
+            } => {
+                let base = (base, modification.as_ref());
+                self.collect_base(class, base, ext_mod, elements, equations, stack);
+            }
             ClassBody::Enumeration { .. } => {}
         }
         stack.pop();
+    }
+
+    /// Collects the base class `name(modification)` that `class` extends (or defines itself
+    /// as), with the modifier written there under `ext_mod`, the one from outside.
+    fn collect_base(
+        &mut self,
+        class: ClassId,
+        (name, modification): (&ast::Name, Option<&ast::Modification>),
+        ext_mod: &Modifier,
+        elements: &mut Elements,
+        equations: &mut Vec<PendingEq>,
+        stack: &mut Vec<ClassId>,
+    ) {
+        match self.table.lookup_name(name, Some(class), true) {
+            Ok(b) => {
+                let scope = Scope {
+                    node: usize::MAX,
+                    lexical: class,
+                };
+                let m = modification
+                    .map(|m| self.modifier_from_ast(m, scope))
+                    .unwrap_or_default()
+                    .merged(ext_mod);
+                self.collect(b, &m, elements, equations, stack);
+            }
+            Err(d) => self.error(d),
+        }
     }
 
     /// The kind of a declared component, the prefixes its type contributes and, for a
