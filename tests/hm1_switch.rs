@@ -74,11 +74,11 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
 // Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
 // with `hmcc simulate models/hm1_switch.hmc --metrics-json`; they equal the simulated values of
 // the fit's report (`hmcc fit studies/hm1_switch_fit.toml`).
-const BASELINE: [f64; 4] = [0.1604280, 2.551698, 11.57109, 2.151899];
-const OPTIMUM: [f64; 4] = [0.06563180, 1.501344, 7.095416, 1.848029];
+const BASELINE: [f64; 4] = [0.1706510, 2.599640, 12.02913, 1.969595];
+const OPTIMUM: [f64; 4] = [0.06172598, 1.471909, 7.016708, 1.670551];
 
 /// The comparison summary of the shipped study with the calibrated defaults.
-const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 10 of 29 compared items: 10 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 4 MIL-significance items (Tables 8–11).";
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 11 of 29 compared items: 11 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 4 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {
