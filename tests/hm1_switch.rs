@@ -74,11 +74,11 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
 // Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
 // with `hmcc simulate models/hm1_switch.hmc --metrics-json`; they equal the simulated values of
 // the fit's report (`hmcc fit studies/hm1_switch_fit.toml`).
-const BASELINE: [f64; 4] = [0.1817282, 2.910891, 12.77416, 1.980073];
-const OPTIMUM: [f64; 4] = [0.06237173, 1.551687, 6.019910, 1.700178];
+const BASELINE: [f64; 4] = [0.1790697, 2.877580, 12.81751, 2.021049];
+const OPTIMUM: [f64; 4] = [0.06320487, 1.545327, 6.507882, 1.715645];
 
 /// The comparison summary of the shipped study with the calibrated defaults.
-const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 12 of 29 compared items: 11 of 25 simulation items (section 3.3, Tables 3–7) and 1 of 4 MIL-significance items (Tables 8–11).";
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 12 of 29 compared items: 12 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 4 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {
@@ -217,8 +217,9 @@ fn run_time_parameters_move_the_engaged_clutch_start() {
 /// `k_pack` and `s_clear` move the engaged pistons' start stroke, whose guess comes from the
 /// compiled defaults (a start stroke from the defaults instead moved γ by per cent). With the
 /// flat-friction calibration before the current one the two agreed to 6e-13; with the current
-/// defaults (μ rising with slip) they differ by 1e-5 (γ) and 2e-5 (δ), the size of the change
-/// a relative change of 1e-9 in `s_clear` makes (models/README.md, "Calibration").
+/// defaults (μ rising with slip) they differ by 3e-6 (γ) and 6e-6 (δ), the size of the change
+/// a relative change of 1e-9 in `s_clear` makes (7e-6 each: the solver's noise at its
+/// tolerance 1e-6; models/README.md, "Calibration").
 #[test]
 fn run_time_and_compiled_in_parameters_give_the_same_metrics() {
     let dir = scratch("runtime-vs-compiled");
