@@ -74,11 +74,11 @@ fn check(v: &Value, pinned: [f64; 4], rel: f64) {
 // Pinned metrics of the calibrated defaults (δ as a fraction, γ, J in m/s³, t in s), recorded
 // with `hmcc simulate models/hm1_switch.hmc --metrics-json`; they equal the simulated values of
 // the fit's report (`hmcc fit studies/hm1_switch_fit.toml`).
-const BASELINE: [f64; 4] = [0.1604280, 2.551698, 11.57109, 2.151899];
-const OPTIMUM: [f64; 4] = [0.06563180, 1.501344, 7.095416, 1.848029];
+const BASELINE: [f64; 4] = [0.1790697, 2.877580, 12.81751, 2.021049];
+const OPTIMUM: [f64; 4] = [0.06320487, 1.545327, 6.507882, 1.715645];
 
 /// The comparison summary of the shipped study with the calibrated defaults.
-const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 10 of 29 compared items: 10 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 4 MIL-significance items (Tables 8–11).";
+const PINNED_SUMMARY: &str = "Summary: the study agrees with the paper on 12 of 29 compared items: 12 of 25 simulation items (section 3.3, Tables 3–7) and 0 of 4 MIL-significance items (Tables 8–11).";
 
 #[test]
 fn baseline_metrics_are_pinned() {
@@ -213,9 +213,13 @@ fn run_time_parameters_move_the_engaged_clutch_start() {
 }
 
 /// A parameter set at run time on one compilation (as `hmcc doe` and `hmcc fit` do) gives the
-/// metrics that `hmcc simulate --set` (the value compiled in) gives, to round-off: `k_pack`
-/// and `s_clear` move the engaged pistons' start stroke, whose guess comes from the compiled
-/// defaults. Before the initialization converged past its tolerance, γ differed by 4e-6.
+/// run that `hmcc simulate --set` (the value compiled in) gives: `k_pack` and `s_clear` move
+/// the engaged pistons' start stroke, whose guess comes from the compiled defaults. Before the
+/// initialization converged past its tolerance, that start differed by its tolerance, and γ
+/// by 4e-6. The steady strokes and pressures before the switch are compared to 1e-10; the
+/// metrics only to 1e-4, because with the calibrated friction curve a relative change of 1e-9
+/// in `s_clear` already moves γ and δ by about 7e-6 (the solver's noise at its tolerance;
+/// models/README.md, "Calibration").
 #[test]
 fn run_time_and_compiled_in_parameters_give_the_same_metrics() {
     let dir = scratch("runtime-vs-compiled");
@@ -227,6 +231,8 @@ fn run_time_and_compiled_in_parameters_give_the_same_metrics() {
              [[factor]]\nname = \"A\"\nparameter = \"k_pack\"\nlevels = [6e6, 6e6]\n\
              [[factor]]\nname = \"B\"\nparameter = \"s_clear\"\nlevels = [0.003, 0.003]\n\
              [[factor]]\nname = \"C\"\nparameter = \"tC1\"\nlevels = [20, 20]\n\
+             [[response]]\nname = \"x1\"\nmetric = \"mean(C1.x, 0, 19)\"\n\
+             [[response]]\nname = \"p5\"\nmetric = \"mean(C5.p, 0, 19)\"\n\
              [[response]]\nname = \"gamma\"\nmetric = \"dynamic_load_coefficient\"\ngoal = \"smaller\"\n\
              [[response]]\nname = \"delta\"\nmetric = \"velocity_drop\"\ngoal = \"smaller\"\n",
             root().join("models/hm1_switch.hmc").display().to_string()
@@ -254,10 +260,73 @@ fn run_time_and_compiled_in_parameters_give_the_same_metrics() {
             .expect("a column of runs.csv");
         row[k].parse().expect("a number")
     };
-    let compiled = metrics(
-        "runtime-vs-compiled-set",
-        &[("k_pack", 6e6), ("s_clear", 0.003)],
+    // the same values compiled in: metrics, and the strokes and pressures on the output grid
+    let set_dir = scratch("runtime-vs-compiled-set");
+    let (csv, json) = (set_dir.join("r.csv"), set_dir.join("m.json"));
+    let out = Command::new(env!("CARGO_BIN_EXE_hmcc"))
+        .arg("simulate")
+        .arg(root().join("models/hm1_switch.hmc"))
+        .args([
+            "--set",
+            "k_pack=6e6",
+            "--set",
+            "s_clear=0.003",
+            "--vars",
+            "C1.x,C5.p",
+        ])
+        .arg("-o")
+        .arg(&csv)
+        .arg("--metrics-json")
+        .arg(&json)
+        .output()
+        .expect("run hmcc simulate");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
     );
+    let compiled: Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("metrics file")).expect("JSON");
+    let text = std::fs::read_to_string(&csv).expect("result CSV");
+    let names: Vec<String> = text
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .split(',')
+        .map(|h| h.trim_matches('"').to_string())
+        .collect();
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    // time mean over [0, 19] s of the piecewise-linear result, as the study's `mean(v, 0, 19)`
+    let mean = |name: &str| -> f64 {
+        let k = names
+            .iter()
+            .position(|n| n == name)
+            .expect("a result column");
+        let mut integral = 0.0;
+        for w in rows.windows(2) {
+            let (t0, t1) = (w[0][0], w[1][0].min(19.0));
+            if t1 > t0 {
+                let y1 = w[0][k] + (w[1][k] - w[0][k]) * (t1 - t0) / (w[1][0] - t0);
+                integral += 0.5 * (w[0][k] + y1) * (t1 - t0);
+            }
+        }
+        integral / 19.0
+    };
+    for (column_name, name) in [("x1", "C1.x"), ("p5", "C5.p")] {
+        let (a, b) = (column(column_name), mean(name));
+        assert!(
+            (a - b).abs() <= 1e-10 * b.abs(),
+            "mean of {name} over 0..19 s: run time {a}, compiled in {b}"
+        );
+    }
     for (column_name, key) in [
         ("gamma", "dynamic_load_coefficient"),
         ("delta", "velocity_drop"),
@@ -267,9 +336,10 @@ fn run_time_and_compiled_in_parameters_give_the_same_metrics() {
             compiled[key].as_f64().unwrap_or(f64::NAN),
         );
         assert!(
-            (a - b).abs() <= 1e-9 * b.abs(),
+            (a - b).abs() <= 1e-4 * b.abs(),
             "{key}: run time {a}, compiled in {b}"
         );
     }
+    let _ = std::fs::remove_dir_all(&set_dir);
     let _ = std::fs::remove_dir_all(&dir);
 }
