@@ -749,6 +749,74 @@ fn parse_code(code: &str, names: &[String]) -> Vec<(String, u8)> {
 }
 
 /// Normalises an effect label so that `D×A` and `A×D` compare equal.
+/// Why the study ranks effects differently: where each of the paper's `effects` stands in the
+/// study's ranking, with its range, against the study's first.
+fn ranking_why(effects: &[&str], range: &RangeAnalysis) -> String {
+    let study: Vec<String> = range.ranking.iter().map(|e| canonical(&e.label)).collect();
+    let places: Vec<String> = effects
+        .iter()
+        .map(|p| match study.iter().position(|e| *e == canonical(p)) {
+            Some(k) => format!(
+                "{p} is {} of {} (R = {})",
+                ordinal(k + 1),
+                study.len(),
+                fmt_num(range.ranking[k].range)
+            ),
+            None => format!("{p} is not an effect of the study"),
+        })
+        .collect();
+    match range.ranking.first() {
+        Some(top) => format!(
+            " Why: here {}, against {} first (R = {}).",
+            places.join(", "),
+            top.label,
+            fmt_num(top.range)
+        ),
+        None => String::new(),
+    }
+}
+
+/// Why the study's optimum differs from the paper's: how the paper's combination and the
+/// study's do among the array's rows.
+fn optimum_why(
+    study: &Study,
+    a: &ResponseAnalysis,
+    paper: &[(String, u8)],
+    own: &[(String, u8)],
+    show: &dyn Fn(f64) -> String,
+) -> String {
+    let means: Vec<f64> = (0..study.rows()).filter_map(|r| a.row_mean(r)).collect();
+    let place = |levels: &[(String, u8)]| -> Option<String> {
+        let r = row_with(study, levels)?;
+        let v = a.row_mean(r)?;
+        let better = means.iter().filter(|&&m| a.goal.better(m, v)).count();
+        Some(format!(
+            "row {} ({}, {} of {} rows)",
+            r + 1,
+            show(v),
+            ordinal(better + 1),
+            means.len()
+        ))
+    };
+    match (place(paper), place(own)) {
+        (Some(p), Some(o)) => format!(" Why: the paper's optimum is {p} here, the study's {o}."),
+        (Some(p), None) => format!(" Why: the paper's optimum is {p} here."),
+        _ => String::new(),
+    }
+}
+
+/// `1st`, `2nd`, `3rd`, `4th`, ...
+fn ordinal(n: usize) -> String {
+    let suffix = match (n % 10, n % 100) {
+        (_, 11..=13) => "th",
+        (1, _) => "st",
+        (2, _) => "nd",
+        (3, _) => "rd",
+        _ => "th",
+    };
+    format!("{n}{suffix}")
+}
+
 fn canonical(label: &str) -> String {
     let mut parts: Vec<&str> = label.split('×').collect();
     parts.sort_unstable();
@@ -855,28 +923,39 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
             let top_ok = study_rank.first() == paper_rank.first();
             let _ = writeln!(
                 s,
-                "- Most influential effect: paper {}, study {} — {}.",
+                "- Most influential effect: paper {}, study {} — {}.{}",
                 pr.ranking[0],
                 range
                     .ranking
                     .first()
                     .map(|e| e.label.as_str())
                     .unwrap_or("–"),
-                sim.count(top_ok)
+                sim.count(top_ok),
+                if top_ok {
+                    String::new()
+                } else {
+                    ranking_why(&pr.ranking[..1], range)
+                }
             );
             let mut p3: Vec<String> = paper_rank.iter().take(3).cloned().collect();
             let mut s3: Vec<String> = study_rank.iter().take(3).cloned().collect();
             p3.sort();
             s3.sort();
             let tau = kendall_tau(&paper_rank, &study_rank);
+            let three_ok = p3 == s3;
             let _ = writeln!(
                 s,
-                "- Three most influential effects: paper {{{}}}, study {{{}}} — {}. Full study order: {}; rank correlation with the paper's order (Kendall τ over common effects): {}.",
+                "- Three most influential effects: paper {{{}}}, study {{{}}} — {}. Full study order: {}; rank correlation with the paper's order (Kendall τ over common effects): {}.{}",
                 p3.join(", "),
                 s3.join(", "),
-                sim.count(p3 == s3),
+                sim.count(three_ok),
                 range.ranking.iter().map(|e| e.label.clone()).collect::<Vec<_>>().join(", "),
-                tau.map(|t| format!("{t:.2}")).unwrap_or_else(|| "–".into())
+                tau.map(|t| format!("{t:.2}")).unwrap_or_else(|| "–".into()),
+                if three_ok {
+                    String::new()
+                } else {
+                    ranking_why(&pr.ranking[..pr.ranking.len().min(3)], range)
+                }
             );
             let paper_levels = parse_code(pr.optimum, &names);
             let same = paper_levels
@@ -890,14 +969,25 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                 })
                 .count();
             let code = level_code(study, &range.optimum, &range.optimum_order);
+            let optimum_ok = same == 4 && paper_levels.len() == 4;
+            let study_levels: Vec<(String, u8)> = names
+                .iter()
+                .cloned()
+                .zip(range.optimum.iter().copied())
+                .collect();
             let _ = writeln!(
                 s,
-                "- Optimum for this index: paper {}, study {} ({} of {} factor levels equal) — {}.",
+                "- Optimum for this index: paper {}, study {} ({} of {} factor levels equal) — {}.{}",
                 pr.optimum,
                 code,
                 same,
                 paper_levels.len().max(4),
-                sim.count(same == 4 && paper_levels.len() == 4)
+                sim.count(optimum_ok),
+                if optimum_ok {
+                    String::new()
+                } else {
+                    optimum_why(study, a, &paper_levels, &study_levels, &show)
+                }
             );
         } else {
             let _ = writeln!(s, "- No range analysis in the study (see its notes): ranking and optimum not compared.");
@@ -938,13 +1028,19 @@ marks come from an ANOVA of MIL tests with main effects only (Tables 8–11), so
                     )
                 })
                 .collect();
+            let sig_ok = paper_sig == study_sig;
             let _ = writeln!(
                 s,
-                "- Factors significant at p < 0.1 (paper: MIL tests, Tables 8–11): paper {{{}}}, study {{{}}} — {} ({}).",
+                "- Factors significant at p < 0.1 (paper: MIL tests, Tables 8–11): paper {{{}}}, study {{{}}} — {} ({}).{}",
                 paper_sig.join(", "),
                 study_sig.join(", "),
-                mil.count(paper_sig == study_sig),
-                detail.join("; ")
+                mil.count(sig_ok),
+                detail.join("; "),
+                if sig_ok {
+                    ""
+                } else {
+                    " Why: the paper's p values come from an ANOVA of its MIL tests (its model run as a DLL on an NI VeriStand test cabinet), the study's from its own simulation runs."
+                }
             );
         }
         for (what, row, paper_value) in [

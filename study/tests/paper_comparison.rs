@@ -145,3 +145,74 @@ fn comparison_reports_agreement_per_item() {
     // the paper's two optima are both named
     assert!(text.contains("A1B1C1D2") && text.contains("The paper's two optima"));
 }
+
+#[test]
+fn disagreeing_items_say_why_with_the_study_s_own_numbers() {
+    // δ built from the paper's J tables: C×D leads instead of the paper's A×D, and the δ
+    // optimum moves; the other responses are the paper's own tables and agree
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/hm1_switch_l16.toml");
+    let study = Study::from_file(&path).expect("study");
+    let j_ties = vec![
+        (2, 3, [[8.289, 4.965], [8.171, 10.946]]),
+        (0, 3, [[6.176, 8.498], [10.286, 7.413]]),
+        (1, 2, [[7.329, 8.198], [5.925, 10.919]]),
+    ];
+    let tables = vec![
+        ("delta".to_string(), 0.01, j_ties.clone()),
+        ("gamma".to_string(), 1.0, j_ties.clone()),
+        ("J".to_string(), 1.0, j_ties.clone()),
+        ("t".to_string(), 1.0, j_ties),
+    ];
+    let runner = PaperTables(tables, study.clone());
+    let analysis = analyze(&study, &execute(&study, &runner, &|_| {}));
+    let text = paper_comparison(&study, &analysis, &paper_reference());
+    let delta = analysis
+        .responses
+        .iter()
+        .find(|r| r.name == "delta")
+        .expect("delta");
+    let range = delta.range.as_ref().expect("range analysis");
+    let k = range
+        .ranking
+        .iter()
+        .position(|e| e.label == "A×D")
+        .expect("A×D ranked");
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("- Most influential effect: paper A×D"))
+        .expect("δ's most influential effect");
+    assert!(line.contains("**disagrees**"), "{line}");
+    let place = [
+        "1st", "2nd", "3rd", "4th", "5th", "6th", "7th", "8th", "9th", "10th",
+    ][k];
+    assert!(
+        line.contains(&format!("Why: here A×D is {place} of 10 (R = ")),
+        "{line}"
+    );
+    assert!(
+        line.contains(&format!("against {} first", range.ranking[0].label)),
+        "{line}"
+    );
+    // the paper's δ optimum A1D1C2B1 is the row with A = 1, B = 1, C = 2, D = 1
+    let row = (0..study.rows())
+        .find(|&r| study.row_levels(r) == vec![1, 1, 2, 1])
+        .expect("row A1B1C2D1");
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("- Optimum for this index: paper A1D1C2B1"))
+        .expect("δ's optimum");
+    assert!(line.contains("**disagrees**"), "{line}");
+    assert!(
+        line.contains(&format!("Why: the paper's optimum is row {} (", row + 1)),
+        "{line}"
+    );
+    // an agreeing item gives no reason
+    let j_top = text
+        .lines()
+        .find(|l| l.starts_with("- Most influential effect: paper C×D"))
+        .expect("J's most influential effect");
+    assert!(
+        j_top.contains("**agrees**") && !j_top.contains("Why"),
+        "{j_top}"
+    );
+}
