@@ -50,6 +50,18 @@ fn spec() -> ShiftQualitySpec {
     ShiftQualitySpec::new("out.w", "out.tau", TS, 0.8, 20.0)
 }
 
+/// A speed held at `target - delta` until TS, then approaching `target` with time constant
+/// `tau`.
+fn first_order(target: f64, delta: f64, tau: f64) -> impl Fn(f64) -> f64 {
+    move |t| {
+        if t < TS {
+            target - delta
+        } else {
+            target - delta * (-(t - TS) / tau).exp()
+        }
+    }
+}
+
 fn gauss(t: f64, centre: f64, width: f64) -> f64 {
     (-((t - centre) / width).powi(2)).exp()
 }
@@ -131,13 +143,7 @@ fn slow_sine_gives_its_jerk_and_fast_ripple_is_filtered() {
 #[test]
 fn first_order_approach_gives_the_analytic_switching_time() {
     let (target, delta, tau) = (100.0, 20.0, 0.3);
-    let speed = |t: f64| {
-        if t < TS {
-            target - delta
-        } else {
-            target - delta * (-(t - TS) / tau).exp()
-        }
-    };
+    let speed = first_order(target, delta, tau);
     let r = result(speed, |_| 100.0, None);
     let q = shift_quality(&r, &spec()).unwrap();
     let analytic = tau * (delta / ((1.0 - 0.99) * target)).ln();
@@ -479,13 +485,7 @@ fn time_origin_counts_the_switching_time_from_an_earlier_common_instant() {
     // first-order approach after the switch at TS; the origin 0.5 s earlier adds 0.5 s, an
     // origin after TS is ignored (the earlier of the two counts), the other metrics stay
     let (target, delta, tau) = (100.0, 20.0, 0.3);
-    let speed = |t: f64| {
-        if t < TS {
-            target - delta
-        } else {
-            target - delta * (-(t - TS) / tau).exp()
-        }
-    };
+    let speed = first_order(target, delta, tau);
     let mut r = result(speed, |_| 100.0, None);
     let analytic = tau * (delta / ((1.0 - 0.99) * target)).ln();
     let plain = shift_quality(&r, &spec()).unwrap();

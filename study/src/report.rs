@@ -748,7 +748,6 @@ fn parse_code(code: &str, names: &[String]) -> Vec<(String, u8)> {
     out
 }
 
-/// Normalises an effect label so that `D×A` and `A×D` compare equal.
 /// Why the study ranks effects differently: where each of the paper's `effects` stands in the
 /// study's ranking, with its range, against the study's first.
 fn ranking_why(effects: &[&str], range: &RangeAnalysis) -> String {
@@ -817,6 +816,7 @@ fn ordinal(n: usize) -> String {
     format!("{n}{suffix}")
 }
 
+/// Normalises an effect label so that `D×A` and `A×D` compare equal.
 fn canonical(label: &str) -> String {
     let mut parts: Vec<&str> = label.split('×').collect();
     parts.sort_unstable();
